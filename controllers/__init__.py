@@ -1,0 +1,1 @@
+"""Controllers of mrinav (installed as ``mrinav.controllers``)."""

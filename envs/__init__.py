@@ -1,0 +1,1 @@
+"""Gymnasium environments of mrinav (installed as ``mrinav.envs``)."""

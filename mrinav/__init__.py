@@ -1,0 +1,6 @@
+"""mrinav: a testbed for MRI-guided magnetic drug delivery.
+
+Subpackages: :mod:`mrinav.envs` (Gymnasium environments), :mod:`mrinav.controllers`.
+"""
+
+__version__ = "0.1.0"

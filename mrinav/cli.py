@@ -1,0 +1,45 @@
+"""The ``mrinav`` command line.
+
+Each subcommand lives in :mod:`mrinav.commands` as a module with ``register(subparsers)``;
+it adds its parser and sets ``func(args) -> int``. Configuration errors
+(:class:`mrinav.config.ConfigError`) print one line and exit with status 2, before any
+output file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .config import ConfigError
+
+#: Subcommand modules, in the order ``mrinav --help`` lists them.
+COMMANDS = ("demo", "steerability")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mrinav",
+        description="mrinav: a testbed for MRI-guided magnetic drug delivery "
+                    "(steerability, aggregation simulator, navigation environments).")
+    parser.add_argument("--version", action="version", version=f"mrinav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"mrinav.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as err:
+        print(f"mrinav {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
