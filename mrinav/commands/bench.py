@@ -1,0 +1,45 @@
+"""``mrinav bench {dem,env}``: benchmarks that report measured figures as JSON.
+
+``bench dem`` lives in :mod:`mrinav.bench_dem`, ``bench env`` in :mod:`mrinav.bench_env`;
+each module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+TARGETS = {
+    "dem": ("mrinav.bench_dem", "aggregation simulator: throughput, run time vs error, stability"),
+    "env": ("mrinav.bench_env", "environments: steps/s single and vectorised, reduced-body error"),
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks (dem, env) writing JSON figures",
+                       description=__doc__.splitlines()[0])
+    bsub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name, (module, help_text) in TARGETS.items():
+        bp = bsub.add_parser(name, help=help_text, description=help_text,
+                             formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        bp.set_defaults(func=_runner(module))
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as err:
+            if err.name != module:
+                raise
+            bp.set_defaults(func=_missing(module))
+            continue
+        mod.add_arguments(bp)
+
+
+def _runner(module: str):
+    def run(args) -> int:
+        return importlib.import_module(module).run(args)
+    return run
+
+
+def _missing(module: str):
+    def run(args) -> int:
+        raise SystemExit(f"mrinav bench: {module} is not part of this build")
+    return run
