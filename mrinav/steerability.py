@@ -171,7 +171,7 @@ def optimum(vessel: Vessel, gradient: float, cfg: SteerabilityConfig, tol: float
             lo, x1, f1 = x1, x2, f2
             x2 = lo + phi * (hi - lo)
             f2 = f(x2)
-    x = 0.5 * (lo + hi)
+    x = float(0.5 * (lo + hi))
     return x, f(x)
 
 
