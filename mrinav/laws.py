@@ -155,3 +155,73 @@ def gradient_force(magnetic_volume, saturation_magnetization, gradient):
         Gradient of the field magnitude ∂|B|/∂x [T/m].
     """
     return magnetic_volume * saturation_magnetization * gradient
+
+
+# =======================================================================================
+# Vessel flow and navigated-body laws — section owned by the navigation engineer
+# (mrinav.vessels, mrinav.body, mrinav.envs). Same rules as above: arithmetic and
+# np.sqrt/np.log/np.exp/np.maximum/np.minimum only, no value branches.
+# =======================================================================================
+
+
+def poiseuille_conductance_pipe(radius, length, viscosity):
+    """Hydraulic conductance of a round tube, ``Q/Δp = π R⁴ / (8 η L)`` [m³/(s·Pa)].
+
+    Hagen–Poiseuille (PHYSICS.md §5). radius R [m], length L [m], viscosity η [Pa·s].
+    """
+    return PI * radius**4 / (8.0 * viscosity * length)
+
+
+def poiseuille_conductance_channel(half_width, length, viscosity, depth):
+    """Conductance of a plane slit of width 2h and depth w, ``Q/Δp = (2h)³ w / (12 η L)``.
+
+    Plane Poiseuille flow [m³/(s·Pa)]; h [m], L [m], η [Pa·s], w [m].
+    """
+    return 8.0 * half_width**3 * depth / (12.0 * viscosity * length)
+
+
+def poiseuille_speed_pipe(mean_speed, xi):
+    """Axial speed in a round tube at ``ξ = r/R``: ``u = 2 v̄ (1 − ξ²)`` [m/s] (PHYSICS §2)."""
+    return 2.0 * mean_speed * (1.0 - xi * xi)
+
+
+def poiseuille_speed_channel(mean_speed, xi):
+    """Axial speed in a plane channel at ``ξ = y/h``: ``u = (3/2) v̄ (1 − ξ²)`` [m/s]."""
+    return 1.5 * mean_speed * (1.0 - xi * xi)
+
+
+def faxen_speed_pipe(mean_speed, xi, radius_ratio):
+    """Free-sphere speed in tube Poiseuille flow by Faxén's law, ``U = u + (a²/6)∇²u``.
+
+    With ``u = 2v̄(1 − ξ²)``, ``∇²u = −8v̄/R²``: ``U = 2v̄(1 − ξ² − (2/3)(a/R)²)`` [m/s].
+    ``xi = r/R`` of the sphere centre, ``radius_ratio = a/R``. Faxén (1922); valid while the
+    sphere is small against R (the wall hindrance of confined motion is separate:
+    :func:`wall_factor_kdf`).
+    """
+    return 2.0 * mean_speed * (1.0 - xi * xi - (2.0 / 3.0) * radius_ratio * radius_ratio)
+
+
+def faxen_speed_channel(mean_speed, xi, radius_ratio):
+    """Free-sphere speed in plane Poiseuille flow by Faxén's law [m/s].
+
+    ``u = 1.5v̄(1 − ξ²)``, ``∇²u = −3v̄/h²``: ``U = 1.5v̄(1 − ξ² − (1/3)(a/h)²)``.
+    """
+    return 1.5 * mean_speed * (1.0 - xi * xi - (1.0 / 3.0) * radius_ratio * radius_ratio)
+
+
+def womersley_number(radius, angular_frequency, fluid_density, viscosity):
+    """Womersley number ``α = R √(ωρ/η)`` [-]; flow is quasi-steady for α ≲ 1 (PHYSICS §5)."""
+    return radius * np.sqrt(angular_frequency * fluid_density / viscosity)
+
+
+def wall_shear_rate_pipe(mean_speed, diameter):
+    """Wall shear rate of tube Poiseuille flow ``8 v̄ / D`` [1/s] (PHYSICS §5)."""
+    return 8.0 * mean_speed / diameter
+
+
+def buoyant_weight(volume, density, fluid_density, g):
+    """Gravity minus buoyancy on a body, ``V (ρ − ρ_f) g`` [N] (source paper Eq. 23).
+
+    ``g`` may be a scalar or a gravity vector component [m/s²].
+    """
+    return volume * (density - fluid_density) * g
