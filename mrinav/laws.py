@@ -158,6 +158,232 @@ def gradient_force(magnetic_volume, saturation_magnetization, gradient):
 
 
 # =======================================================================================
+# DEM (aggregation simulator) laws — section owned by the physics-engine engineer.
+#
+# Pair laws are written on scalars derived from the pair geometry (centre distance, dot
+# products) and return coefficients or magnitudes, so that the NumPy reference
+# (mrinav.dem.forces_ref), the numba kernels (mrinav.dem.kernels, which jit these very
+# functions) and a casadi model evaluate one formula. Conventions: for a pair (i, j),
+# ``r = r_i − r_j``, ``rhat = r/|r|``; a positive radial magnitude pushes i away from j.
+# =======================================================================================
+
+#: μ0/(4π) [T·m/A]; from CODATA 2018 μ0 (mrinav.constants.MU0).
+MU0_OVER_4PI = 1.25663706212e-6 / (4.0 * PI)
+
+
+def dipole_field_coeffs(r, mj_rhat):
+    """Field of a point dipole j at distance r (source paper Eq. 11, corrected).
+
+    ``B_ji = μ0/(4π) [3 rhat (m_j·rhat) − m_j] / r³`` returned as the coefficients
+    ``(c_rhat, c_mj)`` with ``B = c_rhat·rhat + c_mj·m_j`` [T].
+
+    Parameters
+    ----------
+    r : float or array
+        Centre distance |r_i − r_j| [m], > 0.
+    mj_rhat : float or array
+        m_j·rhat [A·m²].
+    """
+    inv_r3 = 1.0 / (r * r * r)
+    return 3.0 * MU0_OVER_4PI * mj_rhat * inv_r3, -MU0_OVER_4PI * inv_r3
+
+
+def dipole_force_coeffs(r, mi_rhat, mj_rhat, mi_mj):
+    """Force on point dipole i from point dipole j, ``F_i = ∇(m_i·B_j)``.
+
+    ``F_i = 3μ0/(4π r⁴) [(m_i·rhat) m_j + (m_j·rhat) m_i + (m_i·m_j − 5 (m_i·rhat)(m_j·rhat)) rhat]``
+    returned as ``(c_mj, c_mi, c_rhat)`` with ``F_i = c_mj m_j + c_mi m_i + c_rhat rhat`` [N].
+    Head-to-tail (both moments along rhat): ``−6μ0m²/(4πr⁴)`` rhat (attraction);
+    side by side: ``+3μ0m²/(4πr⁴)`` rhat (repulsion). ``F_j = −F_i``.
+    """
+    c = 3.0 * MU0_OVER_4PI / (r * r * r * r)
+    return c * mi_rhat, c * mj_rhat, c * (mi_mj - 5.0 * mi_rhat * mj_rhat)
+
+
+def dipole_pair_energy(r, mi_rhat, mj_rhat, mi_mj):
+    """Interaction energy of two point dipoles ``U = μ0/(4π r³) [m_i·m_j − 3(m_i·rhat)(m_j·rhat)]`` [J]."""
+    return MU0_OVER_4PI / (r * r * r) * (mi_mj - 3.0 * mi_rhat * mj_rhat)
+
+
+def induced_moment_coefficient(susceptibility_factor, radius):
+    """Linear induced moment per unit field (source paper Eq. 12) ``m/B = (4π/μ0) K a³`` [A·m²/T].
+
+    Eq. 12 prints ``(4π/μ0) K (d³/8)``; with d = 2a this is ``(4π/μ0) K a³``.
+    ``K = (μ_r − 1)/(μ_r + 2)`` [-].
+    """
+    return susceptibility_factor * radius * radius * radius / MU0_OVER_4PI
+
+
+def saturation_scale(moment_norm, saturation_moment):
+    """Factor that caps a moment's magnitude at ``M_s V_m``: ``min(1, m_sat/|m|)`` [-].
+
+    Linear-then-clamped saturation: the direction is kept, the magnitude is limited.
+    A zero moment gives 1 (a tiny floor avoids 0/0).
+    """
+    return np.minimum(1.0, saturation_moment / np.maximum(moment_norm, 1e-300))
+
+
+def effective_modulus(e_i, nu_i, e_j, nu_j):
+    """Hertz effective modulus ``E* = 1 / ((1−ν_i²)/E_i + (1−ν_j²)/E_j)`` [Pa]."""
+    return 1.0 / ((1.0 - nu_i * nu_i) / e_i + (1.0 - nu_j * nu_j) / e_j)
+
+
+def wall_effective_modulus(e_i, nu_i):
+    """Effective modulus of a sphere against a rigid wall, ``E_i/(1−ν_i²)`` [Pa]."""
+    return e_i / (1.0 - nu_i * nu_i)
+
+
+def effective_radius(a_i, a_j):
+    """Hertz effective radius ``R* = a_i a_j/(a_i + a_j)`` [m] (a wall: R* = a_i)."""
+    return a_i * a_j / (a_i + a_j)
+
+
+def hertz_stiffness(e_star, r_star):
+    """Hertz constant ``k_n = (4/3) E* √R*`` [N/m^1.5] (source paper Eq. 17)."""
+    return (4.0 / 3.0) * e_star * np.sqrt(r_star)
+
+
+def hertz_elastic_force(k_n, overlap):
+    """Elastic part of the Hertz normal force ``k_n ξ^{3/2}`` [N]; ξ ≤ 0 gives 0."""
+    xi = np.maximum(overlap, 0.0)
+    return k_n * xi * np.sqrt(xi)
+
+
+def hertz_energy(k_n, overlap):
+    """Elastic energy of a Hertz contact ``(2/5) k_n ξ^{5/2}`` [J]; ξ ≤ 0 gives 0."""
+    xi = np.maximum(overlap, 0.0)
+    return 0.4 * k_n * xi * xi * np.sqrt(xi)
+
+
+def hertz_contact_stiffness(k_n, overlap):
+    """Tangent stiffness of a Hertz contact ``dF/dξ = (3/2) k_n √ξ`` [N/m]."""
+    return 1.5 * k_n * np.sqrt(np.maximum(overlap, 0.0))
+
+
+def contact_damping_coefficient(damping_ratio, mass_eff, stiffness):
+    """Viscous contact damping ``b = 2 ζ √(m* k)`` [N·s/m] for damping ratio ζ [-].
+
+    With the Hertz tangent stiffness ``k = (3/2) k_n √ξ`` this is the Tsuji-type damper
+    ``b ∝ ξ^{1/4}``, whose restitution coefficient does not depend on the impact speed.
+    ``m* = m_i m_j/(m_i + m_j)`` [kg].
+    """
+    return 2.0 * damping_ratio * np.sqrt(mass_eff * stiffness)
+
+
+def damping_ratio_from_restitution(restitution):
+    """Damping ratio of a linear spring-dashpot with restitution coefficient e (0 < e ≤ 1).
+
+    ``ζ = −ln e / √(π² + ln² e)``. For the Hertz–Tsuji damper this is approximate; the
+    measured restitution is reported by the tests.
+    """
+    le = np.log(restitution)
+    return -le / np.sqrt(PI * PI + le * le)
+
+
+def normal_contact_force(k_n, b_n, overlap, overlap_rate):
+    """Normal contact force magnitude (source paper Eq. 17) ``k_n ξ^{3/2} + b_n ξ̇`` [N].
+
+    Positive pushes the spheres apart. Not clipped at zero (the damper may pull during
+    separation), as printed.
+    """
+    return hertz_elastic_force(k_n, overlap) + b_n * overlap_rate
+
+
+def tangential_spring_force(k_t, b_t, zeta, slip):
+    """Tangential spring-damper on one component (source paper Eq. 18) ``−(k_t ζ + b_t ζ̇)`` [N].
+
+    ``zeta`` is the tangential displacement accumulated since contact began [m], ``slip``
+    the tangential relative velocity of the contact points ζ̇ [m/s]. The force on i
+    opposes the slip of i relative to j.
+    """
+    return -(k_t * zeta + b_t * slip)
+
+
+def coulomb_scale(tangential_norm, friction, normal_force):
+    """Factor capping the tangential force at Coulomb's ``μ|F_n|``: ``min(1, μ|F_n|/|F_t|)`` [-]."""
+    return np.minimum(1.0, friction * np.abs(normal_force) / np.maximum(tangential_norm, 1e-300))
+
+
+def vdw_sphere_energy(r, a_i, a_j, hamaker, min_gap):
+    """Hamaker sphere–sphere van der Waals energy (source paper Eq. 24, general radii) [J].
+
+    ``V = −(A/6) [2a_ia_j/(r²−(a_i+a_j)²) + 2a_ia_j/(r²−(a_i−a_j)²) + ln((r²−(a_i+a_j)²)/(r²−(a_i−a_j)²))]``
+    (Hamaker, Physica 4, 1937); equal radii give the paper's Eq. 24. The centre distance
+    is held at ``a_i + a_j + δ`` for smaller gaps (contact), so the energy is constant there.
+    """
+    rr = np.maximum(r, a_i + a_j + min_gap)
+    r2 = rr * rr
+    s = (a_i + a_j) * (a_i + a_j)
+    d = (a_i - a_j) * (a_i - a_j)
+    p = 2.0 * a_i * a_j
+    return -(hamaker / 6.0) * (p / (r2 - s) + p / (r2 - d) + np.log((r2 - s) / (r2 - d)))
+
+
+def vdw_sphere_force(r, a_i, a_j, hamaker, min_gap):
+    """Radial van der Waals force magnitude ``−dV/dr`` (source paper Eq. 25) [N].
+
+    Negative = attraction (on i towards j). Evaluated at ``max(r, a_i + a_j + δ)``: held at
+    the minimum gap δ in contact.
+    """
+    rr = np.maximum(r, a_i + a_j + min_gap)
+    r2 = rr * rr
+    s = (a_i + a_j) * (a_i + a_j)
+    d = (a_i - a_j) * (a_i - a_j)
+    p = 2.0 * a_i * a_j
+    dvdr = -(hamaker / 6.0) * 2.0 * rr * (-p / ((r2 - s) * (r2 - s)) - p / ((r2 - d) * (r2 - d))
+                                          + 1.0 / (r2 - s) - 1.0 / (r2 - d))
+    return -dvdr
+
+
+def rotational_drag(omega, radius, viscosity):
+    """Stokes drag torque ``8πηa³ Ω`` [N·m] (source paper Eq. 20 with the radius, not 2a)."""
+    return 8.0 * PI * viscosity * radius * radius * radius * omega
+
+
+def buoyant_weight(radius, particle_density, fluid_density, g):
+    """Weight minus buoyancy ``(4/3)π a³ (ρ_p − ρ_f) g`` [N] (source paper Eq. 23), per component g."""
+    return (4.0 / 3.0) * PI * radius * radius * radius * (particle_density - fluid_density) * g
+
+
+def poiseuille_channel_speed(y, mean_speed, width):
+    """Plane Poiseuille profile ``u(y) = (3/2) v̄ (1 − (2y/l)²)`` [m/s], walls at y = ±l/2."""
+    q = 2.0 * y / width
+    return 1.5 * mean_speed * (1.0 - q * q)
+
+
+def poiseuille_channel_spin(y, mean_speed, width):
+    """Fluid rotation ``Ω0_z = ½(∇×u)_z = −½ du/dy = 6 v̄ y / l²`` [rad/s] in the channel."""
+    return 6.0 * mean_speed * y / (width * width)
+
+
+def poiseuille_pipe_speed(y, z, mean_speed, width):
+    """Pipe Poiseuille profile ``u(r) = 2 v̄ (1 − (2r/l)²)`` [m/s], r² = y² + z², diameter l."""
+    q2 = 4.0 * (y * y + z * z) / (width * width)
+    return 2.0 * mean_speed * (1.0 - q2)
+
+
+def poiseuille_pipe_spin(y, z, mean_speed, width):
+    """Fluid rotation ``Ω0 = ½∇×u = (0, −8 v̄ z/l², 8 v̄ y/l²)`` [rad/s] in the pipe; returns (Ω_y, Ω_z)."""
+    c = 8.0 * mean_speed / (width * width)
+    return -c * z, c * y
+
+
+def hertz_collision_time(mass_eff, r_star, e_star, impact_speed):
+    """Duration of an elastic Hertz collision ``2.868 (m*² / (R* E*² v))^{1/5}`` [s].
+
+    Hertz (1882); the constant is 2·(15/16)^{2/5}·∫₀¹ dx/√(1−x^{5/2}) = 2.8683
+    (e.g. Johnson, "Contact Mechanics", 1985, §11.4).
+    """
+    return 2.8683 * (mass_eff * mass_eff / (r_star * e_star * e_star * impact_speed)) ** 0.2
+
+
+def rayleigh_time(radius, density, youngs_modulus, poisson_ratio):
+    """Rayleigh-wave time ``π a √(ρ/G) / (0.1631ν + 0.8766)`` [s], G = E/(2(1+ν))."""
+    shear = youngs_modulus / (2.0 * (1.0 + poisson_ratio))
+    return PI * radius * np.sqrt(density / shear) / (0.1631 * poisson_ratio + 0.8766)
+
+
+# =======================================================================================
 # Vessel flow and navigated-body laws — section owned by the navigation engineer
 # (mrinav.vessels, mrinav.body, mrinav.envs). Same rules as above: arithmetic and
 # np.sqrt/np.log/np.exp/np.maximum/np.minimum only, no value branches.

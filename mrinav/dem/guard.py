@@ -1,0 +1,196 @@
+"""Step guard: time-step rules, and refusal or adaptation of unstable steps.
+
+:func:`stable_step` evaluates every rule that applies to a method and returns
+``{rule: dt_max [s]}``; :func:`check_step` compares a step with the smallest and either
+refuses it (:class:`StepRefused`, whose message names the rule and a stable step) or
+returns the stable step (``policy="adapt"``). :func:`check_state` catches what slipped
+through at run time (non-finite values, exploding overlaps).
+
+Scales used by the rules (worst case over the particles, SI):
+
+- force scale ``F*``: head-to-tail dipole force of two saturated spheres in contact
+  ``6 μ0/(4π) (M_s V_m)² / (2a)⁴`` (if ``dipole``), the gradient force ``|G| M_s V_m``
+  (``field``), the van der Waals force at the minimum gap (``vdw``), the buoyant weight
+  (``gravity``);
+- impact speed ``v* = F*/(6πηa λ_f) + 2a·γ̇_max`` (magnetophoretic approach plus shear);
+- Hertz constant ``k_n = s (4/3) E* √R*`` with the softening ``s``; equilibrium overlap
+  under ``F*``: ``ξ* = (F*/k_n)^{2/3}``; tangent stiffness there
+  ``k* = (3/2) k_n √ξ* = (3/2) k_n^{2/3} F*^{1/3}``.
+
+Rules (safety factors in parentheses):
+
+- ``collision`` (explicit): Hertz collision time at ``v*`` over 15 (the paper's 10–20
+  steps per collision);
+- ``rayleigh`` (explicit): Rayleigh time of the (softened) material × 0.2;
+- ``inertial`` (explicit): inertial relaxation ``m/(6πηa)`` and ``I/(8πηa³)``, × 1 (the
+  explicit-Euler stability limit is 2×);
+- ``contact_relaxation`` (overdamped): ``1/(k* μ*)`` with the pair mobility
+  ``μ* = max(2/γ, κ(2/γ + 2a²/γ_r))`` (limit 2/(k* μ*));
+- ``contact_entry`` (overdamped): a particle arriving at ``v*`` must not move more than the
+  equilibrium overlap in one step: ``ξ*/v*``;
+- ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mrinav import laws
+
+from .model import Particles, Physics
+
+EXPLICIT = ("newton_euler",)
+OVERDAMPED = ("overdamped",)
+
+RULE_TEXT = {
+    "collision": "Hertz collision time / 15 (10-20 steps per collision)",
+    "rayleigh": "0.2 x Rayleigh time of the (softened) particle material",
+    "inertial": "inertial relaxation time m/(6 pi eta a) and I/(8 pi eta a^3) of explicit integration",
+    "contact_relaxation": "overdamped contact relaxation time drag/stiffness",
+    "contact_entry": "equilibrium contact overlap / impact speed (overlap entered in one step)",
+    "drift": "0.1 radius / drift speed",
+}
+
+
+class StepRefused(ValueError):
+    """A time step was refused as unstable. Attributes: ``rule``, ``dt``, ``dt_max``."""
+
+    def __init__(self, message: str, rule: str, dt: float, dt_max: float):
+        super().__init__(message)
+        self.rule = rule
+        self.dt = dt
+        self.dt_max = dt_max
+
+
+def scales(particles: Particles, physics: Physics) -> dict:
+    """Force, speed, stiffness and overlap scales used by the rules (see module docstring)."""
+    terms = physics.terms
+    a = particles.radius
+    msat = particles.saturation_moment
+    gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
+    f = np.zeros_like(a)
+    if "dipole" in terms:
+        f = f + 6.0 * laws.MU0_OVER_4PI * np.max(msat) ** 2 / (2.0 * np.min(a)) ** 4
+    if "field" in terms:
+        f = f + np.linalg.norm(physics.gradient) * msat
+    if "vdw" in terms:
+        ham = physics.hamaker_scale * particles.hamaker
+        f = f + np.abs(laws.vdw_sphere_force(2 * a + physics.vdw_min_gap, a, a, ham,
+                                             physics.vdw_min_gap))
+    if "gravity" in terms:
+        f = f + np.abs(laws.buoyant_weight(a, particles.density, physics.fluid_density,
+                                           np.linalg.norm(physics.gravity)))
+    fl = physics.flow
+    shear = 0.0
+    if fl.kind == "poiseuille":
+        peak = abs(fl.mean_speed) * (1.0 + fl.pulsatile_amplitude)
+        shear = (6.0 if physics.dim == 2 else 8.0) * peak / fl.width  # wall shear rate
+    v = f / gam + 2.0 * a * shear
+    v = np.maximum(v, 1e-12)
+    e_star = laws.effective_modulus(particles.youngs_modulus, particles.poisson_ratio,
+                                    particles.youngs_modulus, particles.poisson_ratio)
+    if physics.walls.kind != "none":
+        e_star = np.maximum(e_star, laws.wall_effective_modulus(particles.youngs_modulus,
+                                                                 particles.poisson_ratio))
+    r_star = 0.5 * a
+    k_n = physics.contact_stiffness_scale * laws.hertz_stiffness(e_star, r_star)
+    f_eff = np.maximum(f, 1e-30)
+    xi_eq = (f_eff / k_n) ** (2.0 / 3.0)
+    k_eq = laws.hertz_contact_stiffness(k_n, xi_eq)
+    return dict(force=f, speed=v, k_n=k_n, e_star=e_star, r_star=r_star, overlap=xi_eq,
+                stiffness=k_eq, drag=gam)
+
+
+def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
+    """Largest stable step of each rule that applies to ``method`` [s].
+
+    Parameters
+    ----------
+    method : {"newton_euler", "overdamped"}
+
+    Returns
+    -------
+    dict rule -> dt_max [s] (see the module docstring for the rules)
+    """
+    if method not in EXPLICIT + OVERDAMPED:
+        raise ValueError(f"method = {method!r}: allowed newton_euler, overdamped")
+    s = scales(particles, physics)
+    a = particles.radius
+    contacts = bool({"contact_normal", "contact_tangential", "wall"} & physics.terms)
+    out = {}
+    gam = s["drag"]
+    gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
+    if method in EXPLICIT:
+        if contacts:
+            m_eff = 0.5 * particles.mass
+            tc = laws.hertz_collision_time(m_eff, s["r_star"],
+                                           physics.contact_stiffness_scale * s["e_star"], s["speed"])
+            out["collision"] = float(np.min(tc) / 15.0)
+            tr = laws.rayleigh_time(a, particles.density,
+                                    physics.contact_stiffness_scale * particles.youngs_modulus,
+                                    particles.poisson_ratio)
+            out["rayleigh"] = float(0.2 * np.min(tr))
+        if "drag" in physics.terms:
+            out["inertial"] = float(min(np.min(particles.mass / gam), np.min(particles.inertia / gam_r)))
+    else:
+        if contacts:
+            mob = np.maximum(2.0 / gam, physics.tangential_stiffness * (2.0 / gam + 2.0 * a * a / gam_r))
+            out["contact_relaxation"] = float(np.min(1.0 / (s["stiffness"] * mob)))
+            out["contact_entry"] = float(np.min(s["overlap"] / s["speed"]))
+        out["drift"] = float(np.min(0.1 * a / s["speed"]))
+    return out
+
+
+def check_step(particles: Particles, physics: Physics, dt: float, method: str,
+               policy: str = "refuse") -> float:
+    """Check a step ``dt`` [s] against :func:`stable_step`.
+
+    Parameters
+    ----------
+    policy : {"refuse", "adapt"}
+        ``refuse``: raise :class:`StepRefused` if ``dt`` exceeds a rule; ``adapt``: return
+        the largest stable step instead.
+
+    Returns
+    -------
+    float — ``dt`` if stable, else (``adapt``) the stable step.
+    """
+    if policy not in ("refuse", "adapt"):
+        raise ValueError(f"policy = {policy!r}: allowed refuse, adapt")
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt = {dt!r}: allowed > 0 and finite [s]")
+    rules = stable_step(particles, physics, method)
+    if not rules:
+        return dt
+    rule = min(rules, key=rules.get)
+    dt_max = rules[rule]
+    if dt <= dt_max:
+        return dt
+    if policy == "adapt":
+        return dt_max
+    raise StepRefused(
+        f"time step dt = {dt:.3g} s refused for {method}: rule '{rule}' "
+        f"({RULE_TEXT[rule]}) allows at most {dt_max:.3g} s; use dt <= {dt_max:.3g} s"
+        + ("" if method == "overdamped" else " or the overdamped integrator"),
+        rule, dt, dt_max)
+
+
+def check_state(state, result=None, max_overlap: float = 0.5, dt: float | None = None,
+                method: str = "") -> None:
+    """Raise :class:`StepRefused` if the state is non-finite or overlaps exploded.
+
+    ``result`` is the last :class:`ForceResult` (its ``max_overlap`` ξ/a is checked
+    against ``max_overlap``).
+    """
+    arrays = (state.positions, state.velocities, state.omegas)
+    if not all(np.all(np.isfinite(x)) for x in arrays):
+        raise StepRefused(f"state at t = {state.t:.3g} s is not finite ({method}, dt = {dt}): "
+                          "rule 'non-finite'; reduce the time step", "non-finite",
+                          dt or 0.0, 0.0)
+    if result is not None and result.max_overlap > max_overlap:
+        raise StepRefused(f"overlap {result.max_overlap:.3g} of a radius at t = {state.t:.3g} s "
+                          f"exceeds {max_overlap} ({method}, dt = {dt}): rule 'overlap'; "
+                          "reduce the time step or stiffen the contacts", "overlap",
+                          dt or 0.0, 0.0)

@@ -1,0 +1,475 @@
+"""Data model of the DEM engine: particles, flow, walls, physics parameters, state.
+
+All quantities SI. Arrays of per-particle vectors have shape ``[N, 3]``; 2-D scenes use the
+same arrays with ``z = 0`` (integrators keep ``z = 0`` and the spin along ``z`` only).
+
+API (the scene layer codes against this)
+----------------------------------------
+- :data:`TERMS` — names of the force terms, used everywhere (plan, config, energies).
+- :class:`Particles` — per-particle constants, :meth:`Particles.from_material`.
+- :class:`Flow`, :class:`Walls`, :class:`Physics` — frozen parameter records, validated on
+  construction (``ValueError`` naming the field and the allowed range).
+- :class:`State` — time, positions, velocities, spins, moments and contact history.
+- :class:`ContactHistory` — tangential displacement per touching pair and per wall contact.
+- :class:`ForceResult` — what :func:`mrinav.dem.compute_forces` returns.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from mrinav import laws
+from mrinav.constants import K_B, VDW_MIN_GAP, Material  # noqa: F401  (K_B re-exported)
+
+#: Force terms, in evaluation order. A :class:`Physics` computes only ``physics.terms``.
+TERMS = ("field", "dipole", "contact_normal", "contact_tangential", "wall", "drag",
+         "gravity", "vdw", "brownian")
+
+#: Terms that have a potential energy (reported by ``compute_forces(..., energies=True)``).
+POTENTIAL_TERMS = ("field", "dipole", "contact_normal", "wall", "gravity", "vdw")
+
+MAGNETIZATIONS = ("saturated", "linear", "mutual")
+
+
+def _check(cond: bool, name: str, allowed: str, value: Any) -> None:
+    if not cond:
+        raise ValueError(f"{name} = {value!r}: allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Particles:
+    """Per-particle constants, each an array of shape ``[N]``.
+
+    Attributes
+    ----------
+    radius : [N] m
+    mass : [N] kg
+    inertia : [N] kg·m² (solid sphere, (2/5) m a²)
+    magnetic_volume : [N] m³ (volume × magnetic fraction)
+    saturation_magnetization : [N] A/m of the magnetic phase; saturation moment
+        ``M_s V_m`` [A·m²]
+    susceptibility_factor : [N] K = (μ_r − 1)/(μ_r + 2) [-] (Eq. 12)
+    youngs_modulus : [N] Pa
+    poisson_ratio : [N] -
+    density : [N] kg/m³
+    hamaker : [N] J (Hamaker constant across the fluid; pairs use √(A_i A_j))
+    """
+
+    radius: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    magnetic_volume: np.ndarray
+    saturation_magnetization: np.ndarray
+    susceptibility_factor: np.ndarray
+    youngs_modulus: np.ndarray
+    poisson_ratio: np.ndarray
+    density: np.ndarray
+    hamaker: np.ndarray
+
+    def __post_init__(self):
+        n = None
+        for name in self.__dataclass_fields__:
+            arr = np.ascontiguousarray(np.asarray(getattr(self, name), dtype=np.float64))
+            if arr.ndim != 1:
+                raise ValueError(f"Particles.{name}: must be a 1-D array [N], got shape {arr.shape}")
+            n = arr.size if n is None else n
+            if arr.size != n:
+                raise ValueError(f"Particles.{name}: length {arr.size} differs from N = {n}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"Particles.{name}: must be finite")
+            object.__setattr__(self, name, arr)
+        for name in ("radius", "mass", "inertia", "youngs_modulus", "density"):
+            if np.any(getattr(self, name) <= 0):
+                raise ValueError(f"Particles.{name}: allowed > 0")
+        if np.any((self.poisson_ratio <= -1.0) | (self.poisson_ratio >= 0.5)):
+            raise ValueError("Particles.poisson_ratio: allowed range (-1, 0.5)")
+        if np.any((self.susceptibility_factor < 0) | (self.susceptibility_factor >= 1)):
+            raise ValueError("Particles.susceptibility_factor: allowed range [0, 1)")
+
+    @property
+    def n(self) -> int:
+        """Number of particles N."""
+        return self.radius.size
+
+    @property
+    def saturation_moment(self) -> np.ndarray:
+        """Saturation moment ``M_s V_m`` [N] A·m²."""
+        return self.saturation_magnetization * self.magnetic_volume
+
+    @classmethod
+    def from_material(cls, radii, material: Material) -> "Particles":
+        """Spheres of the given radii [N] m made of ``material`` (a :class:`mrinav.constants.Material`)."""
+        a = np.atleast_1d(np.asarray(radii, dtype=np.float64))
+        vol = (4.0 / 3.0) * math.pi * a**3
+        mass = material.density * vol
+        mu_r = material.relative_permeability
+        one = np.ones_like(a)
+        return cls(radius=a, mass=mass, inertia=0.4 * mass * a**2,
+                   magnetic_volume=material.magnetic_fraction * vol,
+                   saturation_magnetization=material.saturation_magnetization * one,
+                   susceptibility_factor=(mu_r - 1.0) / (mu_r + 2.0) * one,
+                   youngs_modulus=material.youngs_modulus * one,
+                   poisson_ratio=material.poisson_ratio * one,
+                   density=material.density * one,
+                   hamaker=material.hamaker_constant * one)
+
+    def take(self, index) -> "Particles":
+        """The subset ``index`` (any NumPy index) of the particles."""
+        return Particles(**{k: getattr(self, k)[index] for k in self.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class Flow:
+    """Carrier-fluid velocity field along the x axis.
+
+    Attributes
+    ----------
+    kind : {"none", "uniform", "poiseuille"}
+        ``poiseuille``: 2-D channel ``u = (3/2) v̄ (1 − (2y/l)²)`` or 3-D pipe
+        ``u = 2 v̄ (1 − (2r/l)²)`` (PHYSICS.md §2, replacing the paper's Eqs. 21–22).
+    mean_speed : float
+        Cross-section mean speed v̄ [m/s].
+    width : float
+        Channel width / pipe diameter l [m] (needed for poiseuille).
+    pulsatile_amplitude : float
+        Relative amplitude A [-] of ``v̄(t) = v̄ (1 + A sin 2πft)`` (quasi-steady), 0 ≤ A ≤ 1.
+    pulsatile_frequency : float
+        f [Hz].
+    dim : int
+        2 (channel) or 3 (pipe); set by :class:`Physics` to its own ``dim``.
+    """
+
+    kind: str = "none"
+    mean_speed: float = 0.0
+    width: float = math.inf
+    pulsatile_amplitude: float = 0.0
+    pulsatile_frequency: float = 0.0
+    dim: int = 3
+
+    def __post_init__(self):
+        _check(self.kind in ("none", "uniform", "poiseuille"), "flow.kind",
+               "one of none, uniform, poiseuille", self.kind)
+        _check(math.isfinite(self.mean_speed), "flow.mean_speed", "a finite value [m/s]",
+               self.mean_speed)
+        if self.kind == "poiseuille":
+            _check(0 < self.width < math.inf, "flow.width", "> 0 and finite [m] for poiseuille",
+                   self.width)
+        _check(0 <= self.pulsatile_amplitude <= 1, "flow.pulsatile_amplitude", "[0, 1]",
+               self.pulsatile_amplitude)
+        _check(self.pulsatile_frequency >= 0, "flow.pulsatile_frequency", ">= 0 [Hz]",
+               self.pulsatile_frequency)
+        _check(self.dim in (2, 3), "flow.dim", "2 or 3", self.dim)
+
+    def mean_speed_at(self, t: float) -> float:
+        """Mean speed v̄(t) [m/s] including the pulsatile modulation."""
+        return self.mean_speed * (1.0 + self.pulsatile_amplitude
+                                  * math.sin(2.0 * math.pi * self.pulsatile_frequency * t))
+
+    def velocity(self, positions: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Fluid velocity u(p) [N, 3] m/s at positions [N, 3] m."""
+        p = np.asarray(positions, dtype=np.float64)
+        u = np.zeros_like(p)
+        vbar = self.mean_speed_at(t)
+        if self.kind == "uniform":
+            u[:, 0] = vbar
+        elif self.kind == "poiseuille":
+            if self.dim == 2:
+                u[:, 0] = laws.poiseuille_channel_speed(p[:, 1], vbar, self.width)
+            else:
+                u[:, 0] = laws.poiseuille_pipe_speed(p[:, 1], p[:, 2], vbar, self.width)
+        return u
+
+    def spin(self, positions: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Fluid rotation Ω0 = ½∇×u [N, 3] rad/s at positions [N, 3] m."""
+        p = np.asarray(positions, dtype=np.float64)
+        w = np.zeros_like(p)
+        if self.kind == "poiseuille":
+            vbar = self.mean_speed_at(t)
+            if self.dim == 2:
+                w[:, 2] = laws.poiseuille_channel_spin(p[:, 1], vbar, self.width)
+            else:
+                w[:, 1], w[:, 2] = laws.poiseuille_pipe_spin(p[:, 1], p[:, 2], vbar, self.width)
+        return w
+
+    def vorticity(self, positions: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Vorticity ∇×u = 2 Ω0 [N, 3] 1/s."""
+        return 2.0 * self.spin(positions, t)
+
+    @property
+    def max_speed(self) -> float:
+        """Largest fluid speed [m/s] (centre line; pulsatile peak)."""
+        peak = abs(self.mean_speed) * (1.0 + self.pulsatile_amplitude)
+        if self.kind == "none":
+            return 0.0
+        if self.kind == "uniform":
+            return peak
+        return peak * (1.5 if self.dim == 2 else 2.0)
+
+
+@dataclass(frozen=True)
+class Walls:
+    """Rigid vessel walls.
+
+    Attributes
+    ----------
+    kind : {"none", "channel", "pipe"}
+        ``channel``: planes y = ±width/2 (2-D or 3-D); ``pipe``: cylinder of radius
+        width/2 around the x axis (3-D only).
+    width : float
+        Channel width / pipe diameter [m].
+    """
+
+    kind: str = "none"
+    width: float = math.inf
+
+    def __post_init__(self):
+        _check(self.kind in ("none", "channel", "pipe"), "walls.kind",
+               "one of none, channel, pipe", self.kind)
+        if self.kind != "none":
+            _check(0 < self.width < math.inf, "walls.width", "> 0 and finite [m]", self.width)
+
+
+@dataclass(frozen=True)
+class Physics:
+    """Physical parameters and the set of force terms a simulation computes.
+
+    Attributes
+    ----------
+    dim : int
+        2 or 3.
+    B0 : [3] T
+        Uniform external field at the origin.
+    gradient : [3, 3] T/m
+        Uniform field gradient ``G[i, j] = ∂B_i/∂x_j``; ``B(x) = B0 + G x``.
+    viscosity : Pa·s
+    fluid_density : kg/m³
+    flow : Flow
+    walls : Walls
+    gravity : [3] m/s²
+    hamaker_scale : float
+        Multiplier on the particles' Hamaker constants [-] (1 = material value).
+    vdw_min_gap : m
+        Minimum surface gap δ; the vdW force is held at δ in contact (paper: 0.4 nm).
+    vdw_cutoff : m
+        Surface-gap cutoff of the vdW pair sum (the interaction decays as gap⁻¹ near contact
+        and gap⁻⁶ far away); inf = no cutoff (the plan sets a finite one).
+    normal_damping : float
+        Damping ratio ζ_n [-] of the normal contact (``b_n = 2ζ_n√(m* dF/dξ)``); use
+        :func:`mrinav.laws.damping_ratio_from_restitution` to set it from a restitution.
+    tangential_stiffness : float
+        Ratio k_t / (dF_n/dξ) [-] (Mindlin: 2(1−ν)/(2−ν) ≈ 0.84 for ν = 0.28).
+    tangential_damping : float
+        Damping ratio ζ_t [-] of the tangential spring.
+    friction : float or None
+        Coulomb coefficient μ (|F_t| ≤ μ|F_n|); None = no dry friction (the paper).
+    magnetization : {"saturated", "linear", "mutual"}
+        ``saturated``: |m| = M_s V_m along the external field at the particle;
+        ``linear``: Eq. 12 in the external field only, capped at M_s V_m;
+        ``mutual``: Eqs. 10–12 coupled (mutual induction), capped, solved iteratively.
+    dipole_cutoff : m
+        Centre-distance cutoff of the dipole–dipole sum; inf = all pairs.
+    contact_stiffness_scale : float
+        Multiplier s on the Hertz constant k_n (1 = real Hertz; < 1 softens).
+    temperature : K
+        For the Brownian term.
+    lambda_f, lambda_m : float
+        Shielding factors of the drag force and torque [-] (Eqs. 19–20), 0 < λ ≤ 1.
+    terms : frozenset[str]
+        The force terms to compute, a subset of :data:`TERMS`.
+    """
+
+    dim: int = 3
+    B0: Any = (0.0, 0.0, 0.0)
+    gradient: Any = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    viscosity: float = 3.5e-3
+    fluid_density: float = 1050.0
+    flow: Flow = field(default_factory=Flow)
+    walls: Walls = field(default_factory=Walls)
+    gravity: Any = (0.0, 0.0, 0.0)
+    hamaker_scale: float = 1.0
+    vdw_min_gap: float = VDW_MIN_GAP
+    vdw_cutoff: float = math.inf
+    normal_damping: float = 0.3
+    tangential_stiffness: float = 0.84
+    tangential_damping: float = 0.3
+    friction: float | None = None
+    magnetization: str = "saturated"
+    dipole_cutoff: float = math.inf
+    contact_stiffness_scale: float = 1.0
+    temperature: float = 310.15
+    lambda_f: float = 1.0
+    lambda_m: float = 1.0
+    terms: frozenset = frozenset(TERMS) - {"brownian"}
+
+    def __post_init__(self):
+        _check(self.dim in (2, 3), "physics.dim", "2 or 3", self.dim)
+        b0 = np.asarray(self.B0, dtype=np.float64).reshape(-1)
+        _check(b0.shape == (3,) and np.all(np.isfinite(b0)), "physics.B0",
+               "a finite 3-vector [T]", self.B0)
+        g = np.asarray(self.gradient, dtype=np.float64)
+        _check(g.shape == (3, 3) and np.all(np.isfinite(g)), "physics.gradient",
+               "a finite 3x3 matrix [T/m]", self.gradient)
+        grav = np.asarray(self.gravity, dtype=np.float64).reshape(-1)
+        _check(grav.shape == (3,) and np.all(np.isfinite(grav)), "physics.gravity",
+               "a finite 3-vector [m/s^2]", self.gravity)
+        object.__setattr__(self, "B0", b0)
+        object.__setattr__(self, "gradient", g)
+        object.__setattr__(self, "gravity", grav)
+        for name in ("viscosity", "contact_stiffness_scale", "vdw_min_gap", "dipole_cutoff",
+                     "vdw_cutoff"):
+            v = getattr(self, name)
+            _check(v > 0 and not math.isnan(v), f"physics.{name}", "> 0", v)
+        for name in ("fluid_density", "hamaker_scale", "normal_damping", "tangential_stiffness",
+                     "tangential_damping", "temperature"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), f"physics.{name}", ">= 0 and finite", v)
+        _check(self.friction is None or (self.friction >= 0 and math.isfinite(self.friction)),
+               "physics.friction", "None or >= 0", self.friction)
+        for name in ("lambda_f", "lambda_m"):
+            v = getattr(self, name)
+            _check(0 < v <= 1, f"physics.{name}", "(0, 1]", v)
+        _check(self.magnetization in MAGNETIZATIONS, "physics.magnetization",
+               "one of " + ", ".join(MAGNETIZATIONS), self.magnetization)
+        terms = frozenset(self.terms)
+        unknown = terms - set(TERMS)
+        _check(not unknown, "physics.terms", "a subset of " + ", ".join(TERMS), sorted(unknown))
+        object.__setattr__(self, "terms", terms)
+        if self.flow.dim != self.dim:
+            object.__setattr__(self, "flow", replace(self.flow, dim=self.dim))
+        if self.walls.kind == "pipe":
+            _check(self.dim == 3, "walls.kind", "channel or none in 2-D (pipe needs dim = 3)",
+                   self.walls.kind)
+
+    def with_terms(self, terms) -> "Physics":
+        """A copy computing only ``terms``."""
+        return replace(self, terms=frozenset(terms))
+
+    def replace(self, **changes) -> "Physics":
+        """A copy with ``changes`` (validated again)."""
+        return replace(self, **changes)
+
+    def field_at(self, positions: np.ndarray) -> np.ndarray:
+        """External field ``B0 + G x`` [N, 3] T at positions [N, 3] m."""
+        return self.B0[None, :] + np.asarray(positions) @ self.gradient.T
+
+
+def _empty_pairs():
+    return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3))
+
+
+@dataclass
+class ContactHistory:
+    """Tangential contact history (Eq. 18's ζ) of the touching pairs and wall contacts.
+
+    Attributes
+    ----------
+    pairs : [K, 2] int64
+        Touching pairs (i < j), sorted lexicographically.
+    zeta : [K, 3] m
+        Tangential displacement of i relative to j since the contact began.
+    wall_zeta : [N, 3] m
+        Tangential displacement of each particle relative to the wall (zero when not touching).
+    """
+
+    pairs: np.ndarray = field(default_factory=lambda: _empty_pairs()[0])
+    zeta: np.ndarray = field(default_factory=lambda: _empty_pairs()[1])
+    wall_zeta: np.ndarray | None = None
+
+    def copy(self) -> "ContactHistory":
+        return ContactHistory(self.pairs.copy(), self.zeta.copy(),
+                              None if self.wall_zeta is None else self.wall_zeta.copy())
+
+
+@dataclass
+class State:
+    """Dynamic state.
+
+    Attributes
+    ----------
+    t : float
+        Time [s].
+    positions, velocities, omegas, moments : [N, 3]
+        m, m/s, rad/s, A·m². ``moments`` is the moment used by the last force evaluation
+        (and the warm start of the mutual-induction solve).
+    contacts : ContactHistory
+    """
+
+    t: float
+    positions: np.ndarray
+    velocities: np.ndarray
+    omegas: np.ndarray
+    moments: np.ndarray
+    contacts: ContactHistory = field(default_factory=ContactHistory)
+
+    @classmethod
+    def at_rest(cls, positions, t: float = 0.0) -> "State":
+        """A state at ``positions`` [N, 3] (or [N, 2], padded with z = 0) with zero velocities."""
+        p = np.asarray(positions, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] not in (2, 3):
+            raise ValueError(f"positions: shape [N, 3] or [N, 2] required, got {p.shape}")
+        if p.shape[1] == 2:
+            p = np.hstack([p, np.zeros((p.shape[0], 1))])
+        z = np.zeros_like(p)
+        return cls(t=float(t), positions=p.copy(), velocities=z.copy(), omegas=z.copy(),
+                   moments=z.copy())
+
+    @property
+    def n(self) -> int:
+        return self.positions.shape[0]
+
+    def copy(self) -> "State":
+        return State(self.t, self.positions.copy(), self.velocities.copy(), self.omegas.copy(),
+                     self.moments.copy(), self.contacts.copy())
+
+    def arrays(self) -> dict:
+        """Plain arrays for checkpoints (``np.savez``); inverse :meth:`from_arrays`."""
+        c = self.contacts
+        out = dict(t=np.float64(self.t), positions=self.positions, velocities=self.velocities,
+                   omegas=self.omegas, moments=self.moments, contact_pairs=c.pairs,
+                   contact_zeta=c.zeta)
+        if c.wall_zeta is not None:
+            out["wall_zeta"] = c.wall_zeta
+        return out
+
+    @classmethod
+    def from_arrays(cls, d) -> "State":
+        wz = d["wall_zeta"] if "wall_zeta" in d else None
+        return cls(float(d["t"]), np.array(d["positions"], dtype=np.float64),
+                   np.array(d["velocities"], dtype=np.float64),
+                   np.array(d["omegas"], dtype=np.float64), np.array(d["moments"], dtype=np.float64),
+                   ContactHistory(np.array(d["contact_pairs"], dtype=np.int64).reshape(-1, 2),
+                                  np.array(d["contact_zeta"], dtype=np.float64).reshape(-1, 3),
+                                  None if wz is None else np.array(wz, dtype=np.float64)))
+
+
+@dataclass
+class ForceResult:
+    """Forces on every particle.
+
+    Attributes
+    ----------
+    force : [N, 3] N
+    torque : [N, 3] N·m
+    moments : [N, 3] A·m² — the moments used.
+    per_term : dict name -> (force [N, 3], torque [N, 3]) or None
+    energies : dict name -> float J (potential terms) or None
+    contacts : ContactHistory — the pairs touching now with their tangential displacement
+        (after the Coulomb cap); the integrator advances it by ``slip·dt``.
+    slip : [K, 3] m/s — tangential slip velocity per touching pair (same order as
+        ``contacts.pairs``); ``wall_slip`` [N, 3] for the wall contacts.
+    max_overlap : float — largest relative overlap ξ/min(a_i, a_j) [-] (pairs and walls).
+    """
+
+    force: np.ndarray
+    torque: np.ndarray
+    moments: np.ndarray
+    per_term: dict | None = None
+    energies: dict | None = None
+    contacts: ContactHistory | None = None
+    slip: np.ndarray | None = None
+    wall_slip: np.ndarray | None = None
+    max_overlap: float = 0.0
