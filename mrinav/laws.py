@@ -243,12 +243,6 @@ def hertz_stiffness(e_star, r_star):
     return (4.0 / 3.0) * e_star * np.sqrt(r_star)
 
 
-def hertz_elastic_force(k_n, overlap):
-    """Elastic part of the Hertz normal force ``k_n ξ^{3/2}`` [N]; ξ ≤ 0 gives 0."""
-    xi = np.maximum(overlap, 0.0)
-    return k_n * xi * np.sqrt(xi)
-
-
 def hertz_energy(k_n, overlap):
     """Elastic energy of a Hertz contact ``(2/5) k_n ξ^{5/2}`` [J]; ξ ≤ 0 gives 0."""
     xi = np.maximum(overlap, 0.0)
@@ -284,9 +278,10 @@ def normal_contact_force(k_n, b_n, overlap, overlap_rate):
     """Normal contact force magnitude (source paper Eq. 17) ``k_n ξ^{3/2} + b_n ξ̇`` [N].
 
     Positive pushes the spheres apart. Not clipped at zero (the damper may pull during
-    separation), as printed.
+    separation), as printed. ξ ≤ 0 gives no elastic force.
     """
-    return hertz_elastic_force(k_n, overlap) + b_n * overlap_rate
+    xi = np.maximum(overlap, 0.0)
+    return k_n * xi * np.sqrt(xi) + b_n * overlap_rate
 
 
 def tangential_spring_force(k_t, b_t, zeta, slip):

@@ -1,0 +1,672 @@
+"""Numba kernels of the force terms; twins of :mod:`mrinav.dem.forces_ref`.
+
+The laws are those of :mod:`mrinav.laws`, compiled here with the central jit options
+(:mod:`mrinav.dem._jit`), so no formula is written twice. Python checks inputs, matches
+the contact history and allocates outputs; the kernels write into preallocated arrays.
+
+Kernels (each loops over particles or contacts with ``prange``, no write conflicts):
+
+- :func:`_external_moments` — saturated / linear moments in the external field;
+- :func:`_dipole_field_kernel` — Eq. 10's dipole sum (for the mutual-induction solve);
+- :func:`_pair_kernel` — dipole force and torque, van der Waals, contact counting, over the
+  full neighbour list (each pair evaluated from both sides);
+- :func:`_contact_kernel` + :func:`_scatter_contacts` — Hertz normal and tangential
+  spring-damper per touching pair with history, then a serial scatter-add;
+- :func:`_wall_kernel` — particle–wall contacts (channel planes or pipe);
+- :func:`_one_body_kernel` — external-field force and torque, Stokes drag in the local flow,
+  gravity and buoyancy.
+
+Conventions are those documented in :mod:`mrinav.dem.forces_ref`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mrinav import laws
+
+from ._jit import jit, pjit, prange
+from .forces_ref import match_history
+from .magnetics import solve_mutual, susceptibility
+from .model import POTENTIAL_TERMS, TERMS, ContactHistory, ForceResult, Particles, Physics, State
+from .neighbors import NeighborList
+
+# compiled laws (the same Python functions the reference uses)
+_dip_force = jit(laws.dipole_force_coeffs)
+_dip_field = jit(laws.dipole_field_coeffs)
+_dip_energy = jit(laws.dipole_pair_energy)
+_vdw_force = jit(laws.vdw_sphere_force)
+_vdw_energy = jit(laws.vdw_sphere_energy)
+_eff_modulus = jit(laws.effective_modulus)
+_wall_modulus = jit(laws.wall_effective_modulus)
+_eff_radius = jit(laws.effective_radius)
+_hertz_k = jit(laws.hertz_stiffness)
+_hertz_lin = jit(laws.hertz_contact_stiffness)
+_hertz_u = jit(laws.hertz_energy)
+_damp = jit(laws.contact_damping_coefficient)
+_normal_force = jit(laws.normal_contact_force)
+_tang_force = jit(laws.tangential_spring_force)
+_coulomb = jit(laws.coulomb_scale)
+_stokes = jit(laws.stokes_drag)
+_rot_drag = jit(laws.rotational_drag)
+_weight = jit(laws.buoyant_weight)
+_chan_u = jit(laws.poiseuille_channel_speed)
+_chan_w = jit(laws.poiseuille_channel_spin)
+_pipe_u = jit(laws.poiseuille_pipe_speed)
+_pipe_w = jit(laws.poiseuille_pipe_spin)
+_sat_scale = jit(laws.saturation_scale)
+
+FLOW_CODES = {"none": 0, "uniform": 1}
+WALL_CODES = {"none": 0, "channel": 1, "pipe": 2}
+
+
+# ---------------------------------------------------------------------------------------
+# Magnetisation
+# ---------------------------------------------------------------------------------------
+
+
+@pjit
+def _external_moments(pos, b0, grad, msat, chi, saturated, out):
+    for i in prange(pos.shape[0]):
+        bx = b0[0] + grad[0, 0] * pos[i, 0] + grad[0, 1] * pos[i, 1] + grad[0, 2] * pos[i, 2]
+        by = b0[1] + grad[1, 0] * pos[i, 0] + grad[1, 1] * pos[i, 1] + grad[1, 2] * pos[i, 2]
+        bz = b0[2] + grad[2, 0] * pos[i, 0] + grad[2, 1] * pos[i, 1] + grad[2, 2] * pos[i, 2]
+        nb = math.sqrt(bx * bx + by * by + bz * bz)
+        if saturated:
+            s = msat[i] / max(nb, 1e-300)
+        else:
+            s = chi[i] * _sat_scale(chi[i] * nb, msat[i])
+        out[i, 0] = s * bx
+        out[i, 1] = s * by
+        out[i, 2] = s * bz
+
+
+@pjit
+def _dipole_field_kernel(pos, mom, start, index, all_pairs, rc2, out):
+    n = pos.shape[0]
+    for i in prange(n):
+        bx = 0.0
+        by = 0.0
+        bz = 0.0
+        lo = 0 if all_pairs else start[i]
+        hi = n if all_pairs else start[i + 1]
+        for q in range(lo, hi):
+            j = q if all_pairs else index[q]
+            if j == i:
+                continue
+            rx = pos[i, 0] - pos[j, 0]
+            ry = pos[i, 1] - pos[j, 1]
+            rz = pos[i, 2] - pos[j, 2]
+            d2 = rx * rx + ry * ry + rz * rz
+            if d2 >= rc2:
+                continue
+            d = math.sqrt(d2)
+            nx = rx / d
+            ny = ry / d
+            nz = rz / d
+            mjr = mom[j, 0] * nx + mom[j, 1] * ny + mom[j, 2] * nz
+            c_r, c_m = _dip_field(d, mjr)
+            bx += c_r * nx + c_m * mom[j, 0]
+            by += c_r * ny + c_m * mom[j, 1]
+            bz += c_r * nz + c_m * mom[j, 2]
+        out[i, 0] = bx
+        out[i, 1] = by
+        out[i, 2] = bz
+
+
+# ---------------------------------------------------------------------------------------
+# Pair terms over the neighbour list
+# ---------------------------------------------------------------------------------------
+
+
+@pjit
+def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, do_dip, rc_dip2, do_vdw,
+                 vdw_gap_cut, vdw_min_gap, ham_scale, want_e, force, torque, e_dip, e_vdw,
+                 ncont):
+    n = pos.shape[0]
+    for i in prange(n):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        ed = 0.0
+        ev = 0.0
+        nc = 0
+        ai = rad[i]
+        mix = mom[i, 0]
+        miy = mom[i, 1]
+        miz = mom[i, 2]
+        lo = 0 if all_pairs else start[i]
+        hi = n if all_pairs else start[i + 1]
+        for q in range(lo, hi):
+            j = q if all_pairs else index[q]
+            if j == i:
+                continue
+            rx = pos[i, 0] - pos[j, 0]
+            ry = pos[i, 1] - pos[j, 1]
+            rz = pos[i, 2] - pos[j, 2]
+            d2 = rx * rx + ry * ry + rz * rz
+            aj = rad[j]
+            dip = do_dip and d2 < rc_dip2
+            vdw = False
+            d = 0.0
+            if do_vdw:
+                d = math.sqrt(d2)
+                vdw = d - ai - aj < vdw_gap_cut
+            if dip or vdw:
+                if not do_vdw:
+                    d = math.sqrt(d2)
+                nx = rx / d
+                ny = ry / d
+                nz = rz / d
+                if dip:
+                    mjx = mom[j, 0]
+                    mjy = mom[j, 1]
+                    mjz = mom[j, 2]
+                    mir = mix * nx + miy * ny + miz * nz
+                    mjr = mjx * nx + mjy * ny + mjz * nz
+                    mimj = mix * mjx + miy * mjy + miz * mjz
+                    c_mj, c_mi, c_r = _dip_force(d, mir, mjr, mimj)
+                    fx += c_mj * mjx + c_mi * mix + c_r * nx
+                    fy += c_mj * mjy + c_mi * miy + c_r * ny
+                    fz += c_mj * mjz + c_mi * miz + c_r * nz
+                    b_r, b_m = _dip_field(d, mjr)
+                    bx = b_r * nx + b_m * mjx
+                    by = b_r * ny + b_m * mjy
+                    bz = b_r * nz + b_m * mjz
+                    tx += miy * bz - miz * by
+                    ty += miz * bx - mix * bz
+                    tz += mix * by - miy * bx
+                    if want_e:
+                        ed += 0.5 * _dip_energy(d, mir, mjr, mimj)
+                if vdw:
+                    a_h = ham_scale * math.sqrt(ham[i] * ham[j])
+                    fr = _vdw_force(d, ai, aj, a_h, vdw_min_gap)
+                    fx += fr * nx
+                    fy += fr * ny
+                    fz += fr * nz
+                    if want_e:
+                        ev += 0.5 * _vdw_energy(d, ai, aj, a_h, vdw_min_gap)
+            if j > i and d2 < (ai + aj) * (ai + aj):
+                nc += 1
+        force[i, 0] += fx
+        force[i, 1] += fy
+        force[i, 2] += fz
+        torque[i, 0] += tx
+        torque[i, 1] += ty
+        torque[i, 2] += tz
+        e_dip[i] = ed
+        e_vdw[i] = ev
+        ncont[i] = nc
+
+
+@pjit
+def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
+    n = pos.shape[0]
+    for i in prange(n):
+        k = offs[i]
+        lo = 0 if all_pairs else start[i]
+        hi = n if all_pairs else start[i + 1]
+        for q in range(lo, hi):
+            j = q if all_pairs else index[q]
+            if j <= i:
+                continue
+            rx = pos[i, 0] - pos[j, 0]
+            ry = pos[i, 1] - pos[j, 1]
+            rz = pos[i, 2] - pos[j, 2]
+            s = rad[i] + rad[j]
+            if rx * rx + ry * ry + rz * rz < s * s:
+                pairs[k, 0] = i
+                pairs[k, 1] = j
+                k += 1
+
+
+@jit
+def _tangential(nx, ny, nz, zx, zy, zz, sx, sy, sz, k_t, b_t, f_n, friction):
+    """Projected history and capped tangential force (twin of forces_ref.tangential_contact)."""
+    zn = zx * nx + zy * ny + zz * nz
+    zx -= zn * nx
+    zy -= zn * ny
+    zz -= zn * nz
+    ftx = _tang_force(k_t, b_t, zx, sx)
+    fty = _tang_force(k_t, b_t, zy, sy)
+    ftz = _tang_force(k_t, b_t, zz, sz)
+    if friction >= 0.0:
+        s = _coulomb(math.sqrt(ftx * ftx + fty * fty + ftz * ftz), friction, f_n)
+        ftx *= s
+        fty *= s
+        ftz *= s
+        zx *= s
+        zy *= s
+        zz *= s
+    return ftx, fty, ftz, zx, zy, zz
+
+
+@pjit
+def _contact_kernel(pairs, zeta, pos, vel, om, rad, mass, young, poisson, k_scale, zeta_n,
+                    kappa, zeta_t, friction, do_normal, do_tang, fc, tci, tcj, zeta_out,
+                    slip_out, energy, rel_overlap):
+    for c in prange(pairs.shape[0]):
+        i = pairs[c, 0]
+        j = pairs[c, 1]
+        rx = pos[i, 0] - pos[j, 0]
+        ry = pos[i, 1] - pos[j, 1]
+        rz = pos[i, 2] - pos[j, 2]
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        nx = rx / d
+        ny = ry / d
+        nz = rz / d
+        ai = rad[i]
+        aj = rad[j]
+        xi = ai + aj - d
+        rel_overlap[c] = xi / min(ai, aj)
+        e_star = _eff_modulus(young[i], poisson[i], young[j], poisson[j])
+        k_n = k_scale * _hertz_k(e_star, _eff_radius(ai, aj))
+        m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+        k_lin = _hertz_lin(k_n, xi)
+        dvx = vel[i, 0] - vel[j, 0]
+        dvy = vel[i, 1] - vel[j, 1]
+        dvz = vel[i, 2] - vel[j, 2]
+        b_n = _damp(zeta_n, m_eff, k_lin)
+        f_n = _normal_force(k_n, b_n, xi, -(dvx * nx + dvy * ny + dvz * nz))
+        energy[c] = _hertz_u(k_n, xi)
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        if do_normal:
+            fx = f_n * nx
+            fy = f_n * ny
+            fz = f_n * nz
+        t1x = 0.0
+        t1y = 0.0
+        t1z = 0.0
+        t2x = 0.0
+        t2y = 0.0
+        t2z = 0.0
+        if do_tang:
+            # slip v_i - v_j + a_i n x w_i + a_j n x w_j, tangential part
+            wx = ai * om[i, 0] + aj * om[j, 0]
+            wy = ai * om[i, 1] + aj * om[j, 1]
+            wz = ai * om[i, 2] + aj * om[j, 2]
+            sx = dvx + ny * wz - nz * wy
+            sy = dvy + nz * wx - nx * wz
+            sz = dvz + nx * wy - ny * wx
+            sn = sx * nx + sy * ny + sz * nz
+            sx -= sn * nx
+            sy -= sn * ny
+            sz -= sn * nz
+            slip_out[c, 0] = sx
+            slip_out[c, 1] = sy
+            slip_out[c, 2] = sz
+            k_t = kappa * k_lin
+            b_t = _damp(zeta_t, m_eff, k_t)
+            ftx, fty, ftz, zx, zy, zz = _tangential(nx, ny, nz, zeta[c, 0], zeta[c, 1],
+                                                    zeta[c, 2], sx, sy, sz, k_t, b_t, f_n,
+                                                    friction)
+            zeta_out[c, 0] = zx
+            zeta_out[c, 1] = zy
+            zeta_out[c, 2] = zz
+            fx += ftx
+            fy += fty
+            fz += ftz
+            # torque -a n x F_t on both
+            cx = ny * ftz - nz * fty
+            cy = nz * ftx - nx * ftz
+            cz = nx * fty - ny * ftx
+            t1x = -ai * cx
+            t1y = -ai * cy
+            t1z = -ai * cz
+            t2x = -aj * cx
+            t2y = -aj * cy
+            t2z = -aj * cz
+        else:
+            slip_out[c, 0] = 0.0
+            slip_out[c, 1] = 0.0
+            slip_out[c, 2] = 0.0
+            zeta_out[c, 0] = zeta[c, 0]
+            zeta_out[c, 1] = zeta[c, 1]
+            zeta_out[c, 2] = zeta[c, 2]
+        fc[c, 0] = fx
+        fc[c, 1] = fy
+        fc[c, 2] = fz
+        tci[c, 0] = t1x
+        tci[c, 1] = t1y
+        tci[c, 2] = t1z
+        tcj[c, 0] = t2x
+        tcj[c, 1] = t2y
+        tcj[c, 2] = t2z
+
+
+@jit
+def _scatter_contacts(pairs, fc, tci, tcj, force, torque):
+    for c in range(pairs.shape[0]):
+        i = pairs[c, 0]
+        j = pairs[c, 1]
+        for k in range(3):
+            force[i, k] += fc[c, k]
+            force[j, k] -= fc[c, k]
+            torque[i, k] += tci[c, k]
+            torque[j, k] += tcj[c, k]
+
+
+@pjit
+def _wall_kernel(pos, vel, om, rad, mass, young, poisson, kind, half, k_scale, zeta_n, kappa,
+                 zeta_t, friction, zeta_prev, force, torque, zeta_out, slip_out, energy,
+                 rel_overlap):
+    for i in prange(pos.shape[0]):
+        a = rad[i]
+        nx = 0.0
+        ny = 0.0
+        nz = 0.0
+        if kind == 1:
+            y = pos[i, 1]
+            xi = a + abs(y) - half
+            ny = -1.0 if y >= 0.0 else 1.0
+        else:
+            rho = math.sqrt(pos[i, 1] ** 2 + pos[i, 2] ** 2)
+            xi = a + rho - half
+            safe = max(rho, 1e-300)
+            ny = -pos[i, 1] / safe
+            nz = -pos[i, 2] / safe
+        for k in range(3):
+            zeta_out[i, k] = 0.0
+            slip_out[i, k] = 0.0
+        energy[i] = 0.0
+        rel_overlap[i] = 0.0
+        if xi <= 0.0:
+            continue
+        rel_overlap[i] = xi / a
+        k_n = k_scale * _hertz_k(_wall_modulus(young[i], poisson[i]), a)
+        k_lin = _hertz_lin(k_n, xi)
+        b_n = _damp(zeta_n, mass[i], k_lin)
+        vx = vel[i, 0]
+        vy = vel[i, 1]
+        vz = vel[i, 2]
+        f_n = _normal_force(k_n, b_n, xi, -(vx * nx + vy * ny + vz * nz))
+        energy[i] = _hertz_u(k_n, xi)
+        wx = a * om[i, 0]
+        wy = a * om[i, 1]
+        wz = a * om[i, 2]
+        sx = vx + ny * wz - nz * wy
+        sy = vy + nz * wx - nx * wz
+        sz = vz + nx * wy - ny * wx
+        sn = sx * nx + sy * ny + sz * nz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        k_t = kappa * k_lin
+        b_t = _damp(zeta_t, mass[i], k_t)
+        ftx, fty, ftz, zx, zy, zz = _tangential(nx, ny, nz, zeta_prev[i, 0], zeta_prev[i, 1],
+                                                zeta_prev[i, 2], sx, sy, sz, k_t, b_t, f_n,
+                                                friction)
+        zeta_out[i, 0] = zx
+        zeta_out[i, 1] = zy
+        zeta_out[i, 2] = zz
+        slip_out[i, 0] = sx
+        slip_out[i, 1] = sy
+        slip_out[i, 2] = sz
+        force[i, 0] += f_n * nx + ftx
+        force[i, 1] += f_n * ny + fty
+        force[i, 2] += f_n * nz + ftz
+        torque[i, 0] += -a * (ny * ftz - nz * fty)
+        torque[i, 1] += -a * (nz * ftx - nx * ftz)
+        torque[i, 2] += -a * (nx * fty - ny * ftx)
+
+
+@pjit
+def _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag, do_grav,
+                     flow_code, vbar, width, viscosity, lam_f, lam_m, rho_f, g, force, torque,
+                     e_field, e_grav, field_half):
+    for i in prange(pos.shape[0]):
+        a = rad[i]
+        if do_field:
+            mx = mom[i, 0]
+            my = mom[i, 1]
+            mz = mom[i, 2]
+            bx = b0[0] + grad[0, 0] * pos[i, 0] + grad[0, 1] * pos[i, 1] + grad[0, 2] * pos[i, 2]
+            by = b0[1] + grad[1, 0] * pos[i, 0] + grad[1, 1] * pos[i, 1] + grad[1, 2] * pos[i, 2]
+            bz = b0[2] + grad[2, 0] * pos[i, 0] + grad[2, 1] * pos[i, 1] + grad[2, 2] * pos[i, 2]
+            force[i, 0] += grad[0, 0] * mx + grad[0, 1] * my + grad[0, 2] * mz
+            force[i, 1] += grad[1, 0] * mx + grad[1, 1] * my + grad[1, 2] * mz
+            force[i, 2] += grad[2, 0] * mx + grad[2, 1] * my + grad[2, 2] * mz
+            torque[i, 0] += my * bz - mz * by
+            torque[i, 1] += mz * bx - mx * bz
+            torque[i, 2] += mx * by - my * bx
+            e_field[i] = -field_half * (mx * bx + my * by + mz * bz)
+        if do_drag:
+            ux = 0.0
+            wy = 0.0
+            wz = 0.0
+            if flow_code == 1:
+                ux = vbar
+            elif flow_code == 2:
+                ux = _chan_u(pos[i, 1], vbar, width)
+                wz = _chan_w(pos[i, 1], vbar, width)
+            elif flow_code == 3:
+                ux = _pipe_u(pos[i, 1], pos[i, 2], vbar, width)
+                wy, wz = _pipe_w(pos[i, 1], pos[i, 2], vbar, width)
+            force[i, 0] += lam_f * _stokes(ux - vel[i, 0], a, viscosity)
+            force[i, 1] += lam_f * _stokes(-vel[i, 1], a, viscosity)
+            force[i, 2] += lam_f * _stokes(-vel[i, 2], a, viscosity)
+            torque[i, 0] += lam_m * _rot_drag(-om[i, 0], a, viscosity)
+            torque[i, 1] += lam_m * _rot_drag(wy - om[i, 1], a, viscosity)
+            torque[i, 2] += lam_m * _rot_drag(wz - om[i, 2], a, viscosity)
+        if do_grav:
+            e = 0.0
+            for k in range(3):
+                fg = _weight(a, density[i], rho_f, g[k])
+                force[i, k] += fg
+                e -= fg * pos[i, k]
+            e_grav[i] = e
+
+
+# ---------------------------------------------------------------------------------------
+# Driver
+# ---------------------------------------------------------------------------------------
+
+
+def flow_code(physics: Physics) -> int:
+    """Integer code of the flow for the kernels (0 none, 1 uniform, 2 channel, 3 pipe)."""
+    fl = physics.flow
+    if fl.kind == "poiseuille":
+        return 2 if physics.dim == 2 else 3
+    return FLOW_CODES[fl.kind]
+
+
+def list_cutoff(particles: Particles, physics: Physics) -> float:
+    """Neighbour-list cutoff [m]: the largest cutoff of the pair terms in use (inf = all pairs)."""
+    amax = float(np.max(particles.radius)) if particles.n else 0.0
+    rc = 2.0 * amax
+    if "dipole" in physics.terms:
+        rc = max(rc, physics.dipole_cutoff)
+    if "vdw" in physics.terms:
+        rc = max(rc, physics.vdw_cutoff + 2.0 * amax)
+    return rc
+
+
+def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
+                  neighbors: NeighborList | None = None) -> np.ndarray:
+    """Moments [N, 3] A·m² for ``physics.magnetization`` (compiled twin of ``compute_moments``)."""
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    n = pos.shape[0]
+    out = np.empty((n, 3))
+    if physics.magnetization == "mutual" and "dipole" in physics.terms:
+        nl = neighbors or NeighborList()
+        nl.update(pos, list_cutoff(particles, physics))
+        rc2 = physics.dipole_cutoff ** 2
+
+        def field_fn(m):
+            b = np.empty((n, 3))
+            _dipole_field_kernel(pos, np.ascontiguousarray(m), nl.start, nl.index, nl.all_pairs,
+                                 rc2, b)
+            return b
+        return solve_mutual(pos, particles, physics, field_fn, warm=warm)
+    _external_moments(pos, physics.B0, physics.gradient, particles.saturation_moment,
+                      susceptibility(particles), physics.magnetization == "saturated", out)
+    return out
+
+
+def compute_forces_numba(state: State, particles: Particles, physics: Physics, *,
+                         per_term: bool = False, energies: bool = False, damping: bool = True,
+                         neighbors: NeighborList | None = None, moments=None) -> ForceResult:
+    """Compiled twin of :func:`mrinav.dem.forces_ref.compute_forces_ref` (same arguments)."""
+    pos = np.ascontiguousarray(state.positions, dtype=np.float64)
+    vel = np.ascontiguousarray(state.velocities, dtype=np.float64)
+    om = np.ascontiguousarray(state.omegas, dtype=np.float64)
+    n = pos.shape[0]
+    terms = physics.terms
+    nl = neighbors if neighbors is not None else NeighborList()
+    magnetic = bool({"field", "dipole"} & terms)
+    if moments is None:
+        moments = (moments_numba(pos, particles, physics, warm=state.moments, neighbors=nl)
+                   if magnetic else np.zeros((n, 3)))
+    mom = np.ascontiguousarray(moments, dtype=np.float64)
+
+    if per_term:
+        parts = {}
+        total = None
+        for name in TERMS:
+            if name not in terms:
+                continue
+            r = compute_forces_numba(state, particles, physics.with_terms({name}),
+                                     energies=energies, damping=damping, neighbors=nl,
+                                     moments=mom)
+            parts[name] = (r.force, r.torque)
+            if total is None:
+                total = r
+                total.energies = dict(r.energies or {})
+                total.force = r.force.copy()
+                total.torque = r.torque.copy()
+            else:
+                total.force += r.force
+                total.torque += r.torque
+                if energies:
+                    total.energies.update(r.energies)
+                if name in ("contact_normal", "contact_tangential"):
+                    total.contacts, total.slip = r.contacts, r.slip
+                if name == "wall":
+                    total.contacts.wall_zeta, total.wall_slip = r.contacts.wall_zeta, r.wall_slip
+                total.max_overlap = max(total.max_overlap, r.max_overlap)
+        if total is None:
+            total = compute_forces_numba(state, particles, physics, energies=energies,
+                                         damping=damping, neighbors=nl, moments=mom)
+        full = compute_forces_numba(state, particles, physics, damping=damping, neighbors=nl,
+                                    moments=mom)
+        full.per_term = parts
+        full.energies = total.energies if energies else None
+        return full
+
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    a = particles.radius
+    en = {}
+
+    # pair terms
+    nl.update(pos, list_cutoff(particles, physics))
+    do_dip = "dipole" in terms
+    do_vdw = "vdw" in terms
+    e_dip = np.zeros(n)
+    e_vdw = np.zeros(n)
+    ncont = np.zeros(n, dtype=np.int64)
+    rc_dip2 = physics.dipole_cutoff ** 2 if math.isfinite(physics.dipole_cutoff) else np.inf
+    _pair_kernel(pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs, do_dip,
+                 rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
+                 physics.hamaker_scale, energies, force, torque, e_dip, e_vdw, ncont)
+    if energies:
+        if do_dip:
+            en["dipole"] = float(e_dip.sum())
+        if do_vdw:
+            en["vdw"] = float(e_vdw.sum())
+
+    # contacts
+    offs = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(ncont, out=offs[1:])
+    k = int(offs[-1])
+    pairs = np.empty((k, 2), dtype=np.int64)
+    if k:
+        _collect_contacts(pos, a, nl.start, nl.index, nl.all_pairs, offs, pairs)
+        order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+        pairs = np.ascontiguousarray(pairs[order])
+    zeta_prev = match_history(state.contacts, pairs, n)
+    zeta_new = zeta_prev.copy()
+    slip = np.zeros((k, 3))
+    max_overlap = 0.0
+    do_n = "contact_normal" in terms
+    do_t = "contact_tangential" in terms
+    friction = -1.0 if physics.friction is None else float(physics.friction)
+    zn = physics.normal_damping if damping else 0.0
+    zt = physics.tangential_damping if damping else 0.0
+    if k:
+        fc = np.empty((k, 3))
+        tci = np.empty((k, 3))
+        tcj = np.empty((k, 3))
+        e_c = np.empty(k)
+        rel = np.empty(k)
+        _contact_kernel(pairs, zeta_prev, pos, vel, om, a, particles.mass,
+                        particles.youngs_modulus, particles.poisson_ratio,
+                        physics.contact_stiffness_scale, zn, physics.tangential_stiffness, zt,
+                        friction, do_n, do_t, fc, tci, tcj, zeta_new, slip, e_c, rel)
+        max_overlap = float(rel.max())
+        if do_n or do_t:
+            _scatter_contacts(pairs, fc, tci, tcj, force, torque)
+        if energies and do_n:
+            en["contact_normal"] = float(e_c.sum())
+    elif energies and do_n:
+        en["contact_normal"] = 0.0
+
+    # walls
+    wall_zeta = np.zeros((n, 3))
+    wall_slip = np.zeros((n, 3))
+    if "wall" in terms:
+        if physics.walls.kind != "none":
+            prev = state.contacts.wall_zeta
+            zprev = (np.ascontiguousarray(prev) if prev is not None and prev.shape == (n, 3)
+                     else np.zeros((n, 3)))
+            e_w = np.empty(n)
+            rel = np.empty(n)
+            _wall_kernel(pos, vel, om, a, particles.mass, particles.youngs_modulus,
+                         particles.poisson_ratio, WALL_CODES[physics.walls.kind],
+                         0.5 * physics.walls.width, physics.contact_stiffness_scale, zn,
+                         physics.tangential_stiffness, zt, friction, zprev, force, torque,
+                         wall_zeta, wall_slip, e_w, rel)
+            max_overlap = max(max_overlap, float(rel.max()) if n else 0.0)
+            if energies:
+                en["wall"] = float(e_w.sum())
+        elif energies:
+            en["wall"] = 0.0
+
+    # one-body terms
+    do_field = "field" in terms
+    do_drag = "drag" in terms
+    do_grav = "gravity" in terms
+    if do_field or do_drag or do_grav:
+        e_f = np.zeros(n)
+        e_g = np.zeros(n)
+        half = 1.0 if physics.magnetization == "saturated" else 0.5
+        width = physics.flow.width if math.isfinite(physics.flow.width) else 1.0
+        _one_body_kernel(pos, vel, om, mom, a, particles.density, physics.B0, physics.gradient,
+                         do_field, do_drag, do_grav, flow_code(physics),
+                         physics.flow.mean_speed_at(state.t), width, physics.viscosity,
+                         physics.lambda_f, physics.lambda_m, physics.fluid_density,
+                         physics.gravity, force, torque, e_f, e_g, half)
+        if energies:
+            if do_field:
+                en["field"] = float(e_f.sum())
+            if do_grav:
+                en["gravity"] = float(e_g.sum())
+
+    if physics.dim == 2:
+        force[:, 2] = 0.0
+        torque[:, :2] = 0.0
+    if energies:
+        for name in POTENTIAL_TERMS:
+            if name in terms:
+                en.setdefault(name, 0.0)
+    return ForceResult(force=force, torque=torque, moments=mom, per_term=None,
+                       energies=en if energies else None,
+                       contacts=ContactHistory(pairs, zeta_new, wall_zeta), slip=slip,
+                       wall_slip=wall_slip, max_overlap=max_overlap)
