@@ -1,0 +1,250 @@
+"""Tracking: noisy, late, intermittent position measurements and a Kalman filter.
+
+Measurement model (:func:`measure`): once per MRI cycle, during the tracking phase, the
+scanner images the body's position at the start of the cycle, ``z_k = x_k + σ ν_k``
+(ν standard normal per axis); with probability ``p_drop`` the image is lost. A measurement
+becomes available ``L`` cycles later (latency, whole cycles). No measurement is taken in a
+propulsion phase.
+
+Filter: a linear Kalman filter per body with state ``[position (dim), drift velocity
+(dim)]`` and the constant-velocity model over one cycle ``T = TR``:
+
+    x_{k+1} = F x_k + B u_k + w_k,   F = [[I, T I], [0, I]],   B = [[μ I], [0]]
+
+``u_k = ∫ G dt`` over cycle k's propulsion phase [T·s/m] (the gradient the scanner actually
+played, known to the console), ``μ`` the body's nominal magnetophoretic mobility [m/s per
+T/m] (so ``μ u`` is the magnetic displacement of a cycle), the drift velocity is the flow
+(plus sedimentation) the body is carried by, and ``w`` white-noise acceleration of spectral
+density ``q``: ``Q = q [[T³/3 I, T²/2 I], [T²/2 I, T I]]``. ``H = [I, 0]``, ``R = σ² I``.
+The predict/update equations are filterpy's (``KalmanFilter.predict``/``update`` with the
+Joseph-form covariance update), so the batched kernel here reproduces filterpy to rounding
+(tests check it).
+
+Latency ``L`` is handled exactly: a *lagged* filter holds ``x̂_{k−L+1|k−L}``; each cycle it
+is updated with the measurement that just arrived (``z_{k−L}``) and predicted with that
+cycle's input; the *current* estimate is the lagged one predicted forward through the
+``L`` most recent inputs (kept in a ring buffer).
+
+Random numbers are a counter-based hash (SplitMix64 of ``key``, cycle counter and channel),
+so a body's measurement noise depends only on its key and the cycle, never on how many
+environments run in a batch: the single and vector environments see the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from .config import Quantity, Record
+from .mri import njit
+
+
+class TrackingConfig(Record):
+    """Tracking and filter parameters. SI units."""
+
+    noise_std: Quantity = Field(50e-6, ge=0.0, le=1.0)
+    """Measurement noise σ per axis [m] (MRI position estimates: tens of µm to ~0.5 mm)."""
+    latency_cycles: int = Field(1, ge=0, le=32)
+    """Latency L [cycles] between imaging and the estimate reaching the controller."""
+    dropout_probability: float = Field(0.05, ge=0.0, lt=1.0)
+    """Probability that a cycle's measurement is lost [-]."""
+    process_noise: Quantity = Field(1e-5, gt=0.0, le=1e6)
+    """Spectral density q of the white-noise acceleration of the drift velocity [m²/s³]."""
+    initial_position_std: Quantity = Field(300e-6, gt=0.0, le=1.0)
+    """Prior position standard deviation per axis [m]."""
+    initial_velocity_std: Quantity = Field(5e-3, gt=0.0, le=100.0)
+    """Prior drift-velocity standard deviation per axis [m/s]."""
+
+
+def kf_model(dim: int, cycle_time: float, mobility: float, process_noise: float, noise_std: float) -> dict:
+    """The filter matrices ``F, B, H, Q, R`` (float64, see the module docstring)."""
+    eye = np.eye(dim)
+    z = np.zeros((dim, dim))
+    t = cycle_time
+    F = np.block([[eye, t * eye], [z, eye]])
+    B = np.vstack([mobility * eye, z])
+    H = np.hstack([eye, z])
+    q = process_noise
+    Q = q * np.block([[t**3 / 3 * eye, t**2 / 2 * eye], [t**2 / 2 * eye, t * eye]])
+    R = noise_std**2 * eye
+    if noise_std == 0.0:
+        R = 1e-30 * eye  # a perfect sensor: keep S invertible
+    return {"F": F, "B": B, "H": H, "Q": Q, "R": R}
+
+
+# ---------------------------------------------------------------------------------------
+# Counter-based random numbers (kernel and NumPy twin)
+# ---------------------------------------------------------------------------------------
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_C_COUNT = np.uint64(0xD1B54A32D192ED03)
+_C_CHAN = np.uint64(0x8CB92BA72F3D8DD7)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0
+
+
+@njit
+def hash_uniform(key, counter, channel):
+    """Uniform in (0, 1) from SplitMix64 of (key, counter, channel) (all uint64)."""
+    z = key ^ (counter * _C_COUNT) ^ (channel * _C_CHAN)
+    z = z + _GOLDEN
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    z = z ^ (z >> _S31)
+    return (float(z >> _S11) + 0.5) * _INV53
+
+
+@njit
+def hash_normal(key, counter, channel):
+    """Standard normal by Box–Muller from two hashed uniforms (channels 2c, 2c+1)."""
+    c2 = channel * np.uint64(2)
+    u1 = hash_uniform(key, counter, c2)
+    u2 = hash_uniform(key, counter, c2 + np.uint64(1))
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+def hash_uniform_ref(key, counter, channel):
+    """NumPy twin of :func:`hash_uniform` (uint64 arrays broadcast)."""
+    key, counter, channel = (np.asarray(v, dtype=np.uint64) for v in (key, counter, channel))
+    z = key ^ (counter * _C_COUNT) ^ (channel * _C_CHAN)
+    z = z + _GOLDEN
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    z = z ^ (z >> _S31)
+    return ((z >> _S11).astype(np.float64) + 0.5) * _INV53
+
+
+def hash_normal_ref(key, counter, channel):
+    """NumPy twin of :func:`hash_normal`."""
+    c2 = np.asarray(channel, dtype=np.uint64) * np.uint64(2)
+    u1 = hash_uniform_ref(key, counter, c2)
+    u2 = hash_uniform_ref(key, counter, c2 + np.uint64(1))
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+# ---------------------------------------------------------------------------------------
+# Measurements
+# ---------------------------------------------------------------------------------------
+
+#: Hash channels: per-axis noise uses channels 0..dim-1 (normals), dropout DROP_CHANNEL.
+DROP_CHANNEL = 1000
+
+
+@njit
+def measure_one(x_true, key, counter, noise_std, p_drop, z_out):
+    """One body's measurement of this cycle into ``z_out [dim]``; returns True if received."""
+    for i in range(x_true.shape[0]):
+        z_out[i] = x_true[i] + noise_std * hash_normal(key, counter, np.uint64(i))
+    return hash_uniform(key, counter, np.uint64(DROP_CHANNEL)) >= p_drop
+
+
+def measure_ref(x_true, keys, counters, noise_std, p_drop):
+    """NumPy twin of :func:`measure_one` for a batch: x_true [M, dim], keys, counters [M].
+
+    Returns (z [M, dim], received [M] bool).
+    """
+    m, dim = x_true.shape
+    ch = np.arange(dim, dtype=np.uint64)[None, :]
+    z = x_true + noise_std * hash_normal_ref(keys[:, None], counters[:, None], ch)
+    received = hash_uniform_ref(keys, counters, np.uint64(DROP_CHANNEL)) >= p_drop
+    return z, received
+
+
+# ---------------------------------------------------------------------------------------
+# Kalman filter: kernels (one filter, in place) and the NumPy reference (batched)
+# ---------------------------------------------------------------------------------------
+
+
+@njit
+def kf_predict(x, P, F, B, u, Q):
+    """filterpy ``KalmanFilter.predict(u)`` in place: ``x = Fx + Bu``, ``P = F P Fᵀ + Q``."""
+    xn = F @ x + B @ u
+    Pn = F @ P @ F.T + Q
+    x[:] = xn
+    P[:, :] = Pn
+
+
+@njit
+def kf_update(x, P, z, H, R):
+    """filterpy ``KalmanFilter.update(z)`` in place (Joseph-form covariance)."""
+    y = z - H @ x
+    PHT = P @ H.T
+    S = H @ PHT + R
+    K = PHT @ np.linalg.inv(S)
+    x[:] = x + K @ y
+    IKH = np.eye(x.shape[0]) - K @ H
+    P[:, :] = IKH @ P @ IKH.T + K @ R @ K.T
+
+
+@njit
+def tracker_step(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new,
+                 F, B, H, Q, R, x_out, P_out):
+    """Advance one body's latency-aware filter by one cycle (in place).
+
+    Parameters
+    ----------
+    x_lag [n], P_lag [n, n] : lagged estimate (see the module docstring), updated.
+    z_buf [L+1, dim], ok_buf [L+1], u_buf [L+1, dim] : ring buffers, updated.
+    k : int, this cycle's index (0 at reset).
+    u_new [dim] : this cycle's input ∫G dt [T·s/m]; z_new [dim], ok_new : its measurement.
+    x_out [n], P_out [n, n] : current estimate of the state at the start of cycle k+1.
+    """
+    nb = latency + 1
+    slot = k % nb
+    u_buf[slot, :] = u_new
+    z_buf[slot, :] = z_new
+    ok_buf[slot] = ok_new
+    if k >= latency:
+        j = (k - latency) % nb
+        if ok_buf[j]:
+            kf_update(x_lag, P_lag, z_buf[j], H, R)
+        kf_predict(x_lag, P_lag, F, B, u_buf[j], Q)
+    x_out[:] = x_lag
+    P_out[:, :] = P_lag
+    start = max(0, k - latency + 1)
+    for t in range(start, k + 1):
+        kf_predict(x_out, P_out, F, B, u_buf[t % nb], Q)
+
+
+def kf_predict_ref(x, P, F, B, u, Q):
+    """Batched NumPy predict: x [M, n], P [M, n, n], u [M, dim]. Returns (x, P)."""
+    return x @ F.T + u @ B.T, F @ P @ F.T + Q
+
+
+def kf_update_ref(x, P, z, H, R):
+    """Batched NumPy update (Joseph form): z [M, dim]. Returns (x, P)."""
+    y = z - x @ H.T
+    PHT = P @ H.T
+    S = H @ PHT + R
+    K = PHT @ np.linalg.inv(S)
+    x = x + np.einsum("mij,mj->mi", K, y)
+    IKH = np.eye(x.shape[1]) - K @ H
+    return x, IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
+
+
+def tracker_step_ref(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new, F, B, H, Q, R):
+    """NumPy twin of :func:`tracker_step` for M bodies at the same cycle index ``k``.
+
+    Arrays carry a leading batch axis [M, ...]; inputs are not modified. Returns
+    ``(x_lag, P_lag, z_buf, ok_buf, u_buf, x_out, P_out)``.
+    """
+    nb = latency + 1
+    z_buf, ok_buf, u_buf = z_buf.copy(), ok_buf.copy(), u_buf.copy()
+    slot = k % nb
+    u_buf[:, slot], z_buf[:, slot], ok_buf[:, slot] = u_new, z_new, ok_new
+    x_lag, P_lag = x_lag.copy(), P_lag.copy()
+    if k >= latency:
+        j = (k - latency) % nb
+        xu, Pu = kf_update_ref(x_lag, P_lag, z_buf[:, j], H, R)
+        ok = ok_buf[:, j]
+        x_lag = np.where(ok[:, None], xu, x_lag)
+        P_lag = np.where(ok[:, None, None], Pu, P_lag)
+        x_lag, P_lag = kf_predict_ref(x_lag, P_lag, F, B, u_buf[:, j], Q)
+    x_out, P_out = x_lag, P_lag
+    for t in range(max(0, k - latency + 1), k + 1):
+        x_out, P_out = kf_predict_ref(x_out, P_out, F, B, u_buf[:, t % nb], Q)
+    return x_lag, P_lag, z_buf, ok_buf, u_buf, x_out, P_out
