@@ -184,7 +184,8 @@ def dipole_field_coeffs(r, mj_rhat):
     mj_rhat : float or array
         m_j·rhat [A·m²].
     """
-    inv_r3 = 1.0 / (r * r * r)
+    inv_r = 1.0 / r
+    inv_r3 = inv_r * inv_r * inv_r
     return 3.0 * MU0_OVER_4PI * mj_rhat * inv_r3, -MU0_OVER_4PI * inv_r3
 
 
@@ -196,7 +197,9 @@ def dipole_force_coeffs(r, mi_rhat, mj_rhat, mi_mj):
     Head-to-tail (both moments along rhat): ``−6μ0m²/(4πr⁴)`` rhat (attraction);
     side by side: ``+3μ0m²/(4πr⁴)`` rhat (repulsion). ``F_j = −F_i``.
     """
-    c = 3.0 * MU0_OVER_4PI / (r * r * r * r)
+    inv_r = 1.0 / r
+    inv_r2 = inv_r * inv_r
+    c = 3.0 * MU0_OVER_4PI * inv_r2 * inv_r2
     return c * mi_rhat, c * mj_rhat, c * (mi_mj - 5.0 * mi_rhat * mj_rhat)
 
 
@@ -335,11 +338,6 @@ def rotational_drag(omega, radius, viscosity):
     return 8.0 * PI * viscosity * radius * radius * radius * omega
 
 
-def buoyant_weight(radius, particle_density, fluid_density, g):
-    """Weight minus buoyancy ``(4/3)π a³ (ρ_p − ρ_f) g`` [N] (source paper Eq. 23), per component g."""
-    return (4.0 / 3.0) * PI * radius * radius * radius * (particle_density - fluid_density) * g
-
-
 def poiseuille_channel_speed(y, mean_speed, width):
     """Plane Poiseuille profile ``u(y) = (3/2) v̄ (1 − (2y/l)²)`` [m/s], walls at y = ±l/2."""
     q = 2.0 * y / width
@@ -401,33 +399,24 @@ def poiseuille_conductance_channel(half_width, length, viscosity, depth):
     return 8.0 * half_width**3 * depth / (12.0 * viscosity * length)
 
 
-def poiseuille_speed_pipe(mean_speed, xi):
-    """Axial speed in a round tube at ``ξ = r/R``: ``u = 2 v̄ (1 − ξ²)`` [m/s] (PHYSICS §2)."""
-    return 2.0 * mean_speed * (1.0 - xi * xi)
+def faxen_correction_pipe(mean_speed, radius_ratio):
+    """Faxén correction ``(a²/6)∇²u`` of a sphere's speed in tube Poiseuille flow [m/s].
 
-
-def poiseuille_speed_channel(mean_speed, xi):
-    """Axial speed in a plane channel at ``ξ = y/h``: ``u = (3/2) v̄ (1 − ξ²)`` [m/s]."""
-    return 1.5 * mean_speed * (1.0 - xi * xi)
-
-
-def faxen_speed_pipe(mean_speed, xi, radius_ratio):
-    """Free-sphere speed in tube Poiseuille flow by Faxén's law, ``U = u + (a²/6)∇²u``.
-
-    With ``u = 2v̄(1 − ξ²)``, ``∇²u = −8v̄/R²``: ``U = 2v̄(1 − ξ² − (2/3)(a/R)²)`` [m/s].
-    ``xi = r/R`` of the sphere centre, ``radius_ratio = a/R``. Faxén (1922); valid while the
-    sphere is small against R (the wall hindrance of confined motion is separate:
-    :func:`wall_factor_kdf`).
+    ``∇²u = −8v̄/R²`` for ``u = 2v̄(1 − (r/R)²)`` (:func:`poiseuille_pipe_speed`), so the
+    correction is ``−(4/3) v̄ (a/R)²``, ``radius_ratio = a/R`` (Faxén 1922). A free sphere
+    moves at ``u(r) + correction``; wall hindrance of confined motion is separate
+    (:func:`wall_factor_kdf`).
     """
-    return 2.0 * mean_speed * (1.0 - xi * xi - (2.0 / 3.0) * radius_ratio * radius_ratio)
+    return -(4.0 / 3.0) * mean_speed * radius_ratio * radius_ratio
 
 
-def faxen_speed_channel(mean_speed, xi, radius_ratio):
-    """Free-sphere speed in plane Poiseuille flow by Faxén's law [m/s].
+def faxen_correction_channel(mean_speed, radius_ratio):
+    """Faxén correction in plane Poiseuille flow, ``−(1/2) v̄ (a/h)²`` [m/s].
 
-    ``u = 1.5v̄(1 − ξ²)``, ``∇²u = −3v̄/h²``: ``U = 1.5v̄(1 − ξ² − (1/3)(a/h)²)``.
+    ``∇²u = −3v̄/h²`` for ``u = 1.5v̄(1 − (y/h)²)`` (:func:`poiseuille_channel_speed`),
+    ``radius_ratio = a/h`` with h the half-width.
     """
-    return 1.5 * mean_speed * (1.0 - xi * xi - (1.0 / 3.0) * radius_ratio * radius_ratio)
+    return -0.5 * mean_speed * radius_ratio * radius_ratio
 
 
 def womersley_number(radius, angular_frequency, fluid_density, viscosity):
@@ -443,6 +432,7 @@ def wall_shear_rate_pipe(mean_speed, diameter):
 def buoyant_weight(volume, density, fluid_density, g):
     """Gravity minus buoyancy on a body, ``V (ρ − ρ_f) g`` [N] (source paper Eq. 23).
 
-    ``g`` may be a scalar or a gravity vector component [m/s²].
+    ``g`` may be a scalar or a gravity vector component [m/s²]. For a sphere of radius a,
+    ``volume = (4/3)π a³``. The one formula for gravity in mrinav (DEM and navigated body).
     """
     return volume * (density - fluid_density) * g

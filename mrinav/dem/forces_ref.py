@@ -157,7 +157,7 @@ def compute_forces_ref(state: State, particles: Particles, physics: Physics, *,
         t[:] = physics.lambda_m * laws.rotational_drag(w0 - om, a[:, None], physics.viscosity)
     if "gravity" in terms:
         f, _ = out["gravity"]
-        f[:] = laws.buoyant_weight(a[:, None], particles.density[:, None],
+        f[:] = laws.buoyant_weight((4.0 / 3.0) * np.pi * a[:, None] ** 3, particles.density[:, None],
                                    physics.fluid_density, physics.gravity[None, :])
         en["gravity"] = float(-np.sum(f * pos))
 
@@ -245,9 +245,10 @@ def compute_forces_ref(state: State, particles: Particles, physics: Physics, *,
             np.add.at(t, cj, -a[cj, None] * cross(cn, f_t))
 
     # -- walls ---------------------------------------------------------------------------
-    wall_zeta = np.zeros((n, 3))
-    wall_slip = np.zeros((n, 3))
+    wall_zeta = wall_slip = None
     if "wall" in terms and physics.walls.kind != "none":
+        wall_zeta = np.zeros((n, 3))
+        wall_slip = np.zeros((n, 3))
         overlap, wn = wall_geometry(pos, a, physics.walls)
         w = overlap > 0.0
         if np.any(w):

@@ -80,7 +80,7 @@ def scales(particles: Particles, physics: Physics) -> dict:
         f = f + np.abs(laws.vdw_sphere_force(2 * a + physics.vdw_min_gap, a, a, ham,
                                              physics.vdw_min_gap))
     if "gravity" in terms:
-        f = f + np.abs(laws.buoyant_weight(a, particles.density, physics.fluid_density,
+        f = f + np.abs(laws.buoyant_weight((4.0 / 3.0) * np.pi * a**3, particles.density, physics.fluid_density,
                                            np.linalg.norm(physics.gravity)))
     fl = physics.flow
     shear = 0.0

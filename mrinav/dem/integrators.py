@@ -35,7 +35,7 @@ def _advance_history(res, dt) -> ContactHistory:
     c = res.contacts
     wz = None
     if c.wall_zeta is not None:
-        wz = c.wall_zeta + (res.wall_slip * dt if res.wall_slip is not None else 0.0)
+        wz = c.wall_zeta + res.wall_slip * dt if res.wall_slip is not None else c.wall_zeta
     return ContactHistory(c.pairs, c.zeta + res.slip * dt, wz)
 
 
@@ -104,22 +104,37 @@ class Overdamped(_Base):
         terms = physics.terms - {"drag", "brownian"}
         res = self.forces(state, particles, physics, damping=False, terms=terms)
         self.last = res
-        a = particles.radius
-        gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
-        gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
-        u = physics.flow.velocity(state.positions, state.t)
-        w0 = physics.flow.spin(state.positions, state.t)
-        v = u + res.force / gam[:, None]
-        w = w0 + res.torque / gam_r[:, None]
+        n = state.n
+        noise_v = noise_w = np.zeros((0, 3))
         if "brownian" in physics.terms:
             if rng is None:
                 raise ValueError("brownian term: an rng (numpy Generator) is required")
-            kt = K_B * physics.temperature
-            xi = rng.standard_normal((state.n, 3))
-            xr = rng.standard_normal((state.n, 3))
-            v = v + np.sqrt(2.0 * kt / (gam * dt))[:, None] * xi
-            w = w + np.sqrt(2.0 * kt / (gam_r * dt))[:, None] * xr
-        x = state.positions + v * dt
+            amp = np.sqrt(2.0 * K_B * physics.temperature / dt)
+            noise_v = amp * rng.standard_normal((n, 3))
+            noise_w = amp * rng.standard_normal((n, 3))
+        if self.backend == "numba":
+            from .kernels import _overdamped_update, flow_code
+            x = np.empty((n, 3))
+            v = np.empty((n, 3))
+            w = np.empty((n, 3))
+            width = physics.flow.width if np.isfinite(physics.flow.width) else 1.0
+            _overdamped_update(n, np.ascontiguousarray(state.positions), res.force, res.torque,
+                               particles.radius, physics.viscosity, physics.lambda_f,
+                               physics.lambda_m, flow_code(physics),
+                               physics.flow.mean_speed_at(state.t), width, dt,
+                               physics.dim == 2, noise_v, noise_w, x, v, w)
+        else:
+            a = particles.radius
+            gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
+            gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
+            u = physics.flow.velocity(state.positions, state.t)
+            w0 = physics.flow.spin(state.positions, state.t)
+            v = u + res.force / gam[:, None]
+            w = w0 + res.torque / gam_r[:, None]
+            if noise_v.shape[0]:
+                v = v + noise_v / np.sqrt(gam)[:, None]
+                w = w + noise_w / np.sqrt(gam_r)[:, None]
+            x = state.positions + v * dt
         new = State(state.t + dt, x, v, w, res.moments, _advance_history(res, dt))
         _planar(new, physics)
         return new

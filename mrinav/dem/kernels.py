@@ -27,7 +27,7 @@ import numpy as np
 
 from mrinav import laws
 
-from ._jit import jit, pjit, prange
+from ._jit import dual, jit, prange
 from .forces_ref import match_history
 from .magnetics import solve_mutual, susceptibility
 from .model import POTENTIAL_TERMS, TERMS, ContactHistory, ForceResult, Particles, Physics, State
@@ -67,7 +67,7 @@ WALL_CODES = {"none": 0, "channel": 1, "pipe": 2}
 # ---------------------------------------------------------------------------------------
 
 
-@pjit
+@dual(min_items=50000)
 def _external_moments(pos, b0, grad, msat, chi, saturated, out):
     for i in prange(pos.shape[0]):
         bx = b0[0] + grad[0, 0] * pos[i, 0] + grad[0, 1] * pos[i, 1] + grad[0, 2] * pos[i, 2]
@@ -83,37 +83,59 @@ def _external_moments(pos, b0, grad, msat, chi, saturated, out):
         out[i, 2] = s * bz
 
 
-@pjit
-def _dipole_field_kernel(pos, mom, start, index, all_pairs, rc2, out):
+@dual(fastmath=True, min_items=2000)
+def _dipole_field_kernel(pos, mom, start, index, all_pairs, bounds, rc2, bbuf):
     n = pos.shape[0]
-    for i in prange(n):
-        bx = 0.0
-        by = 0.0
-        bz = 0.0
-        lo = 0 if all_pairs else start[i]
-        hi = n if all_pairs else start[i + 1]
-        for q in range(lo, hi):
-            j = q if all_pairs else index[q]
-            if j == i:
-                continue
-            rx = pos[i, 0] - pos[j, 0]
-            ry = pos[i, 1] - pos[j, 1]
-            rz = pos[i, 2] - pos[j, 2]
-            d2 = rx * rx + ry * ry + rz * rz
-            if d2 >= rc2:
-                continue
-            d = math.sqrt(d2)
-            nx = rx / d
-            ny = ry / d
-            nz = rz / d
-            mjr = mom[j, 0] * nx + mom[j, 1] * ny + mom[j, 2] * nz
-            c_r, c_m = _dip_field(d, mjr)
-            bx += c_r * nx + c_m * mom[j, 0]
-            by += c_r * ny + c_m * mom[j, 1]
-            bz += c_r * nz + c_m * mom[j, 2]
-        out[i, 0] = bx
-        out[i, 1] = by
-        out[i, 2] = bz
+    for c in prange(bounds.size - 1):
+        bb = bbuf[c]
+        for i in range(bounds[c], n):
+            bb[i, 0] = 0.0
+            bb[i, 1] = 0.0
+            bb[i, 2] = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            bx = 0.0
+            by = 0.0
+            bz = 0.0
+            lo = i + 1 if all_pairs else start[i]
+            hi = n if all_pairs else start[i + 1]
+            for q in range(lo, hi):
+                j = q if all_pairs else index[q]
+                rx = pos[i, 0] - pos[j, 0]
+                ry = pos[i, 1] - pos[j, 1]
+                rz = pos[i, 2] - pos[j, 2]
+                d2 = rx * rx + ry * ry + rz * rz
+                if d2 >= rc2:
+                    continue
+                d = math.sqrt(d2)
+                nx = rx / d
+                ny = ry / d
+                nz = rz / d
+                mjr = mom[j, 0] * nx + mom[j, 1] * ny + mom[j, 2] * nz
+                c_r, c_m = _dip_field(d, mjr)
+                bx += c_r * nx + c_m * mom[j, 0]
+                by += c_r * ny + c_m * mom[j, 1]
+                bz += c_r * nz + c_m * mom[j, 2]
+                # field of i at j: r -> -r leaves c_r * n unchanged
+                mir = mom[i, 0] * nx + mom[i, 1] * ny + mom[i, 2] * nz
+                c_r, c_m = _dip_field(d, mir)
+                bb[j, 0] += c_r * nx + c_m * mom[i, 0]
+                bb[j, 1] += c_r * ny + c_m * mom[i, 1]
+                bb[j, 2] += c_r * nz + c_m * mom[i, 2]
+            bb[i, 0] += bx
+            bb[i, 1] += by
+            bb[i, 2] += bz
+
+
+@dual(min_items=50000)
+def _reduce_buffers(bounds, buf, out):
+    """out[i] += sum over chunks c with bounds[c] <= i of buf[c, i]."""
+    nch = bounds.size - 1
+    for i in prange(out.shape[0]):
+        for c in range(nch):
+            if bounds[c] > i:
+                break
+            for k in range(out.shape[1]):
+                out[i, k] += buf[c, i, k]
 
 
 # ---------------------------------------------------------------------------------------
@@ -121,48 +143,63 @@ def _dipole_field_kernel(pos, mom, start, index, all_pairs, rc2, out):
 # ---------------------------------------------------------------------------------------
 
 
-@pjit
-def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, do_dip, rc_dip2, do_vdw,
-                 vdw_gap_cut, vdw_min_gap, ham_scale, want_e, force, torque, e_dip, e_vdw,
-                 ncont):
+@dual(fastmath=True, min_items=2000)
+def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc_dip2, do_vdw,
+                 vdw_gap_cut, vdw_min_gap, ham_scale, want_e, fbuf, tbuf, ebuf, ncont):
+    """Dipole and vdW over the half list; chunk c accumulates into fbuf[c], tbuf[c]."""
     n = pos.shape[0]
-    for i in prange(n):
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
+    for c in prange(bounds.size - 1):
+        fb = fbuf[c]
+        tb = tbuf[c]
+        for i in range(bounds[c], n):
+            for k in range(3):
+                fb[i, k] = 0.0
+                tb[i, k] = 0.0
         ed = 0.0
         ev = 0.0
-        nc = 0
-        ai = rad[i]
-        mix = mom[i, 0]
-        miy = mom[i, 1]
-        miz = mom[i, 2]
-        lo = 0 if all_pairs else start[i]
-        hi = n if all_pairs else start[i + 1]
-        for q in range(lo, hi):
-            j = q if all_pairs else index[q]
-            if j == i:
-                continue
-            rx = pos[i, 0] - pos[j, 0]
-            ry = pos[i, 1] - pos[j, 1]
-            rz = pos[i, 2] - pos[j, 2]
-            d2 = rx * rx + ry * ry + rz * rz
-            aj = rad[j]
-            dip = do_dip and d2 < rc_dip2
-            vdw = False
-            d = 0.0
-            if do_vdw:
-                d = math.sqrt(d2)
-                vdw = d - ai - aj < vdw_gap_cut
-            if dip or vdw:
+        for i in range(bounds[c], bounds[c + 1]):
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+            nc = 0
+            ai = rad[i]
+            mix = mom[i, 0]
+            miy = mom[i, 1]
+            miz = mom[i, 2]
+            pix = pos[i, 0]
+            piy = pos[i, 1]
+            piz = pos[i, 2]
+            lo = i + 1 if all_pairs else start[i]
+            hi = n if all_pairs else start[i + 1]
+            for q in range(lo, hi):
+                j = q if all_pairs else index[q]
+                rx = pix - pos[j, 0]
+                ry = piy - pos[j, 1]
+                rz = piz - pos[j, 2]
+                d2 = rx * rx + ry * ry + rz * rz
+                aj = rad[j]
+                if d2 < (ai + aj) * (ai + aj):
+                    nc += 1
+                dip = do_dip and d2 < rc_dip2
+                vdw = False
+                d = 0.0
+                if do_vdw:
+                    d = math.sqrt(d2)
+                    vdw = d - ai - aj < vdw_gap_cut
+                if not (dip or vdw):
+                    continue
                 if not do_vdw:
                     d = math.sqrt(d2)
-                nx = rx / d
-                ny = ry / d
-                nz = rz / d
+                inv_d = 1.0 / d
+                nx = rx * inv_d
+                ny = ry * inv_d
+                nz = rz * inv_d
+                gx = 0.0
+                gy = 0.0
+                gz = 0.0
                 if dip:
                     mjx = mom[j, 0]
                     mjy = mom[j, 1]
@@ -171,50 +208,59 @@ def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, do_dip, rc_dip2, d
                     mjr = mjx * nx + mjy * ny + mjz * nz
                     mimj = mix * mjx + miy * mjy + miz * mjz
                     c_mj, c_mi, c_r = _dip_force(d, mir, mjr, mimj)
-                    fx += c_mj * mjx + c_mi * mix + c_r * nx
-                    fy += c_mj * mjy + c_mi * miy + c_r * ny
-                    fz += c_mj * mjz + c_mi * miz + c_r * nz
-                    b_r, b_m = _dip_field(d, mjr)
+                    gx = c_mj * mjx + c_mi * mix + c_r * nx
+                    gy = c_mj * mjy + c_mi * miy + c_r * ny
+                    gz = c_mj * mjz + c_mi * miz + c_r * nz
+                    b_r, b_m = _dip_field(d, mjr)         # field of j at i
                     bx = b_r * nx + b_m * mjx
                     by = b_r * ny + b_m * mjy
                     bz = b_r * nz + b_m * mjz
                     tx += miy * bz - miz * by
                     ty += miz * bx - mix * bz
                     tz += mix * by - miy * bx
+                    b_r, b_m = _dip_field(d, mir)         # field of i at j
+                    bx = b_r * nx + b_m * mix
+                    by = b_r * ny + b_m * miy
+                    bz = b_r * nz + b_m * miz
+                    tb[j, 0] += mjy * bz - mjz * by
+                    tb[j, 1] += mjz * bx - mjx * bz
+                    tb[j, 2] += mjx * by - mjy * bx
                     if want_e:
-                        ed += 0.5 * _dip_energy(d, mir, mjr, mimj)
+                        ed += _dip_energy(d, mir, mjr, mimj)
                 if vdw:
                     a_h = ham_scale * math.sqrt(ham[i] * ham[j])
                     fr = _vdw_force(d, ai, aj, a_h, vdw_min_gap)
-                    fx += fr * nx
-                    fy += fr * ny
-                    fz += fr * nz
+                    gx += fr * nx
+                    gy += fr * ny
+                    gz += fr * nz
                     if want_e:
-                        ev += 0.5 * _vdw_energy(d, ai, aj, a_h, vdw_min_gap)
-            if j > i and d2 < (ai + aj) * (ai + aj):
-                nc += 1
-        force[i, 0] += fx
-        force[i, 1] += fy
-        force[i, 2] += fz
-        torque[i, 0] += tx
-        torque[i, 1] += ty
-        torque[i, 2] += tz
-        e_dip[i] = ed
-        e_vdw[i] = ev
-        ncont[i] = nc
+                        ev += _vdw_energy(d, ai, aj, a_h, vdw_min_gap)
+                fx += gx
+                fy += gy
+                fz += gz
+                fb[j, 0] -= gx
+                fb[j, 1] -= gy
+                fb[j, 2] -= gz
+            fb[i, 0] += fx
+            fb[i, 1] += fy
+            fb[i, 2] += fz
+            tb[i, 0] += tx
+            tb[i, 1] += ty
+            tb[i, 2] += tz
+            ncont[i] = nc
+        ebuf[c, 0] = ed
+        ebuf[c, 1] = ev
 
 
-@pjit
+@dual(min_items=50000)
 def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
     n = pos.shape[0]
     for i in prange(n):
         k = offs[i]
-        lo = 0 if all_pairs else start[i]
+        lo = i + 1 if all_pairs else start[i]
         hi = n if all_pairs else start[i + 1]
         for q in range(lo, hi):
             j = q if all_pairs else index[q]
-            if j <= i:
-                continue
             rx = pos[i, 0] - pos[j, 0]
             ry = pos[i, 1] - pos[j, 1]
             rz = pos[i, 2] - pos[j, 2]
@@ -246,7 +292,7 @@ def _tangential(nx, ny, nz, zx, zy, zz, sx, sy, sz, k_t, b_t, f_n, friction):
     return ftx, fty, ftz, zx, zy, zz
 
 
-@pjit
+@dual(min_items=20000)
 def _contact_kernel(pairs, zeta, pos, vel, om, rad, mass, young, poisson, k_scale, zeta_n,
                     kappa, zeta_t, friction, do_normal, do_tang, fc, tci, tcj, zeta_out,
                     slip_out, energy, rel_overlap):
@@ -353,7 +399,7 @@ def _scatter_contacts(pairs, fc, tci, tcj, force, torque):
             torque[j, k] += tcj[c, k]
 
 
-@pjit
+@dual(min_items=50000)
 def _wall_kernel(pos, vel, om, rad, mass, young, poisson, kind, half, k_scale, zeta_n, kappa,
                  zeta_t, friction, zeta_prev, force, torque, zeta_out, slip_out, energy,
                  rel_overlap):
@@ -417,7 +463,7 @@ def _wall_kernel(pos, vel, om, rad, mass, young, poisson, kind, half, k_scale, z
         torque[i, 2] += -a * (nx * fty - ny * ftx)
 
 
-@pjit
+@dual(min_items=50000)
 def _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag, do_grav,
                      flow_code, vbar, width, viscosity, lam_f, lam_m, rho_f, g, force, torque,
                      e_field, e_grav, field_half):
@@ -458,7 +504,7 @@ def _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_dra
         if do_grav:
             e = 0.0
             for k in range(3):
-                fg = _weight(a, density[i], rho_f, g[k])
+                fg = _weight((4.0 / 3.0) * np.pi * a * a * a, density[i], rho_f, g[k])
                 force[i, k] += fg
                 e -= fg * pos[i, k]
             e_grav[i] = e
@@ -467,6 +513,25 @@ def _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_dra
 # ---------------------------------------------------------------------------------------
 # Driver
 # ---------------------------------------------------------------------------------------
+
+
+def n_tasks() -> int:
+    """Number of parallel chunks of the pair kernels: numba's thread count."""
+    import numba
+    return max(1, int(numba.get_num_threads()))
+
+
+_BUFFERS: dict = {}
+
+
+def _buffers(nch: int, n: int):
+    """Per-chunk accumulation buffers [nch, n, 3] (reused between calls; kernels zero them)."""
+    key = (nch, n)
+    if key not in _BUFFERS:
+        if len(_BUFFERS) > 4:
+            _BUFFERS.clear()
+        _BUFFERS[key] = (np.empty((nch, n, 3)), np.empty((nch, n, 3)))
+    return _BUFFERS[key]
 
 
 def flow_code(physics: Physics) -> int:
@@ -499,13 +564,17 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
         nl.update(pos, list_cutoff(particles, physics))
         rc2 = physics.dipole_cutoff ** 2
 
+        bounds = nl.bounds(n, n_tasks() if _dipole_field_kernel.use_parallel(n) else 1)
+        buf = np.empty((bounds.size - 1, n, 3))
+
         def field_fn(m):
-            b = np.empty((n, 3))
-            _dipole_field_kernel(pos, np.ascontiguousarray(m), nl.start, nl.index, nl.all_pairs,
-                                 rc2, b)
+            b = np.zeros((n, 3))
+            _dipole_field_kernel(n, pos, np.ascontiguousarray(m), nl.start, nl.index, nl.all_pairs,
+                                 bounds, rc2, buf)
+            _reduce_buffers(n, bounds, buf, b)
             return b
         return solve_mutual(pos, particles, physics, field_fn, warm=warm)
-    _external_moments(pos, physics.B0, physics.gradient, particles.saturation_moment,
+    _external_moments(n, pos, physics.B0, physics.gradient, particles.saturation_moment,
                       susceptibility(particles), physics.magnetization == "saturated", out)
     return out
 
@@ -569,18 +638,22 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     nl.update(pos, list_cutoff(particles, physics))
     do_dip = "dipole" in terms
     do_vdw = "vdw" in terms
-    e_dip = np.zeros(n)
-    e_vdw = np.zeros(n)
     ncont = np.zeros(n, dtype=np.int64)
     rc_dip2 = physics.dipole_cutoff ** 2 if math.isfinite(physics.dipole_cutoff) else np.inf
-    _pair_kernel(pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs, do_dip,
-                 rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
-                 physics.hamaker_scale, energies, force, torque, e_dip, e_vdw, ncont)
+    bounds = nl.bounds(n, n_tasks() if _pair_kernel.use_parallel(n) else 1)
+    nch = bounds.size - 1
+    fbuf, tbuf = _buffers(nch, n)
+    ebuf = np.zeros((nch, 2))
+    _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs, bounds,
+                 do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
+                 physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont)
+    _reduce_buffers(n, bounds, fbuf, force)
+    _reduce_buffers(n, bounds, tbuf, torque)
     if energies:
         if do_dip:
-            en["dipole"] = float(e_dip.sum())
+            en["dipole"] = float(ebuf[:, 0].sum())
         if do_vdw:
-            en["vdw"] = float(e_vdw.sum())
+            en["vdw"] = float(ebuf[:, 1].sum())
 
     # contacts
     offs = np.zeros(n + 1, dtype=np.int64)
@@ -588,7 +661,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     k = int(offs[-1])
     pairs = np.empty((k, 2), dtype=np.int64)
     if k:
-        _collect_contacts(pos, a, nl.start, nl.index, nl.all_pairs, offs, pairs)
+        _collect_contacts(n, pos, a, nl.start, nl.index, nl.all_pairs, offs, pairs)
         order = np.lexsort((pairs[:, 1], pairs[:, 0]))
         pairs = np.ascontiguousarray(pairs[order])
     zeta_prev = match_history(state.contacts, pairs, n)
@@ -606,7 +679,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         tcj = np.empty((k, 3))
         e_c = np.empty(k)
         rel = np.empty(k)
-        _contact_kernel(pairs, zeta_prev, pos, vel, om, a, particles.mass,
+        _contact_kernel(k, pairs, zeta_prev, pos, vel, om, a, particles.mass,
                         particles.youngs_modulus, particles.poisson_ratio,
                         physics.contact_stiffness_scale, zn, physics.tangential_stiffness, zt,
                         friction, do_n, do_t, fc, tci, tcj, zeta_new, slip, e_c, rel)
@@ -619,16 +692,17 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         en["contact_normal"] = 0.0
 
     # walls
-    wall_zeta = np.zeros((n, 3))
-    wall_slip = np.zeros((n, 3))
+    wall_zeta = wall_slip = None
     if "wall" in terms:
         if physics.walls.kind != "none":
+            wall_zeta = np.zeros((n, 3))
+            wall_slip = np.zeros((n, 3))
             prev = state.contacts.wall_zeta
             zprev = (np.ascontiguousarray(prev) if prev is not None and prev.shape == (n, 3)
                      else np.zeros((n, 3)))
             e_w = np.empty(n)
             rel = np.empty(n)
-            _wall_kernel(pos, vel, om, a, particles.mass, particles.youngs_modulus,
+            _wall_kernel(n, pos, vel, om, a, particles.mass, particles.youngs_modulus,
                          particles.poisson_ratio, WALL_CODES[physics.walls.kind],
                          0.5 * physics.walls.width, physics.contact_stiffness_scale, zn,
                          physics.tangential_stiffness, zt, friction, zprev, force, torque,
@@ -648,7 +722,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         e_g = np.zeros(n)
         half = 1.0 if physics.magnetization == "saturated" else 0.5
         width = physics.flow.width if math.isfinite(physics.flow.width) else 1.0
-        _one_body_kernel(pos, vel, om, mom, a, particles.density, physics.B0, physics.gradient,
+        _one_body_kernel(n, pos, vel, om, mom, a, particles.density, physics.B0, physics.gradient,
                          do_field, do_drag, do_grav, flow_code(physics),
                          physics.flow.mean_speed_at(state.t), width, physics.viscosity,
                          physics.lambda_f, physics.lambda_m, physics.fluid_density,
@@ -670,3 +744,61 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
                        energies=en if energies else None,
                        contacts=ContactHistory(pairs, zeta_new, wall_zeta), slip=slip,
                        wall_slip=wall_slip, max_overlap=max_overlap)
+
+
+# ---------------------------------------------------------------------------------------
+# Integrator updates (twins of the NumPy code in mrinav.dem.integrators)
+# ---------------------------------------------------------------------------------------
+
+
+@dual(min_items=50000)
+def _overdamped_update(pos, force, torque, rad, viscosity, lam_f, lam_m, flow_code, vbar,
+                       width, dt, dim2, noise_v, noise_w, x_out, v_out, w_out):
+    """``v = u + F/γ + noise_v/√γ``, ``ω = Ω0 + T/γ_r + noise_w/√γ_r``, ``x ← x + v dt``.
+
+    ``noise_*`` [N, 3] are ``√(2 k_B T/dt)·N(0,1)`` draws (or [0, 3] for none).
+    """
+    has_noise = noise_v.shape[0] > 0
+    for i in prange(pos.shape[0]):
+        a = rad[i]
+        gam = lam_f * _stokes(1.0, a, viscosity)
+        gam_r = lam_m * _rot_drag(1.0, a, viscosity)
+        ux = 0.0
+        wy = 0.0
+        wz = 0.0
+        if flow_code == 1:
+            ux = vbar
+        elif flow_code == 2:
+            ux = _chan_u(pos[i, 1], vbar, width)
+            wz = _chan_w(pos[i, 1], vbar, width)
+        elif flow_code == 3:
+            ux = _pipe_u(pos[i, 1], pos[i, 2], vbar, width)
+            wy, wz = _pipe_w(pos[i, 1], pos[i, 2], vbar, width)
+        vx = ux + force[i, 0] / gam
+        vy = force[i, 1] / gam
+        vz = force[i, 2] / gam
+        wx = torque[i, 0] / gam_r
+        wy = wy + torque[i, 1] / gam_r
+        wz = wz + torque[i, 2] / gam_r
+        if has_noise:
+            sg = 1.0 / math.sqrt(gam)
+            sr = 1.0 / math.sqrt(gam_r)
+            vx += noise_v[i, 0] * sg
+            vy += noise_v[i, 1] * sg
+            vz += noise_v[i, 2] * sg
+            wx += noise_w[i, 0] * sr
+            wy += noise_w[i, 1] * sr
+            wz += noise_w[i, 2] * sr
+        if dim2:
+            vz = 0.0
+            wx = 0.0
+            wy = 0.0
+        v_out[i, 0] = vx
+        v_out[i, 1] = vy
+        v_out[i, 2] = vz
+        w_out[i, 0] = wx
+        w_out[i, 1] = wy
+        w_out[i, 2] = wz
+        x_out[i, 0] = pos[i, 0] + vx * dt
+        x_out[i, 1] = pos[i, 1] + vy * dt
+        x_out[i, 2] = pos[i, 2] + vz * dt if not dim2 else 0.0

@@ -1,8 +1,10 @@
 """Cell list and Verlet neighbour list (numba), O(N) per build.
 
-:class:`NeighborList` keeps a *full* list (each pair appears for both particles, so the
-force kernels loop over particles in parallel without write conflicts) of all pairs
-closer than ``cutoff + skin``, built from a cell list over the particles' bounding box.
+:class:`NeighborList` keeps a *half* list (each pair once, as ``j > i`` in the row of
+``i``) of all pairs closer than ``cutoff + skin``, built from a cell list over the
+particles' bounding box. The force kernels split the rows into contiguous chunks of
+about equal pair counts, one per parallel task, each with its own accumulation buffer
+(deterministic: the chunking depends only on the list).
 It is rebuilt only when some particle has moved more than ``skin/2`` since the last build,
 or when the cutoff changes (Verlet 1967). The list is CSR: the neighbours of ``i`` are
 ``index[start[i]:start[i + 1]]``.
@@ -19,7 +21,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit, pjit, prange
+from ._jit import dual, jit, prange
 
 
 @jit
@@ -58,8 +60,8 @@ def _bin(cc, ncell):
     return counts, order
 
 
-@pjit
-def _count_or_fill(pos, cc, ncell, cstart, order, rc2, start, index, fill):
+@dual(min_items=5000)
+def _count_or_fill(pos, cc, ncell, cstart, order, rc2, start, index, fill, half):
     n = pos.shape[0]
     for i in prange(n):
         k = 0
@@ -81,7 +83,7 @@ def _count_or_fill(pos, cc, ncell, cstart, order, rc2, start, index, fill):
                     c = (x * ncell[1] + y) * ncell[2] + z
                     for q in range(cstart[c], cstart[c + 1]):
                         j = order[q]
-                        if j == i:
+                        if j == i or (half and j < i):
                             continue
                         rx = pos[i, 0] - pos[j, 0]
                         ry = pos[i, 1] - pos[j, 1]
@@ -94,8 +96,9 @@ def _count_or_fill(pos, cc, ncell, cstart, order, rc2, start, index, fill):
             start[i + 1] = k
 
 
-def build_list(positions: np.ndarray, rc: float, max_cells: int | None = None):
-    """Full CSR neighbour list of pairs closer than ``rc`` [m].
+def build_list(positions: np.ndarray, rc: float, max_cells: int | None = None,
+               half: bool = True):
+    """CSR neighbour list of pairs closer than ``rc`` [m] (``half``: only ``j > i``).
 
     Returns
     -------
@@ -118,18 +121,35 @@ def build_list(positions: np.ndarray, rc: float, max_cells: int | None = None):
     cstart, order = _bin(cc, ncell)
     start = np.zeros(n + 1, dtype=np.int64)
     dummy = np.zeros(0, dtype=np.int64)
-    _count_or_fill(pos, cc, ncell, cstart, order, rc * rc, start, dummy, False)
+    _count_or_fill(n, pos, cc, ncell, cstart, order, rc * rc, start, dummy, False, half)
     np.cumsum(start, out=start)
     index = np.empty(int(start[-1]), dtype=np.int64)
-    _count_or_fill(pos, cc, ncell, cstart, order, rc * rc, start, index, True)
+    _count_or_fill(n, pos, cc, ncell, cstart, order, rc * rc, start, index, True, half)
     return start, index
 
 
-def neighbors_ref(positions: np.ndarray, rc: float):
+def neighbors_ref(positions: np.ndarray, rc: float, half: bool = True):
     """Brute-force twin of :func:`build_list`: sorted neighbour sets, a list of [N] arrays."""
     d = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
     np.fill_diagonal(d, np.inf)
-    return [np.nonzero(row < rc)[0] for row in d]
+    return [np.nonzero((row < rc) & ((np.arange(row.size) > i) | (not half)))[0]
+            for i, row in enumerate(d)]
+
+
+def chunk_bounds(start: np.ndarray, n_chunks: int) -> np.ndarray:
+    """Row boundaries [n_chunks + 1] splitting a CSR list into chunks of ~equal pair counts.
+
+    Every chunk also gets ~equal rows (half the weight each), so the all-pairs case
+    (``start`` all zeros) is split evenly too.
+    """
+    n = start.size - 1
+    if n <= 0:
+        return np.zeros(2, dtype=np.int64)
+    w = start.astype(np.float64) / max(float(start[-1]), 1.0) + np.arange(n + 1) / n
+    targets = np.linspace(0.0, 2.0, n_chunks + 1)
+    b = np.searchsorted(w, targets).astype(np.int64)
+    b[0], b[-1] = 0, n
+    return np.maximum.accumulate(np.minimum(b, n))
 
 
 class NeighborList:
@@ -151,6 +171,7 @@ class NeighborList:
         self.reference = None
         self.builds = 0
         self.all_pairs = False
+        self.chunks = None
 
     def update(self, positions: np.ndarray, cutoff: float) -> bool:
         """Make the list valid for ``positions`` [N, 3] and ``cutoff`` [m]; True if rebuilt."""
@@ -167,9 +188,22 @@ class NeighborList:
         self.all_pairs = False
         self.cutoff = cutoff
         self.start, self.index = build_list(positions, cutoff + skin)
+        self.chunks = None
         self.reference = positions.copy()
         self.builds += 1
         return True
+
+
+    def bounds(self, n: int, n_chunks: int) -> np.ndarray:
+        """Chunk boundaries of the rows for ``n_chunks`` parallel tasks (cached)."""
+        if self.all_pairs:
+            # rows of an all-pairs half loop have n-1-i pairs: equalise the triangle
+            i = np.arange(n + 1, dtype=np.float64)
+            cum = i * n - i * (i + 1) / 2
+            return np.searchsorted(cum, np.linspace(0, cum[-1], n_chunks + 1)).astype(np.int64)
+        if self.chunks is None or self.chunks.size != n_chunks + 1:
+            self.chunks = chunk_bounds(self.start, n_chunks)
+        return self.chunks
 
 
 @jit
