@@ -1,0 +1,36 @@
+"""``mrinav plan SCENE_OR_NAME``: print which terms and approximations a scene runs, and why."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "plan", help="print the plan of a scene (terms, approximations, step) with reasons",
+        description="Decide, for a scene (TOML file or scenario name), which force terms and "
+                    "approximations run, the integrator and the time step, each with its "
+                    "reason, and print them (as JSON with --json).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("scene", metavar="SCENE_OR_NAME", help="scene TOML file or scenario name")
+    p.add_argument("--json", action="store_true", help="print the plan as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+
+    from ..dem.plan import make_plan
+    from ..dem.scene import load_scene
+
+    scene = load_scene(args.scene)
+    plan = make_plan(scene)
+    if args.json:
+        print(json.dumps(plan.to_dict(), indent=1, default=str))
+        return 0
+    print(f"plan for {scene.name} (dim = {scene.dim}, N = {scene.particles.count}, "
+          f"t_end = {scene.t_end:g} s): {plan.n_steps} steps of {plan.dt:.3g} s, "
+          f"{plan.integrator}")
+    for line in plan.lines():
+        print("  " + line)
+    return 0

@@ -1,0 +1,59 @@
+"""``mrinav simulate SCENE_OR_NAME --out DIR``: run an aggregation scene (paper §V)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "simulate", help="run an aggregation scene (DEM of magnetic spheres in flow)",
+        description="Run a scene (a TOML file or a shipped scenario name such as chains-80 or "
+                    "three-particles) and write trajectory.npz, trajectory.xyz, snapshots, force "
+                    "histories, animation.gif and summary.json into --out.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("scene", metavar="SCENE_OR_NAME", help="scene TOML file or scenario name")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from DIR/checkpoint.pkl if present")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-pictures", action="store_true",
+                   help="skip PNGs and the GIF (trajectory, XYZ and summary only)")
+    p.add_argument("--seed", type=int, default=None, help="override the scene's seed")
+    p.add_argument("--t-end", default=None, help="override the duration, e.g. '50 us'")
+    p.add_argument("--backend", choices=["numba", "numpy"], default="numba",
+                   help="force backend (numpy: the O(N^2) reference)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import sys
+
+    from ..dem.scene import load_scene
+    from ..dem.simulate import SimulationStopped, simulate
+
+    over = {}
+    if args.seed is not None:
+        over["seed"] = args.seed
+    if args.t_end is not None:
+        over["t_end"] = args.t_end
+    scene = load_scene(args.scene, **over)   # ConfigError -> exit 2 before any output
+    try:
+        s = simulate(scene, args.out, resume=args.resume,
+                     progress=False if args.no_progress else None, backend=args.backend,
+                     write_pictures=False if args.no_pictures else None)
+    except SimulationStopped as err:
+        print(f"mrinav simulate: stopped: {err}", file=sys.stderr)
+        return 3
+    print(f"{s['scene']}: N = {s['n_particles']}, dim = {s['dim']}, t_end = {s['t_end_s']:.4g} s, "
+          f"{s['n_steps']} steps ({s['integrator']}, dt = {s['dt_s']:.3g} s) in {s['wall_s']:.2f} s "
+          f"wall ({s['particle_steps_per_s']:.3g} particle-steps/s)")
+    c = s.get("chains")
+    if c:
+        ang = c["mean_angle_to_field_deg"]
+        print(f"chains: {c['n_chains']} chains in {c['n_clusters']} clusters, "
+              f"{100 * c['fraction_in_chains']:.0f} % of spheres in chains, mean length "
+              f"{c['mean_chain_length']:.2f}, longest {c['max_chain_length']}, mean angle to field "
+              + ("-" if ang is None else f"{ang:.1f} deg"))
+    print(f"wrote {', '.join(s['outputs'])} and summary.json to {args.out}")
+    return 0

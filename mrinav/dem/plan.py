@@ -1,0 +1,596 @@
+"""The plan: which force terms and approximations a scene needs, each with its reason.
+
+:func:`make_plan` looks at a scene (and its particles and initial positions) and decides,
+with a one-line reason for each decision,
+
+- which of the force terms (:data:`mrinav.dem.model.TERMS`) run,
+- the moment law (saturated / linear / mutual induction),
+- the dipole and van der Waals cutoffs and their estimated errors,
+- the integrator (overdamped when the Stokes number is small, else Newton–Euler),
+- the contact-stiffness softening and the time step.
+
+Every ``auto`` switch of the scene is decided here; an explicit ``on``/``off`` (or a
+number) is taken as given and the reason says so. ``mrinav plan SCENE`` prints
+:meth:`Plan.lines`; the simulation uses :attr:`Plan.physics`, :attr:`Plan.integrator` and
+:attr:`Plan.dt`; ``summary.json`` records :meth:`Plan.to_dict` under ``"plan"``.
+
+Characteristic scales (computed in :func:`scales`, all SI)
+----------------------------------------------------------
+- saturation field ``B_sat = M_s V_m / χ``, ``χ = (4π/μ0) K a³`` (Eq. 12, capped at
+  ``M_s V_m``): the field above which the linear law would exceed saturation;
+- head-to-tail dipole force at contact ``F_dd = 6 μ0 m² / (4π (2a)⁴)``;
+- van der Waals force at the minimum gap δ (Eq. 25);
+- buoyant weight (Eq. 23) and gradient force ``|G m|``;
+- Stokes drag coefficient ``γ = 6πηa`` and the inertial relaxation time ``τ_p = m/γ``;
+- fastest overdamped time ``τ_fast = min(a / v_dd, 1/γ̇_wall, a / v_flow-slip)``, with
+  ``v_dd = F_dd / (2γ)`` the approach speed at contact and ``γ̇_wall`` the wall shear rate;
+  the Stokes number is ``St = τ_p / τ_fast``;
+- dipolar coupling ``λ = μ0 m² / (4π (2a)³ k_B T)`` and the Zeeman ratio ``m|B0| / k_B T``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .. import laws
+from ..config import ConfigError
+from ..constants import K_B, MU0
+from .scene import Scene, fluid_values, load_scene
+
+__all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
+           "OVERDAMPED_MAX_STOKES", "EXACT_DIPOLE_MAX_N"]
+
+#: The overdamped integrator is chosen below this Stokes number (its error is O(St)).
+OVERDAMPED_MAX_STOKES = 0.1
+#: ``dipole_cutoff = "auto"`` sums all pairs up to this N (cheap and exact).
+EXACT_DIPOLE_MAX_N = 2000
+#: Candidate dipole cutoffs [sphere diameters] for ``dipole_cutoff = "auto"``.
+CUTOFF_CANDIDATES = (4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
+#: Brownian motion is dropped when the dipolar coupling exceeds this and the diffusion
+#: length over the run is below 10 % of the radius.
+BROWNIAN_MAX_COUPLING = 100.0
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One decision of the plan.
+
+    Attributes
+    ----------
+    name : str
+        ``term:<name>`` for a force term, or ``magnetization``, ``dipole_cutoff``,
+        ``vdw_cutoff``, ``integrator``, ``contact_stiffness_scale``, ``dt``, ``note``.
+    value : Any
+        The decided value (JSON-serialisable).
+    reason : str
+        One line: why.
+    """
+
+    name: str
+    value: Any
+    reason: str
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a simulation of a scene computes.
+
+    Attributes
+    ----------
+    physics : mrinav.dem.model.Physics
+        Parameters and the set of terms to compute.
+    integrator : str
+        ``overdamped`` or ``newton_euler``.
+    dt : float
+        Time step [s].
+    n_steps : int
+        Steps to reach ``t_end``.
+    decisions : tuple of Decision
+    scales : dict
+        The characteristic numbers behind the decisions (SI; see the module docstring).
+    """
+
+    physics: Any
+    integrator: str
+    dt: float
+    n_steps: int
+    decisions: tuple
+    scales: dict = field(default_factory=dict)
+
+    @property
+    def terms(self) -> frozenset:
+        return self.physics.terms
+
+    def to_dict(self) -> dict:
+        """JSON-ready record (``summary.json["plan"]``)."""
+        from .model import TERMS
+
+        ph = self.physics
+        return {
+            "terms": [t for t in TERMS if t in ph.terms],
+            "terms_off": [t for t in TERMS if t not in ph.terms],
+            "integrator": self.integrator,
+            "dt_s": self.dt,
+            "n_steps": self.n_steps,
+            "magnetization": ph.magnetization,
+            "dipole_cutoff_m": None if math.isinf(ph.dipole_cutoff) else ph.dipole_cutoff,
+            "vdw_cutoff_m": None if math.isinf(ph.vdw_cutoff) else ph.vdw_cutoff,
+            "contact_stiffness_scale": ph.contact_stiffness_scale,
+            "decisions": [{"name": d.name, "value": d.value, "reason": d.reason}
+                          for d in self.decisions],
+            "scales": self.scales,
+        }
+
+    def lines(self) -> list[str]:
+        """Human-readable lines, one per decision."""
+        out = []
+        for d in self.decisions:
+            out.append(f"{d.name:<30s} {_fmt(d.value):<12s} {d.reason}")
+        return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    if v is None:
+        return "-"
+    return str(v)
+
+
+# ---------------------------------------------------------------------------------------
+# Characteristic scales
+# ---------------------------------------------------------------------------------------
+
+
+def _shear_rate(scene: Scene) -> float:
+    """Wall shear rate of the scene's flow [1/s] (0 without Poiseuille flow)."""
+    f, w = scene.flow, scene.walls
+    if f.kind != "poiseuille":
+        return 0.0
+    vbar = abs(f.mean_speed) * (1.0 + f.pulsatile_amplitude)
+    return (6.0 if scene.dim == 2 else 8.0) * vbar / w.width
+
+
+def dipole_cutoff_error(cutoff_diameters: float, area_or_volume_fraction: float, dim: int) -> dict:
+    """Estimated relative force error of a dipole cutoff at ``k`` diameters.
+
+    Two estimates, relative to the head-to-tail contact force ``F_dd`` (pair force
+    ``F(r) = F_dd (2a/r)⁴`` at most):
+
+    - ``random``: RMS of the neglected pair forces for spheres uniformly spread at fraction
+      φ beyond the cutoff ``r_c = 2ak``. 3-D: ``√(768 φ / (5 (2k)⁵))``; 2-D:
+      ``√(256 φ / (3 (2k)⁶))`` (integrals of ``n F(r)²`` over the far region);
+    - ``chain``: the one-sided tail of a straight head-to-tail chain, ``Σ_{j>k} j⁻⁴ ≈
+      1/(3k³)`` (coherent, the worst case for the end sphere of a long chain).
+
+    Returns ``{"random": x, "chain": y, "max": max(x, y)}``.
+    """
+    k = float(cutoff_diameters)
+    phi = float(area_or_volume_fraction)
+    x = 2.0 * k  # r_c / a
+    if dim == 3:
+        rnd = math.sqrt(768.0 * phi / (5.0 * x**5))
+    else:
+        rnd = math.sqrt(256.0 * phi / (3.0 * x**6))
+    chain = 1.0 / (3.0 * k**3)
+    return {"random": rnd, "chain": chain, "max": max(rnd, chain)}
+
+
+def scales(scene: Scene, particles, positions: np.ndarray) -> dict:
+    """Characteristic numbers of a scene (SI). See the module docstring."""
+    eta, rho_f = fluid_values(scene)
+    a = particles.radius
+    n = particles.n
+    amin, amax, amed = float(a.min()), float(a.max()), float(np.median(a))
+    k_med = int(np.argmin(np.abs(a - amed)))
+    msat = particles.saturation_moment
+    chi = laws.induced_moment_coefficient(particles.susceptibility_factor, a)
+    with np.errstate(divide="ignore"):
+        bsat = np.where(chi > 0, msat / np.maximum(chi, 1e-300), np.inf)
+    b0 = np.array(scene.field.B0, dtype=float)
+    g = np.array(scene.field.gradient, dtype=float)
+    b_ext = b0[None, :] + positions @ g.T
+    bnorm = np.linalg.norm(b_ext, axis=1)
+    # moment magnitude actually reached in the external field (linear, capped)
+    m_ext = np.minimum(chi * bnorm, msat)
+    m_ref = float(np.max(m_ext)) if n else 0.0
+    d = 2.0 * amed
+    f_dd = 6.0 * MU0 / (4.0 * math.pi) * m_ref**2 / d**4
+    # largest reduction of the local field by saturated side-by-side neighbours at contact
+    n_side = 2 if scene.dim == 2 else 4
+    db_side = n_side * MU0 / (4.0 * math.pi) * float(np.max(msat)) / (2.0 * amin) ** 3
+    ham = scene.forces.hamaker_scale * float(np.max(particles.hamaker))
+    f_vdw = abs(float(laws.vdw_sphere_force(2 * amed + scene.forces.vdw_min_gap, amed, amed,
+                                            ham, scene.forces.vdw_min_gap)))
+    grav = np.array(scene.forces.gravity_vector, dtype=float)
+    # weight minus buoyancy (Eq. 23), (m − ρ_f V)|g| with V = m/ρ
+    f_g = float(np.max(np.abs(particles.mass * (1.0 - rho_f / particles.density))
+                       * np.linalg.norm(grav)))
+    f_grad = float(np.max(np.linalg.norm(m_ext[:, None] * (b_ext / np.maximum(bnorm, 1e-300)[:, None]) @ g.T, axis=1))) if n else 0.0
+    gam = laws.stokes_drag(1.0, amed, eta)
+    tau_p = float(particles.mass[k_med]) / gam
+    shear = _shear_rate(scene)
+    v_dd = f_dd / (2.0 * gam)
+    times = {}
+    if f_dd > 0 and n > 1:
+        times["dipole_approach"] = amed / v_dd
+    if shear > 0:
+        times["shear"] = 1.0 / shear
+    if f_grad > 0:
+        times["gradient_drift"] = amed / (f_grad / gam)
+    if f_g > 0:
+        times["sedimentation"] = amed / (f_g / gam)
+    tau_fast = min(times.values()) if times else math.inf
+    kt = K_B * scene.forces.temperature
+    coupling = (MU0 / (4.0 * math.pi) * m_ref**2 / d**3 / kt) if kt > 0 else math.inf
+    zeeman = (m_ref * float(np.max(bnorm)) / kt) if kt > 0 else math.inf
+    diff_len = math.sqrt(2.0 * scene.dim * kt / gam * scene.t_end) if kt > 0 else 0.0
+    # Hertz constant of two median spheres
+    e_star = laws.effective_modulus(particles.youngs_modulus[k_med], particles.poisson_ratio[k_med],
+                                    particles.youngs_modulus[k_med], particles.poisson_ratio[k_med])
+    k_n = float(laws.hertz_stiffness(e_star, laws.effective_radius(amed, amed)))
+    # area/volume fraction of the initial configuration (bounding box of the centres + a)
+    span = positions.max(axis=0) - positions.min(axis=0) + 2.0 * amax if n else np.zeros(3)
+    if scene.dim == 2:
+        region = float(span[0] * span[1])
+        solid = float(np.sum(math.pi * a**2))
+    else:
+        region = float(np.prod(span))
+        solid = float(np.sum(4.0 / 3.0 * math.pi * a**3))
+    fraction = min(1.0, solid / region) if region > 0 else 1.0
+    return {
+        "n": n, "radius_min_m": amin, "radius_max_m": amax, "radius_median_m": amed,
+        "B0_T": float(np.linalg.norm(b0)), "B_ext_min_T": float(bnorm.min()) if n else 0.0,
+        "B_ext_max_T": float(bnorm.max()) if n else 0.0,
+        "saturation_field_T": float(np.max(bsat)) if n else math.inf,
+        "saturation_moment_Am2": float(np.max(msat)) if n else 0.0,
+        "moment_Am2": m_ref, "neighbour_field_reduction_T": db_side,
+        "dipole_contact_force_N": f_dd, "vdw_contact_force_N": f_vdw,
+        "buoyant_weight_N": f_g, "gradient_force_N": f_grad,
+        "drag_coefficient_Ns_per_m": gam, "inertial_time_s": tau_p,
+        "wall_shear_rate_per_s": shear, "dynamic_times_s": times, "fastest_time_s": tau_fast,
+        "stokes_number": tau_p / tau_fast if tau_fast > 0 else math.inf,
+        "dipolar_coupling": coupling, "zeeman_ratio": zeeman, "diffusion_length_m": diff_len,
+        "hertz_constant_N_per_m1.5": k_n, "susceptibility_factor": float(np.max(particles.susceptibility_factor)),
+        "fraction": fraction, "viscosity_Pa_s": eta, "fluid_density_kg_m3": rho_f,
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# Decisions
+# ---------------------------------------------------------------------------------------
+
+
+def _switch(scene: Scene, term: str) -> str:
+    return getattr(scene.forces, term)
+
+
+def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None = None,
+              dt_override: float | None = None) -> Plan:
+    """Decide the terms, approximations, integrator and step of ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene, or anything :func:`mrinav.dem.scene.load_scene` accepts
+    particles : mrinav.dem.model.Particles or None
+        Built from the scene (seeded) if None.
+    positions : [N, 3] m or None
+        Initial positions; built from the scene (seeded) if None.
+    dt_override : float or None
+        Use this step [s] instead of the scene's (tests, benchmarks).
+
+    Raises
+    ------
+    ConfigError
+        If the scene is inconsistent with what it asks for (e.g. drag off with the
+        overdamped integrator) or needs more than ``integrator.max_steps`` steps.
+    """
+    from .model import TERMS, Flow, Physics, Walls
+    from .scene import build_particles, initial_positions, rng_streams, sample_radii
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if particles is None or positions is None:
+        streams = rng_streams(scene)
+        radii = sample_radii(scene, streams["radii"])
+        if particles is None:
+            particles = build_particles(scene, radii)
+        if positions is None:
+            positions = initial_positions(scene, particles.radius, streams["placement"])
+    sc = scales(scene, particles, positions)
+    fs = scene.forces
+    tol = fs.tolerance
+    n = particles.n
+    dec: list[Decision] = []
+    on: set[str] = set()
+
+    def term(name: str, auto_on: bool, reason_on: str, reason_off: str) -> None:
+        sw = _switch(scene, name)
+        if sw == "on":
+            on.add(name)
+            dec.append(Decision(f"term:{name}", True, f"on (scene forces.{name} = 'on'); {reason_on}"))
+        elif sw == "off":
+            dec.append(Decision(f"term:{name}", False, f"off (scene forces.{name} = 'off')"))
+        elif auto_on:
+            on.add(name)
+            dec.append(Decision(f"term:{name}", True, reason_on))
+        else:
+            dec.append(Decision(f"term:{name}", False, reason_off))
+
+    b0 = sc["B0_T"]
+    g = np.array(scene.field.gradient, dtype=float)
+    has_grad = bool(np.any(g != 0.0))
+    magnetic = (sc["B_ext_max_T"] > 0) and float(np.max(particles.saturation_moment)) > 0
+    f_dd = sc["dipole_contact_force_N"]
+
+    # -- moment law --------------------------------------------------------------------
+    bsat = sc["saturation_field_T"]
+    b_low = sc["B_ext_min_T"] - sc["neighbour_field_reduction_T"]
+    k_fac = sc["susceptibility_factor"]
+    if fs.magnetization != "auto":
+        magnetization = fs.magnetization
+        dec.append(Decision("magnetization", magnetization,
+                            f"scene forces.magnetization = {magnetization!r}"))
+    elif not magnetic:
+        magnetization = "saturated"
+        dec.append(Decision("magnetization", "saturated", "irrelevant: no field, no magnetic term"))
+    elif b_low >= bsat:
+        magnetization = "saturated"
+        dec.append(Decision("magnetization", "saturated",
+                            f"mutual induction off: all particles saturated at |B0| = {b0:.3g} T "
+                            f"(saturation field M_s V_m/χ = {bsat:.3g} T; neighbours lower the local "
+                            f"field by at most {sc['neighbour_field_reduction_T']:.2g} T)"))
+    elif k_fac / 4.0 * 2.0 < tol or n == 1:
+        magnetization = "linear"
+        why = "single particle" if n == 1 else (
+            f"induced neighbour field at contact ≤ K/2 = {k_fac / 2:.2g} of the applied field, "
+            f"below tolerance {tol:g}")
+        dec.append(Decision("magnetization", "linear",
+                            f"mutual induction off: {why}; linear Eq. 12 in B0 + G x, capped at M_s V_m"))
+    else:
+        magnetization = "mutual"
+        dec.append(Decision("magnetization", "mutual",
+                            f"mutual induction on: |B| down to {max(b_low, 0):.3g} T is below the "
+                            f"saturation field {bsat:.3g} T and a neighbour at contact adds up to "
+                            f"K/2 = {k_fac / 2:.2g} of the applied field (Eqs. 10-12, GMRES)"))
+
+    # -- force terms -------------------------------------------------------------------
+    moment_along_field = magnetization in ("saturated", "linear")
+    term("field", magnetic and (has_grad or not moment_along_field),
+         (f"field force (m·∇)B = {sc['gradient_force_N']:.3g} N" if has_grad else
+          "field torque m × B0 (moments follow the local field, not only B0)"),
+         ("no field: B0 = 0 and G = 0" if not magnetic else
+          "no gradient, so (m·∇)B = 0, and the moments lie along B0, so m × B0 = 0 "
+          "(the moments still follow B0)"))
+    term("dipole", magnetic and n >= 2,
+         f"head-to-tail force at contact F_dd = {f_dd:.3g} N (Eqs. 10-11)",
+         "single particle" if n < 2 else "no field: moments are zero")
+    term("contact_normal", n >= 2,
+         "Hertz contact with damping (Eq. 17) between touching spheres", "single particle")
+    term("contact_tangential", n >= 2,
+         "tangential spring-damper with contact history (Eqs. 15, 16, 18)"
+         + ("" if fs.friction is None else f", Coulomb cap μ = {fs.friction:g}"),
+         "single particle")
+    term("wall", scene.walls.kind != "none",
+         (f"{scene.walls.kind} walls, width {scene.walls.width:.3g} m" if scene.walls.width else ""),
+         "no walls term: unbounded")
+    term("drag", True, f"Stokes drag and torque in the local flow (Eqs. 19-22), γ = 6πηa = "
+         f"{sc['drag_coefficient_Ns_per_m']:.3g} N·s/m", "")
+    f_ref = max(f_dd, sc["gradient_force_N"], sc["vdw_contact_force_N"], 1e-300)
+    g_ratio = sc["buoyant_weight_N"] / f_ref
+    sed = (sc["buoyant_weight_N"] / sc["drag_coefficient_Ns_per_m"] * scene.t_end
+           / sc["radius_median_m"])
+    term("gravity", sc["buoyant_weight_N"] > 0 and (g_ratio >= tol or sed >= 0.1),
+         f"F_g/F_max = {g_ratio:.2g}, sedimentation over t_end = {sed:.2g} a",
+         f"F_g/F_max = {g_ratio:.2g} < tolerance {tol:g} and sedimentation over t_end = {sed:.2g} a"
+         if sc["buoyant_weight_N"] > 0 else "neutrally buoyant (or zero gravity)")
+    v_ratio = sc["vdw_contact_force_N"] / max(f_dd, sc["gradient_force_N"], 1e-300)
+    term("vdw", sc["vdw_contact_force_N"] > 0 and n >= 2 and (v_ratio >= tol or f_dd == 0),
+         f"F_vdw(δ = {fs.vdw_min_gap:.2g} m)/F_dd = {v_ratio:.2g} (Eqs. 24-25)",
+         "single particle" if n < 2 else
+         ("Hamaker constant 0" if sc["vdw_contact_force_N"] == 0 else
+          f"F_vdw(δ)/F_dd = {v_ratio:.2g} < tolerance {tol:g}"))
+    brown_needed = (sc["dipolar_coupling"] < BROWNIAN_MAX_COUPLING
+                    or sc["diffusion_length_m"] >= 0.1 * sc["radius_median_m"])
+    term("brownian", scene.forces.temperature > 0 and brown_needed,
+         f"dipolar coupling λ = {sc['dipolar_coupling']:.3g}, diffusion length over t_end "
+         f"{sc['diffusion_length_m'] / sc['radius_median_m']:.2g} a",
+         f"Brownian off: dipolar coupling λ = {sc['dipolar_coupling']:.3g} ≥ "
+         f"{BROWNIAN_MAX_COUPLING:g}, m|B0|/kT = {sc['zeeman_ratio']:.3g}, diffusion length over "
+         f"t_end {sc['diffusion_length_m'] / sc['radius_median_m']:.2g} a < 0.1 a"
+         if scene.forces.temperature > 0 else "temperature 0 K")
+
+    # -- cutoffs -----------------------------------------------------------------------
+    dmax = 2.0 * sc["radius_max_m"]
+    cutoff = math.inf
+    if "dipole" in on:
+        if fs.dipole_cutoff == "none" or (fs.dipole_cutoff == "auto" and n <= EXACT_DIPOLE_MAX_N):
+            why = ("scene forces.dipole_cutoff = 'none'" if fs.dipole_cutoff == "none" else
+                   f"N = {n} ≤ {EXACT_DIPOLE_MAX_N}")
+            dec.append(Decision("dipole_cutoff", None,
+                                f"no cutoff: all {n * (n - 1) // 2} pairs ({why})"))
+        else:
+            if fs.dipole_cutoff == "auto":
+                k = next((c for c in CUTOFF_CANDIDATES
+                          if dipole_cutoff_error(c, sc["fraction"], scene.dim)["max"] <= tol),
+                         CUTOFF_CANDIDATES[-1])
+                src = f"smallest candidate with estimated error ≤ {tol:g}"
+            else:
+                k = float(fs.dipole_cutoff)
+                src = "scene forces.dipole_cutoff"
+            err = dipole_cutoff_error(k, sc["fraction"], scene.dim)
+            cutoff = k * dmax
+            dec.append(Decision("dipole_cutoff", f"{k:g} d",
+                                f"dipole cutoff {k:g} d = {cutoff:.3g} m ({src}): far-field error "
+                                f"{err['random']:.2g} F_dd (random, fraction {sc['fraction']:.2g}), "
+                                f"{err['chain']:.2g} F_dd (straight-chain tail)"))
+    vdw_cut = math.inf
+    if "vdw" in on:
+        if fs.vdw_cutoff == "none":
+            dec.append(Decision("vdw_cutoff", None, "no cutoff (scene forces.vdw_cutoff = 'none')"))
+        else:
+            a = sc["radius_median_m"]
+            ham = scene.forces.hamaker_scale * float(np.max(particles.hamaker))
+            if fs.vdw_cutoff == "auto":
+                gaps = a * np.logspace(-3, 3, 601)
+                fr = np.abs(laws.vdw_sphere_force(2 * a + gaps, a, a, ham, fs.vdw_min_gap))
+                below = np.flatnonzero(fr <= tol * fr[0] if fr[0] > 0 else fr >= 0)
+                gap = float(gaps[below[0]]) if len(below) else float(gaps[-1])
+                k = max(0.5, math.ceil(gap / (2 * a) * 2) / 2)  # in half diameters
+                src = f"where the pair force falls below {tol:g} of its contact value"
+            else:
+                k = float(fs.vdw_cutoff)
+                src = "scene forces.vdw_cutoff"
+            vdw_cut = k * dmax
+            rel = abs(float(laws.vdw_sphere_force(2 * a + vdw_cut, a, a, ham, fs.vdw_min_gap))) / max(
+                sc["vdw_contact_force_N"], 1e-300)
+            dec.append(Decision("vdw_cutoff", f"{k:g} d",
+                                f"vdW surface-gap cutoff {k:g} d = {vdw_cut:.3g} m ({src}); pair force "
+                                f"there {rel:.2g} of contact"))
+
+    # -- integrator --------------------------------------------------------------------
+    st = sc["stokes_number"]
+    times = sc["dynamic_times_s"]
+    fastest = min(times, key=times.get) if times else "none"
+    if scene.integrator.kind != "auto":
+        integrator = scene.integrator.kind
+        dec.append(Decision("integrator", integrator,
+                            f"scene integrator.kind = {integrator!r} (Stokes number {st:.2g})"))
+    elif st < OVERDAMPED_MAX_STOKES:
+        integrator = "overdamped"
+        dec.append(Decision("integrator", "overdamped",
+                            f"inertia off (overdamped): Stokes number τ_p/τ_{fastest} = {st:.2g} < "
+                            f"{OVERDAMPED_MAX_STOKES:g} (τ_p = {sc['inertial_time_s']:.2g} s, "
+                            f"τ_{fastest} = {sc['fastest_time_s']:.2g} s); error O(St)"))
+    else:
+        integrator = "newton_euler"
+        dec.append(Decision("integrator", "newton_euler",
+                            f"inertia on (Newton-Euler, Eqs. 6-7): Stokes number {st:.2g} ≥ "
+                            f"{OVERDAMPED_MAX_STOKES:g}"))
+    if integrator == "overdamped" and "drag" not in on:
+        raise ConfigError("forces.drag = 'off': the overdamped integrator needs the drag "
+                          "(set integrator.kind = 'newton_euler')")
+
+    # -- contact softening -------------------------------------------------------------
+    a = sc["radius_median_m"]
+    k_n = sc["hertz_constant_N_per_m1.5"]
+    f_load = max(f_dd + (sc["vdw_contact_force_N"] if "vdw" in on else 0.0),
+                 sc["gradient_force_N"], sc["buoyant_weight_N"])
+    gam = sc["drag_coefficient_Ns_per_m"]
+    if fs.contact_stiffness_scale != "auto":
+        s = float(fs.contact_stiffness_scale)
+        src = "scene forces.contact_stiffness_scale"
+    elif f_load <= 0 or "contact_normal" not in on:
+        s = 1.0
+        src = "no sustained contact load"
+    else:
+        xi_t = fs.max_overlap * a
+        s = min(1.0, f_load / (k_n * xi_t**1.5))
+        src = f"overlap under the contact load {f_load:.3g} N set to {fs.max_overlap:g} a"
+    if "contact_normal" in on and f_load > 0:
+        xi_real = (f_load / k_n) ** (2.0 / 3.0)
+        xi_soft = (f_load / (s * k_n)) ** (2.0 / 3.0)
+        kt_real = float(laws.hertz_contact_stiffness(k_n, xi_real))
+        kt_soft = float(laws.hertz_contact_stiffness(s * k_n, xi_soft))
+        tc_real, tc_soft = gam / kt_real, gam / kt_soft
+        reason = (f"×{s:.3g} ({src}): equilibrium overlap {xi_real / a:.2g} a → {xi_soft / a:.2g} a, "
+                  f"overdamped contact time γ/k' {tc_real:.2g} s → {tc_soft:.2g} s")
+        sc["contact_time_real_s"] = tc_real
+        sc["contact_time_soft_s"] = tc_soft
+        sc["overlap_soft"] = xi_soft / a
+    else:
+        reason = f"×{s:.3g} ({src})"
+    dec.append(Decision("contact_stiffness_scale", s, reason))
+
+    # -- physics -----------------------------------------------------------------------
+    eta, rho_f = sc["viscosity_Pa_s"], sc["fluid_density_kg_m3"]
+    w = scene.walls
+    width = w.width if w.width is not None else math.inf
+    flow = Flow(kind=scene.flow.kind, mean_speed=scene.flow.mean_speed,
+                width=width, pulsatile_amplitude=scene.flow.pulsatile_amplitude,
+                pulsatile_frequency=scene.flow.pulsatile_frequency, dim=scene.dim)
+    physics = Physics(
+        dim=scene.dim, B0=scene.field.B0, gradient=scene.field.gradient, viscosity=eta,
+        fluid_density=rho_f, flow=flow, walls=Walls(kind=w.kind, width=width),
+        gravity=scene.forces.gravity_vector, hamaker_scale=fs.hamaker_scale,
+        vdw_min_gap=fs.vdw_min_gap, vdw_cutoff=vdw_cut, normal_damping=fs.normal_damping,
+        tangential_stiffness=fs.tangential_stiffness, tangential_damping=fs.tangential_damping,
+        friction=fs.friction, magnetization=magnetization, dipole_cutoff=cutoff,
+        contact_stiffness_scale=s, temperature=fs.temperature,
+        lambda_f=fs.shielding_force, lambda_m=fs.shielding_torque,
+        terms=frozenset(t for t in TERMS if t in on))
+
+    # -- step --------------------------------------------------------------------------
+    if dt_override is not None:
+        dt = float(dt_override)
+        dec.append(Decision("dt", dt, "given by the caller"))
+    elif scene.integrator.dt != "auto":
+        dt = float(scene.integrator.dt)
+        dec.append(Decision("dt", dt, "scene integrator.dt"))
+    else:
+        dt, why = _auto_step(scene, particles, positions, physics, integrator)
+        dec.append(Decision("dt", dt, why))
+    n_steps = max(1, int(math.ceil(scene.t_end / dt - 1e-9)))
+    if n_steps > scene.integrator.max_steps:
+        raise ConfigError(f"integrator: t_end = {scene.t_end:g} s needs {n_steps} steps of dt = "
+                          f"{dt:.3g} s, above integrator.max_steps = {scene.integrator.max_steps} "
+                          f"(shorten t_end, soften contacts or raise max_steps)")
+
+    # -- notes -------------------------------------------------------------------------
+    if scene.flow.pulsatile_amplitude > 0 and scene.flow.pulsatile_frequency > 0 and w.width:
+        alpha = float(laws.womersley_number(w.width / 2.0, 2 * math.pi * scene.flow.pulsatile_frequency,
+                                            rho_f, eta))
+        dec.append(Decision("note", "pulsatile",
+                            f"quasi-steady pulsatile profile: Womersley α = {alpha:.2g}"
+                            + (" < 1, quasi-steady is accurate" if alpha < 1 else
+                               " ≥ 1: the quasi-steady profile is an approximation")))
+    if has_grad:
+        div = float(np.trace(g))
+        curl = float(np.max(np.abs(g - g.T)))
+        if abs(div) > 1e-12 or curl > 1e-12:
+            dec.append(Decision("note", "gradient",
+                                f"gradient violates Maxwell's equations (∇·B = {div:.3g} T/m, "
+                                f"max |G − Gᵀ| = {curl:.3g} T/m); used as given"))
+    if w.kind != "none":
+        lam = 2 * sc["radius_max_m"] / w.width
+        dec.append(Decision("note", "wall hydrodynamics",
+                            f"wall drag correction not applied: λ = d/l = {lam:.2g}"
+                            + (" (negligible, < 0.05)" if lam < 0.05 else " (not negligible)")))
+    return Plan(physics=physics, integrator=integrator, dt=dt, n_steps=n_steps,
+                decisions=tuple(dec), scales=_jsonable(sc))
+
+
+def _auto_step(scene: Scene, particles, positions, physics, integrator: str) -> tuple[float, str]:
+    """The guard's stable step times ``integrator.safety``, with the limiting rule."""
+    from .guard import RULE_TEXT, stable_step
+
+    rules = stable_step(particles, physics, integrator)
+    if not rules:
+        dt = scene.t_end / 1000.0
+        return dt, "no step rule applies: t_end / 1000"
+    rule = min(rules, key=rules.get)
+    dt_stable = rules[rule]
+    dt = scene.integrator.safety * dt_stable
+    others = ", ".join(f"{k} {v:.2g} s" for k, v in sorted(rules.items(), key=lambda kv: kv[1]))
+    return dt, (f"{scene.integrator.safety:g} × stable step {dt_stable:.3g} s, limiting rule "
+                f"'{rule}' ({RULE_TEXT.get(rule, rule)}); all rules: {others}")
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out[k] = _jsonable(v)
+        elif isinstance(v, (np.floating, np.integer)):
+            out[k] = v.item()
+        elif isinstance(v, float) and not math.isfinite(v):
+            out[k] = None
+        else:
+            out[k] = v
+    return out

@@ -1,0 +1,169 @@
+"""Simulation driver and CLI: determinism, checkpoint/resume, atomic outputs, smoke runs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mrinav.cli import main
+from mrinav.config import ConfigError
+from mrinav.dem.scene import load_scene
+from mrinav.dem.simulate import CHECKPOINT, SimulationStopped, simulate
+from mrinav.export import read_xyz
+
+# Four spheres in a channel with flow and a field; Brownian forces on, so that resuming
+# must also restore the random generator.
+TINY = {
+    "name": "tiny", "dim": 2, "seed": 3, "t_end": "0.6 us",
+    "particles": {"count": 4, "radius": "200 nm"},
+    "placement": {"kind": "explicit",
+                  "positions": [[0, 0], ["0.5 um", 0], ["1.1 um", "0.3 um"], ["-0.6 um", "-0.9 um"]]},
+    "walls": {"kind": "channel", "width": "3 um"},
+    "flow": {"kind": "poiseuille", "mean_speed": "5 cm/s"},
+    "field": {"B0": ["3 T", 0, 0]},
+    "forces": {"brownian": "on", "max_overlap": 0.1},
+    "integrator": {"dt": "2.5 ns"},
+    "output": {"frames": 7, "checkpoint_every": 1e6, "snapshots": 2, "animation_frames": 4},
+}
+
+
+def run(tmp_path, name, backend="numpy", **kw):
+    return simulate(load_scene(TINY), tmp_path / name, progress=False, backend=backend,
+                    write_pictures=False, **kw)
+
+
+def traj(path):
+    with np.load(path / "trajectory.npz") as d:
+        return {k: d[k] for k in d.files}
+
+
+def test_summary_fields_and_determinism(tmp_path):
+    s1 = run(tmp_path, "a")
+    s2 = run(tmp_path, "b")
+    for key in ("n_particles", "dim", "t_end_s", "n_steps", "wall_s", "plan"):
+        assert key in s1
+    assert s1["n_particles"] == 4 and s1["dim"] == 2 and s1["t_end_s"] == pytest.approx(6e-7)
+    assert s1["n_steps"] == 240 and s1["plan"]["integrator"] == "overdamped"
+    assert "brownian" in s1["plan"]["terms"]
+    for key in ("n_clusters", "fraction_in_chains", "mean_chain_length", "mean_angle_to_field_deg"):
+        assert key in s1["chains"]
+    on_disk = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert on_disk["n_steps"] == 240 and on_disk["plan"]["dt_s"] == pytest.approx(2.5e-9)
+    t1, t2 = traj(tmp_path / "a"), traj(tmp_path / "b")
+    assert t1["positions"].shape == (7, 4, 3)
+    assert np.array_equal(t1["positions"], t2["positions"])          # same seed: same run
+    assert np.array_equal(t1["times"], np.linspace(0, 6e-7, 7))
+    moved = np.linalg.norm(t1["positions"][-1] - t1["positions"][0], axis=1)
+    assert np.all(moved > 0)
+    other = simulate(load_scene(TINY, seed=4), tmp_path / "c", progress=False, backend="numpy",
+                     write_pictures=False)
+    assert other["n_steps"] == 240
+    assert not np.array_equal(traj(tmp_path / "c")["positions"], t1["positions"])  # Brownian differs
+
+
+def test_interrupted_run_resumes_bitwise_equal(tmp_path):
+    run(tmp_path, "full")
+
+    def interrupt(k, state):
+        if k == 3:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path, "cut", frame_callback=interrupt)
+    # an interrupted run leaves a checkpoint and no result that looks complete
+    assert (out / CHECKPOINT).exists()
+    assert not (out / "summary.json").exists() and not (out / "trajectory.npz").exists()
+    assert not list(out.glob(".*part*"))
+    s = run(tmp_path, "cut", resume=True)
+    assert s["resumed"] and s["n_steps"] == 240
+    a, b = traj(tmp_path / "full"), traj(out)
+    for key in ("positions", "velocities", "omegas", "moments", "times"):
+        assert np.array_equal(a[key], b[key]), key
+    assert not (out / CHECKPOINT).exists()
+
+
+def test_resume_refuses_a_checkpoint_of_another_scene(tmp_path):
+    def interrupt(k, state):
+        if k == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path, "x", frame_callback=interrupt)
+    with pytest.raises(ConfigError, match="different scene"):
+        simulate(load_scene(TINY, seed=9), tmp_path / "x", resume=True, progress=False,
+                 backend="numpy", write_pictures=False)
+
+
+def test_failure_while_writing_outputs_leaves_no_complete_looking_result(tmp_path, monkeypatch):
+    import mrinav.viz as viz
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(viz, "write_animation", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        simulate(load_scene(TINY), tmp_path / "f", progress=False, backend="numpy")
+    out = tmp_path / "f"
+    assert not (out / "summary.json").exists()
+    assert not list(out.glob(".*part*"))
+
+
+def test_refused_step(tmp_path):
+    scene = load_scene(TINY, integrator={"dt": "1 us", "policy": "refuse"})
+    with pytest.raises(SimulationStopped, match=r"rule '\w+'.*allows at most"):
+        simulate(scene, tmp_path / "r", progress=False, backend="numpy", write_pictures=False)
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_simulate_smoke_with_pictures(tmp_path, capsys):
+    f = tmp_path / "tiny.toml"
+    lines = []
+    import tomllib  # noqa: F401  (the scene is written as TOML by hand below)
+    lines += ['name = "tiny"', "dim = 2", "seed = 3", 't_end = "0.6 us"',
+              "[particles]", "count = 4", 'radius = "200 nm"',
+              "[placement]", 'kind = "explicit"',
+              'positions = [[0, 0], ["0.5 um", 0], ["1.1 um", "0.3 um"], ["-0.6 um", "-0.9 um"]]',
+              "[walls]", 'kind = "channel"', 'width = "3 um"',
+              "[flow]", 'kind = "poiseuille"', 'mean_speed = "5 cm/s"',
+              "[field]", 'B0 = ["3 T", 0, 0]',
+              "[forces]", "max_overlap = 0.1",
+              "[integrator]", 'dt = "2.5 ns"',
+              "[output]", "frames = 5", "snapshots = 2", "animation_frames = 4"]
+    f.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    assert main(["simulate", str(f), "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "tiny: N = 4" in text and "chains:" in text
+    for name in ("summary.json", "trajectory.npz", "trajectory.xyz", "snapshots.png",
+                 "snapshot_0.png", "forces.png", "chains.png", "animation.gif"):
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".*part*"))
+    frames = read_xyz(out / "trajectory.xyz")
+    t = traj(out)
+    assert len(frames) == 5 and np.allclose(frames[-1]["positions"], t["positions"][-1], atol=1e-12)
+    assert np.allclose(frames[0]["radii"], 2e-7)
+    from PIL import Image
+    with Image.open(out / "animation.gif") as im:
+        assert im.n_frames == 4
+
+
+def test_cli_bad_scene_exits_2_and_writes_nothing(tmp_path, capsys):
+    f = tmp_path / "bad.toml"
+    f.write_text('[particles]\ncount = -3\n')
+    out = tmp_path / "out"
+    assert main(["simulate", str(f), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "particles.count = -3" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    assert main(["plan", "no-such-scene"]) == 2
+
+
+def test_cli_plan(capsys):
+    assert main(["plan", "chains-80"]) == 0
+    out = capsys.readouterr().out
+    assert "mutual induction off: all particles saturated at |B0| = 3 T" in out
+    assert "inertia off (overdamped)" in out and "no cutoff" in out
+    assert main(["plan", "three-particles", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["integrator"] == "overdamped" and "wall" in d["terms_off"]
