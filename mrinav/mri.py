@@ -24,7 +24,9 @@ Presets (:data:`SCANNERS`) and their sources are documented on each. All values 
 
 from __future__ import annotations
 
+import inspect
 import math
+import types
 
 import numba
 import numpy as np
@@ -34,6 +36,30 @@ from .config import Quantity, Record
 
 #: The one place the navigation modules (mri, tracking, body, envs) set their jit options.
 njit = numba.njit(cache=True)
+
+_LAWS_JIT: dict = {}
+
+
+def jit_law(fn):
+    """A compiled version of a :mod:`mrinav.laws` function for use inside kernels.
+
+    The law itself stays plain Python (it also serves NumPy arrays and casadi). Laws that
+    call other laws get those callees compiled too. The compiled twin has its own qualified
+    name (suffix ``_nav``) so its on-disk cache entry is distinct from other modules' builds.
+    """
+    if fn in _LAWS_JIT:
+        return _LAWS_JIT[fn]
+    g = dict(fn.__globals__)
+    for name in fn.__code__.co_names:
+        v = g.get(name)
+        if inspect.isfunction(v) and v.__module__ == fn.__module__:
+            g[name] = jit_law(v)
+    twin = types.FunctionType(fn.__code__, g, fn.__name__ + "_nav", fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = fn.__qualname__ + "_nav"
+    twin.__module__ = fn.__module__
+    out = njit(twin)
+    _LAWS_JIT[fn] = out
+    return out
 
 
 class Scanner(Record):

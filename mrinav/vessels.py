@@ -576,8 +576,8 @@ def wall_distance(tree: VesselTree, points) -> np.ndarray:
 def profile_speed(tree: VesselTree, mean_speed, xi):
     """Axial Poiseuille speed at ``xi = r/R`` for this tree's cross-section [m/s]."""
     if tree.cross_section == "pipe":
-        return laws.poiseuille_speed_pipe(mean_speed, xi)
-    return laws.poiseuille_speed_channel(mean_speed, xi)
+        return laws.poiseuille_pipe_speed(xi, 0.0, mean_speed, 2.0)
+    return laws.poiseuille_channel_speed(xi, mean_speed, 2.0)
 
 
 def flow_velocity(tree: VesselTree, flow: Flow, points, t: float = 0.0) -> np.ndarray:

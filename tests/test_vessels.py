@@ -101,9 +101,9 @@ def test_flow_velocity_profile(cs):
     # the profile's area average is the mean speed (pipe: ∫ u 2πr dr / πR²)
     r = np.linspace(0, 1, 200001)
     if cs == "pipe":
-        avg = np.trapezoid(laws.poiseuille_speed_pipe(v_mean, r) * 2 * r, r)
+        avg = np.trapezoid(laws.poiseuille_pipe_speed(r, 0.0, v_mean, 2.0) * 2 * r, r)
     else:
-        avg = np.trapezoid(laws.poiseuille_speed_channel(v_mean, r), r)
+        avg = np.trapezoid(laws.poiseuille_channel_speed(r, v_mean, 2.0), r)
     assert avg == pytest.approx(v_mean, rel=1e-6)
 
 

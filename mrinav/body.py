@@ -1,0 +1,677 @@
+"""The navigated body: agglomerates carried by the flow and pushed by the MRI gradients.
+
+A :class:`Body` is a rigid agglomerate reduced to what its motion depends on: particle count,
+magnetic volume ``V_m``, solid volume and density, hydrodynamic radius ``a_h`` and the
+saturation magnetisation ``M_s`` of its magnetic phase. It comes from a preset
+(:data:`BODIES`), from :func:`compact_agglomerate`, or from a simulator result through
+:func:`body_from_agglomerate` (which uses :func:`mrinav.analysis.agglomerate_properties`).
+
+Forces (the simulator's laws from :mod:`mrinav.laws`, no second copy):
+
+- gradient force ``F_m = V_m M_s G(t)`` (:func:`laws.gradient_force`; the body is saturated
+  by B0, its moment ``M_s V_m`` is along B0);
+- gravity and buoyancy ``V_s (ρ_s − ρ_f) g`` (:func:`laws.buoyant_weight`);
+- dipole–dipole forces between agglomerates (:func:`laws.dipole_force_coeffs`), only for
+  pairs closer than a cutoff (the plan sets it where the pair force falls below a tolerance
+  of the gradient force; beyond it the term is skipped);
+- drag on the velocity relative to the local flow, ``6πη a_h U · f(Re) / W(λ, Re)`` with the
+  Schiller–Naumann correction ``f`` (:func:`laws.drag_correction`) and the
+  Kehlenbeck–Di Felice wall factor ``W`` (:func:`laws.wall_factor_kdf`, ``λ = a_h/R``) —
+  the same combination the steerability analysis uses. ``W`` is the confinement factor of
+  axial motion in a tube, applied here to every direction (an approximation: lateral
+  motion near a wall is hindered more, Brenner 1961);
+- the local flow is the segment's Poiseuille profile at the body centre
+  (:func:`laws.poiseuille_pipe_speed`) with Faxén's correction ``(a²/6)∇²u``
+  (:func:`laws.faxen_correction_pipe`), times the quasi-steady pulsatile factor;
+- walls: a body centre stays at least ``a_h`` inside the lumen (a hard, frictionless
+  contact: the position is projected back; in inertial mode the outward velocity is
+  removed). Bodies do not overlap each other (pairwise projection).
+
+Motion: overdamped (velocity = flow + the relative velocity the force balance gives, solved
+for ``Re`` by fixed-point iteration) or inertial (``m_eff dv/dt = F + c (u − v)`` with the
+added mass ``ρ_f V_h/2``, integrated semi-implicitly so any step is stable); :func:`plan`
+decides from the velocity relaxation time against the sub-step and says why.
+
+Segments and junctions: a body belongs to one segment; when its axial coordinate passes the
+segment end it enters the child on its side of the flow divider
+(:func:`mrinav.vessels.divider_geometry`); passing a leaf's end it leaves the tree
+(status 1) and stops. Moving upstream behind the parent's end returns it to the parent.
+
+Kernels are batched over environments ``B`` and bodies ``nb`` (:func:`advance_cycle`);
+:func:`advance_cycle_ref` is the NumPy reference twin the tests compare against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from . import laws
+from .config import ConfigError, Quantity, Record
+from .constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, MU0, Fluid, Material
+from .mri import jit_law, njit, pulse_integral, pulse_integral_ref
+
+PI = math.pi
+
+# compiled twins of the laws for the kernels (the formulas live only in mrinav.laws)
+_reynolds = jit_law(laws.particle_reynolds)
+_drag_corr = jit_law(laws.drag_correction)
+_wall_kdf = jit_law(laws.wall_factor_kdf)
+_stokes = jit_law(laws.stokes_drag)
+_pipe_speed = jit_law(laws.poiseuille_pipe_speed)
+_chan_speed = jit_law(laws.poiseuille_channel_speed)
+_faxen_pipe = jit_law(laws.faxen_correction_pipe)
+_faxen_chan = jit_law(laws.faxen_correction_channel)
+_dip_force = jit_law(laws.dipole_force_coeffs)
+
+
+class Body(Record):
+    """One agglomerate as the navigation sees it. SI units."""
+
+    name: str = "custom"
+    """Preset or description."""
+    n_particles: int = Field(1, ge=1)
+    """Number of primary particles."""
+    hydrodynamic_radius: Quantity = Field(..., gt=0.0, le=0.1)
+    """Equivalent Stokes radius a_h [m] (drag 6πη a_h U)."""
+    solid_volume: Quantity = Field(..., gt=0.0)
+    """Volume of solid (particle) material V_s [m³]."""
+    magnetic_volume: Quantity = Field(..., gt=0.0)
+    """Magnetic volume V_m [m³] (solid volume × magnetic fraction)."""
+    particle_density: Quantity = Field(COMPOSITE_50.density, gt=0.0, le=3e4)
+    """Density of the solid material ρ_s [kg/m³]."""
+    saturation_magnetization: Quantity = Field(MAGNETITE.saturation_magnetization, gt=0.0, le=2e6)
+    """M_s of the magnetic phase [A/m]."""
+    source: str = ""
+    """Where the numbers come from."""
+
+    @property
+    def hydrodynamic_volume(self) -> float:
+        """Volume of the hydrodynamic sphere (4/3)π a_h³ [m³] (≥ the solid volume)."""
+        return max(4.0 / 3.0 * PI * self.hydrodynamic_radius**3, self.solid_volume)
+
+    @property
+    def moment(self) -> float:
+        """Saturated magnetic moment M_s V_m [A·m²]."""
+        return self.saturation_magnetization * self.magnetic_volume
+
+    def mass(self, fluid: Fluid = BLOOD) -> float:
+        """Mass of solid plus entrained fluid in the hydrodynamic sphere [kg]."""
+        return self.solid_volume * self.particle_density + (self.hydrodynamic_volume - self.solid_volume) * fluid.density
+
+    def effective_mass(self, fluid: Fluid = BLOOD) -> float:
+        """Mass plus added mass ρ_f V_h / 2 [kg] (inertial mode)."""
+        return self.mass(fluid) + 0.5 * fluid.density * self.hydrodynamic_volume
+
+
+def compact_agglomerate(hydrodynamic_radius: float, particle_radius: float = 100e-9,
+                        material: Material = COMPOSITE_50, packing: float = 0.6,
+                        name: str | None = None) -> Body:
+    """A compact (spherical) agglomerate of equal beads at solid fraction ``packing``.
+
+    ``V_s = packing · (4/3)π a_h³``, ``N = V_s / ((4/3)π a³)``, ``V_m = φ V_s`` with φ the
+    material's magnetic fraction. 0.6 is near random close packing of spheres (0.64).
+    """
+    if not 0.0 < packing <= 0.74:
+        raise ConfigError(f"packing = {packing}: allowed range (0, 0.74]")
+    vh = 4.0 / 3.0 * PI * hydrodynamic_radius**3
+    vs = packing * vh
+    n = max(1, int(round(vs / (4.0 / 3.0 * PI * particle_radius**3))))
+    return Body(name=name or f"compact_{hydrodynamic_radius * 1e6:g}um", n_particles=n,
+                hydrodynamic_radius=hydrodynamic_radius, solid_volume=vs,
+                magnetic_volume=material.magnetic_fraction * vs, particle_density=material.density,
+                saturation_magnetization=material.saturation_magnetization,
+                source=f"compact agglomerate of {material.name} beads (radius {particle_radius:g} m), packing {packing:g}")
+
+
+def single_bead(radius: float, material: Material = COMPOSITE_50, name: str | None = None) -> Body:
+    """One bead of ``material`` (the steerability analysis' particle)."""
+    v = 4.0 / 3.0 * PI * radius**3
+    return Body(name=name or f"bead_{2 * radius * 1e9:g}nm", n_particles=1, hydrodynamic_radius=radius,
+                solid_volume=v, magnetic_volume=material.magnetic_fraction * v, particle_density=material.density,
+                saturation_magnetization=material.saturation_magnetization,
+                source=f"single {material.name} bead")
+
+
+def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material = COMPOSITE_50,
+                          name: str = "simulated") -> Body:
+    """A :class:`Body` from a simulator configuration (one agglomerate's spheres).
+
+    Uses :func:`mrinav.analysis.agglomerate_properties`: Kirkwood–Riseman hydrodynamic
+    radius, summed solid and magnetic volumes.
+    """
+    from .analysis import agglomerate_properties
+
+    props = agglomerate_properties(positions, radii, magnetic_volumes)
+    return Body(name=name, n_particles=props.n_particles, hydrodynamic_radius=props.hydrodynamic_radius,
+                solid_volume=props.volume, magnetic_volume=props.magnetic_volume,
+                particle_density=material.density, saturation_magnetization=material.saturation_magnetization,
+                source="mrinav.analysis.agglomerate_properties of a simulator result")
+
+
+#: Presets: a 150 µm compact agglomerate of 200 nm composite beads (the size at which a
+#: clinical gradient can steer across a slow millimetre vessel, see :func:`feasibility`),
+#: a 50 µm one, and a single 200 nm composite bead (the source paper's particle).
+BODIES: dict[str, Body] = {
+    "agglomerate_150um": compact_agglomerate(150e-6, name="agglomerate_150um"),
+    "agglomerate_50um": compact_agglomerate(50e-6, name="agglomerate_50um"),
+    "bead_200nm": single_bead(100e-9, name="bead_200nm"),
+}
+
+
+def body(name_or_record, **overrides) -> Body:
+    """A :class:`Body` from a preset name, a dict or a record."""
+    from .config import load
+
+    if isinstance(name_or_record, str):
+        if name_or_record not in BODIES:
+            raise ConfigError(f"body = {name_or_record!r}: allowed {', '.join(BODIES)}")
+        name_or_record = BODIES[name_or_record]
+    return load(Body, name_or_record, **overrides)
+
+
+# ---------------------------------------------------------------------------------------
+# Speeds, the steerability numbers and the plan
+# ---------------------------------------------------------------------------------------
+
+
+def relative_speed(force, b: Body, vessel_radius, fluid: Fluid = BLOOD, wall: bool = True,
+                   finite_re: bool = True, iterations: int = 30):
+    """Speed relative to the fluid [m/s] under a steady force [N] (vectorised).
+
+    Solves ``|F| = 6πη a_h U f(Re) / W(λ, Re)`` by fixed-point iteration on ``Re``.
+    """
+    a = b.hydrodynamic_radius
+    lam = a / np.asarray(vessel_radius, dtype=float)
+    f = np.asarray(force, dtype=float)
+    u = f / laws.stokes_drag(1.0, a, fluid.viscosity)
+    u0 = u.copy() if np.ndim(u) else u
+    for _ in range(iterations):
+        re = laws.particle_reynolds(u, a, fluid.density, fluid.viscosity)
+        w = laws.wall_factor_kdf(lam, re) if wall else 1.0
+        c = laws.drag_correction(re) if finite_re else 1.0
+        u = u0 * w / c
+    return u
+
+
+def feasibility(b: Body, tree, flow, scanner, route: list[int], fluid: Fluid = BLOOD) -> dict:
+    """Whether steering along ``route`` is physically possible (PHYSICS.md §4).
+
+    For each bifurcation on the route the body must cross the parent's lumen, about one
+    radius ``R``, to the target side of the flow divider within the parent's transit time
+    ``L/v̄``, while the magnet acts only a fraction ``D`` of the time. The lateral speed is
+    ``v = relative_speed(V_m M_s G_eff)`` with ``G_eff`` the largest gradient the scanner can
+    sustain (peak, capped by the RMS limit ``G_rms/√D``, reduced by the ramps). The ratio
+    ``v · D · (L/v̄) / R`` > 1 means feasible.
+
+    Returns a JSON-ready dict with per-junction numbers and ``feasible`` (all ratios > 1).
+    """
+    d, tr = scanner.duty_cycle, scanner.repetition_time
+    g_sus = min(scanner.max_gradient, scanner.rms_gradient / math.sqrt(d))
+    tp = d * tr
+    t_r = min(g_sus / scanner.slew_rate, tp / 2)
+    g_eff = g_sus * (tp - t_r) / tp
+    f_m = laws.gradient_force(b.magnetic_volume, b.saturation_magnetization, g_eff)
+    rows = []
+    for s in route[:-1]:
+        r, length, vbar = float(tree.radii[s]), float(tree.lengths[s]), float(flow.mean_speeds[s])
+        v = float(relative_speed(f_m, b, r, fluid))
+        transit = length / vbar
+        lateral = v * d * transit
+        rows.append({"segment": int(s), "radius_m": r, "length_m": length, "mean_speed_m_s": vbar,
+                     "transit_time_s": transit, "lateral_speed_m_s": v, "lateral_travel_m": lateral,
+                     "ratio": lateral / r,
+                     "lambda": b.hydrodynamic_radius / r,
+                     "particle_reynolds": float(laws.particle_reynolds(v, b.hydrodynamic_radius, fluid.density,
+                                                                        fluid.viscosity))})
+    return {"effective_gradient_T_per_m": g_eff, "magnetic_force_N": f_m, "junctions": rows,
+            "min_ratio": min((r["ratio"] for r in rows), default=float("inf")),
+            "feasible": all(r["ratio"] > 1.0 for r in rows)}
+
+
+#: Layout of the per-body parameter rows the kernels take (:func:`body_params`).
+BODY_FIELDS = ("hydrodynamic_radius", "moment", "buoyant_mass", "effective_mass")
+#: Layout of the physics vector (:func:`plan`).
+PHYS_FIELDS = ("viscosity", "fluid_density", "pulsatility", "frequency", "inertial", "finite_re", "wall",
+               "faxen", "pipe", "dipole_cutoff")
+
+
+def body_params(bodies: list[Body], fluid: Fluid = BLOOD) -> np.ndarray:
+    """[nb, 4] float64 rows: a_h [m], moment M_s V_m [A·m²], V_s(ρ_s−ρ_f) [kg], m_eff [kg]."""
+    return np.array([[b.hydrodynamic_radius, b.moment, b.solid_volume * (b.particle_density - fluid.density),
+                      b.effective_mass(fluid)] for b in bodies], dtype=float)
+
+
+def plan(bodies: list[Body], tree, flow, scanner, fluid: Fluid = BLOOD, substeps: int = 3,
+         dipole_tolerance: float = 1e-3, inertial: bool | None = None) -> dict:
+    """Decide which terms and approximations the body model uses, each with a reason.
+
+    Returns ``{"phys": float array (PHYS_FIELDS), "reasons": {term: text}}``.
+    """
+    reasons = {}
+    dt = scanner.repetition_time / max(substeps, 1)
+    a_min = min(b.hydrodynamic_radius for b in bodies)
+    tau = max(b.effective_mass(fluid) / laws.stokes_drag(1.0, b.hydrodynamic_radius, fluid.viscosity) for b in bodies)
+    if inertial is None:
+        inertial = tau > 0.05 * dt
+        reasons["inertia"] = (f"{'inertial' if inertial else 'overdamped'}: velocity relaxation time "
+                              f"{tau:.3g} s vs sub-step {dt:.3g} s (inertial above 5 %)")
+    else:
+        reasons["inertia"] = f"{'inertial' if inertial else 'overdamped'} (forced); relaxation {tau:.3g} s"
+    # finite-Re drag: relative speed at the full gradient
+    vmax = max(float(relative_speed(laws.gradient_force(b.magnetic_volume, b.saturation_magnetization,
+                                                        scanner.max_gradient), b, float(tree.radii.min()), fluid))
+               for b in bodies)
+    re = float(laws.particle_reynolds(vmax, max(b.hydrodynamic_radius for b in bodies), fluid.density, fluid.viscosity))
+    finite_re = re > 0.01
+    reasons["finite_re_drag"] = (f"{'on' if finite_re else 'off'}: particle Re ≈ {re:.3g} at full gradient "
+                                 f"(Schiller–Naumann correction {float(laws.drag_correction(re)):.4f})")
+    lam = a_min / float(tree.radii.max())
+    wall = lam > 1e-3
+    reasons["wall_factor"] = f"{'on' if wall else 'off'}: smallest λ = a_h/R ≈ {lam:.3g}"
+    reasons["faxen"] = "on: Faxén correction of the Poiseuille profile (a²/6)∇²u"
+    cutoff = 0.0
+    if len(bodies) > 1:
+        m = max(b.moment for b in bodies)
+        f_ref = min(b.moment for b in bodies) * scanner.max_gradient
+        # head-to-tail pair force 6 μ0 m² / (4π r⁴) equals tol × gradient force at the cutoff
+        cutoff = (6.0 * MU0 * m * m / (4.0 * PI * dipole_tolerance * f_ref)) ** 0.25
+        reasons["dipole_pairs"] = (f"on within {cutoff:.3g} m (pair force < {dipole_tolerance:g} × gradient "
+                                   f"force beyond)")
+    else:
+        reasons["dipole_pairs"] = "off: a single agglomerate"
+    phys = np.array([fluid.viscosity, fluid.density, flow.pulsatility, flow.frequency, float(inertial),
+                     float(finite_re), float(wall), 1.0, 1.0 if tree.cross_section == "pipe" else 0.0, cutoff])
+    return {"phys": phys, "reasons": reasons}
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels
+# ---------------------------------------------------------------------------------------
+
+
+@njit
+def _project(p, seg, starts, dirs, radial):
+    """Axial coordinate of ``p`` on ``seg``; writes the radial offset into ``radial``."""
+    s = 0.0
+    for k in range(p.shape[0]):
+        s += (p[k] - starts[seg, k]) * dirs[seg, k]
+    for k in range(p.shape[0]):
+        radial[k] = p[k] - starts[seg, k] - s * dirs[seg, k]
+    return s
+
+
+@njit
+def _norm(v):
+    s = 0.0
+    for k in range(v.shape[0]):
+        s += v[k] * v[k]
+    return math.sqrt(s)
+
+
+@njit
+def _clamp_to_lumen(p, v, seg, a, starts, dirs, radii, inertial, radial):
+    """Project ``p`` back inside the lumen of ``seg`` (centre ≥ a from the wall)."""
+    s = _project(p, seg, starts, dirs, radial)
+    rn = _norm(radial)
+    lim = max(radii[seg] - a, 0.0)
+    if rn > lim:
+        f = lim / rn
+        vr = 0.0
+        for k in range(p.shape[0]):
+            vr += v[k] * radial[k] / rn
+        for k in range(p.shape[0]):
+            p[k] = starts[seg, k] + s * dirs[seg, k] + radial[k] * f
+            if inertial and vr > 0.0:
+                v[k] -= vr * radial[k] / rn
+
+
+@njit
+def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
+    """Axial speed of a free sphere in the local Poiseuille flow (Faxén) [m/s]."""
+    _project(p, seg, starts, dirs, radial)
+    xi = _norm(radial) / radii[seg]
+    pulse = 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t)
+    lam = a / radii[seg]
+    vm = vmean[seg] * pulse
+    if phys[8] > 0.5:
+        return _pipe_speed(xi, 0.0, vm, 2.0) + phys[7] * _faxen_pipe(vm, lam)
+    return _chan_speed(xi, vm, 2.0) + phys[7] * _faxen_chan(vm, lam)
+
+
+@njit
+def _drag_coefficient(speed, a, lam, phys):
+    """Drag per relative speed c = 6πηa f(Re)/W [N·s/m]."""
+    re = _reynolds(speed, a, phys[1], phys[0])
+    f = _drag_corr(re) if phys[5] > 0.5 else 1.0
+    w = _wall_kdf(lam, re) if phys[6] > 0.5 else 1.0
+    return _stokes(1.0, a, phys[0]) * f / w
+
+
+@njit
+def _pair_forces(pos_b, status_b, bodyp, mdir, cutoff, forces):
+    """Dipole forces between the bodies of one environment (added into ``forces``)."""
+    nb, dim = pos_b.shape
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if status_b[i] != 0 or status_b[j] != 0:
+                continue
+            r2 = 0.0
+            for k in range(dim):
+                d = pos_b[i, k] - pos_b[j, k]
+                r2 += d * d
+            r = math.sqrt(r2)
+            if r >= cutoff or r <= 0.0:
+                continue
+            r = max(r, bodyp[i, 0] + bodyp[j, 0])  # contact: the force of touching spheres
+            mi, mj = bodyp[i, 1], bodyp[j, 1]
+            mi_r, mj_r = 0.0, 0.0
+            for k in range(dim):
+                rh = (pos_b[i, k] - pos_b[j, k]) / math.sqrt(r2)
+                mi_r += mi * mdir[k] * rh
+                mj_r += mj * mdir[k] * rh
+            c_mj, c_mi, c_r = _dip_force(r, mi_r, mj_r, mi * mj)
+            for k in range(dim):
+                rh = (pos_b[i, k] - pos_b[j, k]) / math.sqrt(r2)
+                f = c_mj * mj * mdir[k] + c_mi * mi * mdir[k] + c_r * rh
+                forces[i, k] += f
+                forces[j, k] -= f
+
+
+@njit
+def _separate(pos_b, status_b, bodyp):
+    """Push overlapping bodies apart along their centre line (symmetric)."""
+    nb, dim = pos_b.shape
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if status_b[i] != 0 or status_b[j] != 0:
+                continue
+            r2 = 0.0
+            for k in range(dim):
+                d = pos_b[i, k] - pos_b[j, k]
+                r2 += d * d
+            r = math.sqrt(r2)
+            gap = bodyp[i, 0] + bodyp[j, 0] - r
+            if gap > 0.0 and r > 0.0:
+                for k in range(dim):
+                    d = 0.5 * gap * (pos_b[i, k] - pos_b[j, k]) / r
+                    pos_b[i, k] += d
+                    pos_b[j, k] -= d
+
+
+@njit
+def _substep(pos_b, vel_b, seg_b, status_b, g, t, dt, starts, dirs, lens, radii, vmean, children, parent,
+             div_n, div_c, bodyp, phys, gvec, mdir, forces, radial):
+    nb, dim = pos_b.shape
+    inertial = phys[4] > 0.5
+    for i in range(nb):
+        for k in range(dim):
+            forces[i, k] = bodyp[i, 1] * g[k] + bodyp[i, 2] * gvec[k]  # M_s V_m G + V_s(ρ−ρ_f) g
+    if nb > 1 and phys[9] > 0.0:
+        _pair_forces(pos_b, status_b, bodyp, mdir, phys[9], forces)
+    for i in range(nb):
+        if status_b[i] != 0:
+            continue
+        seg = seg_b[i]
+        a = bodyp[i, 0]
+        lam = a / radii[seg]
+        p = pos_b[i]
+        v = vel_b[i]
+        uf = _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial)
+        if inertial:
+            rel2 = 0.0
+            for k in range(dim):
+                d = v[k] - uf * dirs[seg, k]
+                rel2 += d * d
+            c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
+            m = bodyp[i, 3]
+            for k in range(dim):
+                v[k] = (v[k] + dt / m * (forces[i, k] + c * uf * dirs[seg, k])) / (1.0 + dt * c / m)
+        else:
+            fn = _norm(forces[i])
+            c0 = _stokes(1.0, a, phys[0])
+            u = fn / c0
+            for _ in range(4):
+                u = fn / _drag_coefficient(u, a, lam, phys)
+            scale = u / fn if fn > 0.0 else 0.0
+            for k in range(dim):
+                v[k] = uf * dirs[seg, k] + forces[i, k] * scale
+        for k in range(dim):
+            p[k] += v[k] * dt
+        # junctions
+        s = _project(p, seg, starts, dirs, radial)
+        if s > lens[seg]:
+            c0i, c1i = children[seg, 0], children[seg, 1]
+            if c0i < 0:
+                status_b[i] = 1
+                continue
+            if c1i < 0:
+                seg = c0i
+            else:
+                side = 0.0
+                for k in range(dim):
+                    side += radial[k] * div_n[seg, k]
+                seg = c0i if side > div_c[seg] else c1i
+        elif s < 0.0:
+            if parent[seg] >= 0:
+                # back upstream only once behind the parent's end (straight segments overlap
+                # near a junction: a body just past it can project to s < 0 on the child)
+                ps = _project(p, parent[seg], starts, dirs, radial)
+                if ps < lens[parent[seg]]:
+                    seg = parent[seg]
+            else:
+                for k in range(dim):
+                    p[k] -= s * dirs[seg, k]
+                if inertial:
+                    vn = 0.0
+                    for k in range(dim):
+                        vn += v[k] * dirs[seg, k]
+                    if vn < 0.0:
+                        for k in range(dim):
+                            v[k] -= vn * dirs[seg, k]
+        seg_b[i] = seg
+        _clamp_to_lumen(p, v, seg, a, starts, dirs, radii, inertial, radial)
+    if nb > 1:
+        _separate(pos_b, status_b, bodyp)
+        for i in range(nb):
+            if status_b[i] == 0:
+                _clamp_to_lumen(pos_b[i], vel_b[i], seg_b[i], bodyp[i, 0], starts, dirs, radii, inertial, radial)
+
+
+@njit
+def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
+                  children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse):
+    """Move every body through one MRI cycle (tracking phase, then propulsion), in place.
+
+    Parameters
+    ----------
+    pos, vel : [B, nb, dim] m, m/s
+    seg, status : int64 [B, nb] (status 0 in the tree, 1 left through an outlet)
+    time : [B] s (advanced by TR)
+    peak, ramp : [B, dim] T/m, s — this cycle's trapezoid (:func:`mrinav.mri.plan_cycle`)
+    cyc : [4] (TR [s], duty, tracking sub-steps, propulsion sub-steps)
+    starts … div_c : tree arrays (:func:`mrinav.vessels.tree_arrays`)
+    bodyp : [nb, 4] (:func:`body_params`); phys : (:data:`PHYS_FIELDS`)
+    gvec : [dim] gravity [m/s²]; mdir : [dim] unit moment direction (B0)
+    impulse : [B, dim] out — ∫G dt over the propulsion phase [T·s/m]
+    """
+    nbatch, nb, dim = pos.shape
+    tr, duty = cyc[0], cyc[1]
+    n_t, n_p = int(cyc[2]), int(cyc[3])
+    t_track = (1.0 - duty) * tr
+    tp = duty * tr
+    forces = np.zeros((nb, dim))
+    radial = np.zeros(dim)
+    g = np.zeros(dim)
+    for b in range(nbatch):
+        t0 = time[b]
+        for k in range(dim):
+            g[k] = 0.0
+        dt = t_track / n_t
+        for j in range(n_t):
+            _substep(pos[b], vel[b], seg[b], status[b], g, t0 + (j + 0.5) * dt, dt, starts, dirs, lens, radii,
+                     vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
+        dt = tp / n_p
+        for j in range(n_p):
+            for k in range(dim):
+                g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (j + 1) * dt)
+                        - pulse_integral(peak[b, k], ramp[b, k], tp, j * dt)) / dt
+            _substep(pos[b], vel[b], seg[b], status[b], g, t0 + t_track + (j + 0.5) * dt, dt, starts, dirs,
+                     lens, radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
+        for k in range(dim):
+            impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
+        time[b] = t0 + tr
+
+
+# ---------------------------------------------------------------------------------------
+# NumPy reference twin (batched over environments and bodies)
+# ---------------------------------------------------------------------------------------
+
+
+def _project_ref(p, seg, starts, dirs):
+    rel = p - starts[seg]
+    s = np.einsum("...d,...d->...", rel, dirs[seg])
+    return s, rel - s[..., None] * dirs[seg]
+
+
+def _clamp_ref(p, v, seg, a, starts, dirs, radii, inertial, active):
+    s, radial = _project_ref(p, seg, starts, dirs)
+    rn = np.linalg.norm(radial, axis=-1)
+    lim = np.maximum(radii[seg] - a, 0.0)
+    out = active & (rn > lim)
+    f = np.where(out, lim / np.where(rn > 0, rn, 1.0), 1.0)
+    p_new = starts[seg] + s[..., None] * dirs[seg] + radial * f[..., None]
+    p = np.where(out[..., None], p_new, p)
+    if inertial:
+        rhat = radial / np.where(rn > 0, rn, 1.0)[..., None]
+        vr = np.einsum("...d,...d->...", v, rhat)
+        v = np.where((out & (vr > 0))[..., None], v - vr[..., None] * rhat, v)
+    return p, v
+
+
+def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir):
+    """One sub-step for all environments: pos [B, nb, dim], g [B, dim], t [B]."""
+    starts, dirs, lens, radii, vmean, children, parent, div_n, div_c = tree
+    nbatch, nb, dim = pos.shape
+    inertial = phys[4] > 0.5
+    a = bodyp[:, 0][None, :]
+    forces = bodyp[None, :, 1, None] * g[:, None, :] + bodyp[None, :, 2, None] * gvec[None, None, :]
+    active = status == 0
+    if nb > 1 and phys[9] > 0.0:
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                d = pos[:, i] - pos[:, j]
+                r0 = np.linalg.norm(d, axis=-1)
+                use = active[:, i] & active[:, j] & (r0 < phys[9]) & (r0 > 0)
+                rh = d / np.where(r0 > 0, r0, 1.0)[:, None]
+                r = np.maximum(r0, bodyp[i, 0] + bodyp[j, 0])
+                mi, mj = bodyp[i, 1], bodyp[j, 1]
+                mi_r = mi * (rh @ mdir)
+                mj_r = mj * (rh @ mdir)
+                c_mj, c_mi, c_r = laws.dipole_force_coeffs(r, mi_r, mj_r, mi * mj)
+                f = (c_mj * mj + c_mi * mi)[:, None] * mdir[None, :] + c_r[:, None] * rh
+                f = np.where(use[:, None], f, 0.0)
+                forces[:, i] += f
+                forces[:, j] -= f
+    s_, radial = _project_ref(pos, seg, starts, dirs)
+    xi = np.linalg.norm(radial, axis=-1) / radii[seg]
+    pulse = 1.0 + phys[2] * np.sin(2.0 * np.pi * phys[3] * t)[:, None]
+    vm = vmean[seg] * pulse
+    if phys[8] > 0.5:
+        uf = laws.poiseuille_pipe_speed(xi, 0.0, vm, 2.0) + phys[7] * laws.faxen_correction_pipe(vm, a / radii[seg])
+    else:
+        uf = laws.poiseuille_channel_speed(xi, vm, 2.0) + phys[7] * laws.faxen_correction_channel(vm, a / radii[seg])
+    ufv = uf[..., None] * dirs[seg]
+    lam = a / radii[seg]
+
+    def coeff(speed):
+        re = laws.particle_reynolds(speed, a, phys[1], phys[0])
+        f = laws.drag_correction(re) if phys[5] > 0.5 else 1.0
+        w = laws.wall_factor_kdf(lam, re) if phys[6] > 0.5 else 1.0
+        return laws.stokes_drag(1.0, a, phys[0]) * f / w
+
+    if inertial:
+        c = coeff(np.linalg.norm(vel - ufv, axis=-1))
+        m = bodyp[None, :, 3]
+        v_new = (vel + (dt / m)[..., None] * (forces + c[..., None] * ufv)) / (1.0 + dt * c / m)[..., None]
+    else:
+        fn = np.linalg.norm(forces, axis=-1)
+        u = fn / laws.stokes_drag(1.0, a, phys[0])
+        for _ in range(4):
+            u = fn / coeff(u)
+        scale = np.where(fn > 0, u / np.where(fn > 0, fn, 1.0), 0.0)
+        v_new = ufv + forces * scale[..., None]
+    vel = np.where(active[..., None], v_new, vel)
+    pos = np.where(active[..., None], pos + vel * dt, pos)
+    s, radial = _project_ref(pos, seg, starts, dirs)
+    past = active & (s > lens[seg])
+    c0, c1 = children[seg, 0], children[seg, 1]
+    side0 = np.einsum("...d,...d->...", radial, div_n[seg]) > div_c[seg]
+    child = np.where(c1 < 0, c0, np.where(side0, c0, c1))
+    exit_ = past & (c0 < 0)
+    status = np.where(exit_, 1, status)
+    new_seg = np.where(past & ~exit_, child, seg)
+    back = active & (s < 0.0)
+    par = np.maximum(parent[seg], 0)
+    s_par, _ = _project_ref(pos, par, starts, dirs)
+    up = back & (parent[seg] >= 0) & (s_par < lens[par])
+    new_seg = np.where(up, parent[seg], new_seg)
+    at_inlet = back & (parent[seg] < 0)
+    pos = np.where(at_inlet[..., None], pos - s[..., None] * dirs[seg], pos)
+    if inertial:
+        vn = np.einsum("...d,...d->...", vel, dirs[seg])
+        vel = np.where((at_inlet & (vn < 0))[..., None], vel - vn[..., None] * dirs[seg], vel)
+    seg = new_seg
+    moving = status == 0
+    pos, vel = _clamp_ref(pos, vel, seg, a, starts, dirs, radii, inertial, moving)
+    if nb > 1:
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                d = pos[:, i] - pos[:, j]
+                r = np.linalg.norm(d, axis=-1)
+                gap = bodyp[i, 0] + bodyp[j, 0] - r
+                use = moving[:, i] & moving[:, j] & (gap > 0) & (r > 0)
+                shift = np.where(use, 0.5 * gap / np.where(r > 0, r, 1.0), 0.0)[:, None] * d
+                pos[:, i] += shift
+                pos[:, j] -= shift
+        pos, vel = _clamp_ref(pos, vel, seg, a, starts, dirs, radii, inertial, moving)
+    return pos, vel, seg, status
+
+
+def advance_cycle_ref(pos, vel, seg, status, time, peak, ramp, cyc, tree, bodyp, phys, gvec, mdir):
+    """NumPy reference of :func:`advance_cycle`; ``tree`` is the tuple
+    ``(starts, dirs, lens, radii, vmean, children, parent, div_n, div_c)``. Inputs are not
+    modified. Returns ``(pos, vel, seg, status, time, impulse)``."""
+    tr, duty = cyc[0], cyc[1]
+    n_t, n_p = int(cyc[2]), int(cyc[3])
+    t_track, tp = (1.0 - duty) * tr, duty * tr
+    pos, vel, seg, status = pos.copy(), vel.copy(), seg.copy(), status.copy()
+    g0 = np.zeros_like(peak)
+    dt = t_track / n_t
+    for j in range(n_t):
+        pos, vel, seg, status = _substep_ref(pos, vel, seg, status, g0, time + (j + 0.5) * dt, dt, tree, bodyp, phys,
+                                             gvec, mdir)
+    dt = tp / n_p
+    for j in range(n_p):
+        g = (pulse_integral_ref(peak, ramp, tp, (j + 1) * dt) - pulse_integral_ref(peak, ramp, tp, j * dt)) / dt
+        pos, vel, seg, status = _substep_ref(pos, vel, seg, status, g, time + t_track + (j + 0.5) * dt, dt, tree,
+                                             bodyp, phys, gvec, mdir)
+    return pos, vel, seg, status, time + tr, pulse_integral_ref(peak, ramp, tp, tp)
+
+
+def default_gravity(dim: int) -> np.ndarray:
+    """Gravity vector [m/s²]: −z in 3-D; in 2-D the tree lies in a horizontal plane (zero
+    in-plane component; the weight presses the body on the lower wall, not modelled)."""
+    g = np.zeros(dim)
+    if dim == 3:
+        g[2] = -G_ACC
+    return g
+
+
+def material(name: str) -> Material:
+    """A material preset by name (:data:`mrinav.constants.MATERIALS`)."""
+    if name not in MATERIALS:
+        raise ConfigError(f"material = {name!r}: allowed {', '.join(MATERIALS)}")
+    return MATERIALS[name]
