@@ -162,7 +162,8 @@ def compute_forces_ref(state: State, particles: Particles, physics: Physics, *,
         en["gravity"] = float(-np.sum(f * pos))
 
     # -- pair terms --------------------------------------------------------------------
-    ii, jj = np.triu_indices(n, 1)
+    pair_terms = bool({"dipole", "vdw", "contact_normal", "contact_tangential"} & terms)
+    ii, jj = np.triu_indices(n if pair_terms else 0, 1)
     if ii.size:
         r = pos[ii] - pos[jj]
         d = np.sqrt(_dot(r, r))

@@ -634,21 +634,24 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     a = particles.radius
     en = {}
 
-    # pair terms
-    nl.update(pos, list_cutoff(particles, physics))
+    # pair terms (skipped entirely when no pair term is on)
+    pair_terms = bool({"dipole", "vdw", "contact_normal", "contact_tangential"} & terms)
     do_dip = "dipole" in terms
     do_vdw = "vdw" in terms
     ncont = np.zeros(n, dtype=np.int64)
     rc_dip2 = physics.dipole_cutoff ** 2 if math.isfinite(physics.dipole_cutoff) else np.inf
-    bounds = nl.bounds(n, n_tasks() if _pair_kernel.use_parallel(n) else 1)
-    nch = bounds.size - 1
-    fbuf, tbuf = _buffers(nch, n)
-    ebuf = np.zeros((nch, 2))
-    _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs, bounds,
-                 do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
-                 physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont)
-    _reduce_buffers(n, bounds, fbuf, force)
-    _reduce_buffers(n, bounds, tbuf, torque)
+    ebuf = np.zeros((1, 2))
+    if pair_terms:
+        nl.update(pos, list_cutoff(particles, physics))
+        bounds = nl.bounds(n, n_tasks() if _pair_kernel.use_parallel(n) else 1)
+        nch = bounds.size - 1
+        fbuf, tbuf = _buffers(nch, n)
+        ebuf = np.zeros((nch, 2))
+        _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs,
+                     bounds, do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
+                     physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont)
+        _reduce_buffers(n, bounds, fbuf, force)
+        _reduce_buffers(n, bounds, tbuf, torque)
     if energies:
         if do_dip:
             en["dipole"] = float(ebuf[:, 0].sum())
