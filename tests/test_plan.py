@@ -213,3 +213,14 @@ def test_chains_80_plan():
     assert {"dipole", "contact_normal", "wall", "drag", "vdw"} <= p.terms
     assert not {"gravity", "brownian", "field"} & p.terms
     assert np.allclose(p.physics.B0, [3, 0, 0])
+
+
+def test_frictionless_contacts_drop_the_tangential_term():
+    p = plan_of(**scene(forces={"friction": 0.0}))
+    assert "contact_tangential" not in p.terms
+    assert "frictionless contacts" in decision(p, "term:contact_tangential").reason
+    q = plan_of(**scene(forces={"friction": 0.3}))
+    assert "contact_tangential" in q.terms and q.physics.friction == 0.3
+    assert "Coulomb cap μ = 0.3" in decision(q, "term:contact_tangential").reason
+    r = plan_of(**scene())
+    assert "contacts never slide" in decision(r, "term:contact_tangential").reason

@@ -47,6 +47,11 @@ def test_summary_fields_and_determinism(tmp_path):
     assert "brownian" in s1["plan"]["terms"]
     for key in ("n_clusters", "fraction_in_chains", "mean_chain_length", "mean_angle_to_field_deg"):
         assert key in s1["chains"]
+    # spheres follow their streamlines: the displacement per band of y against Poiseuille
+    prof = s1["advection"]
+    assert sum(b["n"] for b in prof) == 4
+    for b in prof:
+        assert b["poiseuille_dx_m"] > 0
     on_disk = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert on_disk["n_steps"] == 240 and on_disk["plan"]["dt_s"] == pytest.approx(2.5e-9)
     t1, t2 = traj(tmp_path / "a"), traj(tmp_path / "b")
@@ -167,3 +172,19 @@ def test_cli_plan(capsys):
     assert main(["plan", "three-particles", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["integrator"] == "overdamped" and "wall" in d["terms_off"]
+
+
+def test_single_sphere_follows_its_streamline(tmp_path):
+    # no field, no neighbours: the overdamped sphere moves at the local Poiseuille speed
+    scene = load_scene({"dim": 2, "t_end": "20 us", "particles": {"count": 1, "radius": "200 nm"},
+                        "placement": {"kind": "explicit", "positions": [[0, "2 um"]]},
+                        "walls": {"kind": "channel", "width": "10 um"},
+                        "flow": {"kind": "poiseuille", "mean_speed": "5 cm/s"},
+                        "forces": {"wall": "off", "brownian": "off"}, "output": {"frames": 3}})
+    s = simulate(scene, tmp_path / "one", progress=False, backend="numpy", write_pictures=False)
+    assert s["plan"]["terms"] == ["drag"]
+    x = traj(tmp_path / "one")["positions"][:, 0, :]
+    u = 1.5 * 0.05 * (1 - (2 * 2e-6 / 1e-5) ** 2)
+    assert x[-1, 0] == pytest.approx(u * 2e-5, rel=1e-9)
+    assert x[-1, 1] == pytest.approx(2e-6, rel=1e-12)
+    assert s["advection"][0]["mean_dx_m"] == pytest.approx(s["advection"][0]["poiseuille_dx_m"], rel=1e-9)

@@ -23,7 +23,7 @@ Characteristic scales (computed in :func:`scales`, all SI)
 - buoyant weight (Eq. 23) and gradient force ``|G m|``;
 - Stokes drag coefficient ``γ = 6πηa`` and the inertial relaxation time ``τ_p = m/γ``;
 - fastest overdamped time ``τ_fast = min(a / v_dd, 1/γ̇_wall, a / v_flow-slip)``, with
-  ``v_dd = F_dd / (2γ)`` the approach speed at contact and ``γ̇_wall`` the wall shear rate;
+  ``v_dd = 2 F_dd / γ`` the relative approach speed of two spheres at contact and ``γ̇_wall`` the wall shear rate;
   the Stokes number is ``St = τ_p / τ_fast``;
 - dipolar coupling ``λ = μ0 m² / (4π (2a)³ k_B T)`` and the Zeeman ratio ``m|B0| / k_B T``.
 """
@@ -216,7 +216,7 @@ def scales(scene: Scene, particles, positions: np.ndarray) -> dict:
     gam = laws.stokes_drag(1.0, amed, eta)
     tau_p = float(particles.mass[k_med]) / gam
     shear = _shear_rate(scene)
-    v_dd = f_dd / (2.0 * gam)
+    v_dd = 2.0 * f_dd / gam      # relative approach speed of two spheres at contact
     times = {}
     if f_dd > 0 and n > 1:
         times["dipole_approach"] = amed / v_dd
@@ -373,10 +373,14 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
          "single particle" if n < 2 else "no field: moments are zero")
     term("contact_normal", n >= 2,
          "Hertz contact with damping (Eq. 17) between touching spheres", "single particle")
-    term("contact_tangential", n >= 2,
+    frictionless = fs.friction is not None and fs.friction == 0.0
+    term("contact_tangential", n >= 2 and not frictionless,
          "tangential spring-damper with contact history (Eqs. 15, 16, 18)"
-         + ("" if fs.friction is None else f", Coulomb cap μ = {fs.friction:g}"),
-         "single particle")
+         + (", no Coulomb limit (contacts never slide)" if fs.friction is None
+            else f", Coulomb cap μ = {fs.friction:g}"),
+         "single particle" if n < 2 else
+         "frictionless contacts: Coulomb coefficient μ = 0 caps |F_t| ≤ μ|F_n| at 0 "
+         "(dry friction neglected, as the paper)")
     term("wall", scene.walls.kind != "none",
          (f"{scene.walls.kind} walls, width {scene.walls.width:.3g} m" if scene.walls.width else ""),
          "no walls term: unbounded")

@@ -216,11 +216,15 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
         dt = check_step(particles, physics, dt, method, policy=scene.integrator.policy)
     except StepRefused as err:
         raise SimulationStopped(str(err)) from None
-    out.mkdir(parents=True, exist_ok=True)
-
     frames = scene.output.frames
     dt_frame = scene.t_end / (frames - 1)
     n_seg0 = max(1, int(math.ceil(dt_frame / dt - 1e-9)))
+    if n_seg0 * (frames - 1) > scene.integrator.max_steps:
+        raise SimulationStopped(
+            f"the step guard allows dt = {dt:.3g} s, so t_end = {scene.t_end:g} s needs "
+            f"{n_seg0 * (frames - 1)} steps, above integrator.max_steps = "
+            f"{scene.integrator.max_steps}")
+    out.mkdir(parents=True, exist_ok=True)
     rng = prep.rng
     if payload is not None:
         state = State.from_arrays(payload["state"])
@@ -427,7 +431,40 @@ def _write_outputs(out: Path, scene: Scene, particles, plan, rec: _Record, n_ste
                                   particles.magnetic_volume[r["members"]]).to_dict()}
         for r in recs[:10]]
     summary["max_overlap_final"] = float(_max_overlap(arrays["positions"][-1], radii))
+    if scene.flow.kind == "poiseuille" and scene.dim == 2:
+        summary["advection"] = _advection_profile(scene, arrays["times"], arrays["positions"])
     return summary
+
+
+def _advection_profile(scene: Scene, times: np.ndarray, positions: np.ndarray,
+                       bins: int = 5) -> list[dict]:
+    """Mean x-displacement over the run per band of initial y, against the Poiseuille flow.
+
+    The expected displacement of a sphere that follows its streamline is the time integral
+    of ``u(y)``; with the quasi-steady pulsation this is ``∫ v̄(t) dt · (3/2)(1 − (2y/l)²)``.
+    """
+    from .. import laws
+    from .model import Flow
+
+    w = scene.walls.width
+    flow = Flow(kind="poiseuille", mean_speed=scene.flow.mean_speed, width=w,
+                pulsatile_amplitude=scene.flow.pulsatile_amplitude,
+                pulsatile_frequency=scene.flow.pulsatile_frequency, dim=2)
+    vbar = np.array([flow.mean_speed_at(t) for t in times])
+    travel = float(np.sum(0.5 * (vbar[1:] + vbar[:-1]) * np.diff(times)))  # ∫ v̄ dt
+    y0 = positions[0][:, 1]
+    dx = positions[-1][:, 0] - positions[0][:, 0]
+    edges = np.linspace(-w / 2.0, w / 2.0, bins + 1)
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (y0 >= lo) & (y0 < hi)
+        if not np.any(sel):
+            continue
+        yc = float(np.mean(y0[sel]))
+        out.append({"y_m": yc, "n": int(sel.sum()), "mean_dx_m": float(dx[sel].mean()),
+                    "poiseuille_dx_m": float(laws.poiseuille_channel_speed(
+                        y0[sel], 1.0, w).mean() * travel)})
+    return out
 
 
 def _max_overlap(pos: np.ndarray, radii: np.ndarray) -> float:
