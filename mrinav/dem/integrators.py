@@ -56,8 +56,16 @@ class _Base:
         self.neighbors = None
         self.last = None          # last ForceResult (for analysis, force histories)
 
+    def _restricted(self, physics, terms):
+        """``physics.with_terms(terms)``, cached (validation is not free at every step)."""
+        key = frozenset(terms)
+        cached = getattr(self, "_cache", None)
+        if cached is None or cached[0] is not physics or cached[1] != key:
+            self._cache = (physics, key, physics.with_terms(key))
+        return self._cache[2]
+
     def forces(self, state, particles, physics, *, damping=True, terms=None):
-        ph = physics if terms is None else physics.with_terms(terms)
+        ph = physics if terms is None else self._restricted(physics, terms)
         if self.backend == "numba":
             from .neighbors import NeighborList
             if self.neighbors is None:
