@@ -4,3 +4,5 @@ Subpackages: :mod:`mrinav.envs` (Gymnasium environments), :mod:`mrinav.controlle
 """
 
 __version__ = "0.1.0"
+
+from . import _registration  # noqa: E402,F401  (registers mrinav/Navigate-v0, mrinav/Aggregate-v0)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from pydantic import Field
 
@@ -96,6 +97,14 @@ def hash_uniform(key, counter, channel):
     z = (z ^ (z >> _S27)) * _M2
     z = z ^ (z >> _S31)
     return (float(z >> _S11) + 0.5) * _INV53
+
+
+if numba.config.DISABLE_JIT:  # plain Python: NumPy scalars warn on the intended uint64 wrap-around
+    _hash_uniform_py = hash_uniform
+
+    def hash_uniform(key, counter, channel):  # noqa: F811
+        with np.errstate(over="ignore"):
+            return _hash_uniform_py(key, counter, channel)
 
 
 @njit

@@ -1,0 +1,165 @@
+"""Navigate-v0: env checkers, determinism, single = vector = SB3 adapter, kernel = reference."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mrinav  # noqa: F401  (registers the environments)
+from mrinav.envs._core import navigate_step_ref
+from mrinav.envs.policies import push_policy, zero_policy
+from mrinav.envs.sb3 import NavigateSB3VecEnv
+
+
+def test_gymnasium_check_env_no_warnings():
+    from gymnasium.utils.env_checker import check_env
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for scn in ("phantom", "tree3d", "phantom_swarm"):
+            env = gym.make("mrinav/Navigate-v0", scenario=scn)
+            check_env(env.unwrapped)
+            env.close()
+
+
+def test_sb3_check_env_no_warnings():
+    from stable_baselines3.common.env_checker import check_env
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("mrinav/Navigate-v0"), warn=True)
+        check_env(gym.make("mrinav/Navigate-v0", scenario="tree3d").unwrapped, warn=True)
+
+
+def _episode(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rews, infos = [], []
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append(obs)
+        rews.append(r)
+        infos.append((term, trunc, info["reward_progress"], info["reward_terminal"]))
+        if term or trunc:
+            break
+    return np.array(out), np.array(rews), infos
+
+
+def test_same_seed_identical_episodes():
+    env = gym.make("mrinav/Navigate-v0", scenario="phantom", tracking={"dropout_probability": 0.3})
+    acts = np.random.default_rng(0).uniform(-1, 1, (400, 2)).astype(np.float32)
+    a = _episode(env, 7, acts)
+    b = _episode(env, 7, acts)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    c = _episode(env, 8, acts)
+    assert not np.array_equal(a[0][1:5], c[0][1:5])  # another seed, another episode
+    # reset() without a seed continues with new episodes, reproducibly after a re-seed
+    env.reset(seed=3)
+    o1, _ = env.reset()
+    env.reset(seed=3)
+    o2, _ = env.reset()
+    np.testing.assert_array_equal(o1, o2)
+
+
+@pytest.mark.parametrize("scn", ["phantom", "phantom_swarm", "tree3d"])
+def test_vector_and_single_give_identical_transitions(scn):
+    n = 3
+    rng = np.random.default_rng(1)
+    venv = gym.make_vec("mrinav/Navigate-v0", num_envs=n, vectorization_mode="vector_entry_point", scenario=scn,
+                        target="random")
+    singles = [gym.make("mrinav/Navigate-v0", scenario=scn, target="random") for _ in range(n)]
+    vo, _ = venv.reset(seed=11)
+    so = [s.reset(seed=11 + i)[0] for i, s in enumerate(singles)]
+    np.testing.assert_array_equal(vo, np.array(so))
+    pending = np.zeros(n, bool)  # vector env autoresets on the step after an episode end
+    ends = 0
+    for t in range(450):
+        acts = rng.uniform(-1, 1, (n, venv.single_action_space.shape[0])).astype(np.float32)
+        vo, vr, vt, vtr, vinfo = venv.step(acts)
+        for i, s in enumerate(singles):
+            if pending[i]:
+                o, _ = s.reset()
+                r, term, trunc = 0.0, False, False
+            else:
+                o, r, term, trunc, _ = s.step(acts[i])
+            np.testing.assert_array_equal(vo[i], o)
+            assert vr[i] == r and vt[i] == term and vtr[i] == trunc
+            pending[i] = term or trunc
+            ends += int(term or trunc)
+    assert ends >= n  # the comparison crossed episode boundaries
+
+
+def test_sb3_adapter_matches_single_env():
+    n = 2
+    v = NavigateSB3VecEnv(n, scenario="phantom")
+    v.seed(5)
+    vo = v.reset()
+    singles = [gym.make("mrinav/Navigate-v0") for _ in range(n)]
+    so = [s.reset(seed=5 + i)[0] for i, s in enumerate(singles)]
+    np.testing.assert_array_equal(vo, np.array(so))
+    rng = np.random.default_rng(2)
+    ends = 0
+    for t in range(300):
+        acts = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        vo, vr, vd, vinfos = v.step(acts)
+        for i, s in enumerate(singles):
+            o, r, term, trunc, _ = s.step(acts[i])
+            assert vr[i] == np.float32(r) and vd[i] == (term or trunc)
+            if term or trunc:
+                np.testing.assert_array_equal(vinfos[i]["terminal_observation"], o)
+                o, _ = s.reset()
+                ends += 1
+            np.testing.assert_array_equal(vo[i], o)
+    assert ends >= 1
+
+
+@pytest.mark.parametrize("scn,kw", [("phantom", {}), ("phantom_swarm", {}), ("tree3d", {"privileged": True}),
+                                    ("phantom", {"tracking": {"latency_cycles": 3, "dropout_probability": 0.4}})])
+def test_kernel_step_equals_numpy_reference(scn, kw):
+    venv = gym.make_vec("mrinav/Navigate-v0", num_envs=5, vectorization_mode="vector_entry_point", scenario=scn, **kw)
+    venv.reset(seed=0)
+    core = venv.unwrapped.core
+    rng = np.random.default_rng(0)
+    for t in range(150):
+        acts = rng.uniform(-1, 1, (5, core.p.dim))
+        ref = navigate_step_ref(core, acts)
+        core.step(acts)
+        for name in ("seg", "status", "decided", "k", "okbuf", "terminated"):
+            np.testing.assert_array_equal(getattr(core, name), ref[name], err_msg=name)
+        for name in ("pos", "vel", "x_est", "P_est", "x_lag", "rms", "progress", "parts", "impulse"):
+            np.testing.assert_allclose(getattr(core, name), ref[name], rtol=1e-8, atol=1e-14, err_msg=name)
+        np.testing.assert_allclose(core.obs, ref["obs"], rtol=1e-5, atol=1e-6)
+        if core.terminated.any():
+            m = core.terminated.copy()
+            core.episode[m] += np.uint64(1)
+            core.reset(m)
+
+
+def test_feasible_and_infeasible_presets_behave_as_the_physics_says():
+    results = {}
+    for scn in ("phantom", "arteriole_bead"):
+        env = gym.make("mrinav/Navigate-v0", scenario=scn)
+        u = env.unwrapped
+        for name, pol in (("zero", zero_policy), ("push", push_policy)):
+            wins = 0
+            for seed in range(8):
+                o, _ = env.reset(seed=seed)
+                while True:
+                    o, r, term, trunc, info = env.step(pol(o, u.params.dim, u.params.n_bodies))
+                    if term or trunc:
+                        break
+                wins += info["success"]
+            results[(scn, name)] = wins
+        results[(scn, "feasible")] = u.scenario.feasibility()["feasible"]
+    assert results[("phantom", "feasible")] and not results[("arteriole_bead", "feasible")]
+    assert results[("phantom", "push")] == 8                     # steering works where feasible
+    assert results[("arteriole_bead", "push")] == results[("arteriole_bead", "zero")]  # and changes nothing where not
+
+
+def test_render_rgb_array():
+    env = gym.make("mrinav/Navigate-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.array([0.0, -1.0], np.float32))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3 and img.std() > 0
