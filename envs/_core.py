@@ -88,7 +88,7 @@ class CoreParams:
     route_cum: np.ndarray    # [nl, S] (route length before the segment)
     route_len: np.ndarray    # [nl]
     start: np.ndarray        # [3] (axial start [m], spacing [m], lateral spread fraction)
-    scales: np.ndarray       # [3] (R_root, L_root, v_ref)
+    scales: np.ndarray       # [4] (R_root, L_root, v_ref, arrival fraction of the target leaf)
 
 
 def route_tables(tree: vessels.VesselTree):
@@ -219,7 +219,7 @@ def _observe(b, x_est, P_est, pos, seg, last_action, target_idx, params_f, start
 
 @njit
 def _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
-                         route_cum, progress, decided, parts, nb_inv):
+                         route_cum, progress, decided, parts, nb_inv, arrival):
     """Update route progress and the per-body outcome; add reward parts (in place)."""
     nb, dim = pos.shape[1], pos.shape[2]
     ti = target_idx[b]
@@ -236,8 +236,12 @@ def _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, 
             parts[b, 0] += (newp - progress[b, i]) * nb_inv
             progress[b, i] = newp
         if sg == target:
-            decided[b, i] = 1
-            parts[b, 1] += TERMINAL_REWARD * nb_inv
+            s = 0.0
+            for k in range(dim):
+                s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+            if s >= arrival * lens[sg] or status[b, i] != 0:
+                decided[b, i] = 1
+                parts[b, 1] += TERMINAL_REWARD * nb_inv
         elif not on_route[ti, sg] or (status[b, i] != 0):
             decided[b, i] = -1
             parts[b, 1] -= TERMINAL_REWARD * nb_inv
@@ -288,7 +292,7 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
             e += last_action[b, j] ** 2
         parts[b, 2] = -EFFORT_WEIGHT * e / dim
         _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
-                             route_cum, progress, decided, parts, nb_inv)
+                             route_cum, progress, decided, parts, nb_inv, scales[3])
         parts[b, 0] /= route_len[target_idx[b]]
         done = True
         for i in range(nb):
@@ -500,8 +504,9 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     upd = und & onr
     parts[:, 0] = np.where(upd, newp - prog, 0.0).sum(axis=1) / nb / p.route_len[ti]
     prog = np.where(upd, newp, prog)
-    hit = und & (seg == target[:, None])
-    wrong = und & ~hit & (~onr | (status != 0))
+    in_target = und & (seg == target[:, None])
+    hit = in_target & ((s_ax >= p.scales[3] * lens[seg]) | (status != 0))
+    wrong = und & ~in_target & (~onr | (status != 0))
     parts[:, 1] = TERMINAL_REWARD / nb * (hit.sum(axis=1) - wrong.sum(axis=1))
     dec = np.where(hit, 1, np.where(wrong, -1, dec))
     st.update(progress=prog, decided=dec, parts=parts, terminated=np.all(dec != 0, axis=1))
@@ -512,7 +517,7 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
 def observe_ref(p: CoreParams, x_est, P_est, pos, seg, last_action, target_idx) -> np.ndarray:
     """NumPy reference of the observation rows [B, obs_size] float32."""
     starts, dirs, lens, radii, vmean, children, parent, div_n, div_c = p.tree
-    r_root, l_root, v_ref = p.scales
+    r_root, l_root, v_ref = p.scales[:3]
     B, nb, d = pos.shape
     rows = []
     for i in range(nb):

@@ -40,7 +40,7 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         prior=np.array([scn.tracking.initial_position_std, scn.tracking.initial_velocity_std]),
         leaves=tree.leaves.astype(np.int64), on_route=on, route_next=nxt, route_cum=cum, route_len=tot,
         start=np.array([scn.start_axial, scn.start_spacing, scn.start_spread]),
-        scales=np.array([r0, l0, float(flow.mean_speeds[tree.root])]))
+        scales=np.array([r0, l0, float(flow.mean_speeds[tree.root]), scn.arrival_fraction]))
 
 
 def _target_index(scn: Scenario) -> tuple[bool, int]:
@@ -99,7 +99,7 @@ class NavigateEnv(gym.Env):
     | part (``info`` key) | value |
     |---|---|
     | ``reward_progress`` | route length gained this cycle / route length (mean over bodies) |
-    | ``reward_terminal`` | +10 per body (÷ n_bodies) entering the target leaf, −10 per body entering a wrong branch |
+    | ``reward_terminal`` | +10 per body (÷ n_bodies) arriving in the target leaf, −10 per body entering a wrong branch |
     | ``reward_effort`` | −0.01 · mean(a²) |
 
     The reward is their sum.
@@ -112,8 +112,8 @@ class NavigateEnv(gym.Env):
 
     ## Episode End
 
-    Terminated when every body has entered the target leaf (success) or a wrong branch (or
-    left through an outlet). Truncated by the ``TimeLimit`` wrapper at ``max_episode_steps``
+    Terminated when every body has travelled ``arrival_fraction`` (default 0.5) of the target
+    leaf's length into it (success) or entered a wrong branch (or left through an outlet). Truncated by the ``TimeLimit`` wrapper at ``max_episode_steps``
     (set at registration per scenario; ``step`` itself never truncates).
 
     ## Arguments
@@ -131,6 +131,7 @@ class NavigateEnv(gym.Env):
     | ``substeps`` | per scenario | (tracking, propulsion) integration sub-steps per cycle |
     | ``pulsatility`` | 0 | relative amplitude of the quasi-steady pulsatile inlet flow |
     | ``inertial`` | plan decides | force inertial (True) or overdamped (False) body motion |
+    | ``arrival_fraction`` | 0.5 | how far into the target leaf (fraction of its length) counts as arrival |
     | ``privileged`` | False | append the true position to the observation (ablations only) |
     | ``render_mode`` | None | ``"rgb_array"`` |
 

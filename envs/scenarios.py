@@ -40,6 +40,7 @@ class Scenario:
     max_episode_steps: int
     substeps: tuple[int, int]    # (tracking, propulsion) sub-steps per cycle
     inertial: bool | None = None
+    arrival_fraction: float = 0.5  # how far into the target leaf counts as arrival
     fluid: Fluid = BLOOD
     gravity: np.ndarray = field(default=None)
 
@@ -103,15 +104,18 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     if len(substeps) != 2 or min(substeps) < 1 or max(substeps) > 64:
         raise ConfigError(f"substeps = {substeps!r}: allowed (tracking, propulsion) each in [1, 64]")
     inertial = o.pop("inertial", None)
+    arrival = float(o.pop("arrival_fraction", 0.5))
+    if not 0.0 <= arrival <= 1.0:
+        raise ConfigError(f"arrival_fraction = {arrival}: allowed range [0, 1]")
     max_steps = int(o.pop("max_episode_steps", None) or max_steps)
     if o:
         raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, body, n_bodies, "
-                          f"tracking, target, substeps, pulsatility, inertial, max_episode_steps)")
+                          f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps)")
     spacing = 4.0 * body.hydrodynamic_radius if spacing is None else spacing
     return Scenario(name=name, description=description, tree=tree, flow=flow, bodies=[body] * n_bodies,
                     scanner=scanner, tracking=tracking_cfg, target=target, start_axial=start_axial,
                     start_spacing=spacing, start_spread=spread, max_episode_steps=max_steps, substeps=substeps,
-                    inertial=inertial)
+                    inertial=inertial, arrival_fraction=arrival)
 
 
 def phantom(**o) -> Scenario:

@@ -16,7 +16,7 @@ from . import __version__
 from .config import ConfigError
 
 #: Subcommand modules, in the order ``mrinav --help`` lists them.
-COMMANDS = ("demo", "steerability", "bench", "simulate", "plan")
+COMMANDS = ("demo", "steerability", "bench", "simulate", "plan", "navigate")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,78 @@
+"""One episode of ``mrinav/Navigate-v0`` with outputs (used by ``mrinav navigate``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, scanner: str | None = None,
+                max_steps: int | None = None, frames: int = 60, progress: bool = True) -> dict:
+    """Run one episode; write ``episode.png``, ``episode.gif`` and ``summary.json`` into ``out``.
+
+    Returns the summary dict.
+    """
+    from tqdm import tqdm
+
+    from mrinav.io import atomic_path, atomic_write_json
+    from mrinav.plotting import atomic_savefig
+
+    from .navigate import NavigateEnv
+    from .policies import POLICIES
+    from .render import draw_navigation, episode_figure
+    from .scenarios import make_scenario
+
+    scn = make_scenario(scenario, scanner=scanner)   # validates before anything is written
+    if policy not in POLICIES:
+        from mrinav.config import ConfigError
+        raise ConfigError(f"policy = {policy!r}: allowed {', '.join(POLICIES)}")
+    env = NavigateEnv(scn)
+    limit = int(max_steps or scn.max_episode_steps)
+    pol = POLICIES[policy]
+    d, nb = env.params.dim, env.params.n_bodies
+    obs, info = env.reset(seed=seed)
+    total = 0.0
+    terminated = truncated = False
+    bar = tqdm(total=limit, desc=f"{scenario}/{policy}", disable=not (progress and sys.stderr.isatty()))
+    steps = 0
+    while not (terminated or truncated):
+        obs, r, terminated, _, info = env.step(pol(obs, d, nb))
+        total += r
+        steps += 1
+        truncated = steps >= limit
+        bar.update(1)
+    bar.close()
+    hist = env.history
+    target = info["target_segment"]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_savefig(episode_figure(scn, hist, target), out / "episode.png")
+    from PIL import Image
+    idx = np.unique(np.linspace(1, len(hist), min(frames, len(hist))).astype(int))
+    images = [Image.fromarray(draw_navigation(scn, hist[:i], target)) for i in idx]
+    with atomic_path(out / "episode.gif") as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=80, loop=0)
+    g = np.array([h["gradient"] for h in hist[1:]])            # plateau per cycle [T/m]
+    gmax = scn.scanner.max_gradient
+    est_err = np.array([np.linalg.norm(h["est"] - h["pos"], axis=-1) for h in hist])
+    summary = {
+        "scenario": scenario, "policy": policy, "seed": seed,
+        "success": bool(info["success"]), "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
+        "steps": steps, "sim_time_s": float(info["sim_time_s"]),
+        "final_segment": [int(s) for s in info["segment"]] if nb > 1 else int(info["segment"][0]),
+        "target_segment": int(target), "return": total,
+        "gradient": {
+            "max_abs_T_per_m": np.abs(g).max(axis=0).tolist() if len(g) else [0.0] * d,
+            "mean_abs_T_per_m": np.abs(g).mean(axis=0).tolist() if len(g) else [0.0] * d,
+            "rms_plateau_T_per_m": np.sqrt((g**2).mean(axis=0)).tolist() if len(g) else [0.0] * d,
+            "fraction_saturated": float(np.mean(np.any(np.abs(g) >= gmax * (1 - 1e-9), axis=1))) if len(g) else 0.0,
+            "limit_T_per_m": gmax,
+        },
+        "tracking_error_m": {"rms": float(np.sqrt(np.mean(est_err**2))), "final": float(est_err[-1].max())},
+        "scanner": scn.scanner.model_dump(), "body": scn.bodies[0].model_dump(), "n_bodies": nb,
+        "feasibility": scn.feasibility(), "plan": scn.plan()["reasons"],
+    }
+    atomic_write_json(out / "summary.json", summary)
+    return summary

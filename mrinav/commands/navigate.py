@@ -1,0 +1,37 @@
+"""``mrinav navigate``: run one Navigate-v0 episode and write a plot, a GIF and summary.json."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "navigate", help="run one navigation episode (plot, animation, summary.json)",
+        description="Run one episode of mrinav/Navigate-v0 with a baseline policy and write "
+                    "DIR/episode.png (tree, true and estimated path, commanded gradient), "
+                    "DIR/episode.gif and DIR/summary.json (success, steps, sim_time_s, "
+                    "final_segment, target_segment, gradient statistics, feasibility).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--scenario", default="phantom",
+                   help="phantom, phantom_swarm, tree3d, artery_clinical, arteriole_bead")
+    p.add_argument("--policy", default="push", choices=["zero", "push"], help="baseline policy")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--scanner", default=None, help="override the scanner preset (clinical, enhanced, insert)")
+    p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: the scenario's)")
+    p.add_argument("--frames", type=int, default=60, help="largest number of GIF frames")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..envs.navigate_run import run_episode
+
+    summary = run_episode(args.scenario, args.policy, args.out, seed=args.seed, scanner=args.scanner,
+                          max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress)
+    print(f"{args.scenario} / {args.policy}: success={summary['success']} steps={summary['steps']} "
+          f"t={summary['sim_time_s']:.2f} s final_segment={summary['final_segment']} "
+          f"target_segment={summary['target_segment']} feasible={summary['feasibility']['feasible']} "
+          f"(ratio {summary['feasibility']['min_ratio']:.3g}); wrote {args.out}/episode.png, episode.gif, summary.json")
+    return 0
