@@ -107,7 +107,7 @@ def plot_snapshot(path, pos, radii, labels, *, walls_kind="none", width=None, b0
     ax = fig.add_subplot(1, 1, 1)
     _draw(ax, pos, radii, labels, walls_kind, width, b0, win, title)
     fig.tight_layout()
-    atomic_savefig(fig, path, dpi=150)
+    atomic_savefig(fig, path, dpi=110)
 
 
 def plot_snapshots(path, times, positions, radii, labels, *, n: int = 6, walls_kind="none",
@@ -245,7 +245,8 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     """An animated GIF (matplotlib ``PillowWriter``), atomically.
 
     The view follows the cloud: its x-window is centred on the centroid of each frame, with
-    the width of the widest frame. Returns the number of frames written.
+    the width of the widest frame. The axes are drawn once; each frame only moves the
+    spheres, recolours them and shifts the window. Returns the number of frames written.
     """
     from matplotlib.animation import PillowWriter
     from matplotlib.figure import Figure
@@ -261,15 +262,23 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     h_in = max(2.4, min(8.0, w_in / aspect + 1.0))
     fig = Figure(figsize=(w_in, h_in))
     ax = fig.add_subplot(1, 1, 1)
+    k0 = int(idx[0])
+    cx = float(positions[k0][:, 0].mean())
+    _draw(ax, positions[k0], radii, labels[k0], walls_kind, width, b0,
+          (cx - half, cx + half, y0, y1), f"{title}  t = {times[k0] / US:.4g} µs")
+    ec = ax.collections[-1]
+    order = np.argsort(positions[k0][:, 2], kind="stable")   # the drawing order of _draw
+    fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:
         writer = PillowWriter(fps=fps)
-        with writer.saving(fig, str(tmp), dpi=90):
+        with writer.saving(fig, str(tmp), dpi=72):
             for k in idx:
-                ax.clear()
-                cx = float(positions[k][:, 0].mean())
-                _draw(ax, positions[k], radii, labels[k], walls_kind, width, b0,
-                      (cx - half, cx + half, y0, y1), f"{title}  t = {times[k] / US:.4g} µs")
-                fig.tight_layout()
+                p = positions[k]
+                ec.set_offsets(np.column_stack([p[order, 0] / UM, p[order, 1] / UM]))
+                ec.set_facecolors(cluster_colors(labels[k])[order])
+                cx = float(p[:, 0].mean())
+                ax.set_xlim((cx - half) / UM, (cx + half) / UM)
+                ax.set_title(f"{title}  t = {times[k] / US:.4g} µs", fontsize=9)
                 writer.grab_frame()
     return int(len(idx))
