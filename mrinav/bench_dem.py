@@ -1,0 +1,399 @@
+"""``mrinav bench dem``: throughput, run time against error, and numerical stability of the DEM engine.
+
+Three measurements, written as one JSON file (atomically):
+
+``throughput``
+    Overdamped steps of the production kernels (numba, cell/Verlet list) on the issue's
+    scene: magnetite spheres of radius 100 nm on a jittered cubic (square in 2-D) lattice
+    at 1 % volume (area) fraction, |B0| = 3 T, moments saturated along the field, dipole
+    cutoff 6 diameters, normal and tangential contacts (softened ×1e-3), Stokes drag.
+    Particle-steps per second for N = 1e2 … 1e5 in 2-D and 3-D (median of repeated timed
+    blocks), and the fitted exponent of the cost per step against N (1 = linear).
+
+``accuracy``
+    Each method on the same small scene (200 nm magnetite on a jittered lattice at 10 % volume fraction,
+    B0 = 3 T, no flow; field, dipole, normal and tangential contacts, drag, vdW) against
+    the reference: the paper's explicit Newton–Euler with the real Hertz stiffness at the
+    guard's step. Observables: positions after a short horizon (RMS error over RMS
+    displacement of the reference) and chain statistics after a long horizon (number of
+    clusters, mean chain length, fraction in chains; relative errors).
+
+``stability``
+    Randomized stress scenes (radii 10 nm–5 µm, |B0| 0–3 T, viscosity 0.7–10 mPa·s,
+    packings 0.5–30 %, steps 0.1–100× the guard's stable step, both integrators,
+    softening 1e-4–1): a run is *finite* (finite, overlaps < 0.5 radius, bounded
+    displacement), *caught by the guard* (refused before starting, or stopped by the
+    run-time check with its message), or *failed* (silently non-finite or exploding).
+    Every refused scene is also run unguarded to count how many would have failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+
+import numpy as np
+
+from mrinav.constants import MAGNETITE
+from mrinav.dem import Particles, Physics, State
+from mrinav.dem.guard import StepRefused, check_state, check_step
+from mrinav.dem.integrators import make_integrator
+
+BENCH_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential", "drag"})
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``mrinav bench dem``."""
+    parser.add_argument("--json", metavar="FILE", default="bench_dem.json",
+                        help="output JSON file")
+    parser.add_argument("--quick", action="store_true",
+                        help="smaller sweep (N up to 1e4, shorter horizons, fewer stress runs)")
+    parser.add_argument("--only", choices=("throughput", "accuracy", "stability"),
+                        action="append", help="run only these parts (repeatable)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="numba threads (default: numba's default)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument("--block-seconds", type=float, default=0.6,
+                        help="length of one timed block in the throughput sweep")
+
+
+# ---------------------------------------------------------------------------------------
+# Scenes
+# ---------------------------------------------------------------------------------------
+
+
+def lattice_scene(n: int, dim: int, fraction: float, radius: float, seed: int) -> State:
+    """N spheres on a jittered simple-cubic (square) lattice at volume (area) ``fraction``.
+
+    The jitter keeps every gap ≥ 1 % of a radius, so the scene starts without overlap.
+    """
+    rng = np.random.default_rng(seed)
+    if dim == 3:
+        spacing = radius * (4.0 * math.pi / 3.0 / fraction) ** (1.0 / 3.0)
+    else:
+        spacing = radius * (math.pi / fraction) ** 0.5
+    side = int(math.ceil(n ** (1.0 / dim) - 1e-9))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * dim, indexing="ij"), -1).reshape(-1, dim)[:n]
+    pos = grid * spacing + (spacing - 2.02 * radius) / 2 * rng.uniform(-1, 1, (n, dim))
+    pos -= pos.mean(axis=0)
+    if dim == 2:
+        pos = np.hstack([pos, np.zeros((n, 1))])
+    return State.at_rest(pos)
+
+
+def bench_physics(dim: int, radius: float, **kw) -> Physics:
+    base = dict(dim=dim, B0=(3.0, 0.0, 0.0), magnetization="saturated",
+                dipole_cutoff=12.0 * radius, contact_stiffness_scale=1e-3, terms=BENCH_TERMS)
+    base.update(kw)
+    return Physics(**base)
+
+
+# ---------------------------------------------------------------------------------------
+# Throughput
+# ---------------------------------------------------------------------------------------
+
+
+def _time_steps(it, state, particles, physics, dt, block_s, blocks):
+    state = it.step(state, particles, physics, dt)          # compile / warm
+    state = it.step(state, particles, physics, dt)
+    t0 = time.perf_counter()
+    state = it.step(state, particles, physics, dt)
+    one = max(time.perf_counter() - t0, 1e-6)
+    per_block = max(1, int(block_s / one))
+    rates = []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(per_block):
+            state = it.step(state, particles, physics, dt)
+        rates.append((time.perf_counter() - t0) / per_block)
+    return float(np.median(rates)), per_block * blocks, state
+
+
+def throughput(quick: bool, seed: int, block_s: float) -> tuple[list, dict, dict]:
+    a = 100e-9
+    ns = [100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
+    rows = []
+    for dim in (2, 3):
+        for n in ns:
+            p = Particles.from_material(np.full(n, a), MAGNETITE)
+            ph = bench_physics(dim, a)
+            s = lattice_scene(n, dim, 0.01, a, seed)
+            dt = check_step(p, ph, 1.0, "overdamped", policy="adapt")
+            it = make_integrator("overdamped", "numba")
+            blocks = 5 if n <= 30000 else 3
+            per_step, steps, s = _time_steps(it, s, p, ph, dt, block_s, blocks)
+            rows.append(dict(dim=dim, n=n, particle_steps_per_s=n / per_step,
+                             seconds_per_step=per_step, steps_timed=steps,
+                             neighbor_builds=it.neighbors.builds,
+                             contacts=int(s.contacts.pairs.shape[0]), dt_s=dt))
+            print(f"  throughput dim={dim} N={n:>6}: {n / per_step:.3g} particle-steps/s "
+                  f"({per_step * 1e3:.3g} ms/step)", flush=True)
+    expo, growth = {}, {}
+    for dim in (2, 3):
+        sel = [r for r in rows if r["dim"] == dim and r["n"] >= 1000]
+        x = np.log([r["n"] for r in sel])
+        y = np.log([r["seconds_per_step"] for r in sel])
+        expo[str(dim)] = float(np.polyfit(x, y, 1)[0])
+        cost = {r["n"]: r["seconds_per_step"] / r["n"] for r in sel}
+        growth[str(dim)] = float(cost[max(cost)] / cost[min(cost)])
+    return rows, expo, growth
+
+
+# ---------------------------------------------------------------------------------------
+# Accuracy: methods against the reference Newton–Euler
+# ---------------------------------------------------------------------------------------
+
+
+def chain_stats(positions, radii, field) -> dict:
+    """Chain statistics of the scene layer (mrinav.analysis) when present, else a contact-graph count."""
+    try:
+        from mrinav.analysis import chain_statistics
+        st = chain_statistics(positions, radii, field)
+        return {k: st[k] for k in ("n_clusters", "mean_chain_length", "fraction_in_chains")}
+    except ImportError:
+        n = len(radii)
+        parent = list(range(n))
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+        d = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+        lim = (radii[:, None] + radii[None]) * 1.05
+        for i, j in zip(*np.nonzero(np.triu(d <= lim, 1))):
+            parent[find(i)] = find(j)
+        roots = np.array([find(i) for i in range(n)])
+        _, sizes = np.unique(roots, return_counts=True)
+        chains = sizes[sizes >= 2]
+        return dict(n_clusters=int(sizes.size),
+                    mean_chain_length=float(chains.mean()) if chains.size else 0.0,
+                    fraction_in_chains=float(chains.sum() / n))
+
+
+def accuracy_scene(n: int, seed: int):
+    a = 200e-9
+    p = Particles.from_material(np.full(n, a), MAGNETITE)
+    s = lattice_scene(n, 3, 0.10, a, seed)
+    terms = {"field", "dipole", "contact_normal", "contact_tangential", "drag", "vdw"}
+    ph = Physics(B0=(3.0, 0.0, 0.0), magnetization="saturated", dipole_cutoff=12 * a,
+                 vdw_cutoff=a, terms=terms)
+    return p, s, ph
+
+
+METHODS = (
+    # (label, integrator, contact_stiffness_scale, step factor on the guard step)
+    ("newton_euler (reference)", "newton_euler", 1.0, 1.0),
+    ("newton_euler soft 1e-3", "newton_euler", 1e-3, 1.0),
+    ("overdamped hertz", "overdamped", 1.0, 1.0),
+    ("overdamped soft 1e-2", "overdamped", 1e-2, 1.0),
+    ("overdamped soft 1e-3", "overdamped", 1e-3, 1.0),
+    ("overdamped soft 1e-4", "overdamped", 1e-4, 1.0),
+)
+
+
+def _run_to(method, scale, p, s, ph, t_end, factor):
+    phm = ph.replace(contact_stiffness_scale=scale)
+    dt = check_step(p, phm, 1.0, method, policy="adapt") * factor
+    n_steps = int(math.ceil(t_end / dt))
+    dt = t_end / n_steps
+    it = make_integrator(method, "numba")
+    st = s.copy()
+    it.step(st.copy(), p, phm, dt)                      # compile outside the timing
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        st = it.step(st, p, phm, dt)
+        if (k + 1) % 2000 == 0:
+            check_state(st, it.last, dt=dt, method=method)
+    return st, time.perf_counter() - t0, n_steps, dt
+
+
+def accuracy(quick: bool, seed: int) -> tuple[list, dict]:
+    n = 16 if quick else 27
+    t_short = 0.2e-6 if quick else 0.5e-6
+    t_long = 3e-6 if quick else 10e-6
+    p, s0, ph = accuracy_scene(n, seed)
+    # start every method from the overdamped (terminal) velocities at t = 0: a suspension
+    # already moving, so the reference does not carry an artificial start-from-rest lag
+    probe = make_integrator("overdamped", "numba").step(s0, p, ph, 1e-15)
+    s0.velocities = probe.velocities.copy()
+    s0.omegas = probe.omegas.copy()
+    field = ph.B0 / np.linalg.norm(ph.B0)
+    rows = []
+    ref = {}
+    info = dict(n=n, radius_m=200e-9, volume_fraction=0.10, t_short_s=t_short, t_long_s=t_long)
+    for label, method, scale, factor in METHODS:
+        st_s, wall_s, steps_s, dt = _run_to(method, scale, p, s0, ph, t_short, factor)
+        st_l, wall_l, steps_l, _ = _run_to(method, scale, p, st_s, ph, t_long - t_short, factor)
+        wall_l += wall_s
+        stats = chain_stats(st_l.positions, p.radius, field)
+        if not ref:
+            ref = dict(x_short=st_s.positions, wall_short=wall_s, wall_long=wall_l, stats=stats,
+                       disp=float(np.sqrt(np.mean((st_s.positions - s0.positions) ** 2))))
+            info["reference_stats"] = stats
+            info["reference_dt_s"] = dt
+        err_x = float(np.sqrt(np.mean((st_s.positions - ref["x_short"]) ** 2)) / ref["disp"])
+        rows.append(dict(method=label, observable="positions_short", rel_error=err_x,
+                         wall_s=wall_s, speedup_vs_reference=ref["wall_short"] / wall_s,
+                         dt_s=dt, steps=steps_s))
+        for key in ("n_clusters", "mean_chain_length", "fraction_in_chains"):
+            rv = ref["stats"][key]
+            err = abs(stats[key] - rv) / abs(rv) if rv else abs(stats[key])
+            rows.append(dict(method=label, observable=f"{key}_long", rel_error=float(err),
+                             value=stats[key], reference_value=rv, wall_s=wall_l,
+                             speedup_vs_reference=ref["wall_long"] / wall_l, dt_s=dt,
+                             steps=steps_s + steps_l))
+        print(f"  accuracy {label:28s} dt={dt:.2e} s  pos err {err_x:.2e}  "
+              f"wall {wall_l:.2f} s  stats {stats}", flush=True)
+    return rows, info
+
+
+# ---------------------------------------------------------------------------------------
+# Stability stress test
+# ---------------------------------------------------------------------------------------
+
+
+def _stress_case(rng):
+    dim = int(rng.choice([2, 3]))
+    n = int(rng.integers(8, 40))
+    a = float(10 ** rng.uniform(-8, math.log10(5e-6)))
+    spread = float(rng.choice([0.0, 0.5]))
+    radii = a * (1 - spread / 2 + spread * rng.random(n))
+    frac = float(10 ** rng.uniform(math.log10(0.005), math.log10(0.3)))
+    p = Particles.from_material(radii, MAGNETITE)
+    s = lattice_scene(n, dim, frac, float(radii.max()), int(rng.integers(1 << 30)))
+    b = float(rng.uniform(0, 3.0)) * rng.choice([0, 1], p=[0.1, 0.9])
+    ph = Physics(dim=dim, B0=(b, 0.0, 0.0), viscosity=float(10 ** rng.uniform(math.log10(7e-4), -2)),
+                 magnetization=str(rng.choice(["saturated", "linear"])),
+                 dipole_cutoff=12 * float(radii.max()),
+                 contact_stiffness_scale=float(10 ** rng.uniform(-4, 0)),
+                 gradient=np.diag([1.0, -0.5, -0.5]) * float(rng.uniform(0, 0.5)),
+                 gravity=(0.0, -9.80665, 0.0),
+                 terms={"field", "dipole", "contact_normal", "contact_tangential", "drag",
+                        "gravity"})
+    method = str(rng.choice(["overdamped", "newton_euler"]))
+    factor = float(10 ** rng.uniform(-1, 2))
+    return p, s, ph, method, factor
+
+
+def _run_stress(p, s, ph, method, dt, steps, guarded):
+    it = make_integrator(method, "numba")
+    x0 = s.positions.copy()
+    scale = float(np.max(p.radius))
+    for k in range(steps):
+        s = it.step(s, p, ph, dt)
+        if guarded and (k + 1) % 25 == 0:
+            check_state(s, it.last, dt=dt, method=method)
+    finite = all(np.all(np.isfinite(x)) for x in (s.positions, s.velocities, s.omegas))
+    bounded = finite and it.last.max_overlap < 0.5 and \
+        float(np.max(np.abs(s.positions - x0))) < 1e3 * scale
+    return bounded
+
+
+def stability(quick: bool, seed: int) -> dict:
+    rng = np.random.default_rng(seed + 17)
+    runs = 40 if quick else 200
+    steps = 100 if quick else 200
+    out = dict(runs=runs, finite=0, caught_by_guard=0, failed=0, refused_before_start=0,
+               stopped_at_run_time=0, refused_but_unguarded_would_fail=0,
+               refused_but_unguarded_stayed_bounded=0, examples=[])
+    for _ in range(runs):
+        p, s, ph, method, factor = _stress_case(rng)
+        dt_stable = check_step(p, ph, 1.0, method, policy="adapt")
+        dt = dt_stable * factor
+        try:
+            check_step(p, ph, dt, method, policy="refuse")
+        except StepRefused as err:
+            out["caught_by_guard"] += 1
+            out["refused_before_start"] += 1
+            if len(out["examples"]) < 5:
+                out["examples"].append(str(err))
+            ok = _safe(lambda: _run_stress(p, s.copy(), ph, method, dt, steps, guarded=False))
+            key = "refused_but_unguarded_stayed_bounded" if ok else "refused_but_unguarded_would_fail"
+            out[key] += 1
+            continue
+        try:
+            ok = _run_stress(p, s, ph, method, dt, steps, guarded=True)
+        except StepRefused as err:
+            out["caught_by_guard"] += 1
+            out["stopped_at_run_time"] += 1
+            if len(out["examples"]) < 8:
+                out["examples"].append(str(err))
+            continue
+        if ok:
+            out["finite"] += 1
+        else:
+            out["failed"] += 1
+    return out
+
+
+def _safe(fn):
+    with np.errstate(all="ignore"):
+        try:
+            return fn()
+        except (FloatingPointError, OverflowError, ValueError, ZeroDivisionError):
+            return False
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def run(args) -> int:
+    """Run the benchmark and write ``args.json``; returns 0."""
+    import numba
+    from mrinav.io import atomic_write_json
+
+    if args.threads:
+        numba.set_num_threads(args.threads)
+    parts = set(args.only or ("throughput", "accuracy", "stability"))
+    result = dict(
+        machine=dict(cpus=os.cpu_count(), numba_threads=numba.get_num_threads(),
+                     threading_layer=None, python=platform.python_version(),
+                     numba=numba.__version__, load_average_start=list(os.getloadavg())),
+        quick=bool(args.quick), seed=args.seed)
+    t0 = time.perf_counter()
+    if "throughput" in parts:
+        print("throughput sweep ...", flush=True)
+        rows, expo, growth = throughput(args.quick, args.seed, args.block_seconds)
+        result["throughput"] = rows
+        result["scaling_exponent"] = expo
+        result["cost_growth_per_particle_step"] = growth
+        result["scene_throughput"] = ("magnetite a = 100 nm, 1 % volume fraction, |B0| = 3 T "
+                                      "saturated, dipole cutoff 6 diameters, contacts "
+                                      "(softened 1e-3), drag; overdamped, numba")
+    try:
+        result["machine"]["threading_layer"] = numba.threading_layer()
+    except ValueError:
+        pass
+    if "accuracy" in parts:
+        print("accuracy against the reference Newton-Euler ...", flush=True)
+        rows, info = accuracy(args.quick, args.seed)
+        result["accuracy"] = rows
+        result["accuracy_scene"] = info
+    if "stability" in parts:
+        print("stability stress test ...", flush=True)
+        result["stability"] = stability(args.quick, args.seed)
+        st = result["stability"]
+        print(f"  runs {st['runs']}: finite {st['finite']}, caught by guard "
+              f"{st['caught_by_guard']}, failed {st['failed']}", flush=True)
+    result["machine"]["load_average_end"] = list(os.getloadavg())
+    result["wall_s"] = time.perf_counter() - t0
+    atomic_write_json(args.json, result)
+    print(f"wrote {args.json}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+__all__ = ["add_arguments", "run", "lattice_scene", "chain_stats"]
