@@ -66,8 +66,9 @@ def test_summary_fields_and_determinism(tmp_path):
     assert not np.array_equal(traj(tmp_path / "c")["positions"], t1["positions"])  # Brownian differs
 
 
-def test_interrupted_run_resumes_bitwise_equal(tmp_path):
-    run(tmp_path, "full")
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_interrupted_run_resumes_bitwise_equal(tmp_path, backend):
+    run(tmp_path, "full", backend=backend)
 
     def interrupt(k, state):
         if k == 3:
@@ -75,12 +76,12 @@ def test_interrupted_run_resumes_bitwise_equal(tmp_path):
 
     out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
-        run(tmp_path, "cut", frame_callback=interrupt)
+        run(tmp_path, "cut", backend=backend, frame_callback=interrupt)
     # an interrupted run leaves a checkpoint and no result that looks complete
     assert (out / CHECKPOINT).exists()
     assert not (out / "summary.json").exists() and not (out / "trajectory.npz").exists()
     assert not list(out.glob(".*part*"))
-    s = run(tmp_path, "cut", resume=True)
+    s = run(tmp_path, "cut", backend=backend, resume=True)
     assert s["resumed"] and s["n_steps"] == 240
     a, b = traj(tmp_path / "full"), traj(out)
     for key in ("positions", "velocities", "omegas", "moments", "times"):
@@ -188,3 +189,20 @@ def test_single_sphere_follows_its_streamline(tmp_path):
     assert x[-1, 0] == pytest.approx(u * 2e-5, rel=1e-9)
     assert x[-1, 1] == pytest.approx(2e-6, rel=1e-12)
     assert s["advection"][0]["mean_dx_m"] == pytest.approx(s["advection"][0]["poiseuille_dx_m"], rel=1e-9)
+
+
+def test_numba_runs_are_deterministic_and_3d_pipe_works(tmp_path):
+    scene = load_scene({"dim": 3, "seed": 5, "t_end": "0.4 us",
+                        "particles": {"count": 12, "radius": "200 nm"},
+                        "placement": {"size": ["3 um", "2 um", "2 um"], "min_gap": "50 nm"},
+                        "walls": {"kind": "pipe", "width": "3 um"},
+                        "flow": {"kind": "poiseuille", "mean_speed": "5 cm/s"},
+                        "field": {"B0": ["3 T", 0, 0]},
+                        "forces": {"friction": 0.0, "max_overlap": 0.1}, "output": {"frames": 3}})
+    a = simulate(scene, tmp_path / "a", progress=False, write_pictures=False)
+    simulate(scene, tmp_path / "b", progress=False, write_pictures=False)
+    pa, pb = traj(tmp_path / "a")["positions"], traj(tmp_path / "b")["positions"]
+    assert np.array_equal(pa, pb)
+    assert a["dim"] == 3 and np.ptp(pa[-1][:, 2]) > 0
+    assert np.all(np.hypot(pa[:, :, 1], pa[:, :, 2]) < 1.5e-6)
+    assert len(read_xyz(tmp_path / "a" / "trajectory.xyz")) == 3
