@@ -142,7 +142,7 @@ def test_cli_simulate_smoke_with_pictures(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "tiny: N = 4" in text and "chains:" in text
     for name in ("summary.json", "trajectory.npz", "trajectory.xyz", "snapshots.png",
-                 "snapshot_0.png", "forces.png", "chains.png", "animation.gif"):
+                 "snapshot_final.png", "forces.png", "chains.png", "animation.gif"):
         assert (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*part*"))
     frames = read_xyz(out / "trajectory.xyz")

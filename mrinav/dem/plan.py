@@ -38,7 +38,7 @@ import numpy as np
 
 from .. import laws
 from ..config import ConfigError
-from ..constants import K_B, MU0
+from ..constants import K_B, MU0, sphere_volume
 from .scene import Scene, fluid_values, load_scene
 
 __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
@@ -209,9 +209,9 @@ def scales(scene: Scene, particles, positions: np.ndarray) -> dict:
     f_vdw = abs(float(laws.vdw_sphere_force(2 * amed + scene.forces.vdw_min_gap, amed, amed,
                                             ham, scene.forces.vdw_min_gap)))
     grav = np.array(scene.forces.gravity_vector, dtype=float)
-    # weight minus buoyancy (Eq. 23), (m − ρ_f V)|g| with V = m/ρ
-    f_g = float(np.max(np.abs(particles.mass * (1.0 - rho_f / particles.density))
-                       * np.linalg.norm(grav)))
+    # weight minus buoyancy (Eq. 23)
+    f_g = float(np.max(np.abs(laws.buoyant_weight(sphere_volume(a), particles.density, rho_f,
+                                                  float(np.linalg.norm(grav))))))
     f_grad = float(np.max(np.linalg.norm(m_ext[:, None] * (b_ext / np.maximum(bnorm, 1e-300)[:, None]) @ g.T, axis=1))) if n else 0.0
     gam = laws.stokes_drag(1.0, amed, eta)
     tau_p = float(particles.mass[k_med]) / gam

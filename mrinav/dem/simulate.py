@@ -382,11 +382,11 @@ def _write_outputs(out: Path, scene: Scene, particles, plan, rec: _Record, n_ste
                                      radii, labels, n=scene.output.snapshots, walls_kind=wk,
                                      width=ww, b0=b0, title=scene.name, flow_text=flow_text)
             outputs.append("snapshots.png")
-            for q, kf in enumerate(idx):
-                viz.plot_snapshot(out / f"snapshot_{q}.png", arrays["positions"][kf], radii,
-                                  labels[kf], walls_kind=wk, width=ww, b0=b0,
-                                  title=f"{scene.name}: t = {arrays['times'][kf] * 1e6:.4g} µs")
-                outputs.append(f"snapshot_{q}.png")
+            kf = idx[-1]
+            viz.plot_snapshot(out / "snapshot_final.png", arrays["positions"][kf], radii,
+                              labels[kf], walls_kind=wk, width=ww, b0=b0,
+                              title=f"{scene.name}: t = {arrays['times'][kf] * 1e6:.4g} µs")
+            outputs.append("snapshot_final.png")
         if rec.forces:
             viz.plot_forces(out / "forces.png", arrays["times"],
                             {t: arrays[f"force_{t}"] for t in rec.forces}, title=scene.name)
