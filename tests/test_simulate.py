@@ -206,3 +206,41 @@ def test_numba_runs_are_deterministic_and_3d_pipe_works(tmp_path):
     assert a["dim"] == 3 and np.ptp(pa[-1][:, 2]) > 0
     assert np.all(np.hypot(pa[:, :, 1], pa[:, :, 2]) < 1.5e-6)
     assert len(read_xyz(tmp_path / "a" / "trajectory.xyz")) == 3
+
+
+def test_resume_from_a_periodic_checkpoint_after_a_crash(tmp_path):
+    run(tmp_path, "full")
+    scene = load_scene(TINY, output={"checkpoint_every": 1e-9})   # a checkpoint every frame
+
+    def crash(k, state):
+        if k == 4:
+            raise RuntimeError("power cut")
+
+    out = tmp_path / "crash"
+    with pytest.raises(RuntimeError, match="power cut"):
+        simulate(scene, out, progress=False, backend="numpy", write_pictures=False,
+                 frame_callback=crash)
+    assert (out / CHECKPOINT).exists() and not (out / "summary.json").exists()
+    s = simulate(scene, out, resume=True, progress=False, backend="numpy", write_pictures=False)
+    assert s["resumed"]
+    assert np.array_equal(traj(out)["positions"], traj(tmp_path / "full")["positions"])
+
+
+def test_python_records_are_checked_like_files(tmp_path):
+    from mrinav.dem.scene import FlowSpec, Scene
+
+    bad = Scene(flow=FlowSpec(kind="poiseuille", mean_speed=0.05))   # no walls
+    with pytest.raises(ConfigError, match="needs walls"):
+        simulate(bad, tmp_path / "rec", progress=False)
+    assert not (tmp_path / "rec").exists()
+
+
+def test_dropping_the_field_term_is_exact_without_gradient(tmp_path):
+    # the plan turns "field" off for saturated moments along B0 without a gradient: the
+    # force G m and the torque m × B0 it skips are exactly zero, so the run is unchanged
+    auto = run(tmp_path, "auto")
+    assert "field" not in auto["plan"]["terms"]
+    forced = simulate(load_scene(TINY, forces={"field": "on"}), tmp_path / "on", progress=False,
+                      backend="numpy", write_pictures=False)
+    assert "field" in forced["plan"]["terms"]
+    assert np.array_equal(traj(tmp_path / "auto")["positions"], traj(tmp_path / "on")["positions"])

@@ -39,7 +39,7 @@ import numpy as np
 from .. import laws
 from ..config import ConfigError
 from ..constants import K_B, MU0, sphere_volume
-from .scene import Scene, fluid_values, load_scene
+from .scene import Scene, check_scene, fluid_values, load_scene
 
 __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
            "OVERDAMPED_MAX_STOKES", "EXACT_DIPOLE_MAX_N"]
@@ -294,8 +294,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
     from .model import TERMS, Flow, Physics, Walls
     from .scene import build_particles, initial_positions, rng_streams, sample_radii
 
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene)
+    scene = check_scene(scene) if isinstance(scene, Scene) else load_scene(scene)
     if particles is None or positions is None:
         streams = rng_streams(scene)
         radii = sample_radii(scene, streams["radii"])

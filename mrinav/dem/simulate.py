@@ -43,8 +43,8 @@ import numpy as np
 
 from ..config import ConfigError
 from ..io import atomic_path, atomic_write_json
-from .scene import (Scene, build_particles, initial_positions, load_scene, rng_streams,
-                    sample_radii)
+from .scene import (Scene, build_particles, check_scene, initial_positions, load_scene,
+                    rng_streams, sample_radii)
 
 __all__ = ["simulate", "prepare", "Prepared", "SimulationStopped", "scene_digest",
            "CHECKPOINT", "MAX_HALVINGS"]
@@ -81,7 +81,7 @@ def prepare(scene_or_name: Any, dt_override: float | None = None) -> Prepared:
     """Validate the scene, build particles and positions, and make the plan (no output)."""
     from .plan import make_plan
 
-    scene = scene_or_name if isinstance(scene_or_name, Scene) else load_scene(scene_or_name)
+    scene = check_scene(scene_or_name) if isinstance(scene_or_name, Scene) else load_scene(scene_or_name)
     streams = rng_streams(scene)
     radii = sample_radii(scene, streams["radii"])
     particles = build_particles(scene, radii)
