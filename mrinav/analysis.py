@@ -30,7 +30,7 @@ import numpy as np
 __all__ = [
     "bond_pairs", "cluster_labels", "clusters", "cluster_summary", "chain_statistics",
     "AgglomerateProperties", "agglomerate_properties", "hydrodynamic_radius",
-    "radius_of_gyration", "principal_axis",
+    "radius_of_gyration", "principal_axis", "agglomerates",
 ]
 
 
@@ -455,3 +455,34 @@ def chain_statistics(positions, radii, field_direction=None, tol: float = 0.05) 
         "tilt_upper_deg": float(np.mean(up)) if up else None,
         "tilt_lower_deg": float(np.mean(lo)) if lo else None,
     }
+
+
+def agglomerates(positions, radii, magnetic_volumes, tol: float = 0.05,
+                 min_size: int = 1) -> list[AgglomerateProperties]:
+    """Properties of every cluster of at least ``min_size`` spheres, largest first.
+
+    The bridge from a simulated configuration to navigated bodies: e.g.
+    ``agglomerates(p, a, vm, min_size=2)[0]`` is the largest chain of a run.
+
+    Parameters
+    ----------
+    positions : array [N, 2] or [N, 3], m
+    radii : array [N] or scalar, m
+    magnetic_volumes : array [N] or scalar, m³
+    tol : float
+        Bond tolerance (see :func:`bond_pairs`).
+    min_size : int
+        Smallest cluster size reported.
+    """
+    p = _as_positions(positions)
+    n = len(p)
+    a = _as_radii(radii, n)
+    vm = np.broadcast_to(np.asarray(magnetic_volumes, dtype=float), (n,))
+    labels = clusters(p, a, tol)
+    out = []
+    for lab in range(labels.max() + 1 if n else 0):
+        m = np.flatnonzero(labels == lab)
+        if len(m) >= min_size:
+            out.append(agglomerate_properties(p[m], a[m], vm[m]))
+    out.sort(key=lambda x: (-x.n_particles, x.center))
+    return out

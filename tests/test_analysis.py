@@ -154,3 +154,11 @@ def test_bad_input():
         A.bond_pairs(np.zeros((3, 3)), -1.0)
     with pytest.raises(ValueError, match="at least one"):
         A.agglomerate_properties(np.zeros((0, 3)), 1.0, 1.0)
+
+
+def test_agglomerates_largest_first():
+    p = np.vstack([chain(3), chain(6, start=(0, 10)), [[40.0, 0.0, 0.0]]])
+    ag = A.agglomerates(p, a, 0.5)
+    assert [x.n_particles for x in ag] == [6, 3, 1]
+    assert ag[0].magnetic_volume == pytest.approx(3.0)
+    assert [x.n_particles for x in A.agglomerates(p, a, 0.5, min_size=2)] == [6, 3]
