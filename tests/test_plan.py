@@ -224,3 +224,10 @@ def test_frictionless_contacts_drop_the_tangential_term():
     assert "Coulomb cap μ = 0.3" in decision(q, "term:contact_tangential").reason
     r = plan_of(**scene())
     assert "contacts never slide" in decision(r, "term:contact_tangential").reason
+
+
+def test_note_on_saturated_torques_with_tangential_contacts():
+    p = plan_of(**scene())
+    assert any(d.name == "note" and d.value == "saturated torques" for d in p.decisions)
+    q = plan_of(**scene(forces={"friction": 0.0}))
+    assert not any(d.value == "saturated torques" for d in q.decisions)

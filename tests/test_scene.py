@@ -130,8 +130,11 @@ def test_size_distributions():
 def test_explicit_overlap_and_wall_crossing_are_errors():
     s = load_scene({"particles": {"count": 2, "radius": "200 nm"},
                     "placement": {"kind": "explicit", "positions": [[0, 0], ["300 nm", 0]]}})
-    with pytest.raises(ConfigError, match="spheres 0 and 1 overlap"):
+    with pytest.raises(ConfigError, match=r"spheres 0 and 1 overlap by 0.5 of a radius .*max_overlap = 0.02"):
         initial_positions(s, sample_radii(s))
+    touching = load_scene({"particles": {"count": 2, "radius": "200 nm"},
+                           "placement": {"kind": "explicit", "positions": [[0, 0], ["398 nm", 0]]}})
+    assert initial_positions(touching, sample_radii(touching)).shape == (2, 3)   # 1 % overlap
     w = load_scene({"particles": {"count": 1, "radius": "200 nm"}, "walls": {"kind": "channel", "width": "1 um"},
                     "placement": {"kind": "explicit", "positions": [[0, "0.4 um"]]}})
     with pytest.raises(ConfigError, match="crosses the vessel wall"):

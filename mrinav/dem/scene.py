@@ -744,13 +744,19 @@ def initial_positions(scene: Scene, radii: np.ndarray,
     if n > 1 and pl.kind in ("explicit", "file"):
         from ..analysis import bond_pairs
 
+        # touching spheres are allowed (e.g. a frame of an earlier run with softened
+        # contacts), up to the overlap the contact softening targets
         pairs = bond_pairs(pos, radii, tol=0.0)
         if len(pairs):
-            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
-            over = d < radii[pairs[:, 0]] + radii[pairs[:, 1]]
-            if np.any(over):
-                i, j = pairs[np.flatnonzero(over)[0]]
-                raise ConfigError(f"placement: spheres {i} and {j} overlap at the start")
+            i_, j_ = pairs[:, 0], pairs[:, 1]
+            d = np.linalg.norm(pos[i_] - pos[j_], axis=1)
+            rel = (radii[i_] + radii[j_] - d) / np.minimum(radii[i_], radii[j_])
+            lim = scene.forces.max_overlap
+            if np.any(rel > lim):
+                q = int(np.argmax(rel))
+                raise ConfigError(f"placement: spheres {i_[q]} and {j_[q]} overlap by {rel[q]:.3g} "
+                                  f"of a radius at the start (allowed up to forces.max_overlap "
+                                  f"= {lim:g})")
     return pos
 
 
