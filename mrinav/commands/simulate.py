@@ -45,6 +45,9 @@ def run(args) -> int:
     except SimulationStopped as err:
         print(f"mrinav simulate: stopped: {err}", file=sys.stderr)
         return 3
+    if args.resume:
+        print(f"resumed from {args.out}/checkpoint.pkl" if s["resumed"] else
+              f"no checkpoint in {args.out}: ran from t = 0", file=sys.stderr)
     print(f"{s['scene']}: N = {s['n_particles']}, dim = {s['dim']}, t_end = {s['t_end_s']:.4g} s, "
           f"{s['n_steps']} steps ({s['integrator']}, dt = {s['dt_s']:.3g} s) in {s['wall_s']:.2f} s "
           f"wall ({s['particle_steps_per_s']:.3g} particle-steps/s)")
