@@ -45,6 +45,14 @@ def run(args) -> int:
     except SimulationStopped as err:
         print(f"mrinav simulate: stopped: {err}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        from pathlib import Path
+
+        ck = Path(args.out) / "checkpoint.pkl"
+        hint = (f"checkpoint {ck} written; continue with --resume" if ck.exists()
+                else "no frame completed since the start or the last checkpoint")
+        print(f"mrinav simulate: interrupted; {hint}", file=sys.stderr)
+        return 130
     if args.resume:
         print(f"resumed from {args.out}/checkpoint.pkl" if s["resumed"] else
               f"no checkpoint in {args.out}: ran from t = 0", file=sys.stderr)
