@@ -23,13 +23,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from mrinav import vessels
-from mrinav.body import advance_cycle, advance_cycle_ref
-from mrinav.mri import njit, plan_cycle, plan_cycle_ref
-from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_step,
-                             tracker_step_ref)
+from mrinav.body import advance_cycle_ref, advance_env
+from mrinav.mri import njit, plan_cycle, plan_cycle_ref, refresh_cache
+from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_step_ref,
+                             tracker_step_work)
 
 #: Reward weights: success/wrong-branch bonus per body, effort penalty per mean a².
 TERMINAL_REWARD = 10.0
@@ -248,59 +249,90 @@ def _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, 
 
 
 @njit
-def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
-                  vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k,
-                  noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
-                  target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
-                  privileged, obs, parts, terminated):
-    """Advance all ``B`` environments by one MRI cycle (see the module docstring), in place.
-
-    ``parts [B, 3]`` receives the reward parts (progress, terminal, effort), ``terminated
-    [B]`` whether every body has reached the target or a wrong branch, ``obs [B, n]`` the
-    observations.
-    """
-    nbatch, nb, dim = pos.shape
-    z = np.zeros(dim)
-    a = np.zeros(dim)
-    for b in range(nbatch):
-        for j in range(dim):
-            a[j] = min(1.0, max(-1.0, actions[b, j]))
-            last_action[b, j] = a[j]
-        plan_cycle(a, scanner, rms[b], peak[b], ramp[b])
+def step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
+             vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise, x_lag,
+             P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action, target_idx, leaves,
+             on_route, route_next, route_cum, route_len, scales, progress, decided, privileged, obs, parts,
+             terminated, work, forces, scratch, zs, oks):
+    """One MRI cycle of environment ``b`` (see :func:`navigate_step`); the last five
+    arguments are per-thread work arrays."""
+    nb, dim = pos.shape[1], pos.shape[2]
+    a = scratch[2]
+    for j in range(dim):
+        a[j] = min(1.0, max(-1.0, actions[b, j]))
+        last_action[b, j] = a[j]
+    plan_cycle(a, scanner, rms[b], peak[b], ramp[b])
     # measurements of the cycle-start positions (tracking phase, before propulsion)
-    oks = np.zeros((nbatch, nb), dtype=np.bool_)
-    zs = np.zeros((nbatch, nb, dim))
-    for b in range(nbatch):
-        cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
-        for i in range(nb):
-            key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
-            ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], z)
-            oks[b, i] = ok and status[b, i] == 0
-            zs[b, i] = z
-    advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
-                  div_n, div_c, bodyp, phys, gvec, mdir, impulse)
-    nb_inv = 1.0 / nb
-    for b in range(nbatch):
-        for i in range(nb):
-            tracker_step(x_lag[b, i], P_lag[b, i], zbuf[b, i], okbuf[b, i], ubuf[b, i], k[b], latency, impulse[b],
-                         zs[b, i], oks[b, i], F, B, H, Q, R, x_est[b, i], P_est[b, i])
-        k[b] += 1
-        parts[b, 0] = 0.0
-        parts[b, 1] = 0.0
-        e = 0.0
-        for j in range(dim):
-            e += last_action[b, j] ** 2
-        parts[b, 2] = -EFFORT_WEIGHT * e / dim
-        _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
-                             route_cum, progress, decided, parts, nb_inv, scales[3])
-        parts[b, 0] /= route_len[target_idx[b]]
-        done = True
-        for i in range(nb):
-            if decided[b, i] == 0:
-                done = False
-        terminated[b] = done
-        _observe(b, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii, vmean,
-                 div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
+    cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
+    for i in range(nb):
+        key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
+        ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], zs[i])
+        oks[i] = ok and status[b, i] == 0
+    advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
+                div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch)
+    for i in range(nb):
+        tracker_step_work(x_lag[b, i], P_lag[b, i], zbuf[b, i], okbuf[b, i], ubuf[b, i], k[b], latency, impulse[b],
+                          zs[i], oks[i], F, B, H, Q, R, x_est[b, i], P_est[b, i], work)
+    k[b] += 1
+    parts[b, 0] = 0.0
+    parts[b, 1] = 0.0
+    e = 0.0
+    for j in range(dim):
+        e += last_action[b, j] ** 2
+    parts[b, 2] = -EFFORT_WEIGHT * e / dim
+    _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
+                         route_cum, progress, decided, parts, 1.0 / nb, scales[3])
+    parts[b, 0] /= route_len[target_idx[b]]
+    done = True
+    for i in range(nb):
+        if decided[b, i] == 0:
+            done = False
+    terminated[b] = done
+    _observe(b, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii, vmean,
+             div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
+
+
+def _make_driver(parallel: bool):
+    loop = numba.prange if parallel else range
+
+    def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+                      radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                      k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
+                      target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
+                      privileged, obs, parts, terminated):
+        """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
+        cycle's measurement, body motion, Kalman filter, reward parts ``parts [B, 3]``
+        (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``."""
+        nbatch, nb, dim = pos.shape
+        n = x_lag.shape[2]
+        nchunks = min(nbatch, 64) if parallel else 1
+        for c in loop(nchunks):
+            work = np.empty((3, n, n))
+            forces = np.empty((nb, dim))
+            scratch = np.zeros((3, dim))
+            zs = np.empty((nb, dim))
+            oks = np.empty(nb, dtype=np.bool_)
+            for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
+                step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+                         radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                         k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
+                         last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
+                         progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
+
+    if parallel:
+        navigate_step.__name__ = navigate_step.__qualname__ = "navigate_step_parallel"
+        return numba.njit(cache=True, parallel=True)(navigate_step)
+    return njit(navigate_step)
+
+
+#: Serial driver (default) and a parallel one (``prange`` over chunks of environments;
+#: identical results, since environments are independent). With ``parallel=True``,
+#: :class:`NavigateCore` uses it for batches ≥ :data:`PARALLEL_MIN_ENVS` when more than one
+#: numba thread is available (off by default: on a shared machine a parallel region waits
+#: for its slowest thread).
+navigate_step = _make_driver(False)
+navigate_step_parallel = _make_driver(True)
+PARALLEL_MIN_ENVS = 256
 
 
 @njit
@@ -400,8 +432,10 @@ def navigate_reset(mask, random_target, fixed_target, pos, vel, seg, status, tim
 class NavigateCore:
     """State arrays of ``num_envs`` navigation environments and their step/reset calls."""
 
-    def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int):
+    def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
+                 parallel: bool = False):
         p = self.p = params
+        self.parallel = bool(parallel)
         self.num_envs = B = int(num_envs)
         nb, d, n, L = p.n_bodies, p.dim, 2 * p.dim, p.latency
         self.random_target = bool(random_target)
@@ -450,7 +484,10 @@ class NavigateCore:
         p = self.p
         starts, dirs, lens, radii, vmean, children, parent, div_n, div_c = p.tree
         F, Bm, H, Q, R = p.kf
-        navigate_step(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, p.dim), p.scanner, self.rms,
+        driver = navigate_step
+        if self.parallel and self.num_envs >= PARALLEL_MIN_ENVS and numba.get_num_threads() > 1:
+            driver = navigate_step_parallel
+        driver(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, p.dim), p.scanner, self.rms,
                       self.peak, self.ramp, self.pos, self.vel, self.seg, self.status, self.time, p.cyc, starts, dirs,
                       lens, radii, vmean, children, parent, div_n, div_c, p.bodyp, p.phys, p.gvec, p.mdir,
                       self.impulse, self.keys, self.episode, self.k, p.noise, self.x_lag, self.P_lag, self.zbuf,
@@ -557,3 +594,6 @@ def reset_draws_ref(keys, episode, nb, nleaves):
     cnt = (np.asarray(episode, dtype=np.uint64) << np.uint64(32)) | RESET_COUNTER
     u_t = hash_uniform_ref(keys, cnt, np.uint64(999))
     return np.minimum((u_t * nleaves).astype(np.int64), nleaves - 1)
+
+
+refresh_cache(globals(), ("mrinav.mri", "mrinav.laws", "mrinav.body", "mrinav.tracking"))

@@ -28,7 +28,8 @@ class NavigateVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 400, scenario: str | Scenario = "phantom",
-                 *, privileged: bool = False, render_mode: str | None = None, **overrides: Any):
+                 *, privileged: bool = False, render_mode: str | None = None, parallel: bool = False,
+                 **overrides: Any):
         self.scenario = scenario if isinstance(scenario, Scenario) else make_scenario(scenario, **overrides)
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
@@ -36,7 +37,7 @@ class NavigateVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.params = core_params(self.scenario, self.privileged)
         rnd, ti = _target_index(self.scenario)
-        self.core = NavigateCore(self.params, self.num_envs, rnd, ti)
+        self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel)
         d = self.params.dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

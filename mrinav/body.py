@@ -51,7 +51,7 @@ from pydantic import Field
 from . import laws
 from .config import ConfigError, Quantity, Record
 from .constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, MU0, Fluid, Material
-from .mri import jit_law, njit, pulse_integral, pulse_integral_ref
+from .mri import jit_law, njit, pulse_integral, pulse_integral_ref, refresh_cache
 
 PI = math.pi
 
@@ -333,7 +333,7 @@ def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
     """Axial speed of a free sphere in the local Poiseuille flow (Faxén) [m/s]."""
     _project(p, seg, starts, dirs, radial)
     xi = _norm(radial) / radii[seg]
-    pulse = 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t)
+    pulse = 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t) if phys[2] != 0.0 else 1.0
     lam = a / radii[seg]
     vm = vmean[seg] * pulse
     if phys[8] > 0.5:
@@ -498,31 +498,42 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     impulse : [B, dim] out — ∫G dt over the propulsion phase [T·s/m]
     """
     nbatch, nb, dim = pos.shape
+    forces = np.zeros((nb, dim))
+    scratch = np.zeros((2, dim))
+    for b in range(nbatch):
+        advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
+                    parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch)
+
+
+@njit
+def advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
+                parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch):
+    """:func:`advance_cycle` for environment ``b`` only; ``forces [nb, dim]`` and
+    ``scratch [2, dim]`` are work arrays (one set per thread in parallel drivers)."""
+    dim = pos.shape[2]
     tr, duty = cyc[0], cyc[1]
     n_t, n_p = int(cyc[2]), int(cyc[3])
     t_track = (1.0 - duty) * tr
     tp = duty * tr
-    forces = np.zeros((nb, dim))
-    radial = np.zeros(dim)
-    g = np.zeros(dim)
-    for b in range(nbatch):
-        t0 = time[b]
+    radial = scratch[0]
+    g = scratch[1]
+    t0 = time[b]
+    for k in range(dim):
+        g[k] = 0.0
+    dt = t_track / n_t
+    for j in range(n_t):
+        _substep(pos[b], vel[b], seg[b], status[b], g, t0 + (j + 0.5) * dt, dt, starts, dirs, lens, radii,
+                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
+    dt = tp / n_p
+    for j in range(n_p):
         for k in range(dim):
-            g[k] = 0.0
-        dt = t_track / n_t
-        for j in range(n_t):
-            _substep(pos[b], vel[b], seg[b], status[b], g, t0 + (j + 0.5) * dt, dt, starts, dirs, lens, radii,
-                     vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
-        dt = tp / n_p
-        for j in range(n_p):
-            for k in range(dim):
-                g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (j + 1) * dt)
-                        - pulse_integral(peak[b, k], ramp[b, k], tp, j * dt)) / dt
-            _substep(pos[b], vel[b], seg[b], status[b], g, t0 + t_track + (j + 0.5) * dt, dt, starts, dirs,
-                     lens, radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
-        for k in range(dim):
-            impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
-        time[b] = t0 + tr
+            g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (j + 1) * dt)
+                    - pulse_integral(peak[b, k], ramp[b, k], tp, j * dt)) / dt
+        _substep(pos[b], vel[b], seg[b], status[b], g, t0 + t_track + (j + 0.5) * dt, dt, starts, dirs,
+                 lens, radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
+    for k in range(dim):
+        impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
+    time[b] = t0 + tr
 
 
 # ---------------------------------------------------------------------------------------
@@ -675,3 +686,6 @@ def material(name: str) -> Material:
     if name not in MATERIALS:
         raise ConfigError(f"material = {name!r}: allowed {', '.join(MATERIALS)}")
     return MATERIALS[name]
+
+
+refresh_cache(globals(), ("mrinav.mri", "mrinav.laws"))

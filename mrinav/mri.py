@@ -40,6 +40,38 @@ njit = numba.njit(cache=True)
 _LAWS_JIT: dict = {}
 
 
+def refresh_cache(namespace: dict, dependencies: tuple[str, ...]) -> None:
+    """Drop a module's on-disk numba cache when a module its kernels call into has changed.
+
+    numba keys a cached kernel on its own source file only; kernels here inline kernels and
+    laws from other modules, so an edit there would leave a stale compiled kernel. Call at
+    the end of a module with its ``globals()`` and the dotted names of the modules its
+    kernels call; a stamp (hash of their sources) next to the cache decides.
+    """
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for dep in dependencies:
+        h.update(Path(importlib.util.find_spec(dep).origin).read_bytes())
+    digest = h.hexdigest()[:20]
+    disps = [v for v in namespace.values() if isinstance(v, numba.core.registry.CPUDispatcher)
+             and v.py_func.__module__ == namespace["__name__"] and getattr(v, "_cache", None) is not None]
+    if not disps or not hasattr(disps[0]._cache, "_cache_path"):
+        return
+    stamp = Path(disps[0]._cache._cache_path) / (namespace["__name__"].rsplit(".", 1)[-1] + ".deps-stamp")
+    try:
+        if stamp.exists() and stamp.read_text() == digest:
+            return
+        for d in disps:
+            d._cache.flush()
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:
+        return
+
+
 def jit_law(fn):
     """A compiled version of a :mod:`mrinav.laws` function for use inside kernels.
 

@@ -169,29 +169,156 @@ def measure_ref(x_true, keys, counters, noise_std, p_drop):
 
 
 @njit
-def kf_predict(x, P, F, B, u, Q):
-    """filterpy ``KalmanFilter.predict(u)`` in place: ``x = Fx + Bu``, ``P = F P Fᵀ + Q``."""
-    xn = F @ x + B @ u
-    Pn = F @ P @ F.T + Q
-    x[:] = xn
-    P[:, :] = Pn
+def _mm(A, Bm, out):
+    """out = A @ B (loops; no allocation)."""
+    for i in range(A.shape[0]):
+        for j in range(Bm.shape[1]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * Bm[k, j]
+            out[i, j] = acc
 
 
 @njit
-def kf_update(x, P, z, H, R):
-    """filterpy ``KalmanFilter.update(z)`` in place (Joseph-form covariance)."""
-    y = z - H @ x
-    PHT = P @ H.T
-    S = H @ PHT + R
-    K = PHT @ np.linalg.inv(S)
-    x[:] = x + K @ y
-    IKH = np.eye(x.shape[0]) - K @ H
-    P[:, :] = IKH @ P @ IKH.T + K @ R @ K.T
+def _mm_bt(A, Bm, out):
+    """out = A @ B.T (loops; no allocation)."""
+    for i in range(A.shape[0]):
+        for j in range(Bm.shape[0]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * Bm[j, k]
+            out[i, j] = acc
+
+
+@njit
+def _inverse(S, out, aug):
+    """out = S⁻¹ by Gauss–Jordan elimination with partial pivoting (small d × d)."""
+    d = S.shape[0]
+    for i in range(d):
+        for j in range(d):
+            aug[i, j] = S[i, j]
+            aug[i, d + j] = 1.0 if i == j else 0.0
+    for c in range(d):
+        piv = c
+        for r in range(c + 1, d):
+            if abs(aug[r, c]) > abs(aug[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(2 * d):
+                t = aug[c, j]
+                aug[c, j] = aug[piv, j]
+                aug[piv, j] = t
+        inv_p = 1.0 / aug[c, c]
+        for j in range(2 * d):
+            aug[c, j] *= inv_p
+        for r in range(d):
+            if r != c:
+                f = aug[r, c]
+                if f != 0.0:
+                    for j in range(2 * d):
+                        aug[r, j] -= f * aug[c, j]
+    for i in range(d):
+        for j in range(d):
+            out[i, j] = aug[i, d + j]
+
+
+@njit
+def kf_predict(x, P, F, B, u, Q, work):
+    """filterpy ``KalmanFilter.predict(u)`` in place: ``x = Fx + Bu``, ``P = F P Fᵀ + Q``.
+
+    ``work``: scratch [3, n, n] (see :func:`kf_work`).
+    """
+    n = x.shape[0]
+    xw = work[2, 0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += F[i, j] * x[j]
+        for k in range(u.shape[0]):
+            acc += B[i, k] * u[k]
+        xw[i] = acc
+    for i in range(n):
+        x[i] = xw[i]
+    T = work[0]
+    _mm(F, P, T)
+    _mm_bt(T, F, P)
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += Q[i, j]
+
+
+@njit
+def kf_update(x, P, z, H, R, work):
+    """filterpy ``KalmanFilter.update(z)`` in place (Joseph-form covariance).
+
+    ``y = z − Hx``, ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K y``,
+    ``P = (I − KH) P (I − KH)ᵀ + K R Kᵀ``. ``work``: scratch [3, n, n].
+    """
+    n, d = x.shape[0], z.shape[0]
+    T1, T2, W = work[0], work[1], work[2]
+    PHT = T1[:, :d]
+    _mm_bt(P, H, PHT)                       # P Hᵀ  [n, d]
+    S = W[0:d, 0:d]
+    _mm(H, PHT, S)
+    for i in range(d):
+        for j in range(d):
+            S[i, j] += R[i, j]
+    Sinv = W[d:2 * d, 0:d] if 2 * d <= n else W[0:d, d:2 * d]
+    aug = T2[0:d, 0:2 * d] if 2 * d <= n else np.empty((d, 2 * d))
+    _inverse(S, Sinv, aug)
+    K = T2[:, :d]
+    _mm(PHT, Sinv, K)                       # [n, d]
+    y = W[0, d:2 * d] if 2 * d <= n else np.empty(d)   # innovation z − Hx (free part of W)
+    for k in range(d):
+        yk = z[k]
+        for j in range(n):
+            yk -= H[k, j] * x[j]
+        y[k] = yk
+    for i in range(n):
+        acc = 0.0
+        for k in range(d):
+            acc += K[i, k] * y[k]
+        x[i] += acc
+    # IKH = I − K H into T1 (PHT no longer needed)
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(d):
+                acc += K[i, k] * H[k, j]
+            T1[i, j] = (1.0 if i == j else 0.0) - acc
+    # K R Kᵀ first (uses K in T2 and R), kept in W
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for a in range(d):
+                ka = 0.0
+                for b in range(d):
+                    ka += K[i, b] * R[b, a]
+                acc += ka * K[j, a]
+            W[i, j] = acc
+    _mm(T1, P, T2)                          # (I − KH) P  (K no longer needed)
+    _mm_bt(T2, T1, P)                       # … (I − KH)ᵀ
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += W[i, j]
+
+
+def kf_work(n: int) -> np.ndarray:
+    """Scratch for :func:`kf_predict` / :func:`kf_update`: [3, n, n] float64."""
+    return np.zeros((3, n, n))
 
 
 @njit
 def tracker_step(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new,
                  F, B, H, Q, R, x_out, P_out):
+    """:func:`tracker_step_work` with its own scratch (see there)."""
+    tracker_step_work(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new, F, B, H, Q, R, x_out,
+                      P_out, np.empty((3, x_lag.shape[0], x_lag.shape[0])))
+
+
+@njit
+def tracker_step_work(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new,
+                      F, B, H, Q, R, x_out, P_out, work):
     """Advance one body's latency-aware filter by one cycle (in place).
 
     Parameters
@@ -201,6 +328,7 @@ def tracker_step(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, o
     k : int, this cycle's index (0 at reset).
     u_new [dim] : this cycle's input ∫G dt [T·s/m]; z_new [dim], ok_new : its measurement.
     x_out [n], P_out [n, n] : current estimate of the state at the start of cycle k+1.
+    work [3, n, n] : scratch (:func:`kf_work`).
     """
     nb = latency + 1
     slot = k % nb
@@ -210,13 +338,13 @@ def tracker_step(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, o
     if k >= latency:
         j = (k - latency) % nb
         if ok_buf[j]:
-            kf_update(x_lag, P_lag, z_buf[j], H, R)
-        kf_predict(x_lag, P_lag, F, B, u_buf[j], Q)
+            kf_update(x_lag, P_lag, z_buf[j], H, R, work)
+        kf_predict(x_lag, P_lag, F, B, u_buf[j], Q, work)
     x_out[:] = x_lag
     P_out[:, :] = P_lag
     start = max(0, k - latency + 1)
     for t in range(start, k + 1):
-        kf_predict(x_out, P_out, F, B, u_buf[t % nb], Q)
+        kf_predict(x_out, P_out, F, B, u_buf[t % nb], Q, work)
 
 
 def kf_predict_ref(x, P, F, B, u, Q):

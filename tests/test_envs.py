@@ -163,3 +163,18 @@ def test_render_rgb_array():
         env.step(np.array([0.0, -1.0], np.float32))
     img = env.render()
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3 and img.std() > 0
+
+
+def test_parallel_driver_equals_serial():
+    kw = dict(num_envs=300, vectorization_mode="vector_entry_point", scenario="phantom_swarm")
+    a = gym.make_vec("mrinav/Navigate-v0", parallel=False, **kw)
+    b = gym.make_vec("mrinav/Navigate-v0", parallel=True, **kw)
+    oa, _ = a.reset(seed=4)
+    ob, _ = b.reset(seed=4)
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        act = rng.uniform(-1, 1, (300, 2)).astype(np.float32)
+        ra = a.step(act)
+        rb = b.step(act)
+        for x, y in zip(ra[:4], rb[:4]):
+            np.testing.assert_array_equal(x, y)
