@@ -47,6 +47,19 @@ def test_summary_fields_and_determinism(tmp_path):
     assert "brownian" in s1["plan"]["terms"]
     for key in ("n_clusters", "fraction_in_chains", "mean_chain_length", "mean_angle_to_field_deg"):
         assert key in s1["chains"]
+    # the recorded dipole energy is the pair sum of the recorded moments at each frame
+    from mrinav import laws
+    t = traj(tmp_path / "a")
+    p, m = t["positions"][-1], t["moments"][-1]
+    e = 0.0
+    for i in range(4):
+        for j in range(i + 1, 4):
+            r = p[i] - p[j]
+            d = np.linalg.norm(r)
+            n = r / d
+            e += laws.dipole_pair_energy(d, m[i] @ n, m[j] @ n, m[i] @ m[j])
+    assert t["energy_dipole"][-1] == pytest.approx(e, rel=1e-9)
+    assert s1["energies_J"]["dipole"]["end"] == pytest.approx(e, rel=1e-9)
     # spheres follow their streamlines: the displacement per band of y against Poiseuille
     prof = s1["advection"]
     assert sum(b["n"] for b in prof) == 4

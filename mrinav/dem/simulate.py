@@ -100,6 +100,7 @@ class _Record:
     omegas: list = field(default_factory=list)
     moments: list = field(default_factory=list)
     forces: dict = field(default_factory=dict)   # term -> list of [N, 3] (or [N] magnitudes)
+    energies: dict = field(default_factory=dict)  # potential term -> list of floats [J]
     steps: list = field(default_factory=list)    # cumulative steps at each frame
 
 
@@ -110,10 +111,11 @@ def _record_frame(rec: _Record, state, particles, physics, integrator_name: str,
 
     moments = state.moments
     forces = {}
+    energies = {}
     if force_history:
         overdamped = integrator_name == "overdamped"
         res = compute_forces(state, particles, physics, backend=backend, per_term=True,
-                             damping=not overdamped)
+                             energies=True, damping=not overdamped)
         moments = res.moments
         full = particles.n <= FULL_FORCE_HISTORY_MAX_N
         for term in sorted(physics.terms):
@@ -122,6 +124,9 @@ def _record_frame(rec: _Record, state, particles, physics, integrator_name: str,
                 # the overdamped velocity makes the drag balance all other forces
                 f = -(res.force - f)
             forces[term] = f.copy() if full else np.linalg.norm(f, axis=1)
+        for term, e in (res.energies or {}).items():
+            if term in physics.terms:
+                energies[term] = float(e)
     frame = (float(state.t), state.positions.copy(), state.velocities.copy(),
              state.omegas.copy(), np.array(moments, dtype=float).copy())
     rec.times.append(frame[0])
@@ -131,6 +136,8 @@ def _record_frame(rec: _Record, state, particles, physics, integrator_name: str,
     rec.moments.append(frame[4])
     for term, f in forces.items():
         rec.forces.setdefault(term, []).append(f)
+    for term, e in energies.items():
+        rec.energies.setdefault(term, []).append(e)
     rec.steps.append(int(step_count))
 
 
@@ -327,6 +334,8 @@ def _stack(rec: _Record) -> dict:
     }
     for term, vals in rec.forces.items():
         arrays[f"force_{term}"] = np.array(vals)
+    for term, vals in getattr(rec, "energies", {}).items():
+        arrays[f"energy_{term}"] = np.array(vals)
     return arrays
 
 
@@ -431,6 +440,8 @@ def _write_outputs(out: Path, scene: Scene, particles, plan, rec: _Record, n_ste
                                   particles.magnetic_volume[r["members"]]).to_dict()}
         for r in recs[:10]]
     summary["max_overlap_final"] = float(_max_overlap(arrays["positions"][-1], radii))
+    summary["energies_J"] = {k[7:]: {"start": float(v[0]), "end": float(v[-1])}
+                             for k, v in arrays.items() if k.startswith("energy_")}
     if scene.flow.kind == "poiseuille" and scene.dim == 2:
         summary["advection"] = _advection_profile(scene, arrays["times"], arrays["positions"])
     return summary
