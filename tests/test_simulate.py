@@ -257,3 +257,27 @@ def test_dropping_the_field_term_is_exact_without_gradient(tmp_path):
                       backend="numpy", write_pictures=False)
     assert "field" in forced["plan"]["terms"]
     assert np.array_equal(traj(tmp_path / "auto")["positions"], traj(tmp_path / "on")["positions"])
+
+
+def test_a_refused_segment_is_repeated_with_half_the_step(tmp_path, monkeypatch):
+    import mrinav.dem.guard as guard
+
+    real = guard.check_state
+    calls = {"n": 0}
+
+    def flaky(state, result=None, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:   # refuse once, at the end of the second frame segment
+            raise guard.StepRefused("overlap 0.9 of a radius: rule 'overlap'", "overlap", 1e-9, 0.0)
+        return real(state, result, **kw)
+
+    monkeypatch.setattr(guard, "check_state", flaky)
+    s = run(tmp_path, "adapt")
+    # segment 1 is repeated with 80 steps, and the halved step is kept: 40 + 5 × 80
+    assert s["dt_halvings"] == 1 and s["n_steps"] == 40 + 5 * 80
+    assert s["dt_s"] == pytest.approx(1.25e-9)
+    assert s["t_end_s"] == pytest.approx(6e-7)
+    scene = load_scene(TINY, integrator={"dt": "2.5 ns", "policy": "refuse"})
+    calls["n"] = 0
+    with pytest.raises(SimulationStopped, match="rule 'overlap'.*policy 'refuse'"):
+        simulate(scene, tmp_path / "refuse", progress=False, backend="numpy", write_pictures=False)
