@@ -244,9 +244,9 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
                     b0=(0, 0, 0), max_frames: int = 80, fps: int = 12, title: str = "") -> int:
     """An animated GIF (matplotlib ``PillowWriter``), atomically.
 
-    The view follows the cloud: its x-window is centred on the centroid of each frame, with
-    the width of the widest frame. The axes are drawn once; each frame only moves the
-    spheres, recolours them and shifts the window. Returns the number of frames written.
+    A fixed laboratory window holding every frame (so the drift with the flow shows). The
+    axes are drawn once; each frame only moves and recolours the spheres and updates the
+    title. Returns the number of frames written.
     """
     from matplotlib.animation import PillowWriter
     from matplotlib.figure import Figure
@@ -254,18 +254,16 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     f = len(times)
     idx = np.unique(np.linspace(0, f - 1, min(f, max_frames)).round().astype(int))
     wins = [_window(positions[k], radii, walls_kind, width) for k in idx]
-    half = max(w[1] - w[0] for w in wins) / 2.0
-    y0 = min(w[2] for w in wins)
-    y1 = max(w[3] for w in wins)
-    aspect = 2.0 * half / max(y1 - y0, 1e-12)
+    win = (min(w[0] for w in wins), max(w[1] for w in wins),
+           min(w[2] for w in wins), max(w[3] for w in wins))
+    aspect = (win[1] - win[0]) / max(win[3] - win[2], 1e-12)
     w_in = 8.0
     h_in = max(2.4, min(8.0, w_in / aspect + 1.0))
     fig = Figure(figsize=(w_in, h_in))
     ax = fig.add_subplot(1, 1, 1)
     k0 = int(idx[0])
-    cx = float(positions[k0][:, 0].mean())
-    _draw(ax, positions[k0], radii, labels[k0], walls_kind, width, b0,
-          (cx - half, cx + half, y0, y1), f"{title}  t = {times[k0] / US:.4g} µs")
+    _draw(ax, positions[k0], radii, labels[k0], walls_kind, width, b0, win,
+          f"{title}  t = {times[k0] / US:.4g} µs")
     ec = ax.collections[-1]
     order = np.argsort(positions[k0][:, 2], kind="stable")   # the drawing order of _draw
     fig.tight_layout()
@@ -277,8 +275,6 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
                 p = positions[k]
                 ec.set_offsets(np.column_stack([p[order, 0] / UM, p[order, 1] / UM]))
                 ec.set_facecolors(cluster_colors(labels[k])[order])
-                cx = float(p[:, 0].mean())
-                ax.set_xlim((cx - half) / UM, (cx + half) / UM)
                 ax.set_title(f"{title}  t = {times[k] / US:.4g} µs", fontsize=9)
                 writer.grab_frame()
     return int(len(idx))
