@@ -241,15 +241,18 @@ def plot_chain_history(path, times, history: dict, length_distribution: dict, ti
 
 
 def write_animation(path, times, positions, radii, labels, *, walls_kind="none", width=None,
-                    b0=(0, 0, 0), max_frames: int = 80, fps: int = 12, title: str = "") -> int:
-    """An animated GIF (matplotlib ``PillowWriter``), atomically.
+                    b0=(0, 0, 0), max_frames: int = 80, fps: int = 12, title: str = "",
+                    dpi: int = 72) -> int:
+    """An animated GIF, atomically.
 
     A fixed laboratory window holding every frame (so the drift with the flow shows). The
-    axes are drawn once; each frame only moves and recolours the spheres and updates the
-    title. Returns the number of frames written.
+    static parts (axes, ticks, walls) are rendered once with matplotlib's Agg canvas; each
+    frame restores that background and draws only the spheres and the title (blitting),
+    and Pillow writes the GIF (64-colour palette per frame). Returns the number of frames.
     """
-    from matplotlib.animation import PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from PIL import Image
 
     f = len(times)
     idx = np.unique(np.linspace(0, f - 1, min(f, max_frames)).round().astype(int))
@@ -259,7 +262,8 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     aspect = (win[1] - win[0]) / max(win[3] - win[2], 1e-12)
     w_in = 8.0
     h_in = max(2.4, min(8.0, w_in / aspect + 1.0))
-    fig = Figure(figsize=(w_in, h_in))
+    fig = Figure(figsize=(w_in, h_in), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     k0 = int(idx[0])
     _draw(ax, positions[k0], radii, labels[k0], walls_kind, width, b0, win,
@@ -267,14 +271,23 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     ec = ax.collections[-1]
     order = np.argsort(positions[k0][:, 2], kind="stable")   # the drawing order of _draw
     fig.tight_layout()
+    ec.set_animated(True)
+    ax.title.set_animated(True)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for k in idx:
+        p = positions[k]
+        canvas.restore_region(background)
+        ec.set_offsets(np.column_stack([p[order, 0] / UM, p[order, 1] / UM]))
+        ec.set_facecolors(cluster_colors(labels[k])[order])
+        ax.title.set_text(f"{title}  t = {times[k] / US:.4g} µs")
+        ax.draw_artist(ec)
+        ax.draw_artist(ax.title)
+        rgb = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        frames.append(Image.fromarray(rgb).quantize(colors=64, method=Image.Quantize.FASTOCTREE))
     path = Path(path)
     with atomic_path(path) as tmp:
-        writer = PillowWriter(fps=fps)
-        with writer.saving(fig, str(tmp), dpi=72):
-            for k in idx:
-                p = positions[k]
-                ec.set_offsets(np.column_stack([p[order, 0] / UM, p[order, 1] / UM]))
-                ec.set_facecolors(cluster_colors(labels[k])[order])
-                ax.set_title(f"{title}  t = {times[k] / US:.4g} µs", fontsize=9)
-                writer.grab_frame()
+        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
+                       duration=max(1, int(round(1000 / fps))), loop=0)
     return int(len(idx))
