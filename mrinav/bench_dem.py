@@ -19,8 +19,8 @@ Three measurements, written as one JSON file (atomically):
     clusters, mean chain length, fraction in chains; relative errors).
 
 ``stability``
-    Randomized stress scenes (radii 10 nm–5 µm, |B0| 0–3 T, viscosity 0.7–10 mPa·s,
-    packings 0.5–30 %, steps 0.1–100× the guard's stable step, both integrators,
+    Randomized stress scenes (pre-formed overlapping contacts in 60 % of them, radii 10 nm–5 µm, |B0| 0–3 T, viscosity 0.7–10 mPa·s,
+    packings 0.5–30 %, steps 0.1–100× the guard's stable step, all three integrators,
     softening 1e-4–1): a run is *finite* (finite, overlaps < 0.5 radius, bounded
     displacement), *caught by the guard* (refused before starting, or stopped by the
     run-time check with its message), or *failed* (silently non-finite or exploding).
@@ -192,6 +192,8 @@ METHODS = (
     ("overdamped soft 1e-2", "overdamped", 1e-2, 1.0),
     ("overdamped soft 1e-3", "overdamped", 1e-3, 1.0),
     ("overdamped soft 1e-4", "overdamped", 1e-4, 1.0),
+    ("overdamped implicit hertz", "overdamped_implicit", 1.0, 1.0),
+    ("overdamped implicit hertz dt/4", "overdamped_implicit", 1.0, 0.25),
 )
 
 
@@ -265,6 +267,16 @@ def _stress_case(rng):
     frac = float(10 ** rng.uniform(math.log10(0.005), math.log10(0.3)))
     p = Particles.from_material(radii, MAGNETITE)
     s = lattice_scene(n, dim, frac, float(radii.max()), int(rng.integers(1 << 30)))
+    if rng.random() < 0.6:
+        # pre-formed contacts: move every odd sphere onto its even neighbour, overlapping by
+        # up to 2 % of the radii (the stiff start that breaks too large steps)
+        for i in range(0, n - 1, 2):
+            d = rng.normal(size=3)
+            if dim == 2:
+                d[2] = 0.0
+            d /= np.linalg.norm(d)
+            sep = (radii[i] + radii[i + 1]) * (1.0 - 0.02 * rng.random())
+            s.positions[i + 1] = s.positions[i] + sep * d
     b = float(rng.uniform(0, 3.0)) * rng.choice([0, 1], p=[0.1, 0.9])
     ph = Physics(dim=dim, B0=(b, 0.0, 0.0), viscosity=float(10 ** rng.uniform(math.log10(7e-4), -2)),
                  magnetization=str(rng.choice(["saturated", "linear"])),
@@ -274,17 +286,26 @@ def _stress_case(rng):
                  gravity=(0.0, -9.80665, 0.0),
                  terms={"field", "dipole", "contact_normal", "contact_tangential", "drag",
                         "gravity"})
-    method = str(rng.choice(["overdamped", "newton_euler"]))
+    method = str(rng.choice(["overdamped", "newton_euler", "overdamped_implicit"]))
     factor = float(10 ** rng.uniform(-1, 2))
     return p, s, ph, method, factor
 
 
-def _run_stress(p, s, ph, method, dt, steps, guarded):
+class _Budget(Exception):
+    """A stress run exceeded its wall-time budget."""
+
+
+def _run_stress(p, s, ph, method, dt, steps, guarded, budget_s=10.0):
     it = make_integrator(method, "numba")
+    if hasattr(it, "max_halvings"):
+        it.max_halvings = 3
     x0 = s.positions.copy()
     scale = float(np.max(p.radius))
+    t0 = time.perf_counter()
     for k in range(steps):
         s = it.step(s, p, ph, dt)
+        if time.perf_counter() - t0 > budget_s:
+            raise _Budget()
         if guarded and (k + 1) % 25 == 0:
             check_state(s, it.last, dt=dt, method=method)
     finite = all(np.all(np.isfinite(x)) for x in (s.positions, s.velocities, s.omegas))
@@ -296,10 +317,11 @@ def _run_stress(p, s, ph, method, dt, steps, guarded):
 def stability(quick: bool, seed: int) -> dict:
     rng = np.random.default_rng(seed + 17)
     runs = 40 if quick else 200
-    steps = 100 if quick else 200
+    steps = 150 if quick else 300
     out = dict(runs=runs, finite=0, caught_by_guard=0, failed=0, refused_before_start=0,
-               stopped_at_run_time=0, refused_but_unguarded_would_fail=0,
-               refused_but_unguarded_stayed_bounded=0, examples=[])
+               stopped_at_run_time=0, over_time_budget=0, refused_but_unguarded_would_fail=0,
+               refused_but_unguarded_stayed_bounded=0, refused_unguarded_over_budget=0,
+               examples=[])
     for _ in range(runs):
         p, s, ph, method, factor = _stress_case(rng)
         dt_stable = check_step(p, ph, 1.0, method, policy="adapt")
@@ -311,12 +333,19 @@ def stability(quick: bool, seed: int) -> dict:
             out["refused_before_start"] += 1
             if len(out["examples"]) < 5:
                 out["examples"].append(str(err))
-            ok = _safe(lambda: _run_stress(p, s.copy(), ph, method, dt, steps, guarded=False))
+            try:
+                ok = _safe(lambda: _run_stress(p, s.copy(), ph, method, dt, steps, guarded=False))
+            except _Budget:
+                out["refused_unguarded_over_budget"] += 1
+                continue
             key = "refused_but_unguarded_stayed_bounded" if ok else "refused_but_unguarded_would_fail"
             out[key] += 1
             continue
         try:
             ok = _run_stress(p, s, ph, method, dt, steps, guarded=True)
+        except _Budget:
+            out["over_time_budget"] += 1
+            continue
         except StepRefused as err:
             out["caught_by_guard"] += 1
             out["stopped_at_run_time"] += 1

@@ -204,6 +204,31 @@ def test_guarded_step_relaxes_to_hertz_equilibrium_and_large_step_does_not():
     assert np.ptp(overlaps[-50:]) > xi
 
 
+def test_implicit_contacts_reach_hertz_equilibrium_at_drift_limited_step():
+    """Backward-Euler contacts: the real-Hertz pair settles at ξ* with a step 1000x larger
+    than the explicit overdamped contact rule allows."""
+    a = A
+    p = Particles.from_material([a, a], MAGNETITE)
+    ph = Physics(B0=(3.0, 0, 0), terms={"field", "dipole", "contact_normal",
+                                          "contact_tangential", "drag"})
+    k_n = laws.hertz_stiffness(laws.effective_modulus(*([p.youngs_modulus[0],
+                                                           p.poisson_ratio[0]] * 2)), a / 2)
+    m = p.saturation_moment[0]
+    xi = 0.0
+    for _ in range(50):
+        xi = (6 * laws.MU0_OVER_4PI * m**2 / (2 * a - xi) ** 4 / k_n) ** (2 / 3)
+    rules = stable_step(p, ph, "overdamped_implicit")
+    assert set(rules) == {"drift"}
+    dt = rules["drift"]
+    assert dt > 1000 * stable_step(p, ph, "overdamped")["contact_relaxation"]
+    it = make_integrator("overdamped_implicit")
+    s = State.at_rest(np.array([[0, 0, 0], [2.2 * a, 0, 0]]))
+    s = run(it, s, p, ph, dt, 60)
+    overlap = 2 * a - np.linalg.norm(s.positions[1] - s.positions[0])
+    assert overlap == pytest.approx(xi, rel=1e-4)
+    assert it.unconverged == 0
+
+
 def test_check_state_catches_non_finite():
     s = State.at_rest([[0, 0, 0], [1, 0, 0]])
     s.positions[1, 0] = np.nan

@@ -28,7 +28,8 @@ Rules (safety factors in parentheses):
   ``μ* = max(2/γ, κ(2/γ + 2a²/γ_r))`` (limit 2/(k* μ*));
 - ``contact_entry`` (overdamped): a particle arriving at ``v*`` must not move more than the
   equilibrium overlap in one step: ``ξ*/v*``;
-- ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step.
+- ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step. With
+  implicit contacts (``overdamped_implicit``) this is the only rule.
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ from mrinav import laws
 from .model import Particles, Physics
 
 EXPLICIT = ("newton_euler",)
-OVERDAMPED = ("overdamped",)
+OVERDAMPED = ("overdamped", "overdamped_implicit")
+#: methods whose contact forces are implicit: the contact rules do not apply
+IMPLICIT_CONTACTS = ("overdamped_implicit",)
 
 RULE_TEXT = {
     "collision": "Hertz collision time / 15 (10-20 steps per collision)",
@@ -108,14 +111,14 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
 
     Parameters
     ----------
-    method : {"newton_euler", "overdamped"}
+    method : {"newton_euler", "overdamped", "overdamped_implicit"}
 
     Returns
     -------
     dict rule -> dt_max [s] (see the module docstring for the rules)
     """
     if method not in EXPLICIT + OVERDAMPED:
-        raise ValueError(f"method = {method!r}: allowed newton_euler, overdamped")
+        raise ValueError(f"method = {method!r}: allowed {', '.join(EXPLICIT + OVERDAMPED)}")
     s = scales(particles, physics)
     a = particles.radius
     contacts = bool({"contact_normal", "contact_tangential", "wall"} & physics.terms)
@@ -135,7 +138,7 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
         if "drag" in physics.terms:
             out["inertial"] = float(min(np.min(particles.mass / gam), np.min(particles.inertia / gam_r)))
     else:
-        if contacts:
+        if contacts and method not in IMPLICIT_CONTACTS:
             mob = np.maximum(2.0 / gam, physics.tangential_stiffness * (2.0 / gam + 2.0 * a * a / gam_r))
             out["contact_relaxation"] = float(np.min(1.0 / (s["stiffness"] * mob)))
             out["contact_entry"] = float(np.min(s["overlap"] / s["speed"]))
@@ -173,7 +176,7 @@ def check_step(particles: Particles, physics: Physics, dt: float, method: str,
     raise StepRefused(
         f"time step dt = {dt:.3g} s refused for {method}: rule '{rule}' "
         f"({RULE_TEXT[rule]}) allows at most {dt_max:.3g} s; use dt <= {dt_max:.3g} s"
-        + ("" if method == "overdamped" else " or the overdamped integrator"),
+        + ("" if method in OVERDAMPED else " or an overdamped integrator"),
         rule, dt, dt_max)
 
 

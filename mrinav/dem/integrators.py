@@ -28,7 +28,7 @@ from mrinav import laws
 from mrinav.constants import K_B
 
 from . import compute_forces
-from .model import ContactHistory, Particles, Physics, State
+from .model import ContactHistory, ForceResult, Particles, Physics, State
 
 
 def _advance_history(res, dt) -> ContactHistory:
@@ -148,6 +148,256 @@ class Overdamped(_Base):
         return new
 
 
+def _skew_blocks(n_vec):
+    """[K, 3, 3] matrices X with X θ = n × θ."""
+    z = np.zeros(n_vec.shape[0])
+    nx, ny, nz = n_vec[:, 0], n_vec[:, 1], n_vec[:, 2]
+    return np.stack([np.stack([z, -nz, ny], -1), np.stack([nz, z, -nx], -1),
+                     np.stack([-ny, nx, z], -1)], axis=1)
+
+
+class OverdampedImplicit(_Base):
+    """Overdamped dynamics with contacts treated implicitly (IMEX backward Euler).
+
+    Non-contact forces (field, dipole, vdW, gravity, Brownian) are explicit at the start
+    of the step; the contact forces (normal Hertz, tangential spring, walls) are solved
+    with backward Euler by Newton iterations from the explicit predictor:
+
+    ``R(Δq) = Δq − Δq_explicit − dt M F_c(q_n + Δq) = 0``, generalized coordinates
+    ``q = (x [3N], θ [3N])``, mobility ``M = diag(1/(6πηaλ_f), 1/(8πηa³λ_m))``. The Jacobian
+    of the contact forces is ``−Σ_c B_cᵀ K_c B_c`` with the contact-point displacement
+    ``δ = B_c Δq = Δx_i − Δx_j + a_i n×Δθ_i + a_j n×Δθ_j`` and stiffness
+    ``K_c = k nnᵀ + k_t (I − nnᵀ)`` (k = dF_n/dξ, k_t the tangential spring); the sparse
+    symmetric system ``(M⁻¹ + dt Σ BᵀKB) δq = −M⁻¹R`` is solved directly (scipy). The
+    tangential history is ``ζ = ζ_n + (I − nnᵀ) δ``. This removes the contact stiffness
+    from the step rules (backward Euler is L-stable): the step is limited by the drift rule
+    only (:mod:`mrinav.dem.guard`). The geometric stiffness ``f/|r|`` (rotation of n) is
+    left out of the Jacobian, so Newton converges linearly rather than quadratically.
+
+    Attributes
+    ----------
+    newton_iterations : maximum Newton iterations per step
+    tol : convergence tolerance on the Newton update, as a fraction of the smallest radius
+    unconverged : number of (sub)steps accepted without convergence after all halvings
+    halvings : number of steps redone as two half steps
+    """
+
+    name = "overdamped_implicit"
+    inertial = False
+
+    def __init__(self, backend: str = "numba", newton_iterations: int = 8, tol: float = 1e-9):
+        super().__init__(backend)
+        self.newton_iterations = newton_iterations
+        self.tol = tol
+        self.unconverged = 0
+        self.iterations = 0
+
+    def _contacts_at(self, state, particles, physics, dq, dx_ref, contact_terms):
+        """Contact forces at q_n + dq with the history advanced by the contact displacement."""
+        n = state.n
+        trial = State(state.t, state.positions + dq[:3 * n].reshape(n, 3), state.velocities,
+                      state.omegas, state.moments, state.contacts)
+        probe = self.forces(trial, particles, physics, damping=False, terms=contact_terms)
+        pairs = probe.contacts.pairs
+        from .forces_ref import match_history
+        zeta0 = match_history(state.contacts, pairs, n)
+        a = particles.radius
+        dx = dq[:3 * n].reshape(n, 3)
+        dth = dq[3 * n:].reshape(n, 3)
+        if pairs.shape[0]:
+            i, j = pairs[:, 0], pairs[:, 1]
+            r = trial.positions[i] - trial.positions[j]
+            nv = r / np.linalg.norm(r, axis=1)[:, None]
+            delta = (dx[i] - dx[j] + a[i, None] * np.cross(nv, dth[i])
+                     + a[j, None] * np.cross(nv, dth[j]))
+            zeta = zeta0 + delta
+        else:
+            zeta = zeta0
+        wz = None
+        if physics.walls.kind != "none" and "wall" in contact_terms:
+            prev = state.contacts.wall_zeta
+            wz = (prev if prev is not None else np.zeros((n, 3))).copy()
+            from .forces_ref import cross, wall_geometry
+            ov, wn = wall_geometry(trial.positions, a, physics.walls)
+            touch = ov > 0
+            wz[touch] = wz[touch] + dx[touch] + a[touch, None] * cross(wn[touch], dth[touch])
+            wz[~touch] = 0.0
+        trial.contacts = ContactHistory(pairs, zeta, wz)
+        res = self.forces(trial, particles, physics, damping=False, terms=contact_terms)
+        return trial, res
+
+    def _jacobian(self, trial, particles, physics, res, contact_terms):
+        """Σ BᵀKB as a sparse [6N, 6N] matrix at the trial state."""
+        from scipy import sparse
+        from mrinav import laws as lw
+        n = trial.n
+        a = particles.radius
+        rows, cols, vals = [], [], []
+        pairs = res.contacts.pairs
+        tang = "contact_tangential" in contact_terms
+        kappa = physics.tangential_stiffness if tang else 0.0
+        if pairs.shape[0] and ({"contact_normal", "contact_tangential"} & contact_terms):
+            i, j = pairs[:, 0], pairs[:, 1]
+            r = trial.positions[i] - trial.positions[j]
+            d = np.linalg.norm(r, axis=1)
+            nv = r / d[:, None]
+            xi = a[i] + a[j] - d
+            e_star = lw.effective_modulus(particles.youngs_modulus[i], particles.poisson_ratio[i],
+                                          particles.youngs_modulus[j], particles.poisson_ratio[j])
+            k_n = physics.contact_stiffness_scale * lw.hertz_stiffness(e_star, lw.effective_radius(a[i], a[j]))
+            k = lw.hertz_contact_stiffness(k_n, xi)
+            kn = k if "contact_normal" in contact_terms else 0.0 * k
+            nn = nv[:, :, None] * nv[:, None, :]
+            kmat = kn[:, None, None] * nn + (kappa * k)[:, None, None] * (np.eye(3)[None] - nn)
+            x = _skew_blocks(nv)
+            eye = np.broadcast_to(np.eye(3), x.shape)
+            b = np.concatenate([eye, a[i, None, None] * x, -eye, a[j, None, None] * x], axis=2)
+            g = np.einsum("kai,kab,kbj->kij", b, kmat, b)
+            base = np.stack([3 * i, 3 * n + 3 * i, 3 * j, 3 * n + 3 * j], axis=1)
+            idx = (base[:, :, None] + np.arange(3)[None, None, :]).reshape(-1, 12)
+            rows.append(np.repeat(idx, 12, axis=1).ravel())
+            cols.append(np.tile(idx, (1, 12)).ravel())
+            vals.append(g.ravel())
+        if "wall" in contact_terms and physics.walls.kind != "none":
+            from .forces_ref import wall_geometry
+            ov, wn = wall_geometry(trial.positions, a, physics.walls)
+            w = np.nonzero(ov > 0)[0]
+            if w.size:
+                e_w = lw.wall_effective_modulus(particles.youngs_modulus[w], particles.poisson_ratio[w])
+                k_n = physics.contact_stiffness_scale * lw.hertz_stiffness(e_w, a[w])
+                k = lw.hertz_contact_stiffness(k_n, ov[w])
+                nv = wn[w]
+                nn = nv[:, :, None] * nv[:, None, :]
+                kmat = k[:, None, None] * nn + (physics.tangential_stiffness * k)[:, None, None] * (np.eye(3)[None] - nn)
+                x = _skew_blocks(nv)
+                eye = np.broadcast_to(np.eye(3), x.shape)
+                b = np.concatenate([eye, a[w, None, None] * x], axis=2)
+                g = np.einsum("kai,kab,kbj->kij", b, kmat, b)
+                base = np.stack([3 * w, 3 * n + 3 * w], axis=1)
+                idx = (base[:, :, None] + np.arange(3)[None, None, :]).reshape(-1, 6)
+                rows.append(np.repeat(idx, 6, axis=1).ravel())
+                cols.append(np.tile(idx, (1, 6)).ravel())
+                vals.append(g.ravel())
+        if not rows:
+            return None
+        return sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                 shape=(6 * n, 6 * n)).tocsr()
+
+    def step(self, state: State, particles: Particles, physics: Physics, dt: float,
+             rng: np.random.Generator | None = None) -> State:
+        """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`.
+
+        A step whose Newton iteration does not converge is redone as two half steps
+        (recursively, at most ``max_halvings`` times; ``self.halvings`` counts them).
+        """
+        noise = None
+        if "brownian" in physics.terms:
+            if rng is None:
+                raise ValueError("brownian term: an rng (numpy Generator) is required")
+            noise = rng.standard_normal((2, state.n, 3))
+        return self._advance(state, particles, physics, dt, noise, 0)
+
+    max_halvings = 6
+    halvings = 0
+
+    def _advance(self, state, particles, physics, dt, noise, depth):
+        new, ok = self._step_once(state, particles, physics, dt, noise)
+        if ok or depth >= self.max_halvings:
+            if not ok:
+                self.unconverged += 1
+            return new
+        self.halvings += 1
+        # the same Brownian increment split evenly over the halves (each half's amplitude
+        # √(2k_BT/(dt/2)) times noise/√2 gives half the displacement of the full step)
+        half = None if noise is None else noise / np.sqrt(2.0)
+        mid = self._advance(state, particles, physics, 0.5 * dt, half, depth + 1)
+        return self._advance(mid, particles, physics, 0.5 * dt, half, depth + 1)
+
+    def _step_once(self, state, particles, physics, dt, noise):
+        from scipy import sparse
+        from scipy.sparse.linalg import spsolve
+        n = state.n
+        a = particles.radius
+        contact_terms = frozenset(physics.terms & {"contact_normal", "contact_tangential", "wall"})
+        other = physics.terms - contact_terms - {"drag", "brownian"}
+        gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
+        gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
+        mob = np.concatenate([np.repeat(1.0 / gam, 3), np.repeat(1.0 / gam_r, 3)])
+        if other:
+            res_o = self.forces(state, particles, physics, damping=False, terms=other)
+            f_o, t_o, moments = res_o.force, res_o.torque, res_o.moments
+        else:
+            f_o = t_o = np.zeros((n, 3))
+            moments = state.moments
+        u = physics.flow.velocity(state.positions, state.t)
+        w0 = physics.flow.spin(state.positions, state.t)
+        v = u + f_o / gam[:, None]
+        w = w0 + t_o / gam_r[:, None]
+        if noise is not None:
+            amp = np.sqrt(2.0 * K_B * physics.temperature / dt)
+            v = v + amp * noise[0] / np.sqrt(gam)[:, None]
+            w = w + amp * noise[1] / np.sqrt(gam_r)[:, None]
+        dq0 = dt * np.concatenate([v.ravel(), w.ravel()])
+        if physics.dim == 2:
+            dq0 = dq0.reshape(2, n, 3)
+            dq0[0, :, 2] = 0.0
+            dq0[1, :, :2] = 0.0
+            dq0 = dq0.ravel()
+        dq = dq0.copy()
+        res_c = None
+        if contact_terms:
+            # explicit predictor: contact forces at q_n
+            _, res_c = self._contacts_at(state, particles, physics, np.zeros(6 * n), None,
+                                         contact_terms)
+            dq = dq0 + dt * mob * np.concatenate([res_c.force.ravel(), res_c.torque.ravel()])
+            scale = self.tol * float(np.min(a))
+            converged = False
+            for it in range(self.newton_iterations):
+                trial, res_c = self._contacts_at(state, particles, physics, dq, None, contact_terms)
+                fc = np.concatenate([res_c.force.ravel(), res_c.torque.ravel()])
+                resid = dq - dq0 - dt * mob * fc
+                jac = self._jacobian(trial, particles, physics, res_c, contact_terms)
+                if jac is None:
+                    dq = dq0 + dt * mob * fc
+                    converged = True
+                    break
+                lhs = sparse.diags(1.0 / mob) + dt * jac
+                dsc = 1.0 / np.sqrt(lhs.diagonal())
+                lhs_s = sparse.diags(dsc) @ lhs @ sparse.diags(dsc)
+                delta = dsc * spsolve(lhs_s.tocsc(), -dsc * (resid / mob))
+                # trust region: no Newton update moves a sphere (or its surface, by
+                # rotation) more than 0.1 of its radius
+                lim = 0.1 * np.concatenate([np.repeat(a, 3), np.ones(3 * n)])
+                size = np.abs(delta) * np.concatenate([np.ones(3 * n), np.repeat(a, 3)])
+                worst = float(np.max(size / lim)) if n else 0.0
+                if not np.isfinite(worst):
+                    break
+                if worst > 1.0:
+                    delta = delta / worst
+                dq = dq + delta
+                self.iterations += 1
+                dx_max = float(np.max(np.abs(delta[:3 * n]))) if n else 0.0
+                dth_max = float(np.max(np.abs(delta[3 * n:].reshape(n, 3)) * a[:, None])) if n else 0.0
+                if max(dx_max, dth_max) <= scale:
+                    converged = True
+                    break
+            trial, res_c = self._contacts_at(state, particles, physics, dq, None, contact_terms)
+        else:
+            converged = True
+        dx = dq[:3 * n].reshape(n, 3)
+        dth = dq[3 * n:].reshape(n, 3)
+        x = state.positions + dx
+        hist = res_c.contacts if res_c is not None else ContactHistory()
+        force = f_o + (res_c.force if res_c is not None else 0.0)
+        torque = t_o + (res_c.torque if res_c is not None else 0.0)
+        self.last = ForceResult(force=force, torque=torque, moments=moments,
+                                contacts=hist, slip=None,
+                                max_overlap=res_c.max_overlap if res_c is not None else 0.0)
+        new = State(state.t + dt, x, dx / dt, dth / dt, moments, hist)
+        _planar(new, physics)
+        return new, converged
+
+
 def _brownian_forces(particles, physics, dt, rng, n):
     if rng is None:
         raise ValueError("brownian term: an rng (numpy Generator) is required")
@@ -160,7 +410,8 @@ def _brownian_forces(particles, physics, dt, rng, n):
     return fb, tb
 
 
-INTEGRATORS = {"newton_euler": NewtonEuler, "overdamped": Overdamped}
+INTEGRATORS = {"newton_euler": NewtonEuler, "overdamped": Overdamped,
+               "overdamped_implicit": OverdampedImplicit}
 
 
 def make_integrator(name: str, backend: str = "numba"):
@@ -191,4 +442,4 @@ def run(integrator, state: State, particles: Particles, physics: Physics, dt: fl
     return state
 
 
-__all__ = ["NewtonEuler", "Overdamped", "INTEGRATORS", "make_integrator", "run"]
+__all__ = ["NewtonEuler", "Overdamped", "OverdampedImplicit", "INTEGRATORS", "make_integrator", "run"]
