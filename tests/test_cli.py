@@ -60,6 +60,13 @@ def test_bad_config_exits_2_and_writes_nothing(tmp_path):
 
 def test_demo(tmp_path):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out)]) == 0
+    assert main(["demo", "--out", str(out), "--no-progress"]) == 0
     for model in ("paper", "corrected"):
         assert (out / "steerability" / model / "steerability.json").exists()
+    chains = json.loads((out / "chains-80" / "summary.json").read_text())
+    assert chains["n_particles"] == 80 and chains["chains"]["fraction_in_chains"] > 0.5
+    assert (out / "chains-80" / "animation.gif").exists()
+    push = json.loads((out / "navigate" / "push" / "summary.json").read_text())
+    zero = json.loads((out / "navigate" / "zero" / "summary.json").read_text())
+    assert push["success"] and not zero["success"]  # the feasible preset needs steering
+    assert (out / "navigate" / "push" / "episode.png").exists()

@@ -10,23 +10,50 @@ from pathlib import Path
 def register(sub) -> None:
     p = sub.add_parser(
         "demo", help="run the main demonstration (steerability, simulation, navigation)",
-        description="Run mrinav's demonstration: the steerability analysis for both models "
-                    "(paper Fig. 2), and the parts that have landed after it. Writes figures "
-                    "and JSON summaries under --out and prints a summary.",
+        description="Run mrinav's demonstration: (1) the steerability analysis for both models "
+                    "(paper Fig. 2); (2) the aggregation simulator on the paper's chains-80 "
+                    "scenario (chains forming along a 3 T field in blood flow); (3) one "
+                    "closed-loop navigation episode per baseline policy on the feasible "
+                    "phantom bifurcation. Writes figures and JSON summaries under --out and "
+                    "prints a summary.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default="mrinav-demo", help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from ..dem.scene import load_scene
+    from ..dem.simulate import simulate
+    from ..envs.navigate_run import run_episode
     from ..steerability import SteerabilityConfig, summary_lines, write_outputs
 
     out = Path(args.out)
+    progress = False if args.no_progress else None
+    scene = load_scene("chains-80")  # validate every input before writing anything
     t0 = time.perf_counter()
+
     print("== 1. Steerability (paper §III, Fig. 2)")
     for model in ("paper", "corrected"):
         res = write_outputs(SteerabilityConfig(model=model), out / "steerability" / model)
         for line in summary_lines(res):
             print("  " + line)
+
+    print("== 2. Aggregation simulator: chains-80 (paper §V, Figs. 9-14)")
+    s = simulate(scene, out / "chains-80", progress=progress)
+    ch = s.get("chains", {})
+    print(f"  N = {s['n_particles']}, dim = {s['dim']}, t_end = {s['t_end_s']:.3g} s, "
+          f"{s['n_steps']} steps in {s['wall_s']:.2f} s; {ch.get('n_clusters')} clusters, "
+          f"{100 * ch.get('fraction_in_chains', 0):.0f} % of spheres in chains, mean chain length "
+          f"{ch.get('mean_chain_length', 0):.2f}, mean angle to field "
+          f"{ch.get('mean_angle_to_field_deg', 0):.2f} deg")
+
+    print("== 3. Navigation: phantom Y bifurcation, clinical scanner (Navigate-v0)")
+    for policy in ("zero", "push"):
+        e = run_episode("phantom", policy, out / "navigate" / policy, seed=0,
+                        progress=not args.no_progress)
+        print(f"  policy {policy:>4}: success = {e['success']}, {e['steps']} cycles, "
+              f"{e['sim_time_s']:.2f} s simulated, final segment {e['final_segment']} "
+              f"(target {e['target_segment']})")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
