@@ -7,6 +7,7 @@ to disk. With ``NUMBA_DISABLE_JIT=1`` numba returns the Python functions unchang
 
 from __future__ import annotations
 
+import time
 import types
 
 import numba
@@ -27,10 +28,11 @@ PARALLEL_MIN_ITEMS = 20000
 
 
 class Dual:
-    """A kernel compiled twice, serial and parallel; calling picks by ``items``.
+    """A kernel compiled twice, serial and parallel; calling picks by ``items`` and timing.
 
-    ``kernel(items, *args)`` runs the parallel build when ``items >= min_items``
-    and more than one numba thread is available; :meth:`use_parallel` tells which.
+    ``kernel(items, *args)`` runs the serial build below ``min_items`` items or with one
+    numba thread; above, it runs whichever build has been faster recently (each is timed
+    now and then), since on a shared machine a parallel region can be slower than serial.
     """
 
     def __init__(self, func, fastmath: bool = False, min_items: int = PARALLEL_MIN_ITEMS):
@@ -46,13 +48,43 @@ class Dual:
         self.__doc__ = func.__doc__
         self.__name__ = func.__name__
 
+    #: every this many eligible calls, the variant not in use is timed once
+    PROBE_EVERY = 50
+
     def use_parallel(self, items: int) -> bool:
+        """Whether the parallel build is *eligible* (size and threads); the choice between
+        the two builds is then made by timing (see :meth:`__call__`)."""
         return items >= self.min_items and numba.get_num_threads() > 1
 
     def __call__(self, items, *args):
-        if self.use_parallel(items):
-            return self.parallel(*args)
-        return self.serial(*args)
+        """Run the kernel. For eligible sizes both builds are timed now and then and the
+        faster one runs (the other cores of a shared machine may be busy). Both builds do
+        the same arithmetic in the same order, so the choice never changes a result."""
+        if not self.use_parallel(items):
+            return self.serial(*args)
+        self._calls = getattr(self, "_calls", 0) + 1
+        times = getattr(self, "_times", None)
+        if times is None:
+            times = self._times = {"serial": None, "parallel": None}
+        if times["parallel"] is None:
+            pick = "parallel"
+        elif times["serial"] is None:
+            pick = "serial"
+        else:
+            best = min(times, key=times.get)
+            other = "serial" if best == "parallel" else "parallel"
+            pick = other if self._calls % self.PROBE_EVERY == 0 else best
+        fn = self.parallel if pick == "parallel" else self.serial
+        t0 = time.perf_counter()
+        out = fn(*args)
+        dt = time.perf_counter() - t0
+        seen = self._seen = getattr(self, "_seen", set())
+        if pick not in seen:          # first call of a build: compilation or cache load
+            seen.add(pick)
+            return out
+        old = times[pick]
+        times[pick] = dt if old is None else 0.7 * old + 0.3 * dt
+        return out
 
 
 def dual(func=None, *, fastmath: bool = False, min_items: int = PARALLEL_MIN_ITEMS):

@@ -161,7 +161,7 @@ class NeighborList:
         Skin as a fraction of the cutoff [-] (pairs within ``cutoff·(1 + skin)`` are listed).
     """
 
-    def __init__(self, skin: float = 0.15):
+    def __init__(self, skin: float = 0.08):
         if not skin >= 0:
             raise ValueError(f"skin = {skin!r}: allowed >= 0")
         self.skin = skin

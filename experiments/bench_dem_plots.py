@@ -1,0 +1,108 @@
+"""Plots and tables of the DEM benchmark (``mrinav bench dem --json FILE``).
+
+Usage: python experiments/bench_dem_plots.py BENCH_JSON [OUT_DIR]
+
+Writes OUT_DIR/dem_throughput.png (particle-steps/s against N, 2-D and 3-D, with the
+issue's 8e6 target and 2e6 floor), OUT_DIR/dem_pareto.png (run time against error of each
+method on each observable, against the reference Newton–Euler) and prints the Markdown
+tables quoted in docs/engine.md.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mrinav.plotting import atomic_savefig, new_figure
+
+
+def throughput_plot(data: dict, path: Path) -> None:
+    fig, ax = new_figure(figsize=(6, 4))
+    for dim, marker in (("2", "o"), ("3", "s")):
+        rows = [r for r in data["throughput"] if str(r["dim"]) == dim]
+        if not rows:
+            continue
+        n = np.array([r["n"] for r in rows])
+        rate = np.array([r["particle_steps_per_s"] for r in rows])
+        ax.loglog(n, rate, marker=marker, label=f"{dim}-D (cost exponent "
+                  f"{data['scaling_exponent'][dim]:.2f})")
+    ax.axhline(8e6, color="k", ls="--", lw=0.8, label="target 8e6")
+    ax.axhline(2e6, color="r", ls=":", lw=0.8, label="floor 2e6")
+    m = data.get("machine", {})
+    ax.set_title(f"DEM throughput, {m.get('numba_threads', '?')} threads "
+                 f"(load {m.get('load_average_start', ['?'])[0]})", fontsize=9)
+    ax.set_xlabel("particles N")
+    ax.set_ylabel("particle-steps / s")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    atomic_savefig(fig, path)
+
+
+def pareto_plot(data: dict, path: Path) -> None:
+    fig, ax = new_figure(figsize=(7, 4.5))
+    rows = [r for r in data["accuracy"] if not r["method"].endswith("(reference)")]
+    observables = sorted({r["observable"] for r in rows})
+    markers = dict(zip(observables, "os^Dv<>"))
+    methods = sorted({r["method"] for r in rows})
+    colors = dict(zip(methods, [f"C{i}" for i in range(len(methods))]))
+    floor = 1e-4
+    for r in rows:
+        ax.loglog(r["wall_s"], max(r["rel_error"], floor), marker=markers[r["observable"]],
+                  color=colors[r["method"]], ls="none")
+    for m in methods:
+        ax.plot([], [], color=colors[m], marker="o", ls="none", label=m)
+    for o in observables:
+        ax.plot([], [], color="gray", marker=markers[o], ls="none", label=o)
+    ref = [r for r in data["accuracy"] if r["method"].endswith("(reference)")]
+    for r in ref:
+        ax.axvline(r["wall_s"] / 100.0, color="k", ls=":", lw=0.6)
+    ax.axhline(0.02, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("wall time [s] (dotted: reference / 100)")
+    ax.set_ylabel(f"relative error vs reference (floored at {floor:g})")
+    ax.set_title("run time against error (target: < 2 % at >= 100x faster)", fontsize=9)
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(True, which="both", alpha=0.3)
+    atomic_savefig(fig, path)
+
+
+def tables(data: dict) -> str:
+    out = []
+    if "throughput" in data:
+        out.append("| dim | N | particle-steps/s | ms/step |")
+        out.append("|---|---|---|---|")
+        for r in data["throughput"]:
+            out.append(f"| {r['dim']} | {r['n']} | {r['particle_steps_per_s']:.3g} | "
+                       f"{r['seconds_per_step'] * 1e3:.3g} |")
+        out.append(f"\nscaling exponent (cost per step ~ N^x, N >= 1e3): {data['scaling_exponent']}")
+        out.append(f"cost per particle-step, largest N over N = 1e3: "
+                   f"{data.get('cost_growth_per_particle_step')}\n")
+    if "accuracy" in data:
+        out.append("| method | observable | rel. error | wall [s] | speed-up | dt [s] |")
+        out.append("|---|---|---|---|---|---|")
+        for r in data["accuracy"]:
+            out.append(f"| {r['method']} | {r['observable']} | {r['rel_error']:.2g} | "
+                       f"{r['wall_s']:.3g} | {r['speedup_vs_reference']:.3g} | {r['dt_s']:.2g} |")
+    if "stability" in data:
+        st = {k: v for k, v in data["stability"].items() if k != "examples"}
+        out.append(f"\nstability: {st}")
+    return "\n".join(out)
+
+
+def main(path: str, out_dir: str = "out/bench_dem") -> None:
+    data = json.loads(Path(path).read_text())
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if "throughput" in data:
+        throughput_plot(data, out / "dem_throughput.png")
+    if "accuracy" in data:
+        pareto_plot(data, out / "dem_pareto.png")
+    print(tables(data))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2:
+        raise SystemExit(__doc__)
+    main(*sys.argv[1:3])
