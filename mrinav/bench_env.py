@@ -1,0 +1,130 @@
+"""``mrinav bench env``: environment throughput and the reduced body against the DEM simulator.
+
+Throughput, all measured in one run with the same loop (``step`` with precomputed actions,
+``reset`` when an episode ends; median of ``--repeats`` timed repeats after a warm-up):
+
+- ``single``: ``gym.make("mrinav/Navigate-v0")`` (with its TimeLimit/OrderEnforcing/
+  PassiveEnvChecker wrappers and the Kalman filter) — environment steps per second;
+- ``vector``: ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at each
+  ``--sizes`` — environment steps per second (``num_envs × steps / time``), with the serial
+  driver and, if ``--parallel``, the parallel one;
+- ``cartpole``: gymnasium's ``CartPole-v1`` measured the same way (and its vector env).
+
+Reduced body against the simulator (``reduced_body``): see :func:`compare_reduced_body`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import numpy as np
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", required=True, help="output JSON file")
+    p.add_argument("--scenario", default="phantom", help="Navigate-v0 scenario")
+    p.add_argument("--sizes", default="64,256,1024,4096", help="vector env sizes")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported)")
+    p.add_argument("--seconds", type=float, default=0.5, help="target duration of one timed repeat [s]")
+    p.add_argument("--parallel", action="store_true", help="also time the parallel vector driver")
+    p.add_argument("--no-compare", action="store_true", help="skip the reduced-body vs simulator comparison")
+
+
+def _time_single(env, actions, seconds: float, repeats: int) -> dict:
+    env.reset(seed=0)
+    n_act = len(actions)
+
+    def loop(n):
+        t0 = time.perf_counter()
+        for i in range(n):
+            _, _, term, trunc, _ = env.step(actions[i % n_act])
+            if term or trunc:
+                env.reset()
+        return time.perf_counter() - t0
+
+    loop(200)
+    n = 1000
+    while loop(n) < 0.2 * seconds and n < 10_000_000:
+        n *= 2
+    n = max(1000, int(n * seconds / max(loop(n), 1e-9)))
+    rates = [n / loop(n) for _ in range(repeats)]
+    return {"steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
+
+
+def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
+    venv.reset(seed=0)
+    n_env = venv.num_envs
+
+    def loop(n):
+        t0 = time.perf_counter()
+        for i in range(n):
+            venv.step(actions[i % len(actions)])
+        return time.perf_counter() - t0
+
+    loop(3)
+    n = 5
+    while loop(n) < 0.2 * seconds and n < 1_000_000:
+        n *= 2
+    n = max(5, int(n * seconds / max(loop(n), 1e-9)))
+    rates = [n * n_env / loop(n) for _ in range(repeats)]
+    return {"num_envs": n_env, "steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
+
+
+def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: int = 5, seconds: float = 0.5,
+               parallel: bool = False, progress=print) -> dict:
+    """Steps per second of the single and vector environments and of CartPole-v1."""
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401  (registration)
+
+    rng = np.random.default_rng(0)
+    out: dict = {"scenario": scenario}
+    env = gym.make("mrinav/Navigate-v0", scenario=scenario)
+    d = env.action_space.shape[0]
+    acts = rng.uniform(-1, 1, (1024, d)).astype(np.float32)
+    out["single"] = _time_single(env, acts, seconds, repeats)
+    progress(f"single Navigate-v0: {out['single']['steps_per_s']:.3g} steps/s")
+    cp = gym.make("CartPole-v1")
+    out["cartpole"] = _time_single(cp, rng.integers(0, 2, 1024), seconds, repeats)
+    progress(f"CartPole-v1: {out['cartpole']['steps_per_s']:.3g} steps/s")
+    out["vector"], out["vector_parallel"], out["cartpole_vector"] = [], [], []
+    for n in sizes:
+        for par in ((False, True) if parallel else (False,)):
+            venv = gym.make_vec("mrinav/Navigate-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                                scenario=scenario, parallel=par)
+            va = rng.uniform(-1, 1, (8, n, d)).astype(np.float32)
+            r = _time_vector(venv, va, seconds, repeats)
+            (out["vector_parallel"] if par else out["vector"]).append(r)
+            progress(f"vector Navigate-v0 ({'parallel' if par else 'serial'}) x{n}: {r['steps_per_s']:.3g} env-steps/s")
+        cv = gym.make_vec("CartPole-v1", num_envs=n, vectorization_mode="vector_entry_point")
+        r = _time_vector(cv, rng.integers(0, 2, (8, n)), seconds, repeats)
+        out["cartpole_vector"].append(r)
+        progress(f"vector CartPole-v1 x{n}: {r['steps_per_s']:.3g} env-steps/s")
+    if not parallel:
+        del out["vector_parallel"]
+    import numba
+    out["conditions"] = {"numba_threads": numba.get_num_threads(),
+                         "note": "machine shared with other jobs; medians of repeats in one run"}
+    return out
+
+
+def run(args) -> int:
+    from .config import ConfigError
+    from .io import atomic_write_json
+
+    try:
+        sizes = tuple(int(s) for s in args.sizes.split(",") if s.strip())
+    except ValueError:
+        raise ConfigError(f"--sizes = {args.sizes!r}: allowed comma-separated integers") from None
+    if not sizes or min(sizes) < 1:
+        raise ConfigError(f"--sizes = {args.sizes!r}: allowed positive integers")
+    res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel)
+    if not args.no_compare:
+        from .bench_reduced import compare_reduced_body
+        res["reduced_body"] = compare_reduced_body(progress=print)
+    atomic_write_json(args.json, res)
+    print(f"wrote {args.json}")
+    return 0
