@@ -43,7 +43,8 @@ def throughput_plot(data: dict, path: Path) -> None:
 
 def pareto_plot(data: dict, path: Path) -> None:
     fig, ax = new_figure(figsize=(7, 4.5))
-    rows = [r for r in data["accuracy"] if not r["method"].endswith("(reference)")]
+    rows = [r for r in data["accuracy"]
+            if not r["method"].endswith("(reference)") and r.get("rel_error") is not None]
     observables = sorted({r["observable"] for r in rows})
     markers = dict(zip(observables, "os^Dv<>"))
     methods = sorted({r["method"] for r in rows})
@@ -83,6 +84,9 @@ def tables(data: dict) -> str:
         out.append("| method | observable | rel. error | wall [s] | speed-up | dt [s] |")
         out.append("|---|---|---|---|---|---|")
         for r in data["accuracy"]:
+            if r.get("rel_error") is None:
+                out.append(f"| {r['method']} | refused: {r.get('message', '')} | | | | |")
+                continue
             out.append(f"| {r['method']} | {r['observable']} | {r['rel_error']:.2g} | "
                        f"{r['wall_s']:.3g} | {r['speedup_vs_reference']:.3g} | {r['dt_s']:.2g} |")
     if "stability" in data:

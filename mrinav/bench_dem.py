@@ -10,6 +10,10 @@ Three measurements, written as one JSON file (atomically):
     Particle-steps per second for N = 1e2 … 1e5 in 2-D and 3-D (median of repeated timed
     blocks), and the fitted exponent of the cost per step against N (1 = linear).
 
+``dipole_cutoff_error``
+    Relative RMS error of the dipole forces and torques with a cutoff of 2–12 diameters
+    against the all-pairs sum, on the throughput scene (3-D, N = 2000).
+
 ``accuracy``
     Each method on the same small scene (200 nm magnetite on a jittered lattice at 10 % volume fraction,
     B0 = 3 T, no flow; field, dipole, normal and tangential contacts, drag, vdW) against
@@ -51,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output JSON file")
     parser.add_argument("--quick", action="store_true",
                         help="smaller sweep (N up to 1e4, shorter horizons, fewer stress runs)")
-    parser.add_argument("--only", choices=("throughput", "accuracy", "stability"),
+    parser.add_argument("--only", choices=("throughput", "cutoff", "accuracy", "stability"),
                         action="append", help="run only these parts (repeatable)")
     parser.add_argument("--threads", type=int, default=None,
                         help="numba threads (default: numba's default)")
@@ -142,6 +146,27 @@ def throughput(quick: bool, seed: int, block_s: float) -> tuple[list, dict, dict
     return rows, expo, growth
 
 
+def cutoff_error(quick: bool, seed: int) -> list:
+    """Error of the dipole cutoff: forces with a cutoff of c diameters against all pairs.
+
+    Scene of the throughput sweep (3-D, 1 % volume fraction, saturated along B0), N = 2000
+    (quick: 1000); relative RMS error of the dipole force and torque over all particles.
+    """
+    from mrinav.dem import compute_forces
+    a = 100e-9
+    n = 1000 if quick else 2000
+    p = Particles.from_material(np.full(n, a), MAGNETITE)
+    s = lattice_scene(n, 3, 0.01, a, seed)
+    full = compute_forces(s, p, bench_physics(3, a, dipole_cutoff=math.inf, terms={"dipole"}))
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x * x, axis=1))))  # noqa: E731
+    rows = []
+    for c in (2, 4, 6, 8, 12):
+        r = compute_forces(s, p, bench_physics(3, a, dipole_cutoff=2 * c * a, terms={"dipole"}))
+        rows.append(dict(cutoff_diameters=c, force_rel_rms_error=rms(r.force - full.force) / rms(full.force),
+                         torque_rel_rms_error=rms(r.torque - full.torque) / rms(full.torque), n=n))
+    return rows
+
+
 # ---------------------------------------------------------------------------------------
 # Accuracy: methods against the reference Newton–Euler
 # ---------------------------------------------------------------------------------------
@@ -188,12 +213,12 @@ METHODS = (
     # (label, integrator, contact_stiffness_scale, step factor on the guard step)
     ("newton_euler (reference)", "newton_euler", 1.0, 1.0),
     ("newton_euler soft 1e-3", "newton_euler", 1e-3, 1.0),
+    ("newton_euler soft 1e-4", "newton_euler", 1e-4, 1.0),
     ("overdamped hertz", "overdamped", 1.0, 1.0),
     ("overdamped soft 1e-2", "overdamped", 1e-2, 1.0),
     ("overdamped soft 1e-3", "overdamped", 1e-3, 1.0),
     ("overdamped soft 1e-4", "overdamped", 1e-4, 1.0),
     ("overdamped implicit hertz", "overdamped_implicit", 1.0, 1.0),
-    ("overdamped implicit hertz dt/4", "overdamped_implicit", 1.0, 0.25),
 )
 
 
@@ -208,7 +233,7 @@ def _run_to(method, scale, p, s, ph, t_end, factor):
     t0 = time.perf_counter()
     for k in range(n_steps):
         st = it.step(st, p, phm, dt)
-        if (k + 1) % 2000 == 0:
+        if (k + 1) % 2000 == 0 or k + 1 == n_steps:
             check_state(st, it.last, dt=dt, method=method)
     return st, time.perf_counter() - t0, n_steps, dt
 
@@ -228,8 +253,15 @@ def accuracy(quick: bool, seed: int) -> tuple[list, dict]:
     ref = {}
     info = dict(n=n, radius_m=200e-9, volume_fraction=0.10, t_short_s=t_short, t_long_s=t_long)
     for label, method, scale, factor in METHODS:
-        st_s, wall_s, steps_s, dt = _run_to(method, scale, p, s0, ph, t_short, factor)
-        st_l, wall_l, steps_l, _ = _run_to(method, scale, p, st_s, ph, t_long - t_short, factor)
+        try:
+            st_s, wall_s, steps_s, dt = _run_to(method, scale, p, s0, ph, t_short, factor)
+            st_l, wall_l, steps_l, _ = _run_to(method, scale, p, st_s, ph, t_long - t_short,
+                                                factor)
+        except StepRefused as err:
+            rows.append(dict(method=label, observable="refused", rel_error=None, wall_s=None,
+                             speedup_vs_reference=None, message=str(err)))
+            print(f"  accuracy {label:28s} refused: {err}", flush=True)
+            continue
         wall_l += wall_s
         stats = chain_stats(st_l.positions, p.radius, field)
         if not ref:
@@ -377,7 +409,7 @@ def run(args) -> int:
 
     if args.threads:
         numba.set_num_threads(args.threads)
-    parts = set(args.only or ("throughput", "accuracy", "stability"))
+    parts = set(args.only or ("throughput", "cutoff", "accuracy", "stability"))
     result = dict(
         machine=dict(cpus=os.cpu_count(), numba_threads=numba.get_num_threads(),
                      threading_layer=None, python=platform.python_version(),
@@ -397,6 +429,12 @@ def run(args) -> int:
         result["machine"]["threading_layer"] = numba.threading_layer()
     except ValueError:
         pass
+    if "cutoff" in parts:
+        print("dipole cutoff error ...", flush=True)
+        result["dipole_cutoff_error"] = cutoff_error(args.quick, args.seed)
+        for r in result["dipole_cutoff_error"]:
+            print(f"  cutoff {r['cutoff_diameters']} diameters: force error "
+                  f"{r['force_rel_rms_error']:.3g}, torque error {r['torque_rel_rms_error']:.3g}")
     if "accuracy" in parts:
         print("accuracy against the reference Newton-Euler ...", flush=True)
         rows, info = accuracy(args.quick, args.seed)

@@ -205,7 +205,7 @@ def test_guarded_step_relaxes_to_hertz_equilibrium_and_large_step_does_not():
 
 
 def test_implicit_contacts_reach_hertz_equilibrium_at_drift_limited_step():
-    """Backward-Euler contacts: the real-Hertz pair settles at ξ* with a step 1000x larger
+    """Backward-Euler contacts: the real-Hertz pair settles at ξ* with a step 800x larger
     than the explicit overdamped contact rule allows."""
     a = A
     p = Particles.from_material([a, a], MAGNETITE)
@@ -218,12 +218,12 @@ def test_implicit_contacts_reach_hertz_equilibrium_at_drift_limited_step():
     for _ in range(50):
         xi = (6 * laws.MU0_OVER_4PI * m**2 / (2 * a - xi) ** 4 / k_n) ** (2 / 3)
     rules = stable_step(p, ph, "overdamped_implicit")
-    assert set(rules) == {"drift"}
-    dt = rules["drift"]
-    assert dt > 1000 * stable_step(p, ph, "overdamped")["contact_relaxation"]
+    assert set(rules) == {"drift", "implicit_drift"}
+    dt = min(rules.values())
+    assert dt > 800 * stable_step(p, ph, "overdamped")["contact_relaxation"]
     it = make_integrator("overdamped_implicit")
     s = State.at_rest(np.array([[0, 0, 0], [2.2 * a, 0, 0]]))
-    s = run(it, s, p, ph, dt, 60)
+    s = run(it, s, p, ph, dt, 150)
     overlap = 2 * a - np.linalg.norm(s.positions[1] - s.positions[0])
     assert overlap == pytest.approx(xi, rel=1e-4)
     assert it.unconverged == 0

@@ -28,8 +28,11 @@ Rules (safety factors in parentheses):
   ``μ* = max(2/γ, κ(2/γ + 2a²/γ_r))`` (limit 2/(k* μ*));
 - ``contact_entry`` (overdamped): a particle arriving at ``v*`` must not move more than the
   equilibrium overlap in one step: ``ξ*/v*``;
-- ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step. With
-  implicit contacts (``overdamped_implicit``) this is the only rule.
+- ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step;
+- ``implicit_drift`` (``overdamped_implicit``, instead of the contact rules):
+  ``0.025 a / v*`` — measured: at ``0.1 a/v*`` bound pairs broke apart in the accuracy
+  benchmark (silently wrong chain statistics), at a quarter of it the statistics matched
+  the reference.
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ RULE_TEXT = {
     "contact_relaxation": "overdamped contact relaxation time drag/stiffness",
     "contact_entry": "equilibrium contact overlap / impact speed (overlap entered in one step)",
     "drift": "0.1 radius / drift speed",
+    "implicit_drift": "0.025 radius / drift speed (implicit contacts: at 0.1 radius bound "
+                      "pairs broke apart in the accuracy benchmark)",
 }
 
 
@@ -143,6 +148,8 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
             out["contact_relaxation"] = float(np.min(1.0 / (s["stiffness"] * mob)))
             out["contact_entry"] = float(np.min(s["overlap"] / s["speed"]))
         out["drift"] = float(np.min(0.1 * a / s["speed"]))
+        if method in IMPLICIT_CONTACTS and contacts:
+            out["implicit_drift"] = float(np.min(0.025 * a / s["speed"]))
     return out
 
 

@@ -178,7 +178,7 @@ class OverdampedImplicit(_Base):
     ----------
     newton_iterations : maximum Newton iterations per step
     tol : convergence tolerance on the Newton update, as a fraction of the smallest radius
-    unconverged : number of (sub)steps accepted without convergence after all halvings
+    unconverged : number of steps refused after all halvings
     halvings : number of steps redone as two half steps
     """
 
@@ -192,7 +192,7 @@ class OverdampedImplicit(_Base):
         self.unconverged = 0
         self.iterations = 0
 
-    def _contacts_at(self, state, particles, physics, dq, dx_ref, contact_terms):
+    def _contacts_at(self, state, particles, physics, dq, contact_terms):
         """Contact forces at q_n + dq with the history advanced by the contact displacement."""
         n = state.n
         trial = State(state.t, state.positions + dq[:3 * n].reshape(n, 3), state.velocities,
@@ -288,7 +288,9 @@ class OverdampedImplicit(_Base):
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`.
 
         A step whose Newton iteration does not converge is redone as two half steps
-        (recursively, at most ``max_halvings`` times; ``self.halvings`` counts them).
+        (recursively, at most ``max_halvings`` times; ``self.halvings`` counts them); if it
+        still does not converge, :class:`mrinav.dem.guard.StepRefused` is raised (rule
+        ``implicit_newton``) rather than accepting an unconverged state.
         """
         noise = None
         if "brownian" in physics.terms:
@@ -302,10 +304,15 @@ class OverdampedImplicit(_Base):
 
     def _advance(self, state, particles, physics, dt, noise, depth):
         new, ok = self._step_once(state, particles, physics, dt, noise)
-        if ok or depth >= self.max_halvings:
-            if not ok:
-                self.unconverged += 1
+        if ok:
             return new
+        if depth >= self.max_halvings:
+            self.unconverged += 1
+            from .guard import StepRefused
+            raise StepRefused(
+                f"overdamped_implicit: Newton iteration for the contacts did not converge at "
+                f"t = {state.t:.3g} s even with the step halved {depth} times (dt = {dt:.3g} s): "
+                f"rule 'implicit_newton'; reduce the time step", "implicit_newton", dt, 0.5 * dt)
         self.halvings += 1
         # the same Brownian increment split evenly over the halves (each half's amplitude
         # √(2k_BT/(dt/2)) times noise/√2 gives half the displacement of the full step)
@@ -347,13 +354,13 @@ class OverdampedImplicit(_Base):
         res_c = None
         if contact_terms:
             # explicit predictor: contact forces at q_n
-            _, res_c = self._contacts_at(state, particles, physics, np.zeros(6 * n), None,
+            _, res_c = self._contacts_at(state, particles, physics, np.zeros(6 * n),
                                          contact_terms)
             dq = dq0 + dt * mob * np.concatenate([res_c.force.ravel(), res_c.torque.ravel()])
             scale = self.tol * float(np.min(a))
             converged = False
             for it in range(self.newton_iterations):
-                trial, res_c = self._contacts_at(state, particles, physics, dq, None, contact_terms)
+                trial, res_c = self._contacts_at(state, particles, physics, dq, contact_terms)
                 fc = np.concatenate([res_c.force.ravel(), res_c.torque.ravel()])
                 resid = dq - dq0 - dt * mob * fc
                 jac = self._jacobian(trial, particles, physics, res_c, contact_terms)
@@ -381,7 +388,7 @@ class OverdampedImplicit(_Base):
                 if max(dx_max, dth_max) <= scale:
                     converged = True
                     break
-            trial, res_c = self._contacts_at(state, particles, physics, dq, None, contact_terms)
+            trial, res_c = self._contacts_at(state, particles, physics, dq, contact_terms)
         else:
             converged = True
         dx = dq[:3 * n].reshape(n, 3)

@@ -574,8 +574,17 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
             _reduce_buffers(n, bounds, buf, b)
             return b
         return solve_mutual(pos, particles, physics, field_fn, warm=warm)
+    uniform = not np.any(physics.gradient)
+    if uniform and neighbors is not None:
+        # a uniform field gives position-independent moments: reuse them between steps
+        key = (physics.magnetization, tuple(physics.B0), id(particles), n)
+        cached = getattr(neighbors, "moment_cache", None)
+        if cached is not None and cached[0] == key and cached[2] is particles:
+            return cached[1].copy()
     _external_moments(n, pos, physics.B0, physics.gradient, particles.saturation_moment,
                       susceptibility(particles), physics.magnetization == "saturated", out)
+    if uniform and neighbors is not None:
+        neighbors.moment_cache = (key, out.copy(), particles)
     return out
 
 
@@ -645,13 +654,18 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         nl.update(pos, list_cutoff(particles, physics))
         bounds = nl.bounds(n, n_tasks() if _pair_kernel.use_parallel(n) else 1)
         nch = bounds.size - 1
-        fbuf, tbuf = _buffers(nch, n)
+        if nch == 1:
+            # one chunk: the kernel accumulates straight into the (still zero) outputs
+            fbuf, tbuf = force.reshape(1, n, 3), torque.reshape(1, n, 3)
+        else:
+            fbuf, tbuf = _buffers(nch, n)
         ebuf = np.zeros((nch, 2))
         _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs,
                      bounds, do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
                      physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont)
-        _reduce_buffers(n, bounds, fbuf, force)
-        _reduce_buffers(n, bounds, tbuf, torque)
+        if nch > 1:
+            _reduce_buffers(n, bounds, fbuf, force)
+            _reduce_buffers(n, bounds, tbuf, torque)
     if energies:
         if do_dip:
             en["dipole"] = float(ebuf[:, 0].sum())

@@ -1,0 +1,58 @@
+"""Pieces of ``mrinav bench dem`` (the full benchmark is a command, not a test)."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from mrinav import bench_dem
+from mrinav.dem import Particles
+from mrinav.constants import MAGNETITE
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lattice_scene_has_no_overlap_and_the_requested_fraction(dim):
+    a = 1e-7
+    n = 500
+    s = bench_dem.lattice_scene(n, dim, 0.01, a, seed=3)
+    d = np.linalg.norm(s.positions[:, None] - s.positions[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    assert d.min() > 2 * a
+    if dim == 2:
+        assert np.all(s.positions[:, 2] == 0)
+    # lattice cell volume (area) per particle matches the fraction
+    side = (np.ptp(s.positions[:, :dim], axis=0)).prod()
+    occupied = n * (4 / 3 * np.pi * a**3 if dim == 3 else np.pi * a**2)
+    assert occupied / side == pytest.approx(0.01, rel=0.5)
+
+
+def test_chain_stats_counts_bonded_clusters():
+    a = 1e-7
+    pos = np.array([[0, 0, 0], [2 * a, 0, 0], [4 * a, 0, 0], [10 * a, 0, 0], [20 * a, 0, 0]],
+                   dtype=float)
+    st = bench_dem.chain_stats(pos, np.full(5, a), np.array([1.0, 0, 0]))
+    assert st["n_clusters"] == 3
+    assert st["mean_chain_length"] == pytest.approx(3.0)
+    assert st["fraction_in_chains"] == pytest.approx(0.6)
+
+
+def test_stress_cases_are_classified():
+    rng = np.random.default_rng(0)
+    seen = 0
+    for _ in range(4):
+        p, s, ph, method, factor = bench_dem._stress_case(rng)
+        assert isinstance(p, Particles) and method in ("overdamped", "newton_euler",
+                                                       "overdamped_implicit")
+        assert 0.1 <= factor <= 100
+        seen += 1
+    assert seen == 4
+
+
+def test_cli_arguments():
+    parser = argparse.ArgumentParser()
+    bench_dem.add_arguments(parser)
+    args = parser.parse_args(["--json", "x.json", "--quick", "--only", "stability"])
+    assert args.json == "x.json" and args.quick and args.only == ["stability"]
+    assert Particles.from_material([1e-7], MAGNETITE).n == 1
