@@ -292,37 +292,54 @@ def step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, 
              div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
 
 
-def _make_driver(parallel: bool):
-    loop = numba.prange if parallel else range
+@njit
+def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+              radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+              k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
+              target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
+              privileged, obs, parts, terminated):
+    """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
+    cycle's measurement, body motion, Kalman filter, reward parts ``parts [B, 3]``
+    (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``."""
+    nbatch, nb, dim = pos.shape
+    n = x_lag.shape[2]
+    nchunks = 1
+    for c in range(nchunks):
+        work = np.empty((3, n, n))
+        forces = np.empty((nb, dim))
+        scratch = np.zeros((3, dim))
+        zs = np.empty((nb, dim))
+        oks = np.empty(nb, dtype=np.bool_)
+        for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
+            step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+                     radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                     k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
+                     last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
+                     progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
 
-    def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                      radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-                      k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
-                      target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
-                      privileged, obs, parts, terminated):
-        """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
-        cycle's measurement, body motion, Kalman filter, reward parts ``parts [B, 3]``
-        (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``."""
-        nbatch, nb, dim = pos.shape
-        n = x_lag.shape[2]
-        nchunks = min(nbatch, 64) if parallel else 1
-        for c in loop(nchunks):
-            work = np.empty((3, n, n))
-            forces = np.empty((nb, dim))
-            scratch = np.zeros((3, dim))
-            zs = np.empty((nb, dim))
-            oks = np.empty(nb, dtype=np.bool_)
-            for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
-                step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                         radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-                         k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
-                         last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
-                         progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
 
-    if parallel:
-        navigate_step.__name__ = navigate_step.__qualname__ = "navigate_step_parallel"
-        return numba.njit(cache=True, parallel=True)(navigate_step)
-    return njit(navigate_step)
+@numba.njit(cache=True, parallel=True)
+def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+              radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+              k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
+              target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
+              privileged, obs, parts, terminated):
+    """:func:`navigate_step` with chunks of environments in parallel (identical results)."""
+    nbatch, nb, dim = pos.shape
+    n = x_lag.shape[2]
+    nchunks = min(nbatch, 64)
+    for c in numba.prange(nchunks):
+        work = np.empty((3, n, n))
+        forces = np.empty((nb, dim))
+        scratch = np.zeros((3, dim))
+        zs = np.empty((nb, dim))
+        oks = np.empty(nb, dtype=np.bool_)
+        for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
+            step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
+                     radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                     k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
+                     last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
+                     progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
 
 
 #: Serial driver (default) and a parallel one (``prange`` over chunks of environments;
@@ -330,8 +347,6 @@ def _make_driver(parallel: bool):
 #: :class:`NavigateCore` uses it for batches ≥ :data:`PARALLEL_MIN_ENVS` when more than one
 #: numba thread is available (off by default: on a shared machine a parallel region waits
 #: for its slowest thread).
-navigate_step = _make_driver(False)
-navigate_step_parallel = _make_driver(True)
 PARALLEL_MIN_ENVS = 256
 
 
