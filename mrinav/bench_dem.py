@@ -14,6 +14,10 @@ Three measurements, written as one JSON file (atomically):
     Relative RMS error of the dipole forces and torques with a cutoff of 2–12 diameters
     against the all-pairs sum, on the throughput scene (3-D, N = 2000).
 
+``magnetization_error``
+    Forces with the ``saturated`` and ``linear`` moments against full mutual induction on a
+    chained configuration at |B0| = 3, 0.3, 0.03 T.
+
 ``accuracy``
     Each method on the same small scene (200 nm magnetite on a jittered lattice at 10 % volume fraction,
     B0 = 3 T, no flow; field, dipole, normal and tangential contacts, drag, vdW) against
@@ -164,6 +168,29 @@ def cutoff_error(quick: bool, seed: int) -> list:
         r = compute_forces(s, p, bench_physics(3, a, dipole_cutoff=2 * c * a, terms={"dipole"}))
         rows.append(dict(cutoff_diameters=c, force_rel_rms_error=rms(r.force - full.force) / rms(full.force),
                          torque_rel_rms_error=rms(r.torque - full.torque) / rms(full.torque), n=n))
+    return rows
+
+
+def magnetization_error(seed: int) -> list:
+    """Error of the ``saturated`` (and ``linear``) moments against full mutual induction.
+
+    Scene: 27 spheres of 200 nm after chaining (the accuracy scene run 10 µs with the
+    softened Newton–Euler method), then dipole + field forces with each magnetisation model
+    at |B0| = 3 T, 0.3 T, 0.03 T; relative RMS error of the force against ``mutual``.
+    """
+    from mrinav.dem import compute_forces
+    p, s, ph = accuracy_scene(27, seed)
+    st, _, _, _ = _run_to("newton_euler", 1e-3, p, s, ph, 10e-6, 1.0)
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x * x, axis=1))))  # noqa: E731
+    rows = []
+    for b in (3.0, 0.3, 0.03):
+        base = ph.replace(B0=(b, 0.0, 0.0), terms={"dipole", "field"}, dipole_cutoff=math.inf)
+        ref = compute_forces(st, p, base.replace(magnetization="mutual"))
+        for model in ("saturated", "linear"):
+            r = compute_forces(st, p, base.replace(magnetization=model))
+            rows.append(dict(B0_T=b, model=model, force_rel_rms_error=rms(r.force - ref.force) / rms(ref.force),
+                             saturated_fraction_mutual=float(np.mean(
+                                 np.linalg.norm(ref.moments, axis=1) >= p.saturation_moment * (1 - 1e-9)))))
     return rows
 
 
@@ -435,6 +462,11 @@ def run(args) -> int:
         for r in result["dipole_cutoff_error"]:
             print(f"  cutoff {r['cutoff_diameters']} diameters: force error "
                   f"{r['force_rel_rms_error']:.3g}, torque error {r['torque_rel_rms_error']:.3g}")
+        print("magnetisation model error ...", flush=True)
+        result["magnetization_error"] = magnetization_error(args.seed)
+        for r in result["magnetization_error"]:
+            print(f"  |B0| = {r['B0_T']} T {r['model']}: force error {r['force_rel_rms_error']:.3g} "
+                  f"(mutual: {r['saturated_fraction_mutual']:.0%} saturated)")
     if "accuracy" in parts:
         print("accuracy against the reference Newton-Euler ...", flush=True)
         rows, info = accuracy(args.quick, args.seed)
