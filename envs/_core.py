@@ -27,10 +27,10 @@ import numba
 import numpy as np
 
 from mrinav import vessels
-from mrinav.body import advance_cycle_ref, advance_env
+from mrinav.body import advance_cycle, advance_cycle_ref
 from mrinav.mri import njit, plan_cycle, plan_cycle_ref, refresh_cache
-from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_step_ref,
-                             tracker_step_work)
+from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_batch,
+                             tracker_step_ref)
 
 #: Reward weights: success/wrong-branch bonus per body, effort penalty per mean a².
 TERMINAL_REWARD = 10.0
@@ -137,209 +137,189 @@ def _locate_one(p, starts, dirs, lens, radii):
 
 
 @njit
-def _observe(b, x_est, P_est, pos, seg, last_action, target_idx, params_f, starts, dirs, lens, radii, vmean,
-             div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs):
-    """Write environment ``b``'s observation row (float32)."""
-    nb, dim = pos.shape[1], pos.shape[2]
-    r_root, l_root, v_ref = params_f[0], params_f[1], params_f[2]
-    ti = target_idx[b]
-    o = 0
-    for i in range(nb):
-        p = x_est[b, i, :dim]
-        sg = _locate_one(p, starts, dirs, lens, radii)
-        s = 0.0
-        for k in range(dim):
-            s += (p[k] - starts[sg, k]) * dirs[sg, k]
-        R = radii[sg]
-        obs[b, o] = min(max(s / lens[sg], -1.0), 2.0)
-        o += 1
-        for k in range(dim):
-            obs[b, o] = (p[k] - starts[sg, k] - s * dirs[sg, k]) / R
-            o += 1
-        for k in range(dim):
-            obs[b, o] = x_est[b, i, dim + k] / v_ref
-            o += 1
-        for k in range(dim):
-            obs[b, o] = math.sqrt(max(P_est[b, i, k, k], 0.0)) / R
-            o += 1
-        for k in range(dim):
-            obs[b, o] = math.sqrt(max(P_est[b, i, dim + k, dim + k], 0.0)) / v_ref
-            o += 1
-        for k in range(dim):
-            obs[b, o] = dirs[sg, k]
-            o += 1
-        obs[b, o] = R / r_root
-        obs[b, o + 1] = vmean[sg] / v_ref
-        obs[b, o + 2] = lens[sg] / l_root
-        onr = on_route[ti, sg]
-        obs[b, o + 3] = 1.0 if onr else 0.0
-        o += 4
-        nxt = route_next[ti, sg]
-        has = False
-        if onr and nxt >= 0:
-            for k in range(dim):
-                if div_n[sg, k] != 0.0:
-                    has = True
-        offs = 0.0
-        for k in range(dim):
-            obs[b, o + k] = 0.0
-        if has:
-            # the divider normal points toward child 0; turn it toward the route's child
-            dot = 0.0
-            for k in range(dim):
-                dot += dirs[nxt, k] * div_n[sg, k]
-            sgn = 1.0 if dot > 0.0 else -1.0
-            for k in range(dim):
-                obs[b, o + k] = sgn * div_n[sg, k]
-            offs = sgn * div_c[sg] / R
-        o += dim
-        obs[b, o] = offs
-        obs[b, o + 1] = (lens[sg] - s) / l_root
-        prog = route_cum[ti, sg] + min(max(s, 0.0), lens[sg]) if onr else 0.0
-        obs[b, o + 2] = (route_len[ti] - prog) / route_len[ti] if onr else 1.0
-        o += 3
-        if privileged:
-            st = seg[b, i]
-            pt = pos[b, i]
-            s2 = 0.0
-            for k in range(dim):
-                s2 += (pt[k] - starts[st, k]) * dirs[st, k]
-            obs[b, o] = s2 / lens[st]
-            o += 1
-            for k in range(dim):
-                obs[b, o] = (pt[k] - starts[st, k] - s2 * dirs[st, k]) / radii[st]
-                o += 1
-            obs[b, o] = 1.0 if on_route[ti, st] else 0.0
-            o += 1
-    for k in range(dim):
-        obs[b, o] = last_action[b, k]
-        o += 1
-    for j in range(o):
-        obs[b, j] = min(OBS_BOUND, max(-OBS_BOUND, obs[b, j]))
-
-
-@njit
-def _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
-                         route_cum, progress, decided, parts, nb_inv, arrival):
-    """Update route progress and the per-body outcome; add reward parts (in place)."""
-    nb, dim = pos.shape[1], pos.shape[2]
-    ti = target_idx[b]
-    target = leaves[ti]
-    for i in range(nb):
-        if decided[b, i] != 0:
+def _observe_batch(mask, x_est, P_est, pos, seg, last_action, target_idx, params_f, starts, dirs, lens, radii,
+                   vmean, div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs):
+    """Write the observation rows (float32) of the environments where ``mask`` is True."""
+    for b in range(pos.shape[0]):
+        if not mask[b]:
             continue
-        sg = seg[b, i]
-        if on_route[ti, sg]:
+        nb, dim = pos.shape[1], pos.shape[2]
+        r_root, l_root, v_ref = params_f[0], params_f[1], params_f[2]
+        ti = target_idx[b]
+        o = 0
+        for i in range(nb):
+            p = x_est[b, i, :dim]
+            sg = _locate_one(p, starts, dirs, lens, radii)
             s = 0.0
             for k in range(dim):
-                s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-            newp = route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
-            parts[b, 0] += (newp - progress[b, i]) * nb_inv
-            progress[b, i] = newp
-        if sg == target:
-            s = 0.0
+                s += (p[k] - starts[sg, k]) * dirs[sg, k]
+            R = radii[sg]
+            obs[b, o] = min(max(s / lens[sg], -1.0), 2.0)
+            o += 1
             for k in range(dim):
-                s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-            if s >= arrival * lens[sg] or status[b, i] != 0:
-                decided[b, i] = 1
-                parts[b, 1] += TERMINAL_REWARD * nb_inv
-        elif not on_route[ti, sg] or (status[b, i] != 0):
-            decided[b, i] = -1
-            parts[b, 1] -= TERMINAL_REWARD * nb_inv
+                obs[b, o] = (p[k] - starts[sg, k] - s * dirs[sg, k]) / R
+                o += 1
+            for k in range(dim):
+                obs[b, o] = x_est[b, i, dim + k] / v_ref
+                o += 1
+            for k in range(dim):
+                obs[b, o] = math.sqrt(max(P_est[b, i, k, k], 0.0)) / R
+                o += 1
+            for k in range(dim):
+                obs[b, o] = math.sqrt(max(P_est[b, i, dim + k, dim + k], 0.0)) / v_ref
+                o += 1
+            for k in range(dim):
+                obs[b, o] = dirs[sg, k]
+                o += 1
+            obs[b, o] = R / r_root
+            obs[b, o + 1] = vmean[sg] / v_ref
+            obs[b, o + 2] = lens[sg] / l_root
+            onr = on_route[ti, sg]
+            obs[b, o + 3] = 1.0 if onr else 0.0
+            o += 4
+            nxt = route_next[ti, sg]
+            has = False
+            if onr and nxt >= 0:
+                for k in range(dim):
+                    if div_n[sg, k] != 0.0:
+                        has = True
+            offs = 0.0
+            for k in range(dim):
+                obs[b, o + k] = 0.0
+            if has:
+                # the divider normal points toward child 0; turn it toward the route's child
+                dot = 0.0
+                for k in range(dim):
+                    dot += dirs[nxt, k] * div_n[sg, k]
+                sgn = 1.0 if dot > 0.0 else -1.0
+                for k in range(dim):
+                    obs[b, o + k] = sgn * div_n[sg, k]
+                offs = sgn * div_c[sg] / R
+            o += dim
+            obs[b, o] = offs
+            obs[b, o + 1] = (lens[sg] - s) / l_root
+            prog = route_cum[ti, sg] + min(max(s, 0.0), lens[sg]) if onr else 0.0
+            obs[b, o + 2] = (route_len[ti] - prog) / route_len[ti] if onr else 1.0
+            o += 3
+            if privileged:
+                st = seg[b, i]
+                pt = pos[b, i]
+                s2 = 0.0
+                for k in range(dim):
+                    s2 += (pt[k] - starts[st, k]) * dirs[st, k]
+                obs[b, o] = s2 / lens[st]
+                o += 1
+                for k in range(dim):
+                    obs[b, o] = (pt[k] - starts[st, k] - s2 * dirs[st, k]) / radii[st]
+                    o += 1
+                obs[b, o] = 1.0 if on_route[ti, st] else 0.0
+                o += 1
+        for k in range(dim):
+            obs[b, o] = last_action[b, k]
+            o += 1
+        for j in range(o):
+            obs[b, j] = min(OBS_BOUND, max(-OBS_BOUND, obs[b, j]))
 
 
 @njit
-def step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
-             vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise, x_lag,
-             P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action, target_idx, leaves,
-             on_route, route_next, route_cum, route_len, scales, progress, decided, privileged, obs, parts,
-             terminated, work, forces, scratch, zs, oks):
-    """One MRI cycle of environment ``b`` (see :func:`navigate_step`); the last five
-    arguments are per-thread work arrays."""
-    nb, dim = pos.shape[1], pos.shape[2]
-    a = scratch[2]
-    for j in range(dim):
-        a[j] = min(1.0, max(-1.0, actions[b, j]))
-        last_action[b, j] = a[j]
-    plan_cycle(a, scanner, rms[b], peak[b], ramp[b])
-    # measurements of the cycle-start positions (tracking phase, before propulsion)
-    cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
-    for i in range(nb):
-        key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
-        ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], zs[i])
-        oks[i] = ok and status[b, i] == 0
-    advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
-                div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch)
-    for i in range(nb):
-        tracker_step_work(x_lag[b, i], P_lag[b, i], zbuf[b, i], okbuf[b, i], ubuf[b, i], k[b], latency, impulse[b],
-                          zs[i], oks[i], F, B, H, Q, R, x_est[b, i], P_est[b, i], work)
-    k[b] += 1
-    parts[b, 0] = 0.0
-    parts[b, 1] = 0.0
-    e = 0.0
-    for j in range(dim):
-        e += last_action[b, j] ** 2
-    parts[b, 2] = -EFFORT_WEIGHT * e / dim
-    _progress_and_decide(b, pos, seg, status, target_idx, leaves, starts, dirs, lens, children, on_route,
-                         route_cum, progress, decided, parts, 1.0 / nb, scales[3])
-    parts[b, 0] /= route_len[target_idx[b]]
-    done = True
-    for i in range(nb):
-        if decided[b, i] == 0:
-            done = False
-    terminated[b] = done
-    _observe(b, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii, vmean,
-             div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
+def _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on_route, route_cum, route_len,
+                    progress, decided, parts, arrival, terminated):
+    """Route progress, per-body outcomes, reward parts and termination of every environment."""
+    nb_inv = 1.0 / pos.shape[1]
+    for b in range(pos.shape[0]):
+        nb, dim = pos.shape[1], pos.shape[2]
+        ti = target_idx[b]
+        target = leaves[ti]
+        for i in range(nb):
+            if decided[b, i] != 0:
+                continue
+            sg = seg[b, i]
+            if on_route[ti, sg]:
+                s = 0.0
+                for k in range(dim):
+                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+                newp = route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
+                parts[b, 0] += (newp - progress[b, i]) * nb_inv
+                progress[b, i] = newp
+            if sg == target:
+                s = 0.0
+                for k in range(dim):
+                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+                if s >= arrival * lens[sg] or status[b, i] != 0:
+                    decided[b, i] = 1
+                    parts[b, 1] += TERMINAL_REWARD * nb_inv
+            elif not on_route[ti, sg] or (status[b, i] != 0):
+                decided[b, i] = -1
+                parts[b, 1] -= TERMINAL_REWARD * nb_inv
+        parts[b, 0] /= route_len[target_idx[b]]
+        done = True
+        for i in range(nb):
+            if decided[b, i] == 0:
+                done = False
+        terminated[b] = done
 
 
 @njit
 def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-              radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-              k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
-              target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
-              privileged, obs, parts, terminated):
+                  radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                  k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
+                  target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
+                  privileged, obs, parts, terminated):
     """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
     cycle's measurement, body motion, Kalman filter, reward parts ``parts [B, 3]``
-    (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``."""
+    (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``.
+
+    Each phase is one call over the whole batch (a compiled call per environment would
+    pass dozens of arrays, whose reference counting costs more than the arithmetic)."""
     nbatch, nb, dim = pos.shape
-    n = x_lag.shape[2]
-    nchunks = 1
-    for c in range(nchunks):
-        work = np.empty((3, n, n))
-        forces = np.empty((nb, dim))
-        scratch = np.zeros((3, dim))
-        zs = np.empty((nb, dim))
-        oks = np.empty(nb, dtype=np.bool_)
-        for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
-            step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                     radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-                     k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
-                     last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
-                     progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
+    a = np.zeros(dim)
+    zs = np.empty((nbatch, nb, dim))
+    oks = np.empty((nbatch, nb), dtype=np.bool_)
+    for b in range(nbatch):
+        e = 0.0
+        for j in range(dim):
+            a[j] = min(1.0, max(-1.0, actions[b, j]))
+            last_action[b, j] = a[j]
+            e += a[j] * a[j]
+        plan_cycle(a, scanner, rms[b], peak[b], ramp[b])
+        parts[b, 0] = 0.0
+        parts[b, 1] = 0.0
+        parts[b, 2] = -EFFORT_WEIGHT * e / dim
+        # measurements of the cycle-start positions (tracking phase, before propulsion)
+        cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
+        for i in range(nb):
+            key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
+            ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], zs[b, i])
+            oks[b, i] = ok and status[b, i] == 0
+    advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
+                  div_n, div_c, bodyp, phys, gvec, mdir, impulse)
+    tracker_batch(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, F, B, H, Q, R, x_est, P_est)
+    for b in range(nbatch):
+        k[b] += 1
+    _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on_route, route_cum, route_len,
+                    progress, decided, parts, scales[3], terminated)
+    _observe_batch(np.ones(nbatch, dtype=np.bool_), x_est, P_est, pos, seg, last_action, target_idx, scales, starts,
+                   dirs, lens, radii, vmean, div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
 
 
 @numba.njit(cache=True, parallel=True)
 def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-              radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-              k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
-              target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
-              privileged, obs, parts, terminated):
-    """:func:`navigate_step` with chunks of environments in parallel (identical results)."""
-    nbatch, nb, dim = pos.shape
-    n = x_lag.shape[2]
-    nchunks = min(nbatch, 64)
+                           radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys,
+                           episode, k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
+                           last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
+                           progress, decided, privileged, obs, parts, terminated):
+    """:func:`navigate_step` on chunks of environments in parallel (identical results)."""
+    nbatch = pos.shape[0]
+    nchunks = min(nbatch, 16)
     for c in numba.prange(nchunks):
-        work = np.empty((3, n, n))
-        forces = np.empty((nb, dim))
-        scratch = np.zeros((3, dim))
-        zs = np.empty((nb, dim))
-        oks = np.empty(nb, dtype=np.bool_)
-        for b in range(c * nbatch // nchunks, (c + 1) * nbatch // nchunks):
-            step_env(b, actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                     radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
-                     k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
-                     last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
-                     progress, decided, privileged, obs, parts, terminated, work, forces, scratch, zs, oks)
+        lo, hi = c * nbatch // nchunks, (c + 1) * nbatch // nchunks
+        navigate_step(actions[lo:hi], scanner, rms[lo:hi], peak[lo:hi], ramp[lo:hi], pos[lo:hi], vel[lo:hi],
+                      seg[lo:hi], status[lo:hi], time[lo:hi], cyc, starts, dirs, lens, radii, vmean, children, parent,
+                      div_n, div_c, bodyp, phys, gvec, mdir, impulse[lo:hi], keys[lo:hi], episode[lo:hi], k[lo:hi],
+                      noise, x_lag[lo:hi], P_lag[lo:hi], zbuf[lo:hi], okbuf[lo:hi], ubuf[lo:hi], F, B, H, Q, R,
+                      latency, x_est[lo:hi], P_est[lo:hi], last_action[lo:hi], target_idx[lo:hi], leaves, on_route,
+                      route_next, route_cum, route_len, scales, progress[lo:hi], decided[lo:hi], privileged,
+                      obs[lo:hi], parts[lo:hi], terminated[lo:hi])
 
 
 #: Serial driver (default) and a parallel one (``prange`` over chunks of environments;
@@ -435,8 +415,8 @@ def navigate_reset(mask, random_target, fixed_target, pos, vel, seg, status, tim
             zbuf[b, i] = 0.0
             okbuf[b, i] = False
             ubuf[b, i] = 0.0
-        _observe(b, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii, vmean,
-                 div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
+    _observe_batch(mask, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii, vmean,
+                   div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
 
 
 # ---------------------------------------------------------------------------------------

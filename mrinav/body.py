@@ -402,82 +402,103 @@ def _separate(pos_b, status_b, bodyp):
 
 
 @njit
-def _substep(pos_b, vel_b, seg_b, status_b, g, t, dt, starts, dirs, lens, radii, vmean, children, parent,
-             div_n, div_c, bodyp, phys, gvec, mdir, forces, radial):
-    nb, dim = pos_b.shape
+def _substep_batch(j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
+                   parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g):
+    """Sub-step ``j`` of the cycle (the first ``n_t`` in the tracking phase) for every
+    environment. One call per sub-step and batch: a compiled call per environment would
+    pass ~20 arrays, whose reference counting costs more than the arithmetic."""
+    nbatch, nb, dim = pos.shape
     inertial = phys[4] > 0.5
-    for i in range(nb):
-        for k in range(dim):
-            forces[i, k] = bodyp[i, 1] * g[k] + bodyp[i, 2] * gvec[k]  # M_s V_m G + V_s(ρ−ρ_f) g
-    if nb > 1 and phys[9] > 0.0:
-        _pair_forces(pos_b, status_b, bodyp, mdir, phys[9], forces)
-    for i in range(nb):
-        if status_b[i] != 0:
-            continue
-        seg = seg_b[i]
-        a = bodyp[i, 0]
-        lam = a / radii[seg]
-        p = pos_b[i]
-        v = vel_b[i]
-        uf = _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial)
-        if inertial:
-            rel2 = 0.0
+    tr, duty = cyc[0], cyc[1]
+    n_t, n_p = int(cyc[2]), int(cyc[3])
+    t_track = (1.0 - duty) * tr
+    tp = duty * tr
+    for b in range(nbatch):
+        if j < n_t:
+            dt = t_track / n_t
+            t = time[b] + (j + 0.5) * dt
             for k in range(dim):
-                d = v[k] - uf * dirs[seg, k]
-                rel2 += d * d
-            c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
-            m = bodyp[i, 3]
-            for k in range(dim):
-                v[k] = (v[k] + dt / m * (forces[i, k] + c * uf * dirs[seg, k])) / (1.0 + dt * c / m)
+                g[k] = 0.0
         else:
-            fn = _norm(forces[i])
-            c0 = _stokes(1.0, a, phys[0])
-            u = fn / c0
-            for _ in range(4):
-                u = fn / _drag_coefficient(u, a, lam, phys)
-            scale = u / fn if fn > 0.0 else 0.0
+            dt = tp / n_p
+            jp = j - n_t
+            t = time[b] + t_track + (jp + 0.5) * dt
             for k in range(dim):
-                v[k] = uf * dirs[seg, k] + forces[i, k] * scale
-        for k in range(dim):
-            p[k] += v[k] * dt
-        # junctions
-        s = _project(p, seg, starts, dirs, radial)
-        if s > lens[seg]:
-            c0i, c1i = children[seg, 0], children[seg, 1]
-            if c0i < 0:
-                status_b[i] = 1
-                continue
-            if c1i < 0:
-                seg = c0i
-            else:
-                side = 0.0
-                for k in range(dim):
-                    side += radial[k] * div_n[seg, k]
-                seg = c0i if side > div_c[seg] else c1i
-        elif s < 0.0:
-            if parent[seg] >= 0:
-                # back upstream only once behind the parent's end (straight segments overlap
-                # near a junction: a body just past it can project to s < 0 on the child)
-                ps = _project(p, parent[seg], starts, dirs, radial)
-                if ps < lens[parent[seg]]:
-                    seg = parent[seg]
-            else:
-                for k in range(dim):
-                    p[k] -= s * dirs[seg, k]
-                if inertial:
-                    vn = 0.0
-                    for k in range(dim):
-                        vn += v[k] * dirs[seg, k]
-                    if vn < 0.0:
-                        for k in range(dim):
-                            v[k] -= vn * dirs[seg, k]
-        seg_b[i] = seg
-        _clamp_to_lumen(p, v, seg, a, starts, dirs, radii, inertial, radial)
-    if nb > 1:
-        _separate(pos_b, status_b, bodyp)
+                g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (jp + 1) * dt)
+                        - pulse_integral(peak[b, k], ramp[b, k], tp, jp * dt)) / dt
+        pos_b, vel_b, seg_b, status_b = pos[b], vel[b], seg[b], status[b]
         for i in range(nb):
-            if status_b[i] == 0:
-                _clamp_to_lumen(pos_b[i], vel_b[i], seg_b[i], bodyp[i, 0], starts, dirs, radii, inertial, radial)
+            for k in range(dim):
+                forces[i, k] = bodyp[i, 1] * g[k] + bodyp[i, 2] * gvec[k]  # M_s V_m G + V_s(ρ−ρ_f) g
+        if nb > 1 and phys[9] > 0.0:
+            _pair_forces(pos_b, status_b, bodyp, mdir, phys[9], forces)
+        for i in range(nb):
+            if status_b[i] != 0:
+                continue
+            sg = seg_b[i]
+            a = bodyp[i, 0]
+            lam = a / radii[sg]
+            p = pos_b[i]
+            v = vel_b[i]
+            uf = _fluid_speed(p, sg, a, t, starts, dirs, radii, vmean, phys, radial)
+            if inertial:
+                rel2 = 0.0
+                for k in range(dim):
+                    d = v[k] - uf * dirs[sg, k]
+                    rel2 += d * d
+                c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
+                m = bodyp[i, 3]
+                for k in range(dim):
+                    v[k] = (v[k] + dt / m * (forces[i, k] + c * uf * dirs[sg, k])) / (1.0 + dt * c / m)
+            else:
+                fn = _norm(forces[i])
+                c0 = _stokes(1.0, a, phys[0])
+                u = fn / c0
+                for _ in range(4):
+                    u = fn / _drag_coefficient(u, a, lam, phys)
+                scale = u / fn if fn > 0.0 else 0.0
+                for k in range(dim):
+                    v[k] = uf * dirs[sg, k] + forces[i, k] * scale
+            for k in range(dim):
+                p[k] += v[k] * dt
+            # junctions
+            s = _project(p, sg, starts, dirs, radial)
+            if s > lens[sg]:
+                c0i, c1i = children[sg, 0], children[sg, 1]
+                if c0i < 0:
+                    status_b[i] = 1
+                    continue
+                if c1i < 0:
+                    sg = c0i
+                else:
+                    side = 0.0
+                    for k in range(dim):
+                        side += radial[k] * div_n[sg, k]
+                    sg = c0i if side > div_c[sg] else c1i
+            elif s < 0.0:
+                if parent[sg] >= 0:
+                    # back upstream only once behind the parent's end (straight segments overlap
+                    # near a junction: a body just past it can project to s < 0 on the child)
+                    ps = _project(p, parent[sg], starts, dirs, radial)
+                    if ps < lens[parent[sg]]:
+                        sg = parent[sg]
+                else:
+                    for k in range(dim):
+                        p[k] -= s * dirs[sg, k]
+                    if inertial:
+                        vn = 0.0
+                        for k in range(dim):
+                            vn += v[k] * dirs[sg, k]
+                        if vn < 0.0:
+                            for k in range(dim):
+                                v[k] -= vn * dirs[sg, k]
+            seg_b[i] = sg
+            _clamp_to_lumen(p, v, sg, a, starts, dirs, radii, inertial, radial)
+        if nb > 1:
+            _separate(pos_b, status_b, bodyp)
+            for i in range(nb):
+                if status_b[i] == 0:
+                    _clamp_to_lumen(pos_b[i], vel_b[i], seg_b[i], bodyp[i, 0], starts, dirs, radii, inertial, radial)
 
 
 @njit
@@ -499,41 +520,17 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     """
     nbatch, nb, dim = pos.shape
     forces = np.zeros((nb, dim))
-    scratch = np.zeros((2, dim))
+    radial = np.zeros(dim)
+    g = np.zeros(dim)
+    n_sub = int(cyc[2]) + int(cyc[3])
+    for j in range(n_sub):
+        _substep_batch(j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
+                       parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g)
+    tp = cyc[1] * cyc[0]
     for b in range(nbatch):
-        advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
-                    parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch)
-
-
-@njit
-def advance_env(b, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
-                parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, scratch):
-    """:func:`advance_cycle` for environment ``b`` only; ``forces [nb, dim]`` and
-    ``scratch [2, dim]`` are work arrays (one set per thread in parallel drivers)."""
-    dim = pos.shape[2]
-    tr, duty = cyc[0], cyc[1]
-    n_t, n_p = int(cyc[2]), int(cyc[3])
-    t_track = (1.0 - duty) * tr
-    tp = duty * tr
-    radial = scratch[0]
-    g = scratch[1]
-    t0 = time[b]
-    for k in range(dim):
-        g[k] = 0.0
-    dt = t_track / n_t
-    for j in range(n_t):
-        _substep(pos[b], vel[b], seg[b], status[b], g, t0 + (j + 0.5) * dt, dt, starts, dirs, lens, radii,
-                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
-    dt = tp / n_p
-    for j in range(n_p):
         for k in range(dim):
-            g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (j + 1) * dt)
-                    - pulse_integral(peak[b, k], ramp[b, k], tp, j * dt)) / dt
-        _substep(pos[b], vel[b], seg[b], status[b], g, t0 + t_track + (j + 0.5) * dt, dt, starts, dirs,
-                 lens, radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial)
-    for k in range(dim):
-        impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
-    time[b] = t0 + tr
+            impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
+        time[b] = time[b] + cyc[0]
 
 
 # ---------------------------------------------------------------------------------------

@@ -347,6 +347,38 @@ def tracker_step_work(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_n
         kf_predict(x_out, P_out, F, B, u_buf[t % nb], Q, work)
 
 
+@njit
+def tracker_batch(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new, F, B, H, Q, R, x_out,
+                  P_out):
+    """:func:`tracker_step` for every body of every environment (one call per batch).
+
+    Arrays carry leading axes [B, nb]; ``k [B]`` cycle indices, ``u_new [B, dim]`` (the
+    same input for all bodies of an environment), ``z_new [B, nb, dim]``, ``ok_new [B, nb]``.
+    """
+    nbatch, nbod = x_lag.shape[0], x_lag.shape[1]
+    n = x_lag.shape[2]
+    work = np.empty((3, n, n))
+    nbuf = latency + 1
+    for b in range(nbatch):
+        kb = k[b]
+        for i in range(nbod):
+            xl, Pl = x_lag[b, i], P_lag[b, i]
+            slot = kb % nbuf
+            u_buf[b, i, slot, :] = u_new[b]
+            z_buf[b, i, slot, :] = z_new[b, i]
+            ok_buf[b, i, slot] = ok_new[b, i]
+            if kb >= latency:
+                j = (kb - latency) % nbuf
+                if ok_buf[b, i, j]:
+                    kf_update(xl, Pl, z_buf[b, i, j], H, R, work)
+                kf_predict(xl, Pl, F, B, u_buf[b, i, j], Q, work)
+            xo, Po = x_out[b, i], P_out[b, i]
+            xo[:] = xl
+            Po[:, :] = Pl
+            for t in range(max(0, kb - latency + 1), kb + 1):
+                kf_predict(xo, Po, F, B, u_buf[b, i, t % nbuf], Q, work)
+
+
 def kf_predict_ref(x, P, F, B, u, Q):
     """Batched NumPy predict: x [M, n], P [M, n, n], u [M, dim]. Returns (x, P)."""
     return x @ F.T + u @ B.T, F @ P @ F.T + Q
