@@ -56,3 +56,35 @@ def test_cli_arguments():
     args = parser.parse_args(["--json", "x.json", "--quick", "--only", "stability"])
     assert args.json == "x.json" and args.quick and args.only == ["stability"]
     assert Particles.from_material([1e-7], MAGNETITE).n == 1
+
+
+def test_serial_and_parallel_builds_give_identical_forces():
+    """The timing switch between the two builds never changes a result (same chunks)."""
+    import numba
+
+    from mrinav.dem import kernels as K
+    from mrinav.dem.neighbors import NeighborList
+
+    n, a = 3000, 1e-7
+    s = bench_dem.lattice_scene(n, 3, 0.05, a, seed=1)
+    mom = np.zeros((n, 3))
+    mom[:, 0] = 2e-15
+    mom[::7, 1] = 1e-15
+    nl = NeighborList()
+    nl.update(s.positions, 12 * a)
+    bounds = nl.bounds(n, max(2, numba.get_num_threads()))
+    out = []
+    for build in (K._pair_kernel.serial, K._pair_kernel.parallel):
+        fb = np.empty((bounds.size - 1, n, 3))
+        tb = np.empty((bounds.size - 1, n, 3))
+        eb = np.zeros((bounds.size - 1, 2))
+        nc = np.zeros(n, dtype=np.int64)
+        build(s.positions, mom, np.full(n, a), np.full(n, 1e-20), nl.start, nl.index, False,
+              bounds, True, (12 * a) ** 2, True, 2 * a, 4e-10, 1.0, True, fb, tb, eb, nc)
+        f = np.zeros((n, 3))
+        t = np.zeros((n, 3))
+        K._reduce_buffers.serial(bounds, fb, f)   # rows below a chunk's start are unused
+        K._reduce_buffers.serial(bounds, tb, t)
+        out.append((f, t, eb, nc))
+    for x, y in zip(*out):
+        np.testing.assert_array_equal(x, y)

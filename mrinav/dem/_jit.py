@@ -17,9 +17,12 @@ OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 jit = numba.njit(**OPTIONS)
 pjit = numba.njit(parallel=True, **OPTIONS)
-#: parallel kernels whose inner loops are pure arithmetic: fastmath lets LLVM reassociate
-#: and contract (FMA); results differ from the reference at the 1e-15 relative level.
-pjit_fast = numba.njit(parallel=True, fastmath=True, **OPTIONS)
+#: Local fast-math flags for the pair kernels: no NaN/inf/signed-zero care, reciprocal and
+#: function approximations allowed. Reassociation and FMA contraction are left out on
+#: purpose: with them the serial and parallel builds round differently (tested), and the
+#: timing switch between the two (:class:`Dual`) would break bitwise determinism.
+FAST = {"nnan", "ninf", "nsz", "arcp", "afn"}
+pjit_fast = numba.njit(parallel=True, fastmath=FAST, **OPTIONS)
 
 #: Below this many items a kernel runs its serial compilation: on a machine shared with
 #: other processes, a parallel region waits for every thread at its barrier, which costs a
@@ -35,9 +38,10 @@ class Dual:
     now and then), since on a shared machine a parallel region can be slower than serial.
     """
 
-    def __init__(self, func, fastmath: bool = False, min_items: int = PARALLEL_MIN_ITEMS):
+    def __init__(self, func, fastmath=False, min_items: int = PARALLEL_MIN_ITEMS):
         self.py_func = func
         self.min_items = min_items
+        fastmath = set(fastmath) if isinstance(fastmath, (set, frozenset)) else fastmath
         self.serial = numba.njit(fastmath=fastmath, **OPTIONS)(func)
         # a distinct function object and qualname, so the two builds do not share the
         # on-disk cache entry (numba keys its cache by qualified name and signature)
@@ -87,11 +91,11 @@ class Dual:
         return out
 
 
-def dual(func=None, *, fastmath: bool = False, min_items: int = PARALLEL_MIN_ITEMS):
+def dual(func=None, *, fastmath=False, min_items: int = PARALLEL_MIN_ITEMS):
     """Decorator: :class:`Dual` compilation of ``func`` (see :class:`Dual`)."""
     if func is None:
         return lambda f: Dual(f, fastmath=fastmath, min_items=min_items)
     return Dual(func, fastmath=fastmath, min_items=min_items)
 
 
-__all__ = ["jit", "pjit", "pjit_fast", "dual", "Dual", "prange", "OPTIONS", "PARALLEL_MIN_ITEMS"]
+__all__ = ["jit", "pjit", "pjit_fast", "FAST", "dual", "Dual", "prange", "OPTIONS", "PARALLEL_MIN_ITEMS"]

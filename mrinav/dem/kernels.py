@@ -27,7 +27,7 @@ import numpy as np
 
 from mrinav import laws
 
-from ._jit import dual, jit, prange
+from ._jit import FAST, dual, jit, prange
 from .forces_ref import match_history
 from .magnetics import solve_mutual, susceptibility
 from .model import POTENTIAL_TERMS, TERMS, ContactHistory, ForceResult, Particles, Physics, State
@@ -83,7 +83,7 @@ def _external_moments(pos, b0, grad, msat, chi, saturated, out):
         out[i, 2] = s * bz
 
 
-@dual(fastmath=True, min_items=2000)
+@dual(fastmath=FAST, min_items=2000)
 def _dipole_field_kernel(pos, mom, start, index, all_pairs, bounds, rc2, bbuf):
     n = pos.shape[0]
     for c in prange(bounds.size - 1):
@@ -143,7 +143,7 @@ def _reduce_buffers(bounds, buf, out):
 # ---------------------------------------------------------------------------------------
 
 
-@dual(fastmath=True, min_items=2000)
+@dual(fastmath=FAST, min_items=2000)
 def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc_dip2, do_vdw,
                  vdw_gap_cut, vdw_min_gap, ham_scale, want_e, fbuf, tbuf, ebuf, ncont):
     """Dipole and vdW over the half list; chunk c accumulates into fbuf[c], tbuf[c]."""
