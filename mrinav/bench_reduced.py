@@ -109,7 +109,8 @@ def compare_reduced_body(radius: float = 50e-6, pipe_diameter: float = 1e-3, len
                      "lateral_displacement_rel_error": float(abs(lat_red - lat_dem) / abs(lat_dem)),
                      "transit_time_rel_error": float(abs(ts[-1] - dem_t[-1]) / dem_t[-1]),
                      "max_path_deviation_m": float(dev.max()),
-                     "max_path_deviation_rel_lateral": float(dev.max() / abs(lat_dem))}
+                     "max_path_deviation_rel_lateral": float(dev.max() / abs(lat_dem)),
+                     "max_path_deviation_rel_length": float(dev.max() / length)}
         progress(f"reduced body ({name}) vs DEM over one segment: lateral displacement error "
                  f"{100 * out[name]['lateral_displacement_rel_error']:.2f} %, transit time error "
                  f"{100 * out[name]['transit_time_rel_error']:.2f} %, largest path deviation "
