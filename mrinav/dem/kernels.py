@@ -257,6 +257,8 @@ def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
     n = pos.shape[0]
     for i in prange(n):
         k = offs[i]
+        if offs[i + 1] == k:        # no contact in this row (counted by the pair kernel)
+            continue
         lo = i + 1 if all_pairs else start[i]
         hi = n if all_pairs else start[i + 1]
         for q in range(lo, hi):
