@@ -118,6 +118,25 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
                     inertial=inertial, arrival_fraction=arrival)
 
 
+def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglomerate_150um", scanner="clinical",
+                   tracking: dict | None = None, target: int | str | None = None, start_axial: float | None = None,
+                   max_episode_steps: int = 400, name: str = "custom", description: str = "", **overrides) -> Scenario:
+    """A scenario on any tree (e.g. one from :func:`mrinav.vessels.load_tree`).
+
+    ``mean_speed`` [m/s] is the root's mean speed (the inlet flow follows); ``body`` and
+    ``scanner`` are preset names, dicts or records; ``tracking`` a dict of
+    :class:`~mrinav.tracking.TrackingConfig` fields; ``target`` a leaf segment (default the
+    last leaf) or ``"random"``; further ``overrides`` as for the presets (``n_bodies``,
+    ``substeps``, ``pulsatility``, ``inertial``, ``arrival_fraction``). Pass the result
+    as ``gym.make("mrinav/Navigate-v0", scenario=...)``.
+    """
+    tgt = int(tree.leaves[-1]) if target is None else target
+    ax = 0.05 * float(tree.lengths[tree.root]) if start_axial is None else start_axial
+    return _build(name, description or f"custom tree {tree.name}", tree, mean_speed, body, scanner,
+                  dict(tracking or {}), target=tgt, start_axial=ax, max_steps=max_episode_steps,
+                  overrides=overrides)
+
+
 def phantom(**o) -> Scenario:
     """2-D Y phantom (feasible with a clinical 40 mT/m scanner).
 
@@ -188,4 +207,4 @@ def make_scenario(name: str = "phantom", **overrides) -> Scenario:
     return SCENARIOS[name](**{k: v for k, v in overrides.items() if v is not None})
 
 
-__all__ = ["Scenario", "SCENARIOS", "make_scenario", "BODIES"]
+__all__ = ["Scenario", "SCENARIOS", "make_scenario", "build_scenario", "BODIES"]

@@ -178,3 +178,19 @@ def test_parallel_driver_equals_serial():
         rb = b.step(act)
         for x, y in zip(ra[:4], rb[:4]):
             np.testing.assert_array_equal(x, y)
+
+
+def test_custom_tree_from_file(tmp_path):
+    from mrinav import vessels
+    from mrinav.envs.scenarios import build_scenario
+    vessels.save_tree(vessels.murray_tree(2, 1e-3, 15e-3, flow_split=0.4, angle=0.5), tmp_path / "t.json")
+    tree = vessels.load_tree(tmp_path / "t.json")
+    scn = build_scenario(tree, 0.01, target=int(tree.leaves[0]), tracking={"latency_cycles": 2})
+    env = gym.make("mrinav/Navigate-v0", scenario=scn)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    while True:
+        obs, r, term, trunc, info = env.step(push_policy(obs, u.params.dim))
+        if term or trunc:
+            break
+    assert info["success"] and info["segment"][0] == tree.leaves[0]
