@@ -9,8 +9,11 @@ backend), so use one integrator object per simulation.
   collision, Rayleigh and inertial-relaxation times (:mod:`mrinav.dem.guard`).
 - :class:`Overdamped` — inertia dropped (Stokes number ~1e-6, PHYSICS.md §3):
   ``v = u + F/(6πηa λ_f)``, ``ω = Ω0 + T/(8πηa³ λ_m)``, ``x ← x + v dt`` (explicit Euler),
-  where F, T are all non-hydrodynamic forces; contact dampers are off (the fluid drag
-  dominates them). Brownian motion, when ``"brownian"`` is a term, adds
+  where F, T are all non-hydrodynamic forces; contact dampers are off. The Stokes drag is
+  implied (it is the mobility): the ``drag`` term need not be listed and is never added
+  as a force. Needs softened contacts to take larger steps than Newton–Euler.
+- :class:`OverdampedImplicit` — the same with the contacts by backward Euler (Newton on a
+  sparse system); limited by the drift rules only, see its docstring. Brownian motion, when ``"brownian"`` is a term, adds
   ``√(2 D dt) N(0, 1)`` per coordinate, ``D = k_B T/(6πηa λ_f)`` (rotation likewise).
 - :func:`run` — repeat steps with a callback, the guard checking the state.
 
