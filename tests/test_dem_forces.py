@@ -347,3 +347,35 @@ def test_bad_parameters_name_the_field():
     with pytest.raises(ValueError, match="backend"):
         compute_forces(State.at_rest([[0, 0, 0]]), Particles.from_material([A], MAGNETITE),
                        Physics(), backend="fortran")
+
+
+def test_dem_laws_evaluate_symbolically_with_casadi():
+    """The DEM laws serve casadi symbols too (for the NMPC), with the same values."""
+    import casadi as ca
+    x = ca.SX.sym("x", 4)
+    cases = [
+        (laws.dipole_force_coeffs, [3e-7, 1e-15, 2e-15, 1.5e-30]),
+        (laws.dipole_field_coeffs, [3e-7, 1e-15]),
+        (laws.normal_contact_force, [4e7, 1e-6, 2e-9, 1e-3]),
+        (laws.vdw_sphere_force, [2.3e-7, 1e-7, 1.2e-7, 3.3e-20]),
+        (laws.saturation_scale, [3e-15, 2e-15]),
+        (laws.hertz_contact_stiffness, [4e7, 2e-9]),
+        (laws.coulomb_scale, [1e-9, 0.3, 2e-9]),
+    ]
+    for law, vals in cases:
+        k = len(vals)
+        args = [x[i] for i in range(k)]
+        if law is laws.vdw_sphere_force:
+            args = args + [0.4e-9]
+            vals_np = vals + [0.4e-9]
+        else:
+            vals_np = vals
+        out = law(*args)
+        outs = out if isinstance(out, tuple) else (out,)
+        fn = ca.Function("f", [x], list(outs))
+        got = fn(vals + [0.0] * (4 - k))
+        got = got if isinstance(got, (list, tuple)) else [got]
+        ref = law(*[np.float64(v) for v in vals_np])
+        ref = ref if isinstance(ref, tuple) else (ref,)
+        for g, r in zip(got, ref):
+            assert float(g) == pytest.approx(float(r), rel=1e-12), law.__name__
