@@ -30,7 +30,7 @@ from mrinav import vessels
 from mrinav.body import advance_cycle, advance_cycle_ref
 from mrinav.mri import njit, plan_cycle, plan_cycle_ref, refresh_cache
 from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_batch,
-                             tracker_step_ref)
+                             tracker_batch_iso, tracker_step_ref)
 
 #: Reward weights: success/wrong-branch bonus per body, effort penalty per mean a².
 TERMINAL_REWARD = 10.0
@@ -81,6 +81,7 @@ class CoreParams:
     gvec: np.ndarray         # [dim]
     mdir: np.ndarray         # [dim]
     kf: tuple                # (F, B, H, Q, R)
+    kf_iso: np.ndarray       # [4] (T, μ, q, σ²) of a per-axis model, or T = −1 (general filter)
     noise: np.ndarray        # [2] (σ, p_drop)
     prior: np.ndarray        # [2] (σ_p, σ_v)
     leaves: np.ndarray       # [nl] int64
@@ -264,7 +265,7 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
                   radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
                   k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
                   target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
-                  privileged, obs, parts, terminated):
+                  privileged, obs, parts, terminated, kf_iso):
     """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
     cycle's measurement, body motion, Kalman filter, reward parts ``parts [B, 3]``
     (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``.
@@ -293,7 +294,10 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
             oks[b, i] = ok and status[b, i] == 0
     advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
                   div_n, div_c, bodyp, phys, gvec, mdir, impulse)
-    tracker_batch(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, F, B, H, Q, R, x_est, P_est)
+    if kf_iso[0] > 0.0:   # per-axis model: the 2 × 2 block filter (same results)
+        tracker_batch_iso(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, kf_iso, x_est, P_est)
+    else:
+        tracker_batch(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, F, B, H, Q, R, x_est, P_est)
     for b in range(nbatch):
         k[b] += 1
     _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on_route, route_cum, route_len,
@@ -307,7 +311,7 @@ def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, sta
                            radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys,
                            episode, k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
                            last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
-                           progress, decided, privileged, obs, parts, terminated):
+                           progress, decided, privileged, obs, parts, terminated, kf_iso):
     """:func:`navigate_step` on chunks of environments in parallel (identical results)."""
     nbatch = pos.shape[0]
     nchunks = min(nbatch, 16)
@@ -319,7 +323,7 @@ def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, sta
                       noise, x_lag[lo:hi], P_lag[lo:hi], zbuf[lo:hi], okbuf[lo:hi], ubuf[lo:hi], F, B, H, Q, R,
                       latency, x_est[lo:hi], P_est[lo:hi], last_action[lo:hi], target_idx[lo:hi], leaves, on_route,
                       route_next, route_cum, route_len, scales, progress[lo:hi], decided[lo:hi], privileged,
-                      obs[lo:hi], parts[lo:hi], terminated[lo:hi])
+                      obs[lo:hi], parts[lo:hi], terminated[lo:hi], kf_iso)
 
 
 #: Serial driver (default) and a parallel one (``prange`` over chunks of environments;
@@ -488,7 +492,7 @@ class NavigateCore:
                       self.impulse, self.keys, self.episode, self.k, p.noise, self.x_lag, self.P_lag, self.zbuf,
                       self.okbuf, self.ubuf, F, Bm, H, Q, R, p.latency, self.x_est, self.P_est, self.last_action,
                       self.target_idx, p.leaves, p.on_route, p.route_next, p.route_cum, p.route_len, p.scales,
-                      self.progress, self.decided, p.privileged, self.obs, self.parts, self.terminated)
+                      self.progress, self.decided, p.privileged, self.obs, self.parts, self.terminated, p.kf_iso)
 
     def state_copy(self) -> dict:
         """A deep copy of every state array (for the reference comparison and snapshots)."""

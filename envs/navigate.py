@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from mrinav import vessels
 from mrinav.body import body_params
-from mrinav.tracking import kf_model
+from mrinav.tracking import isotropic_params, kf_model
 
 from ._core import OBS_BOUND, CoreParams, NavigateCore, obs_size, route_tables
 from .scenarios import Scenario, make_scenario
@@ -35,7 +35,7 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         tree=(ta["starts"], ta["directions"], ta["lengths"], ta["radii"], ta["mean_speeds"], ta["children"],
               ta["parent"], ta["div_normal"], ta["div_offset"]),
         bodyp=body_params(scn.bodies, scn.fluid), phys=pl["phys"], gvec=np.asarray(scn.gravity, dtype=float),
-        mdir=mdir, kf=tuple(np.ascontiguousarray(kf[k]) for k in "FBHQR"),
+        mdir=mdir, kf=tuple(np.ascontiguousarray(kf[k]) for k in "FBHQR"), kf_iso=isotropic_params(kf),
         noise=np.array([scn.tracking.noise_std, scn.tracking.dropout_probability]),
         prior=np.array([scn.tracking.initial_position_std, scn.tracking.initial_velocity_std]),
         leaves=tree.leaves.astype(np.int64), on_route=on, route_next=nxt, route_cum=cum, route_len=tot,

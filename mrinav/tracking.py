@@ -379,6 +379,88 @@ def tracker_batch(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, 
                 kf_predict(xo, Po, F, B, u_buf[b, i, t % nbuf], Q, work)
 
 
+def isotropic_params(model: dict) -> np.ndarray:
+    """``[T, μ, q, σ²]`` if ``model`` has the per-axis structure :func:`kf_model` builds
+    (``F, B, H, Q, R`` = 2 × 2 blocks ⊗ I), else ``[-1, 0, 0, 0]``.
+
+    With that structure and a block-isotropic covariance, the covariance stays
+    ``P₂ ⊗ I`` (a measurement or a dropout hits all axes of a body at once), so
+    :func:`tracker_batch_iso` can run the filter on the 2 × 2 block.
+    """
+    F, B, H, Q, R = (np.asarray(model[k]) for k in "FBHQR")
+    d = H.shape[0]
+    t, mu, q, r = F[0, d], B[0, 0], Q[d, d] / max(F[0, d], 1e-300), R[0, 0]
+    ref = kf_model(d, t, mu, q, np.sqrt(r))
+    ok = all(np.allclose(ref[k], np.asarray(model[k]), rtol=1e-12, atol=0.0) for k in "FBHQ")
+    ok = ok and np.allclose(R, r * np.eye(d), rtol=1e-12, atol=0.0)
+    return np.array([t, mu, q, r]) if ok else np.array([-1.0, 0.0, 0.0, 0.0])
+
+
+@njit
+def _iso_predict(x, P, u, d, t, mu, q):
+    """Block form of :func:`kf_predict` (P stored full, = P₂ ⊗ I)."""
+    for k in range(d):
+        x[k] += t * x[d + k] + mu * u[k]
+    p00, p01, p10, p11 = P[0, 0], P[0, d], P[d, 0], P[d, d]
+    f00, f01 = p00 + t * p10, p01 + t * p11
+    n00 = f00 + t * f01 + q * t * t * t / 3.0
+    n01 = f01 + q * t * t / 2.0
+    n10 = p10 + t * p11 + q * t * t / 2.0
+    n11 = p11 + q * t
+    for k in range(d):
+        P[k, k], P[k, d + k], P[d + k, k], P[d + k, d + k] = n00, n01, n10, n11
+
+
+@njit
+def _iso_update(x, P, z, d, r):
+    """Block form of :func:`kf_update` (Joseph form; P stored full, = P₂ ⊗ I)."""
+    p00, p01, p10, p11 = P[0, 0], P[0, d], P[d, 0], P[d, d]
+    s = p00 + r
+    k0, k1 = p00 / s, p10 / s
+    for k in range(d):
+        y = z[k] - x[k]
+        x[k] += k0 * y
+        x[d + k] += k1 * y
+    a00, a01 = (1.0 - k0) * p00, (1.0 - k0) * p01
+    a10, a11 = p10 - k1 * p00, p11 - k1 * p01
+    n00 = a00 * (1.0 - k0) + r * k0 * k0
+    n01 = a01 - a00 * k1 + r * k0 * k1
+    n10 = a10 * (1.0 - k0) + r * k1 * k0
+    n11 = a11 - a10 * k1 + r * k1 * k1
+    for k in range(d):
+        P[k, k], P[k, d + k], P[d + k, k], P[d + k, d + k] = n00, n01, n10, n11
+
+
+@njit
+def tracker_batch_iso(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new, iso, x_out, P_out):
+    """:func:`tracker_batch` for a per-axis model (``iso`` from :func:`isotropic_params`).
+
+    Same results to rounding (tests compare it with the general kernel and filterpy);
+    about 4× fewer operations at dim 2, 9× at dim 3.
+    """
+    nbatch, nbod, d = x_lag.shape[0], x_lag.shape[1], z_new.shape[2]
+    t, mu, q, r = iso[0], iso[1], iso[2], iso[3]
+    nbuf = latency + 1
+    for b in range(nbatch):
+        kb = k[b]
+        for i in range(nbod):
+            xl, Pl = x_lag[b, i], P_lag[b, i]
+            slot = kb % nbuf
+            u_buf[b, i, slot, :] = u_new[b]
+            z_buf[b, i, slot, :] = z_new[b, i]
+            ok_buf[b, i, slot] = ok_new[b, i]
+            if kb >= latency:
+                j = (kb - latency) % nbuf
+                if ok_buf[b, i, j]:
+                    _iso_update(xl, Pl, z_buf[b, i, j], d, r)
+                _iso_predict(xl, Pl, u_buf[b, i, j], d, t, mu, q)
+            xo, Po = x_out[b, i], P_out[b, i]
+            xo[:] = xl
+            Po[:, :] = Pl
+            for tt in range(max(0, kb - latency + 1), kb + 1):
+                _iso_predict(xo, Po, u_buf[b, i, tt % nbuf], d, t, mu, q)
+
+
 def kf_predict_ref(x, P, F, B, u, Q):
     """Batched NumPy predict: x [M, n], P [M, n, n], u [M, dim]. Returns (x, P)."""
     return x @ F.T + u @ B.T, F @ P @ F.T + Q

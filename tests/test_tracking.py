@@ -133,3 +133,32 @@ def test_config_validation():
     with pytest.raises(ConfigError, match="dropout_probability"):
         load(TrackingConfig, {"dropout_probability": 1.0})
     assert load(TrackingConfig, {"noise_std": "0.2 mm"}).noise_std == pytest.approx(2e-4)
+
+
+@pytest.mark.parametrize("dim,latency", [(2, 1), (3, 2)])
+def test_block_filter_equals_general_filter(dim, latency):
+    from mrinav.tracking import isotropic_params, tracker_batch, tracker_batch_iso
+    model, xs, us, zs, oks = _synthetic(dim, 120, 3, latency, 0.25, 1e-4)
+    iso = isotropic_params(model)
+    assert iso[0] == pytest.approx(0.03)
+    n, B, nb = 2 * dim, 3, 2
+    P0 = np.diag([3e-4**2] * dim + [5e-3**2] * dim)
+    st = [dict(x=np.zeros((B, nb, n)), P=np.tile(P0, (B, nb, 1, 1)), zb=np.zeros((B, nb, latency + 1, dim)),
+               ok=np.zeros((B, nb, latency + 1), np.bool_), ub=np.zeros((B, nb, latency + 1, dim)),
+               xo=np.zeros((B, nb, n)), Po=np.zeros((B, nb, n, n))) for _ in range(2)]
+    F, Bm, H, Q, R = (model[k] for k in "FBHQR")
+    rng = np.random.default_rng(0)
+    for k in range(120):
+        kk = np.full(B, k, np.int64)
+        u = np.tile(us[k], (B, 1))
+        z = np.tile(zs[k], (B, nb, 1)) + rng.normal(0, 1e-5, (B, nb, dim))
+        ok = rng.uniform(size=(B, nb)) > 0.3
+        a, b = st
+        tracker_batch(a["x"], a["P"], a["zb"], a["ok"], a["ub"], kk, latency, u, z, ok, F, Bm, H, Q, R, a["xo"], a["Po"])
+        tracker_batch_iso(b["x"], b["P"], b["zb"], b["ok"], b["ub"], kk, latency, u, z, ok, iso, b["xo"], b["Po"])
+        np.testing.assert_allclose(b["xo"], a["xo"], rtol=1e-11, atol=1e-16)
+        np.testing.assert_allclose(b["Po"], a["Po"], rtol=1e-11, atol=1e-24)
+    # a model without the per-axis structure is recognised as such
+    m2 = dict(model)
+    m2["R"] = np.diag(np.arange(1, dim + 1) * 1e-8)
+    assert isotropic_params(m2)[0] < 0
