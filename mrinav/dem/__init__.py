@@ -14,6 +14,8 @@ Public API (documented in docs/engine.md)
 
 from __future__ import annotations
 
+import numpy as np
+
 from .model import (POTENTIAL_TERMS, TERMS, ContactHistory, Flow, ForceResult, Particles,
                     Physics, State, Walls)
 
@@ -49,6 +51,15 @@ def compute_forces(state: State, particles: Particles, physics: Physics, *,
     -------
     ForceResult
     """
+    if not np.isfinite(state.positions).all():
+        # A previous step blew up. Refuse here: NaN positions would otherwise reach the
+        # neighbour search and the compiled contact collection (undefined cell indices).
+        from .guard import StepRefused
+        bad = int(np.count_nonzero(~np.isfinite(state.positions).all(axis=1)))
+        raise StepRefused(f"{bad} of {state.positions.shape[0]} particle positions are not finite "
+                          f"at t = {state.t:.6g} s (rule 'non-finite'): the step before was unstable; "
+                          "reduce the time step (mrinav.dem.guard.stable_step)", "non-finite",
+                          float("nan"), float("nan"))
     if backend == "numpy":
         from .forces_ref import compute_forces_ref
         return compute_forces_ref(state, particles, physics, per_term=per_term,
