@@ -80,7 +80,7 @@ def test_serial_and_parallel_builds_give_identical_forces():
         eb = np.zeros((bounds.size - 1, 2))
         nc = np.zeros(n, dtype=np.int64)
         build(s.positions, mom, np.full(n, a), np.full(n, 1e-20), nl.start, nl.index, False,
-              bounds, True, (12 * a) ** 2, True, 2 * a, 4e-10, 1.0, True, fb, tb, eb, nc)
+              bounds, True, (12 * a) ** 2, True, 2 * a, 4e-10, 1.0, True, fb, tb, eb, nc, True)
         f = np.zeros((n, 3))
         t = np.zeros((n, 3))
         K._reduce_buffers.serial(bounds, fb, f)   # rows below a chunk's start are unused

@@ -183,8 +183,12 @@ def compute_forces_ref(state: State, particles: Particles, physics: Physics, *,
             f, t = out["dipole"]
             np.add.at(f, i_, fij)
             np.add.at(f, j_, -fij)
-            np.add.at(t, i_, cross(mi, b_at_i))
-            np.add.at(t, j_, cross(mj, b_at_j))
+            if physics.magnetization == "mutual":
+                # saturated / linear moments stand for moments along the local field, whose
+                # body torque m × B_local is 0: the dipole torque is dropped for them (see
+                # mrinav.dem.magnetics, "Body torques")
+                np.add.at(t, i_, cross(mi, b_at_i))
+                np.add.at(t, j_, cross(mj, b_at_j))
             en["dipole"] = float(np.sum(laws.dipole_pair_energy(d_, mir, mjr, mimj)))
         if "vdw" in terms:
             gap = d - a[ii] - a[jj]

@@ -145,8 +145,14 @@ def _reduce_buffers(bounds, buf, out):
 
 @dual(fastmath=FAST, min_items=2000)
 def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc_dip2, do_vdw,
-                 vdw_gap_cut, vdw_min_gap, ham_scale, want_e, fbuf, tbuf, ebuf, ncont):
-    """Dipole and vdW over the half list; chunk c accumulates into fbuf[c], tbuf[c]."""
+                 vdw_gap_cut, vdw_min_gap, ham_scale, want_e, fbuf, tbuf, ebuf, ncont,
+                 dip_torque):
+    """Dipole and vdW over the half list; chunk c accumulates into fbuf[c], tbuf[c].
+
+    ``dip_torque``: add the dipole body torques ``m_i × B_j`` (only for mutual induction;
+    saturated / linear moments stand for moments along the local field, whose body torque
+    vanishes: see :mod:`mrinav.dem.magnetics`).
+    """
     n = pos.shape[0]
     for c in prange(bounds.size - 1):
         fb = fbuf[c]
@@ -211,20 +217,21 @@ def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc
                     gx = c_mj * mjx + c_mi * mix + c_r * nx
                     gy = c_mj * mjy + c_mi * miy + c_r * ny
                     gz = c_mj * mjz + c_mi * miz + c_r * nz
-                    b_r, b_m = _dip_field(d, mjr)         # field of j at i
-                    bx = b_r * nx + b_m * mjx
-                    by = b_r * ny + b_m * mjy
-                    bz = b_r * nz + b_m * mjz
-                    tx += miy * bz - miz * by
-                    ty += miz * bx - mix * bz
-                    tz += mix * by - miy * bx
-                    b_r, b_m = _dip_field(d, mir)         # field of i at j
-                    bx = b_r * nx + b_m * mix
-                    by = b_r * ny + b_m * miy
-                    bz = b_r * nz + b_m * miz
-                    tb[j, 0] += mjy * bz - mjz * by
-                    tb[j, 1] += mjz * bx - mjx * bz
-                    tb[j, 2] += mjx * by - mjy * bx
+                    if dip_torque:
+                        b_r, b_m = _dip_field(d, mjr)         # field of j at i
+                        bx = b_r * nx + b_m * mjx
+                        by = b_r * ny + b_m * mjy
+                        bz = b_r * nz + b_m * mjz
+                        tx += miy * bz - miz * by
+                        ty += miz * bx - mix * bz
+                        tz += mix * by - miy * bx
+                        b_r, b_m = _dip_field(d, mir)         # field of i at j
+                        bx = b_r * nx + b_m * mix
+                        by = b_r * ny + b_m * miy
+                        bz = b_r * nz + b_m * miz
+                        tb[j, 0] += mjy * bz - mjz * by
+                        tb[j, 1] += mjz * bx - mjx * bz
+                        tb[j, 2] += mjx * by - mjy * bx
                     if want_e:
                         ed += _dip_energy(d, mir, mjr, mimj)
                 if vdw:
@@ -664,7 +671,8 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         ebuf = np.zeros((nch, 2))
         _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs,
                      bounds, do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
-                     physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont)
+                     physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont,
+                     physics.magnetization == "mutual")
         if nch > 1:
             _reduce_buffers(n, bounds, fbuf, force)
             _reduce_buffers(n, bounds, tbuf, torque)

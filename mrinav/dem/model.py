@@ -270,6 +270,9 @@ class Physics:
         ``saturated``: |m| = M_s V_m along the external field at the particle;
         ``linear``: Eq. 12 in the external field only, capped at M_s V_m;
         ``mutual``: Eqs. 10–12 coupled (mutual induction), capped, solved iteratively.
+        With ``saturated`` and ``linear`` the dipole body torques are not applied (the
+        moments stand for moments along the local field, whose torque ``m × B_loc`` is 0;
+        :mod:`mrinav.dem.magnetics`).
     dipole_cutoff : m
         Centre-distance cutoff of the dipole–dipole sum; inf = all pairs.
     contact_stiffness_scale : float

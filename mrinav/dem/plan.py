@@ -562,11 +562,11 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                                 f"max |G − Gᵀ| = {curl:.3g} T/m); used as given"))
     if magnetization == "saturated" and "contact_tangential" in on and "dipole" in on:
         dec.append(Decision("note", "saturated torques",
-                            "saturated moments lie along B0, not along the local field, so the "
-                            "dipole torques m × B_dip spin the spheres; through tangential "
-                            "contacts this slows chain alignment (chains-80, 30 µs: 8-12° off the "
-                            "field against 0.3-0.8° with magnetization = 'mutual'); use 'mutual' "
-                            "or frictionless contacts (friction = 0)"))
+                            "saturated moments are placed along B0 (an approximation of the "
+                            "local field's direction), so their dipole body torques m × B_dip "
+                            "are dropped: a moment along the local field feels no torque "
+                            "(m × B_local = 0). With them, tangential contacts slowed chain "
+                            "alignment ~25x (engine docs, docs/engine.md)"))
     if w.kind != "none":
         lam = 2 * sc["radius_max_m"] / w.width
         dec.append(Decision("note", "wall hydrodynamics",
