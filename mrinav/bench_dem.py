@@ -66,6 +66,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed")
     parser.add_argument("--block-seconds", type=float, default=0.6,
                         help="length of one timed block in the throughput sweep")
+    parser.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
+                        help="throughput: particle counts (default: 1e2 ... 1e5, quick: to 1e4)")
+    parser.add_argument("--dims", type=int, nargs="+", default=None, choices=(2, 3),
+                        help="throughput: dimensions (default: 2 3)")
+    parser.add_argument("--blocks", type=int, default=None,
+                        help="throughput: timed blocks per size (default 5, 3 above N = 3e4)")
+    parser.add_argument("--compare-general", action="store_true",
+                        help="throughput: also time the general kernels (no specialised fast "
+                             "paths), blocks interleaved with the default ones")
 
 
 # ---------------------------------------------------------------------------------------
@@ -104,44 +113,85 @@ def bench_physics(dim: int, radius: float, **kw) -> Physics:
 # ---------------------------------------------------------------------------------------
 
 
-def _time_steps(it, state, particles, physics, dt, block_s, blocks):
-    state = it.step(state, particles, physics, dt)          # compile / warm
-    state = it.step(state, particles, physics, dt)
-    t0 = time.perf_counter()
-    state = it.step(state, particles, physics, dt)
-    one = max(time.perf_counter() - t0, 1e-6)
-    per_block = max(1, int(block_s / one))
-    rates = []
-    for _ in range(blocks):
-        t0 = time.perf_counter()
-        for _ in range(per_block):
-            state = it.step(state, particles, physics, dt)
-        rates.append((time.perf_counter() - t0) / per_block)
-    return float(np.median(rates)), per_block * blocks, state
+def _time_steps(it, state, particles, physics, dt, block_s, blocks, variants=(True,)):
+    """Median seconds per step of each variant (``kernels.FAST_PATHS`` value), blocks
+    interleaved so that every variant sees the same machine load.
+
+    Returns ``({variant: seconds_per_step}, steps_timed_per_variant, state of the first)``;
+    every variant advances its own copy of the state with its own integrator.
+    """
+    from mrinav.dem import kernels
+    from mrinav.dem.integrators import make_integrator as _make
+
+    its = {v: (it if k == 0 else _make(it.name, "numba")) for k, v in enumerate(variants)}
+    states = {v: state.copy() for v in variants}
+    per_block = None
+    try:
+        for v in variants:
+            kernels.FAST_PATHS = v
+            st = states[v]
+            st = its[v].step(st, particles, physics, dt)      # compile / warm
+            st = its[v].step(st, particles, physics, dt)
+            t0 = time.perf_counter()
+            st = its[v].step(st, particles, physics, dt)
+            one = max(time.perf_counter() - t0, 1e-6)
+            per_block = per_block or max(1, int(block_s / one))
+            states[v] = st
+        rates = {v: [] for v in variants}
+        for _ in range(blocks):
+            for v in variants:
+                kernels.FAST_PATHS = v
+                st = states[v]
+                t0 = time.perf_counter()
+                for _ in range(per_block):
+                    st = its[v].step(st, particles, physics, dt)
+                rates[v].append((time.perf_counter() - t0) / per_block)
+                states[v] = st
+    finally:
+        kernels.FAST_PATHS = True
+    return ({v: float(np.median(r)) for v, r in rates.items()}, per_block * blocks,
+            states[variants[0]])
 
 
-def throughput(quick: bool, seed: int, block_s: float) -> tuple[list, dict, dict]:
+def throughput(quick: bool, seed: int, block_s: float, sizes=None, dims=None, blocks=None,
+               compare_general: bool = False) -> tuple[list, dict, dict]:
+    """Throughput rows, fitted exponents and cost growth (see the module docstring).
+
+    ``compare_general``: each row also has ``general_particle_steps_per_s``, the same scene
+    with the specialised kernels off (``kernels.FAST_PATHS = False``), blocks interleaved.
+    """
     a = 100e-9
-    ns = [100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
+    ns = sizes or ([100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000])
+    dims = dims or (2, 3)
+    variants = (True, False) if compare_general else (True,)
     rows = []
-    for dim in (2, 3):
+    for dim in dims:
         for n in ns:
             p = Particles.from_material(np.full(n, a), MAGNETITE)
             ph = bench_physics(dim, a)
             s = lattice_scene(n, dim, 0.01, a, seed)
             dt = check_step(p, ph, 1.0, "overdamped", policy="adapt")
             it = make_integrator("overdamped", "numba")
-            blocks = 5 if n <= 30000 else 3
-            per_step, steps, s = _time_steps(it, s, p, ph, dt, block_s, blocks)
-            rows.append(dict(dim=dim, n=n, particle_steps_per_s=n / per_step,
-                             seconds_per_step=per_step, steps_timed=steps,
-                             neighbor_builds=it.neighbors.builds,
-                             contacts=int(s.contacts.pairs.shape[0]), dt_s=dt))
+            nb = blocks or (5 if n <= 30000 else 3)
+            times, steps, s = _time_steps(it, s, p, ph, dt, block_s, nb, variants)
+            per_step = times[True]
+            row = dict(dim=dim, n=n, particle_steps_per_s=n / per_step,
+                       seconds_per_step=per_step, steps_timed=steps,
+                       neighbor_builds=it.neighbors.builds,
+                       contacts=int(s.contacts.pairs.shape[0]), dt_s=dt)
+            extra = ""
+            if compare_general:
+                row["general_particle_steps_per_s"] = n / times[False]
+                row["general_seconds_per_step"] = times[False]
+                extra = f"; general kernels {n / times[False]:.3g} ({times[False] / per_step:.2f}x)"
+            rows.append(row)
             print(f"  throughput dim={dim} N={n:>6}: {n / per_step:.3g} particle-steps/s "
-                  f"({per_step * 1e3:.3g} ms/step)", flush=True)
+                  f"({per_step * 1e3:.3g} ms/step){extra}", flush=True)
     expo, growth = {}, {}
-    for dim in (2, 3):
+    for dim in dims:
         sel = [r for r in rows if r["dim"] == dim and r["n"] >= 1000]
+        if len(sel) < 2:
+            continue
         x = np.log([r["n"] for r in sel])
         y = np.log([r["seconds_per_step"] for r in sel])
         expo[str(dim)] = float(np.polyfit(x, y, 1)[0])
@@ -445,7 +495,11 @@ def run(args) -> int:
     t0 = time.perf_counter()
     if "throughput" in parts:
         print("throughput sweep ...", flush=True)
-        rows, expo, growth = throughput(args.quick, args.seed, args.block_seconds)
+        rows, expo, growth = throughput(args.quick, args.seed, args.block_seconds,
+                                        sizes=getattr(args, "sizes", None),
+                                        dims=getattr(args, "dims", None),
+                                        blocks=getattr(args, "blocks", None),
+                                        compare_general=getattr(args, "compare_general", False))
         result["throughput"] = rows
         result["scaling_exponent"] = expo
         result["cost_growth_per_particle_step"] = growth

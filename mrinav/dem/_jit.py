@@ -77,7 +77,12 @@ class Dual:
         else:
             best = min(times, key=times.get)
             other = "serial" if best == "parallel" else "parallel"
-            pick = other if self._calls % self.PROBE_EVERY == 0 else best
+            # probe the other build less often the slower it was (a parallel region that
+            # waited for a busy core costs milliseconds): every 50 calls at a ratio ≤ 2,
+            # up to every 400 calls at a ratio ≥ 16
+            ratio = times[other] / max(times[best], 1e-12)
+            every = self.PROBE_EVERY * int(min(8.0, max(1.0, ratio / 2.0)))
+            pick = other if self._calls % every == 0 else best
         fn = self.parallel if pick == "parallel" else self.serial
         t0 = time.perf_counter()
         out = fn(*args)

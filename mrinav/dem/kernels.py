@@ -59,6 +59,11 @@ _pipe_w = jit(laws.poiseuille_pipe_spin)
 _sat_scale = jit(laws.saturation_scale)
 
 FLOW_CODES = {"none": 0, "uniform": 1}
+
+#: Use the specialised kernels (equal-moment pair kernel, ...) where they apply. False
+#: runs the general kernels everywhere (the same results to round-off; kept selectable so
+#: the benchmark can measure old against new in one run: ``mrinav bench dem --general``).
+FAST_PATHS = True
 WALL_CODES = {"none": 0, "channel": 1, "pipe": 2}
 
 
@@ -136,6 +141,18 @@ def _reduce_buffers(bounds, buf, out):
                 break
             for k in range(out.shape[1]):
                 out[i, k] += buf[c, i, k]
+
+
+@dual(min_items=50000)
+def _reduce_into_first(bounds, buf):
+    """buf[0, i] += sum over chunks c ≥ 1 with bounds[c] <= i of buf[c, i]."""
+    nch = bounds.size - 1
+    for i in prange(buf.shape[1]):
+        for c in range(1, nch):
+            if bounds[c] > i:
+                break
+            for k in range(buf.shape[2]):
+                buf[0, i, k] += buf[c, i, k]
 
 
 # ---------------------------------------------------------------------------------------
@@ -259,6 +276,78 @@ def _pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc
         ebuf[c, 1] = ev
 
 
+@dual(fastmath=FAST, min_items=2000)
+def _pair_kernel_uniform(pos, mom, rad, start, index, all_pairs, bounds, rc_dip2, want_e,
+                         fbuf, ebuf, ncont):
+    """Dipole forces of equal moments ``mom`` [3] (saturated in a uniform field), no torque.
+
+    The case of the throughput target: with ``m_i = m_j = m`` the pair force
+    ``F = (c_mj + c_mi) m + c_r n`` depends on the geometry only (same law,
+    ``laws.dipole_force_coeffs``), so no moment is loaded per pair, and there are no body
+    torques (saturated moments, :mod:`mrinav.dem.magnetics`) and no vdW. Chunk c
+    accumulates into fbuf[c]; contact counts per row go to ncont as in :func:`_pair_kernel`.
+    """
+    n = pos.shape[0]
+    mx = mom[0]
+    my = mom[1]
+    mz = mom[2]
+    mm = mx * mx + my * my + mz * mz
+    for c in prange(bounds.size - 1):
+        fb = fbuf[c]
+        for i in range(bounds[c], n):
+            fb[i, 0] = 0.0
+            fb[i, 1] = 0.0
+            fb[i, 2] = 0.0
+        ed = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            nc = 0
+            ai = rad[i]
+            pix = pos[i, 0]
+            piy = pos[i, 1]
+            piz = pos[i, 2]
+            lo = i + 1 if all_pairs else start[i]
+            hi = n if all_pairs else start[i + 1]
+            for q in range(lo, hi):
+                j = q if all_pairs else index[q]
+                rx = pix - pos[j, 0]
+                ry = piy - pos[j, 1]
+                rz = piz - pos[j, 2]
+                d2 = rx * rx + ry * ry + rz * rz
+                s = ai + rad[j]
+                if d2 < s * s:
+                    nc += 1
+                if d2 >= rc_dip2:
+                    continue
+                d = math.sqrt(d2)
+                inv_d = 1.0 / d
+                nx = rx * inv_d
+                ny = ry * inv_d
+                nz = rz * inv_d
+                mr = mx * nx + my * ny + mz * nz
+                c_mj, c_mi, c_r = _dip_force(d, mr, mr, mm)
+                cm = c_mj + c_mi
+                gx = cm * mx + c_r * nx
+                gy = cm * my + c_r * ny
+                gz = cm * mz + c_r * nz
+                if want_e:
+                    ed += _dip_energy(d, mr, mr, mm)
+                fx += gx
+                fy += gy
+                fz += gz
+                fb[j, 0] -= gx
+                fb[j, 1] -= gy
+                fb[j, 2] -= gz
+            fb[i, 0] += fx
+            fb[i, 1] += fy
+            fb[i, 2] += fz
+            ncont[i] = nc
+        ebuf[c, 0] = ed
+        ebuf[c, 1] = 0.0
+
+
 @dual(min_items=50000)
 def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
     n = pos.shape[0]
@@ -278,6 +367,15 @@ def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
                 pairs[k, 0] = i
                 pairs[k, 1] = j
                 k += 1
+
+
+@jit
+def _rows_equal(a):
+    """Whether every row of ``a`` [N, 3] equals the first (exits at the first mismatch)."""
+    for i in range(1, a.shape[0]):
+        if a[i, 0] != a[0, 0] or a[i, 1] != a[0, 1] or a[i, 2] != a[0, 2]:
+            return False
+    return True
 
 
 @jit
@@ -584,16 +682,21 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
             return b
         return solve_mutual(pos, particles, physics, field_fn, warm=warm)
     uniform = not np.any(physics.gradient)
+    if neighbors is not None:
+        neighbors.moments_equal = None      # unknown unless cached below
     if uniform and neighbors is not None:
         # a uniform field gives position-independent moments: reuse them between steps
         key = (physics.magnetization, tuple(physics.B0), id(particles), n)
         cached = getattr(neighbors, "moment_cache", None)
         if cached is not None and cached[0] == key and cached[2] is particles:
+            neighbors.moments_equal = cached[3]
             return cached[1].copy()
     _external_moments(n, pos, physics.B0, physics.gradient, particles.saturation_moment,
                       susceptibility(particles), physics.magnetization == "saturated", out)
     if uniform and neighbors is not None:
-        neighbors.moment_cache = (key, out.copy(), particles)
+        equal = bool(n > 0 and _rows_equal(out))
+        neighbors.moment_cache = (key, out.copy(), particles, equal)
+        neighbors.moments_equal = equal
     return out
 
 
@@ -608,9 +711,12 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     terms = physics.terms
     nl = neighbors if neighbors is not None else NeighborList()
     magnetic = bool({"field", "dipole"} & terms)
+    own_moments = moments is None
+    moments_equal = None        # whether all moments are equal (None: not known yet)
     if moments is None:
         moments = (moments_numba(pos, particles, physics, warm=state.moments, neighbors=nl)
                    if magnetic else np.zeros((n, 3)))
+        moments_equal = getattr(nl, "moments_equal", None) if magnetic else None
     mom = np.ascontiguousarray(moments, dtype=np.float64)
 
     if per_term:
@@ -669,11 +775,26 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         else:
             fbuf, tbuf = _buffers(nch, n)
         ebuf = np.zeros((nch, 2))
-        _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs,
-                     bounds, do_dip, rc_dip2, do_vdw, physics.vdw_cutoff, physics.vdw_min_gap,
-                     physics.hamaker_scale, energies, fbuf, tbuf, ebuf, ncont,
-                     physics.magnetization == "mutual")
-        if nch > 1:
+        # equal moments without torques or vdW: the geometry-only kernel (same law)
+        uniform = (FAST_PATHS and do_dip and not do_vdw and physics.magnetization != "mutual"
+                   and n > 0 and (moments_equal if moments_equal is not None
+                                  else _rows_equal(mom)))
+        if uniform:
+            if nch > 1:
+                # chunk 0 accumulates into the force array itself (the kernel zeroes it),
+                # the others are added to it afterwards: half the reduction work
+                fbuf = np.empty((nch, n, 3))
+            _pair_kernel_uniform(n, pos, mom[0].copy(), a, nl.start, nl.index, nl.all_pairs,
+                                 bounds, rc_dip2, energies, fbuf, ebuf, ncont)
+            if nch > 1:
+                _reduce_into_first(n, bounds, fbuf)
+                force = fbuf[0]
+        else:
+            _pair_kernel(n, pos, mom, a, particles.hamaker, nl.start, nl.index, nl.all_pairs,
+                         bounds, do_dip, rc_dip2, do_vdw, physics.vdw_cutoff,
+                         physics.vdw_min_gap, physics.hamaker_scale, energies, fbuf, tbuf, ebuf,
+                         ncont, physics.magnetization == "mutual")
+        if nch > 1 and not uniform:
             _reduce_buffers(n, bounds, fbuf, force)
             _reduce_buffers(n, bounds, tbuf, torque)
     if energies:
@@ -742,6 +863,10 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
 
     # one-body terms
     do_field = "field" in terms
+    if (FAST_PATHS and do_field and own_moments and not energies
+            and physics.magnetization != "mutual" and not np.any(physics.gradient)):
+        # moments computed here along a uniform B0: (m·∇)B = 0 and m × B0 = 0 (to round-off)
+        do_field = False
     do_drag = "drag" in terms
     do_grav = "gravity" in terms
     if do_field or do_drag or do_grav:
