@@ -351,7 +351,8 @@ def test_bad_parameters_name_the_field():
 
 def test_dem_laws_evaluate_symbolically_with_casadi():
     """The DEM laws serve casadi symbols too (for the NMPC), with the same values."""
-    import casadi as ca
+    from mrinav.symbolic import casadi_module
+    ca = casadi_module()
     x = ca.SX.sym("x", 4)
     cases = [
         (laws.dipole_force_coeffs, [3e-7, 1e-15, 2e-15, 1.5e-30]),

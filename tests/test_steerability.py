@@ -129,3 +129,17 @@ def test_required_gradient_consistent():
     g = gradient_for_unit_c_md(lam, v, cfg)
     for k in range(2):
         assert c_md(lam[k:k + 1], v, g[k], cfg)[0][0] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_hydrodynamic_laws_evaluate_symbolically_with_casadi():
+    # The same functions serve the NMPC's casadi model: equal values at a numeric point.
+    from mrinav.symbolic import casadi_module
+    ca = casadi_module()
+    lam, re = ca.SX.sym("lam"), ca.SX.sym("re")
+    f = ca.Function("f", [lam, re], [laws.wall_factor_kdf(lam, re), laws.drag_correction(re),
+                                     laws.wall_factor_paper(lam), laws.wall_factor_haberman(lam)])
+    for lv, rv in ((0.1, 0.5), (0.4, 300.0), (0.7, 2000.0)):
+        got = [float(v) for v in f(lv, rv)]
+        want = [laws.wall_factor_kdf(lv, rv), laws.drag_correction(rv),
+                laws.wall_factor_paper(lv), laws.wall_factor_haberman(lv)]
+        np.testing.assert_allclose(got, want, rtol=1e-12)
