@@ -72,8 +72,9 @@ def test_equal_moment_path_matches_reference_and_general_kernels(dim, cutoff, mo
     s.contacts = ContactHistory(ref0.contacts.pairs,
                                 np.random.default_rng(3).normal(size=ref0.contacts.zeta.shape) * 1e-11)
     ref = compute_forces(s, p, ph, backend="numpy")
-    spy = _Spy(K._pair_kernel_uniform)
-    monkeypatch.setattr(K, "_pair_kernel_uniform", spy)
+    name = "_pair_kernel_uniform" if math.isinf(cutoff) else "_pair_kernel_blocked"
+    spy = _Spy(getattr(K, name))
+    monkeypatch.setattr(K, name, spy)
     fast = compute_forces(s, p, ph, backend="numba", neighbors=NeighborList())
     assert spy.calls == 1                                  # the fast path ran
     monkeypatch.setattr(K, "FAST_PATHS", False)
@@ -92,8 +93,8 @@ def test_equal_moment_path_matches_reference_and_general_kernels(dim, cutoff, mo
 
 def test_fast_paths_apply_only_where_valid(monkeypatch):
     p, s = _scene()
-    spy = _Spy(K._pair_kernel_uniform)
-    monkeypatch.setattr(K, "_pair_kernel_uniform", spy)
+    spy = _Spy(K._pair_kernel_blocked)
+    monkeypatch.setattr(K, "_pair_kernel_blocked", spy)
     # unequal radii -> unequal moments; vdW on; mutual induction: the general kernel
     p2 = Particles.from_material(np.linspace(0.9, 1.1, s.n) * A, MAGNETITE)
     for pp, ph in ((p2, _physics(3, 12 * A)),
@@ -115,7 +116,8 @@ def test_fast_paths_apply_only_where_valid(monkeypatch):
     np.testing.assert_allclose(r.force, ref.force, rtol=0, atol=1e-9 * np.abs(ref.force).max())
 
 
-def test_uniform_pair_kernel_serial_and_parallel_builds_agree_bitwise():
+@pytest.mark.parametrize("kernel", ["_pair_kernel_uniform", "_pair_kernel_blocked"])
+def test_equal_moment_kernels_serial_and_parallel_builds_agree_bitwise(kernel):
     import numba
 
     n = 3000
@@ -124,12 +126,14 @@ def test_uniform_pair_kernel_serial_and_parallel_builds_agree_bitwise():
     nl.update(s.positions, 12 * A)
     bounds = nl.bounds(n, max(2, numba.get_num_threads()))
     m = np.array([2e-15, 1e-15, -5e-16])
+    kern = getattr(K, kernel)
+    third = nl.rows() if kernel == "_pair_kernel_blocked" else False
     out = []
-    for build in (K._pair_kernel_uniform.serial, K._pair_kernel_uniform.parallel):
+    for build in (kern.serial, kern.parallel):
         fb = np.empty((bounds.size - 1, n, 3))
         eb = np.zeros((bounds.size - 1, 2))
         nc = np.zeros(n, dtype=np.int64)
-        build(s.positions, m, np.full(n, A), nl.start, nl.index, False, bounds, (12 * A) ** 2,
+        build(s.positions, m, np.full(n, A), nl.start, nl.index, third, bounds, (12 * A) ** 2,
               True, fb, eb, nc)
         ref = np.zeros((n, 3))
         K._reduce_buffers.serial(bounds, fb, ref)
@@ -138,6 +142,34 @@ def test_uniform_pair_kernel_serial_and_parallel_builds_agree_bitwise():
         out.append((ref, eb, nc))
     for x, y in zip(*out):
         np.testing.assert_array_equal(x, y)
+
+
+def test_blocked_kernel_equals_row_kernel():
+    """The blocked evaluation gives the row kernel's forces, energy and contact counts."""
+    n = 2000
+    s = bench_dem.lattice_scene(n, 3, 0.2, A, seed=4)
+    pos = s.positions.copy()
+    pos[1::4] = pos[0::4][: pos[1::4].shape[0]] + [1.9 * A, 0.3 * A, 0.0]   # contacts
+    nl = NeighborList()
+    nl.update(pos, 12 * A)
+    bounds = nl.bounds(n, 2)
+    m = np.array([1e-15, -3e-16, 2e-16])
+    res = []
+    for kern, third in ((K._pair_kernel_uniform.serial, False),
+                        (K._pair_kernel_blocked.serial, nl.rows())):
+        fb = np.empty((2, n, 3))
+        eb = np.zeros((2, 2))
+        nc = np.zeros(n, dtype=np.int64)
+        kern(pos, m, np.full(n, A), nl.start, nl.index, third, bounds, (12 * A) ** 2, True,
+             fb, eb, nc)
+        f = np.zeros((n, 3))
+        K._reduce_buffers.serial(bounds, fb, f)
+        res.append((f, eb.sum(), nc))
+    (f1, e1, c1), (f2, e2, c2) = res
+    assert c1.sum() > 0
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(f2, f1, rtol=0, atol=1e-12 * np.abs(f1).max())
+    assert e2 == pytest.approx(e1, rel=1e-12)
 
 
 def test_bench_compare_general_reports_both_paths():

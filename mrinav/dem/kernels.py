@@ -348,6 +348,91 @@ def _pair_kernel_uniform(pos, mom, rad, start, index, all_pairs, bounds, rc_dip2
         ebuf[c, 1] = 0.0
 
 
+#: pairs per block of :func:`_pair_kernel_blocked`
+PAIR_BLOCK = 256
+
+
+@dual(fastmath=FAST, min_items=2000)
+def _pair_kernel_blocked(pos, mom, rad, start, index, rows, bounds, rc_dip2, want_e, fbuf,
+                         ebuf, ncont):
+    """Twin of :func:`_pair_kernel_uniform` over a neighbour list, in blocks of pairs.
+
+    Each block of ``PAIR_BLOCK`` listed pairs (``rows[q]`` is the row i of pair q) is done in
+    three passes: gather the pair vectors and count contacts; evaluate the force law on the
+    block (a loop without branches or gathers, which the compiler vectorises: the square
+    root and division of every pair go 4 at a time); scatter ``+F`` to i and ``−F`` to j.
+    Pairs beyond the dipole cutoff get a zero coefficient instead of a branch.
+    """
+    n = pos.shape[0]
+    mx = mom[0]
+    my = mom[1]
+    mz = mom[2]
+    mm = mx * mx + my * my + mz * mz
+    nb = PAIR_BLOCK
+    for c in prange(bounds.size - 1):
+        fb = fbuf[c]
+        for i in range(bounds[c], n):
+            fb[i, 0] = 0.0
+            fb[i, 1] = 0.0
+            fb[i, 2] = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            ncont[i] = 0
+        bx = np.empty(nb)
+        by = np.empty(nb)
+        bz = np.empty(nb)
+        b2 = np.empty(nb)
+        ed = 0.0
+        q_end = start[bounds[c + 1]]
+        for q0 in range(start[bounds[c]], q_end, nb):
+            k = min(nb, q_end - q0)
+            for t in range(k):
+                i = rows[q0 + t]
+                j = index[q0 + t]
+                rx = pos[i, 0] - pos[j, 0]
+                ry = pos[i, 1] - pos[j, 1]
+                rz = pos[i, 2] - pos[j, 2]
+                d2 = rx * rx + ry * ry + rz * rz
+                sc = rad[i] + rad[j]
+                if d2 < sc * sc:
+                    ncont[i] += 1
+                bx[t] = rx
+                by[t] = ry
+                bz[t] = rz
+                b2[t] = d2
+            if want_e:
+                for t in range(k):
+                    if b2[t] < rc_dip2:
+                        d = math.sqrt(b2[t])
+                        mr = (mx * bx[t] + my * by[t] + mz * bz[t]) / d
+                        ed += _dip_energy(d, mr, mr, mm)
+            for t in range(k):
+                d2 = b2[t]
+                d = math.sqrt(d2)
+                inv_d = 1.0 / d
+                nx = bx[t] * inv_d
+                ny = by[t] * inv_d
+                nz = bz[t] * inv_d
+                mr = mx * nx + my * ny + mz * nz
+                c_mj, c_mi, c_r = _dip_force(d, mr, mr, mm)
+                w = 1.0 if d2 < rc_dip2 else 0.0
+                cm = (c_mj + c_mi) * w
+                c_r = c_r * w
+                bx[t] = cm * mx + c_r * nx
+                by[t] = cm * my + c_r * ny
+                bz[t] = cm * mz + c_r * nz
+            for t in range(k):
+                i = rows[q0 + t]
+                j = index[q0 + t]
+                fb[i, 0] += bx[t]
+                fb[i, 1] += by[t]
+                fb[i, 2] += bz[t]
+                fb[j, 0] -= bx[t]
+                fb[j, 1] -= by[t]
+                fb[j, 2] -= bz[t]
+        ebuf[c, 0] = ed
+        ebuf[c, 1] = 0.0
+
+
 @dual(min_items=50000)
 def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
     n = pos.shape[0]
@@ -367,6 +452,17 @@ def _collect_contacts(pos, rad, start, index, all_pairs, offs, pairs):
                 pairs[k, 0] = i
                 pairs[k, 1] = j
                 k += 1
+
+
+@jit
+def _offsets(counts, offs):
+    """Exclusive prefix sum: offs[0] = 0, offs[i + 1] = offs[i] + counts[i]; returns the total."""
+    t = 0
+    offs[0] = 0
+    for i in range(counts.shape[0]):
+        t += counts[i]
+        offs[i + 1] = t
+    return t
 
 
 @jit
@@ -690,12 +786,14 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
         cached = getattr(neighbors, "moment_cache", None)
         if cached is not None and cached[0] == key and cached[2] is particles:
             neighbors.moments_equal = cached[3]
-            return cached[1].copy()
+            return cached[1]            # read-only, shared between steps
     _external_moments(n, pos, physics.B0, physics.gradient, particles.saturation_moment,
                       susceptibility(particles), physics.magnetization == "saturated", out)
     if uniform and neighbors is not None:
         equal = bool(n > 0 and _rows_equal(out))
-        neighbors.moment_cache = (key, out.copy(), particles, equal)
+        shared = out.copy()
+        shared.flags.writeable = False
+        neighbors.moment_cache = (key, shared, particles, equal)
         neighbors.moments_equal = equal
     return out
 
@@ -784,8 +882,12 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
                 # chunk 0 accumulates into the force array itself (the kernel zeroes it),
                 # the others are added to it afterwards: half the reduction work
                 fbuf = np.empty((nch, n, 3))
-            _pair_kernel_uniform(n, pos, mom[0].copy(), a, nl.start, nl.index, nl.all_pairs,
-                                 bounds, rc_dip2, energies, fbuf, ebuf, ncont)
+            if nl.all_pairs:
+                _pair_kernel_uniform(n, pos, mom[0].copy(), a, nl.start, nl.index, True,
+                                     bounds, rc_dip2, energies, fbuf, ebuf, ncont)
+            else:
+                _pair_kernel_blocked(n, pos, mom[0].copy(), a, nl.start, nl.index, nl.rows(),
+                                     bounds, rc_dip2, energies, fbuf, ebuf, ncont)
             if nch > 1:
                 _reduce_into_first(n, bounds, fbuf)
                 force = fbuf[0]
@@ -804,9 +906,8 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
             en["vdw"] = float(ebuf[:, 1].sum())
 
     # contacts
-    offs = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(ncont, out=offs[1:])
-    k = int(offs[-1])
+    offs = np.empty(n + 1, dtype=np.int64)
+    k = int(_offsets(ncont, offs))
     pairs = np.empty((k, 2), dtype=np.int64)
     if k:
         _collect_contacts(n, pos, a, nl.start, nl.index, nl.all_pairs, offs, pairs)

@@ -189,10 +189,18 @@ class NeighborList:
         self.cutoff = cutoff
         self.start, self.index = build_list(positions, cutoff + skin)
         self.chunks = None
+        self._rows = None
         self.reference = positions.copy()
         self.builds += 1
         return True
 
+
+    def rows(self) -> np.ndarray:
+        """Row (particle i) of every listed pair [M] int64, built once per list (cached)."""
+        if getattr(self, "_rows", None) is None or self._rows.size != self.index.size:
+            self._rows = np.repeat(np.arange(self.start.size - 1, dtype=np.int64),
+                                   np.diff(self.start))
+        return self._rows
 
     def bounds(self, n: int, n_chunks: int) -> np.ndarray:
         """Chunk boundaries of the rows for ``n_chunks`` parallel tasks (cached)."""
