@@ -251,6 +251,11 @@ def test_kernels_run_without_jit():
         "a = compute_forces(s, p, ph, backend='numpy')\n"
         "b = compute_forces(s, p, ph, backend='numba')\n"
         "assert np.allclose(a.force, b.force, rtol=1e-9, atol=1e-9 * abs(a.force).max())\n"
+        "ph2 = ph.replace(magnetization='saturated', terms={'field', 'dipole', 'contact_normal',"
+        " 'contact_tangential'})\n"
+        "a = compute_forces(s, p, ph2, backend='numpy')\n"
+        "b = compute_forces(s, p, ph2, backend='numba')\n"
+        "assert np.allclose(a.force, b.force, rtol=1e-9, atol=1e-9 * abs(a.force).max())\n"
         "Overdamped('numba').step(s, p, ph.replace(contact_stiffness_scale=1e-3), 1e-12)\n"
         "print('ok')\n")
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
