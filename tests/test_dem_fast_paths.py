@@ -178,3 +178,24 @@ def test_bench_compare_general_reports_both_paths():
     assert rows[0]["particle_steps_per_s"] > 0
     assert rows[0]["general_particle_steps_per_s"] > 0
     assert K.FAST_PATHS is True                             # restored
+
+
+def test_compiled_history_match_equals_reference():
+    from mrinav.dem.forces_ref import match_history
+
+    rng = np.random.default_rng(7)
+    n = 50
+    allp = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], dtype=np.int64)
+    old = allp[np.sort(rng.choice(len(allp), 40, replace=False))]
+    new = allp[np.sort(rng.choice(len(allp), 60, replace=False))]
+    new[::3] = old[: new[::3].shape[0]]                   # shared pairs
+    new = np.unique(new, axis=0)                           # sorted, unique
+    prev = ContactHistory(old, rng.normal(size=(40, 3)))
+    z = K._match_history(prev, new, n)
+    np.testing.assert_array_equal(z, match_history(prev, new, n))
+    assert np.count_nonzero(z[:, 0]) > 5
+    # unsorted previous pairs: the reference path
+    perm = rng.permutation(40)
+    prev2 = ContactHistory(old[perm], prev.zeta[perm])
+    np.testing.assert_array_equal(K._match_history(prev2, new, n), match_history(prev2, new, n))
+    assert K._match_history(ContactHistory(), new, n).shape == (new.shape[0], 3)

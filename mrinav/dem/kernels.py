@@ -718,6 +718,49 @@ def _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_dra
 # ---------------------------------------------------------------------------------------
 
 
+@jit
+def _merge_history(old_pairs, old_zeta, pairs, zeta):
+    """zeta[k] = old_zeta of the same pair in ``old_pairs`` (both sorted by (i, j)), else 0."""
+    p = 0
+    m = old_pairs.shape[0]
+    for k in range(pairs.shape[0]):
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        while p < m and (old_pairs[p, 0] < i or (old_pairs[p, 0] == i and old_pairs[p, 1] < j)):
+            p += 1
+        if p < m and old_pairs[p, 0] == i and old_pairs[p, 1] == j:
+            zeta[k, 0] = old_zeta[p, 0]
+            zeta[k, 1] = old_zeta[p, 1]
+            zeta[k, 2] = old_zeta[p, 2]
+        else:
+            zeta[k, 0] = 0.0
+            zeta[k, 1] = 0.0
+            zeta[k, 2] = 0.0
+
+
+@jit
+def _is_sorted_pairs(pairs):
+    for k in range(1, pairs.shape[0]):
+        a0 = pairs[k - 1, 0]
+        b0 = pairs[k, 0]
+        if a0 > b0 or (a0 == b0 and pairs[k - 1, 1] >= pairs[k, 1]):
+            return False
+    return True
+
+
+def _match_history(prev: ContactHistory, pairs: np.ndarray, n: int) -> np.ndarray:
+    """Compiled twin of :func:`mrinav.dem.forces_ref.match_history` for sorted pair lists
+    (a merge); falls back to it if the previous pairs are not sorted."""
+    if prev is None or prev.pairs.shape[0] == 0 or pairs.shape[0] == 0:
+        return np.zeros((pairs.shape[0], 3))
+    old = np.ascontiguousarray(prev.pairs, dtype=np.int64)
+    if old.ndim != 2 or not _is_sorted_pairs(old):
+        return match_history(prev, pairs, n)
+    zeta = np.empty((pairs.shape[0], 3))
+    _merge_history(old, np.ascontiguousarray(prev.zeta, dtype=np.float64), pairs, zeta)
+    return zeta
+
+
 def n_tasks() -> int:
     """Number of parallel chunks of the pair kernels: numba's thread count."""
     import numba
@@ -913,7 +956,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
         _collect_contacts(n, pos, a, nl.start, nl.index, nl.all_pairs, offs, pairs)
         order = np.lexsort((pairs[:, 1], pairs[:, 0]))
         pairs = np.ascontiguousarray(pairs[order])
-    zeta_prev = match_history(state.contacts, pairs, n)
+    zeta_prev = _match_history(state.contacts, pairs, n)
     zeta_new = zeta_prev.copy()
     slip = np.zeros((k, 3))
     max_overlap = 0.0
@@ -1004,7 +1047,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
 # ---------------------------------------------------------------------------------------
 
 
-@dual(min_items=50000)
+@dual(min_items=5000)
 def _overdamped_update(pos, force, torque, rad, viscosity, lam_f, lam_m, flow_code, vbar,
                        width, dt, dim2, noise_v, noise_w, x_out, v_out, w_out):
     """``v = u + F/γ + noise_v/√γ``, ``ω = Ω0 + T/γ_r + noise_w/√γ_r``, ``x ← x + v dt``.
