@@ -420,15 +420,32 @@ def _pair_kernel_blocked(pos, mom, rad, start, index, rows, bounds, rc_dip2, wan
                 bx[t] = cm * mx + c_r * nx
                 by[t] = cm * my + c_r * ny
                 bz[t] = cm * mz + c_r * nz
+            # +F on i summed in registers while the row stays the same (a row's pairs are
+            # consecutive): no store-to-load chain through fb[i]
+            i_cur = rows[q0]
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
             for t in range(k):
                 i = rows[q0 + t]
                 j = index[q0 + t]
-                fb[i, 0] += bx[t]
-                fb[i, 1] += by[t]
-                fb[i, 2] += bz[t]
+                if i != i_cur:
+                    fb[i_cur, 0] += sx
+                    fb[i_cur, 1] += sy
+                    fb[i_cur, 2] += sz
+                    i_cur = i
+                    sx = 0.0
+                    sy = 0.0
+                    sz = 0.0
+                sx += bx[t]
+                sy += by[t]
+                sz += bz[t]
                 fb[j, 0] -= bx[t]
                 fb[j, 1] -= by[t]
                 fb[j, 2] -= bz[t]
+            fb[i_cur, 0] += sx
+            fb[i_cur, 1] += sy
+            fb[i_cur, 2] += sz
         ebuf[c, 0] = ed
         ebuf[c, 1] = 0.0
 
