@@ -9,6 +9,8 @@ Three measurements, written as one JSON file (atomically):
     cutoff 6 diameters, normal and tangential contacts (softened ×1e-3), Stokes drag.
     Particle-steps per second for N = 1e2 … 1e5 in 2-D and 3-D (median of repeated timed
     blocks), and the fitted exponent of the cost per step against N (1 = linear).
+    ``--sizes``/``--dims``/``--blocks`` restrict the sweep; ``--compare-general`` also times
+    the general kernels (``kernels.FAST_PATHS = False``) in interleaved blocks.
 
 ``dipole_cutoff_error``
     Relative RMS error of the dipole forces and torques with a cutoff of 2–12 diameters

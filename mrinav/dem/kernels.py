@@ -10,6 +10,11 @@ Kernels (each loops over particles or contacts with ``prange``, no write conflic
 - :func:`_dipole_field_kernel` — Eq. 10's dipole sum (for the mutual-induction solve);
 - :func:`_pair_kernel` — dipole force and torque, van der Waals, contact counting, over the
   full neighbour list (each pair evaluated from both sides);
+- :func:`_pair_kernel_blocked` (neighbour list) and :func:`_pair_kernel_uniform` (all
+  pairs) — the fast path when every moment is equal (saturated / linear in a uniform field,
+  equal particles) and vdW is off: geometry-only dipole force, no torques; the blocked one
+  evaluates the law on blocks of pairs in a vectorisable loop. ``FAST_PATHS = False``
+  switches the fast paths off (for old-against-new measurements);
 - :func:`_contact_kernel` + :func:`_scatter_contacts` — Hertz normal and tangential
   spring-damper per touching pair with history, then a serial scatter-add;
 - :func:`_wall_kernel` — particle–wall contacts (channel planes or pipe);
