@@ -23,23 +23,10 @@ def register(sub) -> None:
         bp = bsub.add_parser(name, help=help_text, description=help_text,
                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
         bp.set_defaults(func=_runner(module))
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as err:
-            if err.name != module:
-                raise
-            bp.set_defaults(func=_missing(module))
-            continue
-        mod.add_arguments(bp)
+        importlib.import_module(module).add_arguments(bp)
 
 
 def _runner(module: str):
     def run(args) -> int:
         return importlib.import_module(module).run(args)
-    return run
-
-
-def _missing(module: str):
-    def run(args) -> int:
-        raise SystemExit(f"mrinav bench: {module} is not part of this build")
     return run
