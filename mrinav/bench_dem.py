@@ -218,8 +218,12 @@ def cutoff_error(quick: bool, seed: int) -> list:
     rows = []
     for c in (2, 4, 6, 8, 12):
         r = compute_forces(s, p, bench_physics(3, a, dipole_cutoff=2 * c * a, terms={"dipole"}))
+        # Saturated moments along B0 carry no dipole body torque (mrinav.dem.magnetics), so
+        # the torque error is defined only where the full sum has a torque.
+        t_full = rms(full.torque)
         rows.append(dict(cutoff_diameters=c, force_rel_rms_error=rms(r.force - full.force) / rms(full.force),
-                         torque_rel_rms_error=rms(r.torque - full.torque) / rms(full.torque), n=n))
+                         torque_rel_rms_error=(rms(r.torque - full.torque) / t_full if t_full > 0 else None),
+                         n=n))
     return rows
 
 
@@ -516,8 +520,10 @@ def run(args) -> int:
         print("dipole cutoff error ...", flush=True)
         result["dipole_cutoff_error"] = cutoff_error(args.quick, args.seed)
         for r in result["dipole_cutoff_error"]:
+            te = r["torque_rel_rms_error"]
             print(f"  cutoff {r['cutoff_diameters']} diameters: force error "
-                  f"{r['force_rel_rms_error']:.3g}, torque error {r['torque_rel_rms_error']:.3g}")
+                  f"{r['force_rel_rms_error']:.3g}, torque error "
+                  f"{'none (no dipole torque on saturated moments)' if te is None else f'{te:.3g}'}")
         print("magnetisation model error ...", flush=True)
         result["magnetization_error"] = magnetization_error(args.seed)
         for r in result["magnetization_error"]:
