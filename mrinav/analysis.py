@@ -30,7 +30,7 @@ import numpy as np
 __all__ = [
     "bond_pairs", "cluster_labels", "clusters", "cluster_summary", "chain_statistics",
     "AgglomerateProperties", "agglomerate_properties", "hydrodynamic_radius",
-    "radius_of_gyration", "principal_axis", "agglomerates",
+    "radius_of_gyration", "principal_axis", "agglomerates", "HYDRODYNAMIC_METHODS",
 ]
 
 
@@ -194,8 +194,21 @@ def principal_axis(positions) -> tuple[np.ndarray, np.ndarray]:
     return axis, np.sqrt(w)
 
 
-def hydrodynamic_radius(positions, radii) -> float:
+#: Methods of :func:`hydrodynamic_radius`.
+HYDRODYNAMIC_METHODS = ("kirkwood", "rpy")
+
+
+def hydrodynamic_radius(positions, radii, method: str = "kirkwood") -> float:
     """Equivalent hydrodynamic (Stokes) radius of a rigid set of spheres [m].
+
+    ``method="kirkwood"`` (default) is the formula below. ``method="rpy"`` solves the rigid
+    body's motion with Rotne–Prager–Yamakawa interactions between all its spheres
+    (:func:`mrinav.dem.rigid.rigid_mobility`; pure NumPy, O(N³)) and returns
+    ``3 / (6πη tr μ)`` — the radius of the sphere with the body's orientation-averaged
+    translational mobility. Kirkwood's formula is the same average taken *before* solving
+    (pre-averaged interactions), which overestimates the mobility of compact bodies: for
+    the 13-sphere cuboctahedron it gives 2.27 a against 2.48 a (−8 %); both agree for a
+    dimer (4a/3).
 
     Kirkwood–Riseman double-sum approximation (Kirkwood & Riseman, J. Chem. Phys. 16, 565,
     1948; orientation-averaged Oseen interaction between beads)::
@@ -210,6 +223,12 @@ def hydrodynamic_radius(positions, radii) -> float:
     p = _as_positions(positions)
     n = len(p)
     a = _as_radii(radii, n)
+    if method not in HYDRODYNAMIC_METHODS:
+        raise ValueError(f"method = {method!r}: allowed one of {', '.join(HYDRODYNAMIC_METHODS)}")
+    if method == "rpy":
+        from mrinav.dem.rigid import rigid_mobility
+        mu = rigid_mobility(p, a, 1.0)
+        return float(3.0 / (6.0 * math.pi * np.trace(mu)))
     s = float((1.0 / a).sum())
     if n > 1:
         # chunked to bound memory at O(chunk · N)
@@ -238,7 +257,8 @@ class AgglomerateProperties:
     radius_of_gyration : float
         See :func:`radius_of_gyration` [m].
     hydrodynamic_radius : float
-        Kirkwood–Riseman equivalent Stokes radius, see :func:`hydrodynamic_radius` [m].
+        Equivalent Stokes radius by :func:`hydrodynamic_radius` (Kirkwood–Riseman unless
+        ``hydrodynamics="rpy"``) [m].
     volume_equivalent_radius : float
         Radius of the sphere of the same solid volume, (Σ a³)^(1/3) [m].
     axis : tuple of 3 floats
@@ -264,7 +284,7 @@ class AgglomerateProperties:
         return asdict(self)
 
 
-def agglomerate_properties(positions, radii, magnetic_volumes) -> AgglomerateProperties:
+def agglomerate_properties(positions, radii, magnetic_volumes, hydrodynamics: str = "kirkwood") -> AgglomerateProperties:
     """Properties of an agglomerate for use as a navigated body.
 
     Parameters
@@ -274,6 +294,8 @@ def agglomerate_properties(positions, radii, magnetic_volumes) -> AgglomeratePro
     radii : array [N] or scalar, m
     magnetic_volumes : array [N] or scalar, m³
         Magnetic volume of each sphere (volume × magnetic fraction).
+    hydrodynamics : {"kirkwood", "rpy"}
+        Method of :func:`hydrodynamic_radius`.
 
     Returns
     -------
@@ -298,7 +320,7 @@ def agglomerate_properties(positions, radii, magnetic_volumes) -> AgglomeratePro
         magnetic_volume=float(vm.sum()),
         center=tuple(float(x) for x in c),
         radius_of_gyration=radius_of_gyration(p, a),
-        hydrodynamic_radius=hydrodynamic_radius(p, a),
+        hydrodynamic_radius=hydrodynamic_radius(p, a, hydrodynamics),
         volume_equivalent_radius=float((a**3).sum() ** (1.0 / 3.0)),
         axis=tuple(float(x) for x in axis),
         length=length,

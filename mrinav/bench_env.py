@@ -10,7 +10,9 @@ Throughput, all measured in one run with the same loop (``step`` with precompute
   driver and, if ``--parallel``, the parallel one;
 - ``cartpole``: gymnasium's ``CartPole-v1`` measured the same way (and its vector env).
 
-Reduced body against the simulator (``reduced_body``): see :func:`compare_reduced_body`.
+Reduced body against the simulator: ``reduced_body`` (one composite sphere,
+:func:`mrinav.bench_reduced.compare_reduced_body`) and ``reduced_agglomerate`` (a list, one
+entry per multi-sphere shape, :func:`mrinav.bench_reduced.compare_reduced_agglomerate`).
 """
 
 from __future__ import annotations
@@ -123,8 +125,9 @@ def run(args) -> int:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed positive integers")
     res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel)
     if not args.no_compare:
-        from .bench_reduced import compare_reduced_body
+        from .bench_reduced import SHAPES, compare_reduced_agglomerate, compare_reduced_body
         res["reduced_body"] = compare_reduced_body(progress=print)
+        res["reduced_agglomerate"] = [compare_reduced_agglomerate(s, progress=print) for s in SHAPES]
     atomic_write_json(args.json, res)
     print(f"wrote {args.json}")
     return 0

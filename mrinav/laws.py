@@ -338,6 +338,47 @@ def rotational_drag(omega, radius, viscosity):
     return 8.0 * PI * viscosity * radius * radius * radius * omega
 
 
+
+# ---------------------------------------------------------------------------------------
+# Hydrodynamic interaction between spheres (rigid agglomerates, mrinav.dem.rigid)
+# ---------------------------------------------------------------------------------------
+
+
+def rpy_pair_coeffs(r, a_i, a_j, viscosity):
+    """Rotne–Prager–Yamakawa pair mobility of two non-overlapping spheres (r ≥ a_i + a_j).
+
+    ``M_ij = c_I I + c_rr r̂r̂`` [m/(N·s)], the velocity of sphere i per force on sphere j
+    (Rotne & Prager, J. Chem. Phys. 50, 4831, 1969; unequal radii: Zuk, Wajnryb, Mizerski &
+    Szymczak, J. Fluid Mech. 741, R5, 2014)::
+
+        c_I  = (1 + (a_i² + a_j²)/(3 r²)) / (8πη r)
+        c_rr = (1 − (a_i² + a_j²)/r²) / (8πη r)
+
+    Returns ``(c_I, c_rr)``.
+    """
+    s = (a_i * a_i + a_j * a_j) / (r * r)
+    k = 1.0 / (8.0 * PI * viscosity * r)
+    return k * (1.0 + s / 3.0), k * (1.0 - s)
+
+
+def rpy_overlap_coeffs(r, a_i, a_j, viscosity):
+    """RPY pair mobility of two overlapping spheres, |a_i − a_j| < r < a_i + a_j.
+
+    Zuk et al. (2014); with ``d = a_i − a_j``::
+
+        c_I  = (16 r³ (a_i + a_j) − (d² + 3 r²)²) / (32 r³) / (6πη a_i a_j)
+        c_rr = 3 (d² − r²)² / (32 r³) / (6πη a_i a_j)
+
+    For equal radii ``c_I = (1 − 9r/(32a))/(6πηa)``, ``c_rr = (3r/(32a))/(6πηa)``; both
+    forms meet :func:`rpy_pair_coeffs` at contact. Returns ``(c_I, c_rr)``.
+    """
+    d2 = (a_i - a_j) * (a_i - a_j)
+    r3 = r * r * r
+    k = 1.0 / (6.0 * PI * viscosity * a_i * a_j)
+    t = d2 + 3.0 * r * r
+    return k * (16.0 * r3 * (a_i + a_j) - t * t) / (32.0 * r3), k * 3.0 * (d2 - r * r) ** 2 / (32.0 * r3)
+
+
 def poiseuille_channel_speed(y, mean_speed, width):
     """Plane Poiseuille profile ``u(y) = (3/2) v̄ (1 − (2y/l)²)`` [m/s], walls at y = ±l/2."""
     q = 2.0 * y / width

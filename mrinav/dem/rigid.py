@@ -1,0 +1,301 @@
+"""Rigid agglomerates: overdamped motion of bonded spheres moving as one body.
+
+A DEM agglomerate is held together by contact and dipole forces that are stiff: the explicit
+step of :class:`~mrinav.dem.integrators.Overdamped` is limited by them to ~1e-7 s
+(:mod:`mrinav.dem.guard`), far below the time an agglomerate needs to cross a vessel
+segment (~1 s). :class:`RigidOverdamped` treats every agglomerate as a rigid body instead
+(the multi-sphere or "clump" method): the per-sphere forces are the engine's own
+(:func:`mrinav.dem.compute_forces` with the terms of ``physics.terms``), internal forces
+cancel in the body's total force (Newton's third law), and the step is limited only by how
+fast the flow and the external forces change along the path.
+
+Each body ``b`` with spheres ``i`` at ``x_i = c + r_i`` (``c`` its volume-weighted centre)
+moves with a velocity ``V`` and a spin ``Ω``; sphere ``i`` moves with ``v_i = V + Ω × r_i``
+and spins with ``Ω``. Without inertia, the hydrodynamic forces ``−f_i`` on the spheres
+balance the non-hydrodynamic ones, and the unknowns ``(f, V, Ω)`` solve the linear system
+
+    Σ_j M_ij f_j − V − Ω × r_i = −u(x_i)              (3n rows: mobility of the spheres)
+    Σ_j f_j                    = F = Σ_i F_i           (force balance)
+    Σ_j r_j × f_j + Σ_j ζ_j (Ω − Ω0_j) = T = Σ_i (r_i × F_i + T_i)   (torque balance)
+
+with ``u`` the fluid velocity, ``Ω0 = ½∇×u`` its rotation, ``ζ_j = λ_m 8πη a_j³`` the
+spheres' rotational drag and ``M`` the sphere mobility matrix:
+
+- ``hydrodynamics="free"`` (free-draining): ``M_ij = δ_ij / (λ_f 6πη a_i)``, the engine's
+  per-sphere Stokes drag (Eq. 19) with its shielding factor; a single sphere moves exactly
+  as under :class:`~mrinav.dem.integrators.Overdamped`.
+- ``hydrodynamics="rpy"``: Rotne–Prager–Yamakawa pair mobilities between the spheres of a
+  body (:func:`mrinav.laws.rpy_pair_coeffs`, overlaps :func:`mrinav.laws.rpy_overlap_coeffs`),
+  i.e. the spheres shield each other (translational coupling only; each sphere's
+  rotational drag is its own). Shielding is then computed, so ``λ_f`` is not applied.
+  Spheres of different bodies do not interact hydrodynamically.
+
+Positions are advanced exactly rigidly: ``c ← c + V dt`` and ``r_i ← R(Ω dt) r_i``
+(Rodrigues' rotation), so bond lengths are kept to rounding whatever the step. 2-D scenes
+keep ``z = 0`` and spin about ``z`` only.
+
+What the rigid treatment leaves out: bodies neither break nor merge (membership is fixed
+at the first step: the bonded clusters of :func:`mrinav.analysis.clusters`, or the labels
+given); internal deformation; Brownian motion (refused). Contacts between different
+bodies are computed by the engine as usual, so their stiffness limits the step when
+bodies touch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mrinav import laws
+
+from . import compute_forces
+from .model import ContactHistory, Particles, Physics, State
+
+HYDRODYNAMICS = ("free", "rpy")
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[r]×`` [n, 3, 3] of vectors r [n, 3] (``[r]× w = r × w``)."""
+    s = np.zeros(r.shape[:-1] + (3, 3))
+    s[..., 0, 1], s[..., 0, 2] = -r[..., 2], r[..., 1]
+    s[..., 1, 0], s[..., 1, 2] = r[..., 2], -r[..., 0]
+    s[..., 2, 0], s[..., 2, 1] = -r[..., 1], r[..., 0]
+    return s
+
+
+def mobility_matrix(positions, radii, viscosity: float, hydrodynamics: str = "rpy",
+                    lambda_f: float = 1.0) -> np.ndarray:
+    """Sphere mobility matrix ``M`` [3n, 3n] m/(N·s) of one body (velocity per force).
+
+    ``free``: ``δ_ij I / (λ_f 6πη a_i)``. ``rpy``: self terms ``I / (6πη a_i)``, pair terms
+    from :func:`mrinav.laws.rpy_pair_coeffs` (or the overlap form; a sphere inside another
+    gets the larger sphere's self mobility).
+    """
+    p = np.asarray(positions, dtype=float)
+    a = np.asarray(radii, dtype=float)
+    n = len(p)
+    if hydrodynamics not in HYDRODYNAMICS:
+        raise ValueError(f"hydrodynamics = {hydrodynamics!r}: allowed one of {', '.join(HYDRODYNAMICS)}")
+    eye = np.eye(3)
+    if hydrodynamics == "free":
+        m = np.zeros((n, 3, n, 3))
+        for i in range(n):
+            m[i, :, i, :] = eye / (lambda_f * laws.stokes_drag(1.0, a[i], viscosity))
+        return m.reshape(3 * n, 3 * n)
+    d = p[:, None, :] - p[None, :, :]                       # [n, n, 3]
+    r = np.linalg.norm(d, axis=2)
+    ai, aj = a[:, None] * np.ones((1, n)), np.ones((n, 1)) * a[None, :]
+    rs = np.where(r > 0.0, r, 1.0)
+    ci_far, crr_far = laws.rpy_pair_coeffs(rs, ai, aj, viscosity)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ci_ov, crr_ov = laws.rpy_overlap_coeffs(rs, ai, aj, viscosity)
+    inside = 1.0 / laws.stokes_drag(1.0, np.maximum(ai, aj), viscosity)
+    far = r >= ai + aj
+    ov = (~far) & (r > np.abs(ai - aj))
+    ci = np.where(far, ci_far, np.where(ov, ci_ov, inside))
+    crr = np.where(far, crr_far, np.where(ov, crr_ov, 0.0))
+    rh = d / rs[..., None]
+    m = ci[:, :, None, None] * eye[None, None] + crr[:, :, None, None] * rh[..., :, None] * rh[..., None, :]
+    idx = np.arange(n)
+    m[idx, idx] = eye[None] / laws.stokes_drag(1.0, a, viscosity)[:, None, None]   # self terms
+    m = m.transpose(0, 2, 1, 3)                              # [i, 3, j, 3]
+    return m.reshape(3 * n, 3 * n)
+
+
+def rigid_velocity(positions, radii, forces, torques, fluid_velocity, fluid_spin, viscosity: float,
+                   hydrodynamics: str = "rpy", lambda_f: float = 1.0, lambda_m: float = 1.0,
+                   mobility=None):
+    """Velocity ``V`` [3] m/s and spin ``Ω`` [3] rad/s of one rigid body (see the module).
+
+    Parameters
+    ----------
+    positions : [n, 3] m
+    radii : [n] m
+    forces, torques : [n, 3] N, N·m — non-hydrodynamic forces and torques on the spheres.
+    fluid_velocity, fluid_spin : [n, 3] m/s, rad/s — u and Ω0 at the sphere centres.
+    viscosity : Pa·s
+    mobility : [3n, 3n] or None — :func:`mobility_matrix` (computed if None).
+
+    Returns
+    -------
+    V, Omega, center : [3] each (``center`` the volume-weighted centre the spin is about).
+    """
+    p = np.asarray(positions, dtype=float)
+    a = np.asarray(radii, dtype=float)
+    n = len(p)
+    vol = a**3
+    c = (vol[:, None] * p).sum(axis=0) / vol.sum()
+    r = p - c
+    if mobility is None:
+        mobility = mobility_matrix(p, a, viscosity, hydrodynamics, lambda_f)
+    zeta = lambda_m * laws.rotational_drag(1.0, a, viscosity)
+    f_tot = forces.sum(axis=0)
+    t_tot = np.cross(r, forces).sum(axis=0) + torques.sum(axis=0) + (zeta[:, None] * fluid_spin).sum(axis=0)
+    k = 3 * n
+    A = np.zeros((k + 6, k + 6))
+    rhs = np.zeros(k + 6)
+    A[:k, :k] = mobility
+    sk = _skew(r)                                    # [n, 3, 3]
+    for i in range(n):
+        A[3 * i:3 * i + 3, k:k + 3] = -np.eye(3)     # −V
+        A[3 * i:3 * i + 3, k + 3:k + 6] = sk[i]      # −Ω × r_i = r_i × Ω
+        A[k:k + 3, 3 * i:3 * i + 3] = np.eye(3)      # Σ f_j
+        A[k + 3:k + 6, 3 * i:3 * i + 3] = sk[i]      # Σ r_j × f_j
+    A[k + 3:k + 6, k + 3:k + 6] = zeta.sum() * np.eye(3)
+    rhs[:k] = -np.asarray(fluid_velocity, dtype=float).reshape(-1)
+    rhs[k:k + 3] = f_tot
+    rhs[k + 3:k + 6] = t_tot
+    sol = np.linalg.solve(A, rhs)
+    return sol[k:k + 3], sol[k + 3:k + 6], c
+
+
+def rigid_mobility(positions, radii, viscosity: float, hydrodynamics: str = "rpy") -> np.ndarray:
+    """Translational mobility tensor ``μ`` [3, 3] m/(N·s) of a free rigid body in fluid at rest.
+
+    ``V = μ F`` for a force ``F`` on the body without torque about its volume-weighted
+    centre (loaded in proportion to the sphere volumes), with the spin the body takes up
+    (translation–rotation coupling included). From :func:`rigid_velocity` with unit loads.
+    """
+    p = np.asarray(positions, dtype=float)
+    a = np.asarray(radii, dtype=float)
+    n = len(p)
+    w = a**3 / (a**3).sum()
+    mob = mobility_matrix(p, a, viscosity, hydrodynamics)
+    zero = np.zeros((n, 3))
+    mu = np.zeros((3, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = 1.0
+        V, _, _ = rigid_velocity(p, a, w[:, None] * e[None, :], zero, zero, zero, viscosity, hydrodynamics,
+                                 mobility=mob)
+        mu[:, k] = V
+    return mu
+
+
+def _rotate(r: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+    """Rotate vectors r [n, 3] by the angle |w| dt about w (Rodrigues)."""
+    ang = float(np.linalg.norm(w)) * dt
+    if ang == 0.0:
+        return r.copy()
+    k = w / np.linalg.norm(w)
+    cos, sin = np.cos(ang), np.sin(ang)
+    return r * cos + np.cross(k, r) * sin + np.outer(r @ k, k) * (1.0 - cos)
+
+
+class RigidOverdamped:
+    """Overdamped rigid-body motion of agglomerates (multi-sphere method; module docstring).
+
+    Parameters
+    ----------
+    bodies : int array [N] or None
+        Body label per sphere; None: the bonded clusters of :func:`mrinav.analysis.clusters`
+        at the first step (bond tolerance ``bond_tol``). Fixed for the object's life.
+    hydrodynamics : {"rpy", "free"}
+        Sphere mobility model (module docstring).
+    backend : {"numba", "numpy"}
+        Backend of :func:`mrinav.dem.compute_forces`.
+    bond_tol : float
+        Relative bond tolerance for ``bodies=None`` [-].
+    max_rotation : float
+        Largest rotation of a body in one step [rad]; a step that would turn a body further
+        is refused (:class:`mrinav.dem.guard.StepRefused`, rule ``rigid_rotation``). The
+        internal dipole forces of a body give it a torque toward its easy axis that makes
+        the rotation stiff (a 5-sphere chain of 10 µm composite spheres tilted from B0
+        realigns in ~10 µs); leave ``"dipole"`` out of the terms when the orientation does
+        not matter, or take steps below that time.
+
+    ``step(state, particles, physics, dt, rng=None) -> State`` as the other integrators.
+    The mobility matrices depend only on the body's shape, which is rigid, so they are
+    computed once (at the first step) and rotated with the body.
+    """
+
+    name = "rigid_overdamped"
+    inertial = False
+
+    def __init__(self, bodies=None, hydrodynamics: str = "rpy", backend: str = "numba", bond_tol: float = 0.05,
+                 max_rotation: float = 0.1):
+        if hydrodynamics not in HYDRODYNAMICS:
+            raise ValueError(f"hydrodynamics = {hydrodynamics!r}: allowed one of {', '.join(HYDRODYNAMICS)}")
+        self.hydrodynamics = hydrodynamics
+        self.backend = backend
+        self.bond_tol = bond_tol
+        self.max_rotation = max_rotation
+        self.labels = None if bodies is None else np.asarray(bodies, dtype=np.int64)
+        self.neighbors = None
+        self.last = None
+        self._groups = None
+        self._mob = None       # per body: (mobility in the body frame, reference offsets, rotation)
+
+    def _setup(self, state: State, particles: Particles, physics: Physics):
+        if self.labels is None:
+            from mrinav.analysis import clusters
+            self.labels = clusters(state.positions, particles.radius, self.bond_tol)
+        if self.labels.shape != (state.n,):
+            raise ValueError(f"bodies: one label per sphere expected ({state.n}), got shape {self.labels.shape}")
+        self._groups = [np.flatnonzero(self.labels == g) for g in np.unique(self.labels)]
+        self._mob = []
+        for idx in self._groups:
+            m = mobility_matrix(state.positions[idx], particles.radius[idx], physics.viscosity,
+                                self.hydrodynamics, physics.lambda_f)
+            self._mob.append([m, np.eye(3)])
+
+    def _forces(self, state, particles, physics):
+        terms = physics.terms - {"drag", "brownian"}
+        ph = physics.with_terms(terms)
+        if self.backend == "numba":
+            from .neighbors import NeighborList
+            if self.neighbors is None:
+                self.neighbors = NeighborList()
+            return compute_forces(state, particles, ph, backend="numba", damping=False, neighbors=self.neighbors)
+        return compute_forces(state, particles, ph, backend=self.backend, damping=False)
+
+    def step(self, state: State, particles: Particles, physics: Physics, dt: float,
+             rng: np.random.Generator | None = None) -> State:
+        """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
+        if "brownian" in physics.terms:
+            raise ValueError("physics.terms: 'brownian' is not supported by rigid_overdamped")
+        if self._groups is None:
+            self._setup(state, particles, physics)
+        res = self._forces(state, particles, physics)
+        self.last = res
+        x = state.positions.copy()
+        v = np.zeros_like(x)
+        w = np.zeros_like(x)
+        u = physics.flow.velocity(state.positions, state.t)
+        w0 = physics.flow.spin(state.positions, state.t)
+        for gi, idx in enumerate(self._groups):
+            mob, rot = self._mob[gi]
+            n = len(idx)
+            # rotate the body-frame mobility with the body: M = R M0 Rᵀ per 3×3 block
+            rb = np.kron(np.eye(n), rot)
+            m_now = rb @ mob @ rb.T
+            V, W, c = rigid_velocity(state.positions[idx], particles.radius[idx], res.force[idx], res.torque[idx],
+                                     u[idx], w0[idx], physics.viscosity, self.hydrodynamics, physics.lambda_f,
+                                     physics.lambda_m, mobility=m_now)
+            if physics.dim == 2:
+                V[2] = 0.0
+                W[:2] = 0.0
+            turn = float(np.linalg.norm(W)) * dt
+            if not turn <= self.max_rotation:
+                from .guard import StepRefused
+                raise StepRefused(f"body {gi} would turn by {turn:.3g} rad in one step of {dt:.3g} s at "
+                                  f"t = {state.t:.6g} s (rule 'rigid_rotation': at most {self.max_rotation:g} rad "
+                                  "per step); reduce the time step", "rigid_rotation", dt,
+                                  self.max_rotation / max(float(np.linalg.norm(W)), 1e-300))
+            r = state.positions[idx] - c
+            v[idx] = V + np.cross(W, r)
+            w[idx] = W
+            r_new = _rotate(r, W, dt)
+            x[idx] = c + V * dt + r_new
+            ang = float(np.linalg.norm(W)) * dt
+            if ang > 0.0:
+                self._mob[gi][1] = _rotate(rot.T, W, dt).T   # rotate the frame's columns
+        if physics.dim == 2:
+            x[:, 2] = 0.0
+        c = res.contacts
+        hist = ContactHistory(c.pairs, c.zeta + res.slip * dt,
+                              (c.wall_zeta + res.wall_slip * dt) if (c.wall_zeta is not None and
+                                                                     res.wall_slip is not None) else c.wall_zeta)
+        return State(state.t + dt, x, v, w, res.moments, hist)
+
+
+__all__ = ["RigidOverdamped", "rigid_velocity", "rigid_mobility", "mobility_matrix", "HYDRODYNAMICS"]

@@ -1,0 +1,216 @@
+"""Rigid agglomerates (mrinav.dem.rigid): analytic limits, invariants, guard."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mrinav import laws
+from mrinav.analysis import hydrodynamic_radius
+from mrinav.constants import COMPOSITE_50
+from mrinav.dem import Flow, Particles, Physics, State
+from mrinav.dem.guard import StepRefused
+from mrinav.dem.integrators import Overdamped
+from mrinav.dem.rigid import RigidOverdamped, mobility_matrix, rigid_mobility, rigid_velocity
+from mrinav.bench_reduced import agglomerate_shape, compare_reduced_agglomerate, compare_reduced_body
+
+ETA = 3.5e-3
+A = 10e-6
+
+
+def _grad(g):
+    m = np.zeros((3, 3))
+    m[2, 1] = m[1, 2] = g
+    return m
+
+
+def _random_cluster(rng, n=9, a=A):
+    """Spheres grown by touching a random earlier sphere (no overlaps checked beyond a retry)."""
+    p = [np.zeros(3)]
+    while len(p) < n:
+        d = rng.normal(size=3)
+        q = p[rng.integers(len(p))] + 2 * a * d / np.linalg.norm(d)
+        if min(np.linalg.norm(q - x) for x in p) >= 2 * a * (1 - 1e-12):
+            p.append(q)
+    return np.array(p)
+
+
+def test_single_sphere_free_draining_equals_overdamped():
+    part = Particles.from_material(np.array([A]), COMPOSITE_50)
+    ph = Physics(dim=3, B0=(0, 0, 3.0), gradient=_grad(0.05), gravity=(0, 0, -9.81),
+                 flow=Flow(kind="poiseuille", mean_speed=5e-3, width=1e-3), terms=frozenset({"field", "gravity"}))
+    st = State.at_rest(np.array([[0.0, -2e-4, 1e-4]]))
+    s1 = Overdamped(backend="numpy").step(st, part, ph, 1e-3)
+    s2 = RigidOverdamped(hydrodynamics="free", backend="numpy").step(st, part, ph, 1e-3)
+    np.testing.assert_allclose(s2.positions, s1.positions, rtol=1e-14, atol=1e-20)
+    np.testing.assert_allclose(s2.velocities, s1.velocities, rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(s2.omegas, s1.omegas, rtol=1e-12, atol=1e-20)
+
+
+def test_rpy_dimer_mobilities_match_the_closed_forms():
+    p = np.array([[0, 0, -A], [0, 0, A]])
+    mu = rigid_mobility(p, np.full(2, A), ETA) * 6 * math.pi * ETA * A   # per 1/(6πηa)
+    # rigid dimer, load shared: U = F/2 (M11 + M12); along the axis 1 + (3/8)(5/3), across 1 + (3/8)(7/6)
+    assert mu[2, 2] == pytest.approx(0.5 * (1 + 3 / 8 * 5 / 3))
+    assert mu[0, 0] == pytest.approx(0.5 * (1 + 3 / 8 * 7 / 6))
+    assert mu[0, 1] == pytest.approx(0.0, abs=1e-15)
+    # Kirkwood's formula is the orientation average of the same pair mobility: equal for a dimer
+    assert hydrodynamic_radius(p, A, "rpy") == pytest.approx(hydrodynamic_radius(p, A), rel=1e-12)
+    assert hydrodynamic_radius(p, A) == pytest.approx(4 * A / 3)
+
+
+def test_rpy_pair_laws_are_continuous_at_contact_and_reduce_to_equal_spheres():
+    for ai, aj in ((1.0, 1.0), (1.0, 2.0), (0.3, 1.7)):
+        far = laws.rpy_pair_coeffs(ai + aj, ai, aj, 1.0)
+        ov = laws.rpy_overlap_coeffs(ai + aj, ai, aj, 1.0)
+        assert far == pytest.approx(ov, rel=1e-12)
+    r = 1.3
+    ci, crr = laws.rpy_overlap_coeffs(r, 1.0, 1.0, 1.0)
+    assert ci == pytest.approx((1 - 9 * r / 32) / (6 * math.pi))
+    assert crr == pytest.approx((3 * r / 32) / (6 * math.pi))
+    # far apart: Oseen tensor
+    ci, crr = laws.rpy_pair_coeffs(1e6, 1.0, 1.0, 1.0)
+    assert ci == pytest.approx(1 / (8 * math.pi * 1e6), rel=1e-9)
+    assert crr == pytest.approx(1 / (8 * math.pi * 1e6), rel=1e-9)
+
+
+def test_mobility_matrix_symmetric_positive_definite():
+    rng = np.random.default_rng(3)
+    p = _random_cluster(rng, 12)
+    for h in ("rpy", "free"):
+        m = mobility_matrix(p, np.full(len(p), A), ETA, h)
+        np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-12 * np.abs(m).max())
+        assert np.linalg.eigvalsh(m).min() > 0
+
+
+def test_cuboctahedron_is_isotropic_and_slower_than_kirkwood():
+    p = agglomerate_shape("compact13", A)
+    mu = rigid_mobility(p, np.full(13, A), ETA)
+    np.testing.assert_allclose(mu, mu[0, 0] * np.eye(3), rtol=0, atol=1e-9 * mu[0, 0])
+    rh_rpy, rh_kr = hydrodynamic_radius(p, A, "rpy"), hydrodynamic_radius(p, A)
+    assert rh_rpy == pytest.approx(3 / (6 * math.pi * ETA * np.trace(mu)), rel=1e-12)
+    # pre-averaging (Kirkwood) overestimates the mobility of a compact body
+    assert 1.05 < rh_rpy / rh_kr < 1.15
+    # a straight chain moves more easily along its axis than across it
+    c = agglomerate_shape("chain5", A)
+    muc = rigid_mobility(c, np.full(5, A), ETA)
+    assert muc[2, 2] > muc[0, 0] == pytest.approx(muc[1, 1])
+
+
+def test_mobility_rotates_with_the_body():
+    rng = np.random.default_rng(4)
+    p = _random_cluster(rng, 8)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    a = np.full(8, A)
+    mu1 = rigid_mobility(p, a, ETA)
+    mu2 = rigid_mobility(p @ q.T + 1e-3, a, ETA)
+    np.testing.assert_allclose(mu2, q @ mu1 @ q.T, rtol=1e-9, atol=1e-9 * np.abs(mu1).max())
+
+
+@pytest.mark.parametrize("hydro", ["rpy", "free"])
+def test_uniform_flow_is_galilean(hydro):
+    rng = np.random.default_rng(5)
+    p = _random_cluster(rng, 7)
+    a = np.full(7, A)
+    f = rng.normal(size=(7, 3)) * 1e-12
+    t = rng.normal(size=(7, 3)) * 1e-18
+    zero = np.zeros((7, 3))
+    u = np.tile([3e-3, -1e-3, 2e-3], (7, 1))
+    V0, W0, _ = rigid_velocity(p, a, f, t, zero, zero, ETA, hydro)
+    V1, W1, _ = rigid_velocity(p, a, f, t, u, zero, ETA, hydro)
+    np.testing.assert_allclose(V1, V0 + u[0], rtol=1e-10)
+    np.testing.assert_allclose(W1, W0, rtol=1e-8, atol=1e-12 * np.abs(W0).max())
+
+
+def test_free_draining_translation_under_uniform_load():
+    rng = np.random.default_rng(6)
+    p = _random_cluster(rng, 6)
+    a = rng.uniform(0.5, 1.5, 6) * A
+    F = np.array([1e-12, 2e-12, -1e-12])
+    w = a**3 / (a**3).sum()
+    zero = np.zeros((6, 3))
+    V, W, _ = rigid_velocity(p * (a.max() / A), a, w[:, None] * F, zero, zero, zero, ETA, "free")
+    # torque-free about the volume centre: pure translation only if the drag centre coincides;
+    # the total drag balances the load in any case
+    v_i = V + np.cross(W, p * (a.max() / A) - (w[:, None] * p * (a.max() / A)).sum(axis=0))
+    drag = (6 * math.pi * ETA * a)[:, None] * v_i
+    np.testing.assert_allclose(drag.sum(axis=0), F, rtol=1e-9)
+
+
+def test_rigid_run_keeps_bond_lengths_and_is_deterministic():
+    rng = np.random.default_rng(7)
+    p = _random_cluster(rng, 9) + np.array([0.0, -2e-4, 1e-4])
+    part = Particles.from_material(np.full(9, A), COMPOSITE_50)
+    ph = Physics(dim=3, B0=(0, 0, 3.0), gradient=_grad(0.05),
+                 flow=Flow(kind="poiseuille", mean_speed=5e-3, width=1e-3), terms=frozenset({"field"}))
+    runs = []
+    for _ in range(2):
+        st = State.at_rest(p)
+        it = RigidOverdamped(backend="numpy")
+        for _k in range(300):
+            st = it.step(st, part, ph, 1e-3)
+        runs.append(st.positions)
+    d0 = np.linalg.norm(p[:, None] - p[None], axis=2)
+    d1 = np.linalg.norm(runs[0][:, None] - runs[0][None], axis=2)
+    assert np.abs(d1 - d0).max() < 1e-12 * A
+    assert np.array_equal(runs[0], runs[1])
+    assert np.linalg.norm(runs[0].mean(axis=0) - p.mean(axis=0)) > 1e-3   # it did move (≈ 8 mm/s × 0.3 s)
+
+
+def test_numba_and_numpy_backends_agree():
+    rng = np.random.default_rng(8)
+    p = _random_cluster(rng, 6)
+    part = Particles.from_material(np.full(6, A), COMPOSITE_50)
+    ph = Physics(dim=3, B0=(0, 0, 3.0), gradient=_grad(0.05), terms=frozenset({"field", "dipole"}),
+                 flow=Flow(kind="uniform", mean_speed=1e-3))
+    st = State.at_rest(p)
+    s1 = RigidOverdamped(backend="numpy").step(st, part, ph, 1e-7)
+    s2 = RigidOverdamped(backend="numba").step(st, part, ph, 1e-7)
+    np.testing.assert_allclose(s2.positions, s1.positions, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(s2.velocities, s1.velocities, rtol=1e-9, atol=1e-15)
+
+
+def test_stiff_rotation_is_refused_and_bad_input_named():
+    th = 0.1
+    p = np.array([[0, math.sin(th) * (k - 2) * 2 * A, math.cos(th) * (k - 2) * 2 * A] for k in range(5)])
+    part = Particles.from_material(np.full(5, A), COMPOSITE_50)
+    ph = Physics(dim=3, B0=(0, 0, 3.0), terms=frozenset({"dipole"}))
+    it = RigidOverdamped(bodies=np.zeros(5, np.int64), backend="numpy")
+    with pytest.raises(StepRefused, match="rigid_rotation"):
+        it.step(State.at_rest(p), part, ph, 1e-3)
+    # a small step turns the tilted chain back toward B0 (the shape torque restores it)
+    st = State.at_rest(p)
+    it = RigidOverdamped(bodies=np.zeros(5, np.int64), backend="numpy")
+    for _ in range(200):
+        st = it.step(st, part, ph, 2e-7)
+    axis = st.positions[-1] - st.positions[0]
+    assert math.acos(abs(axis[2]) / np.linalg.norm(axis)) < 0.5 * th
+    with pytest.raises(ValueError, match="hydrodynamics"):
+        RigidOverdamped(hydrodynamics="oseen")
+    with pytest.raises(ValueError, match="brownian"):
+        RigidOverdamped(backend="numpy").step(State.at_rest(p), part, ph.with_terms({"dipole", "brownian"}), 1e-7)
+    with pytest.raises(ValueError, match="one label per sphere"):
+        RigidOverdamped(bodies=[0, 0], backend="numpy").step(State.at_rest(p), part, ph, 1e-7)
+
+
+def test_bodies_default_to_bonded_clusters():
+    p = np.vstack([agglomerate_shape("chain5", A), agglomerate_shape("chain5", A) + [1e-3, 0, 0]])
+    part = Particles.from_material(np.full(10, A), COMPOSITE_50)
+    ph = Physics(dim=3, B0=(0, 0, 3.0), gradient=_grad(0.05), terms=frozenset({"field"}))
+    it = RigidOverdamped(backend="numpy")
+    it.step(State.at_rest(p), part, ph, 1e-3)
+    assert [len(g) for g in it._groups] == [5, 5]
+
+
+def test_reduced_body_against_rigid_agglomerate_short_segment():
+    out = compare_reduced_agglomerate("compact13", length=2e-3, progress=lambda s: None)
+    m = out["matched"]
+    # the isotropic cluster with its own (RPY) mobility: the reduction is the flow sampling only
+    assert m["lateral_displacement_rel_error"] < 0.02
+    assert m["transit_time_rel_error"] < 0.01
+    assert out["within_target_matched"]
+    assert out["simulator"]["bond_length_drift_m"] < 1e-15
+    # Kirkwood's radius is the pre-averaged one: faster across the stream, measurably off
+    assert out["kirkwood"]["matched"]["lateral_displacement_rel_error"] > 0.03
+    one = compare_reduced_body(length=2e-3, progress=lambda s: None)
+    assert one["matched"]["max_path_deviation_rel_lateral"] < 1e-9
