@@ -188,7 +188,7 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     bond_drift = float(np.abs(np.linalg.norm(st.positions[:, None] - st.positions[None], axis=2) - bond0).max())
     # orientation change: the largest angle a sphere's offset from the centre turned through
     r0, r1 = local - local.mean(axis=0), st.positions - st.positions.mean(axis=0)
-    nz = np.linalg.norm(r0, axis=1) > 0.0
+    nz = np.linalg.norm(r0, axis=1) > 1e-6 * sphere_radius   # the centre sphere has no direction
     cosang = (r0[nz] * r1[nz]).sum(axis=1) / (np.linalg.norm(r0[nz], axis=1) * np.linalg.norm(r1[nz], axis=1))
     turned = float(np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0))).max()) if nz.any() else 0.0
     rg = float(np.sqrt(((local - local.mean(axis=0)) ** 2).sum(axis=1).mean()))
