@@ -27,8 +27,8 @@ import numba
 import numpy as np
 
 from mrinav import vessels
-from mrinav.body import advance_cycle, advance_cycle_ref
-from mrinav.mri import njit, plan_cycle, plan_cycle_ref, refresh_cache
+from mrinav.body import advance_cycle_ref, advance_kernel
+from mrinav.mri import njit, njit_kernel, plan_cycle, plan_cycle_ref, refresh_cache
 from mrinav.tracking import (hash_uniform, hash_uniform_ref, measure_one, measure_ref, tracker_batch,
                              tracker_batch_iso, tracker_step_ref)
 
@@ -118,7 +118,7 @@ def route_tables(tree: vessels.VesselTree):
 # ---------------------------------------------------------------------------------------
 
 
-@njit
+@njit_kernel
 def _locate_one(p, starts, dirs, lens, radii):
     """Index of the segment whose (clamped) axis is nearest to ``p`` in units of its radius."""
     best, best_d = 0, 1e300
@@ -137,7 +137,7 @@ def _locate_one(p, starts, dirs, lens, radii):
     return best
 
 
-@njit
+@njit_kernel
 def _observe_batch(mask, x_est, P_est, pos, seg, last_action, target_idx, params_f, starts, dirs, lens, radii,
                    vmean, div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs):
     """Write the observation rows (float32) of the environments where ``mask`` is True."""
@@ -222,7 +222,7 @@ def _observe_batch(mask, x_est, P_est, pos, seg, last_action, target_idx, params
             obs[b, j] = min(OBS_BOUND, max(-OBS_BOUND, obs[b, j]))
 
 
-@njit
+@njit_kernel
 def _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on_route, route_cum, route_len,
                     progress, decided, parts, arrival, terminated):
     """Route progress, per-body outcomes, reward parts and termination of every environment."""
@@ -271,11 +271,32 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
     (progress, terminal, effort), ``terminated [B]`` and observations ``obs [B, n]``.
 
     Each phase is one call over the whole batch (a compiled call per environment would
-    pass dozens of arrays, whose reference counting costs more than the arithmetic)."""
+    pass dozens of arrays, whose reference counting costs more than the arithmetic). The
+    phases run in kernels compiled without reference counting (:data:`mrinav.mri.njit_kernel`);
+    this function allocates their scratch (and runs the general filter, which allocates)."""
     nbatch, nb, dim = pos.shape
-    a = np.zeros(dim)
     zs = np.empty((nbatch, nb, dim))
     oks = np.empty((nbatch, nb), dtype=np.bool_)
+    _step_motion(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
+                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise,
+                 last_action, parts, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim), np.zeros(dim))
+    if kf_iso[0] > 0.0:   # per-axis model: the 2 × 2 block filter (same results)
+        tracker_batch_iso(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, kf_iso, x_est, P_est)
+    else:
+        tracker_batch(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, F, B, H, Q, R, x_est, P_est)
+    _step_outcome(pos, seg, status, k, x_est, P_est, last_action, target_idx, leaves, starts, dirs, lens, radii,
+                  vmean, div_n, div_c, on_route, route_next, route_cum, route_len, scales, progress, decided,
+                  privileged, obs, parts, terminated, np.ones(nbatch, dtype=np.bool_))
+
+
+@njit_kernel
+def _step_motion(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
+                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise,
+                 last_action, parts, zs, oks, a, forces, radial, g):
+    """Scanner limits, the effort part of the reward, the cycle's measurements (``zs [B, nb,
+    dim]``, ``oks [B, nb]``, out) and the body motion of every environment. Scratch: ``a
+    [dim]``, ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]``."""
+    nbatch, nb, dim = pos.shape
     for b in range(nbatch):
         e = 0.0
         for j in range(dim):
@@ -292,18 +313,22 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
             key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
             ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], zs[b, i])
             oks[b, i] = ok and status[b, i] == 0
-    advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
-                  div_n, div_c, bodyp, phys, gvec, mdir, impulse)
-    if kf_iso[0] > 0.0:   # per-axis model: the 2 × 2 block filter (same results)
-        tracker_batch_iso(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, kf_iso, x_est, P_est)
-    else:
-        tracker_batch(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, F, B, H, Q, R, x_est, P_est)
-    for b in range(nbatch):
+    advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
+                   div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, radial, g)
+
+
+@njit_kernel
+def _step_outcome(pos, seg, status, k, x_est, P_est, last_action, target_idx, leaves, starts, dirs, lens, radii,
+                  vmean, div_n, div_c, on_route, route_next, route_cum, route_len, scales, progress, decided,
+                  privileged, obs, parts, terminated, all_envs):
+    """After the filter: cycle counters, route progress, rewards, termination and the
+    observations of every environment (``all_envs``: True [B])."""
+    for b in range(pos.shape[0]):
         k[b] += 1
     _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on_route, route_cum, route_len,
                     progress, decided, parts, scales[3], terminated)
-    _observe_batch(np.ones(nbatch, dtype=np.bool_), x_est, P_est, pos, seg, last_action, target_idx, scales, starts,
-                   dirs, lens, radii, vmean, div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
+    _observe_batch(all_envs, x_est, P_est, pos, seg, last_action, target_idx, scales, starts, dirs, lens, radii,
+                   vmean, div_n, div_c, on_route, route_next, route_cum, route_len, privileged, obs)
 
 
 @numba.njit(cache=True, parallel=True)

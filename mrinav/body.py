@@ -51,7 +51,7 @@ from pydantic import Field
 from . import laws
 from .config import ConfigError, Quantity, Record
 from .constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, MU0, Fluid, Material
-from .mri import jit_law, njit, pulse_integral, pulse_integral_ref, refresh_cache
+from .mri import jit_law, njit, njit_kernel, pulse_integral, pulse_integral_ref, refresh_cache
 
 PI = math.pi
 
@@ -290,6 +290,12 @@ def plan(bodies: list[Body], tree, flow, scanner, fluid: Fluid = BLOOD, substeps
 # ---------------------------------------------------------------------------------------
 # Kernels
 # ---------------------------------------------------------------------------------------
+#
+# The batched kernels index the state arrays as ``pos[b, i, k]`` and pass whole arrays
+# with the indices to the helpers: a view (``pos[b]``, ``pos[b, i]``) costs an atomic
+# reference-count increment and decrement in numba whenever the helper it is handed to is
+# not inlined, which was about half of the sub-step time. The helpers taking ``p``/``v``
+# vectors are the same arithmetic for one body (kept for direct use and tests).
 
 
 @njit
@@ -300,6 +306,17 @@ def _project(p, seg, starts, dirs, radial):
         s += (p[k] - starts[seg, k]) * dirs[seg, k]
     for k in range(p.shape[0]):
         radial[k] = p[k] - starts[seg, k] - s * dirs[seg, k]
+    return s
+
+
+@njit_kernel
+def _project_at(pos, b, i, seg, starts, dirs, radial):
+    """:func:`_project` of body ``pos[b, i]``."""
+    s = 0.0
+    for k in range(pos.shape[2]):
+        s += (pos[b, i, k] - starts[seg, k]) * dirs[seg, k]
+    for k in range(pos.shape[2]):
+        radial[k] = pos[b, i, k] - starts[seg, k] - s * dirs[seg, k]
     return s
 
 
@@ -328,20 +345,47 @@ def _clamp_to_lumen(p, v, seg, a, starts, dirs, radii, inertial, radial):
                 v[k] -= vr * radial[k] / rn
 
 
-@njit
-def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
-    """Axial speed of a free sphere in the local Poiseuille flow (Faxén) [m/s]."""
-    _project(p, seg, starts, dirs, radial)
-    xi = _norm(radial) / radii[seg]
-    pulse = 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t) if phys[2] != 0.0 else 1.0
-    lam = a / radii[seg]
-    vm = vmean[seg] * pulse
+@njit_kernel
+def _clamp_at(pos, vel, b, i, seg, a, starts, dirs, radii, inertial, radial):
+    """:func:`_clamp_to_lumen` of body ``[b, i]``."""
+    s = _project_at(pos, b, i, seg, starts, dirs, radial)
+    rn = _norm(radial)
+    lim = max(radii[seg] - a, 0.0)
+    if rn > lim:
+        f = lim / rn
+        vr = 0.0
+        for k in range(pos.shape[2]):
+            vr += vel[b, i, k] * radial[k] / rn
+        for k in range(pos.shape[2]):
+            pos[b, i, k] = starts[seg, k] + s * dirs[seg, k] + radial[k] * f
+            if inertial and vr > 0.0:
+                vel[b, i, k] -= vr * radial[k] / rn
+
+
+@njit_kernel
+def _flow_speed(xi, vm, lam, phys):
+    """Axial speed [m/s] of a free sphere at ``xi`` = distance from the axis / R in the
+    Poiseuille flow of mean speed ``vm`` [m/s], with Faxén's correction (``lam = a/R``)."""
     if phys[8] > 0.5:
         return _pipe_speed(xi, 0.0, vm, 2.0) + phys[7] * _faxen_pipe(vm, lam)
     return _chan_speed(xi, vm, 2.0) + phys[7] * _faxen_chan(vm, lam)
 
 
+@njit_kernel
+def _pulse_factor(t, phys):
+    """Quasi-steady pulsatile factor of the mean flow at time ``t`` [s] (1 if steady)."""
+    return 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t) if phys[2] != 0.0 else 1.0
+
+
 @njit
+def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
+    """Axial speed of a free sphere in the local Poiseuille flow (Faxén) [m/s]."""
+    _project(p, seg, starts, dirs, radial)
+    xi = _norm(radial) / radii[seg]
+    return _flow_speed(xi, vmean[seg] * _pulse_factor(t, phys), a / radii[seg], phys)
+
+
+@njit_kernel
 def _drag_coefficient(speed, a, lam, phys):
     """Drag per relative speed c = 6πηa f(Re)/W [N·s/m]."""
     re = _reynolds(speed, a, phys[1], phys[0])
@@ -350,17 +394,17 @@ def _drag_coefficient(speed, a, lam, phys):
     return _stokes(1.0, a, phys[0]) * f / w
 
 
-@njit
-def _pair_forces(pos_b, status_b, bodyp, mdir, cutoff, forces):
-    """Dipole forces between the bodies of one environment (added into ``forces``)."""
-    nb, dim = pos_b.shape
+@njit_kernel
+def _pair_forces(pos, status, b, bodyp, mdir, cutoff, forces):
+    """Dipole forces between the bodies of environment ``b`` (added into ``forces [nb, dim]``)."""
+    nb, dim = pos.shape[1], pos.shape[2]
     for i in range(nb):
         for j in range(i + 1, nb):
-            if status_b[i] != 0 or status_b[j] != 0:
+            if status[b, i] != 0 or status[b, j] != 0:
                 continue
             r2 = 0.0
             for k in range(dim):
-                d = pos_b[i, k] - pos_b[j, k]
+                d = pos[b, i, k] - pos[b, j, k]
                 r2 += d * d
             r = math.sqrt(r2)
             if r >= cutoff or r <= 0.0:
@@ -369,136 +413,136 @@ def _pair_forces(pos_b, status_b, bodyp, mdir, cutoff, forces):
             mi, mj = bodyp[i, 1], bodyp[j, 1]
             mi_r, mj_r = 0.0, 0.0
             for k in range(dim):
-                rh = (pos_b[i, k] - pos_b[j, k]) / math.sqrt(r2)
+                rh = (pos[b, i, k] - pos[b, j, k]) / math.sqrt(r2)
                 mi_r += mi * mdir[k] * rh
                 mj_r += mj * mdir[k] * rh
             c_mj, c_mi, c_r = _dip_force(r, mi_r, mj_r, mi * mj)
             for k in range(dim):
-                rh = (pos_b[i, k] - pos_b[j, k]) / math.sqrt(r2)
+                rh = (pos[b, i, k] - pos[b, j, k]) / math.sqrt(r2)
                 f = c_mj * mj * mdir[k] + c_mi * mi * mdir[k] + c_r * rh
                 forces[i, k] += f
                 forces[j, k] -= f
 
 
-@njit
-def _separate(pos_b, status_b, bodyp):
-    """Push overlapping bodies apart along their centre line (symmetric)."""
-    nb, dim = pos_b.shape
+@njit_kernel
+def _separate(pos, status, b, bodyp):
+    """Push overlapping bodies of environment ``b`` apart along their centre line (symmetric)."""
+    nb, dim = pos.shape[1], pos.shape[2]
     for i in range(nb):
         for j in range(i + 1, nb):
-            if status_b[i] != 0 or status_b[j] != 0:
+            if status[b, i] != 0 or status[b, j] != 0:
                 continue
             r2 = 0.0
             for k in range(dim):
-                d = pos_b[i, k] - pos_b[j, k]
+                d = pos[b, i, k] - pos[b, j, k]
                 r2 += d * d
             r = math.sqrt(r2)
             gap = bodyp[i, 0] + bodyp[j, 0] - r
             if gap > 0.0 and r > 0.0:
                 for k in range(dim):
-                    d = 0.5 * gap * (pos_b[i, k] - pos_b[j, k]) / r
-                    pos_b[i, k] += d
-                    pos_b[j, k] -= d
+                    d = 0.5 * gap * (pos[b, i, k] - pos[b, j, k]) / r
+                    pos[b, i, k] += d
+                    pos[b, j, k] -= d
 
 
-@njit
-def _substep_batch(j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
-                   parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g):
-    """Sub-step ``j`` of the cycle (the first ``n_t`` in the tracking phase) for every
-    environment. One call per sub-step and batch: a compiled call per environment would
-    pass ~20 arrays, whose reference counting costs more than the arithmetic."""
-    nbatch, nb, dim = pos.shape
+@njit_kernel
+def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
+                 parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g):
+    """Sub-step ``j`` of the cycle (the first ``n_t`` in the tracking phase) of environment
+    ``b``; ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]`` are scratch."""
+    nb, dim = pos.shape[1], pos.shape[2]
     inertial = phys[4] > 0.5
     tr, duty = cyc[0], cyc[1]
     n_t, n_p = int(cyc[2]), int(cyc[3])
     t_track = (1.0 - duty) * tr
     tp = duty * tr
-    for b in range(nbatch):
-        if j < n_t:
-            dt = t_track / n_t
-            t = time[b] + (j + 0.5) * dt
+    if j < n_t:
+        dt = t_track / n_t
+        t = time[b] + (j + 0.5) * dt
+        for k in range(dim):
+            g[k] = 0.0
+    else:
+        dt = tp / n_p
+        jp = j - n_t
+        t = time[b] + t_track + (jp + 0.5) * dt
+        for k in range(dim):
+            g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (jp + 1) * dt)
+                    - pulse_integral(peak[b, k], ramp[b, k], tp, jp * dt)) / dt
+    pulse = _pulse_factor(t, phys)
+    for i in range(nb):
+        for k in range(dim):
+            forces[i, k] = bodyp[i, 1] * g[k] + bodyp[i, 2] * gvec[k]  # M_s V_m G + V_s(ρ−ρ_f) g
+    if nb > 1 and phys[9] > 0.0:
+        _pair_forces(pos, status, b, bodyp, mdir, phys[9], forces)
+    for i in range(nb):
+        if status[b, i] != 0:
+            continue
+        sg = seg[b, i]
+        a = bodyp[i, 0]
+        lam = a / radii[sg]
+        _project_at(pos, b, i, sg, starts, dirs, radial)
+        uf = _flow_speed(_norm(radial) / radii[sg], vmean[sg] * pulse, lam, phys)
+        if inertial:
+            rel2 = 0.0
             for k in range(dim):
-                g[k] = 0.0
+                d = vel[b, i, k] - uf * dirs[sg, k]
+                rel2 += d * d
+            c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
+            m = bodyp[i, 3]
+            for k in range(dim):
+                vel[b, i, k] = (vel[b, i, k] + dt / m * (forces[i, k] + c * uf * dirs[sg, k])) / (1.0 + dt * c / m)
         else:
-            dt = tp / n_p
-            jp = j - n_t
-            t = time[b] + t_track + (jp + 0.5) * dt
+            fn2 = 0.0
             for k in range(dim):
-                g[k] = (pulse_integral(peak[b, k], ramp[b, k], tp, (jp + 1) * dt)
-                        - pulse_integral(peak[b, k], ramp[b, k], tp, jp * dt)) / dt
-        pos_b, vel_b, seg_b, status_b = pos[b], vel[b], seg[b], status[b]
-        for i in range(nb):
+                fn2 += forces[i, k] * forces[i, k]
+            fn = math.sqrt(fn2)
+            c0 = _stokes(1.0, a, phys[0])
+            u = fn / c0
+            for _ in range(4):
+                u = fn / _drag_coefficient(u, a, lam, phys)
+            scale = u / fn if fn > 0.0 else 0.0
             for k in range(dim):
-                forces[i, k] = bodyp[i, 1] * g[k] + bodyp[i, 2] * gvec[k]  # M_s V_m G + V_s(ρ−ρ_f) g
-        if nb > 1 and phys[9] > 0.0:
-            _pair_forces(pos_b, status_b, bodyp, mdir, phys[9], forces)
-        for i in range(nb):
-            if status_b[i] != 0:
+                vel[b, i, k] = uf * dirs[sg, k] + forces[i, k] * scale
+        for k in range(dim):
+            pos[b, i, k] += vel[b, i, k] * dt
+        # junctions
+        s = _project_at(pos, b, i, sg, starts, dirs, radial)
+        if s > lens[sg]:
+            c0i, c1i = children[sg, 0], children[sg, 1]
+            if c0i < 0:
+                status[b, i] = 1
                 continue
-            sg = seg_b[i]
-            a = bodyp[i, 0]
-            lam = a / radii[sg]
-            p = pos_b[i]
-            v = vel_b[i]
-            uf = _fluid_speed(p, sg, a, t, starts, dirs, radii, vmean, phys, radial)
-            if inertial:
-                rel2 = 0.0
-                for k in range(dim):
-                    d = v[k] - uf * dirs[sg, k]
-                    rel2 += d * d
-                c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
-                m = bodyp[i, 3]
-                for k in range(dim):
-                    v[k] = (v[k] + dt / m * (forces[i, k] + c * uf * dirs[sg, k])) / (1.0 + dt * c / m)
+            if c1i < 0:
+                sg = c0i
             else:
-                fn = _norm(forces[i])
-                c0 = _stokes(1.0, a, phys[0])
-                u = fn / c0
-                for _ in range(4):
-                    u = fn / _drag_coefficient(u, a, lam, phys)
-                scale = u / fn if fn > 0.0 else 0.0
+                side = 0.0
                 for k in range(dim):
-                    v[k] = uf * dirs[sg, k] + forces[i, k] * scale
-            for k in range(dim):
-                p[k] += v[k] * dt
-            # junctions
-            s = _project(p, sg, starts, dirs, radial)
-            if s > lens[sg]:
-                c0i, c1i = children[sg, 0], children[sg, 1]
-                if c0i < 0:
-                    status_b[i] = 1
-                    continue
-                if c1i < 0:
-                    sg = c0i
-                else:
-                    side = 0.0
+                    side += radial[k] * div_n[sg, k]
+                sg = c0i if side > div_c[sg] else c1i
+        elif s < 0.0:
+            if parent[sg] >= 0:
+                # back upstream only once behind the parent's end (straight segments overlap
+                # near a junction: a body just past it can project to s < 0 on the child)
+                ps = _project_at(pos, b, i, parent[sg], starts, dirs, radial)
+                if ps < lens[parent[sg]]:
+                    sg = parent[sg]
+            else:
+                for k in range(dim):
+                    pos[b, i, k] -= s * dirs[sg, k]
+                if inertial:
+                    vn = 0.0
                     for k in range(dim):
-                        side += radial[k] * div_n[sg, k]
-                    sg = c0i if side > div_c[sg] else c1i
-            elif s < 0.0:
-                if parent[sg] >= 0:
-                    # back upstream only once behind the parent's end (straight segments overlap
-                    # near a junction: a body just past it can project to s < 0 on the child)
-                    ps = _project(p, parent[sg], starts, dirs, radial)
-                    if ps < lens[parent[sg]]:
-                        sg = parent[sg]
-                else:
-                    for k in range(dim):
-                        p[k] -= s * dirs[sg, k]
-                    if inertial:
-                        vn = 0.0
+                        vn += vel[b, i, k] * dirs[sg, k]
+                    if vn < 0.0:
                         for k in range(dim):
-                            vn += v[k] * dirs[sg, k]
-                        if vn < 0.0:
-                            for k in range(dim):
-                                v[k] -= vn * dirs[sg, k]
-            seg_b[i] = sg
-            _clamp_to_lumen(p, v, sg, a, starts, dirs, radii, inertial, radial)
-        if nb > 1:
-            _separate(pos_b, status_b, bodyp)
-            for i in range(nb):
-                if status_b[i] == 0:
-                    _clamp_to_lumen(pos_b[i], vel_b[i], seg_b[i], bodyp[i, 0], starts, dirs, radii, inertial, radial)
+                            vel[b, i, k] -= vn * dirs[sg, k]
+        seg[b, i] = sg
+        _clamp_at(pos, vel, b, i, sg, a, starts, dirs, radii, inertial, radial)
+    if nb > 1:
+        _separate(pos, status, b, bodyp)
+        for i in range(nb):
+            if status[b, i] == 0:
+                _clamp_at(pos, vel, b, i, seg[b, i], bodyp[i, 0], starts, dirs, radii, inertial, radial)
 
 
 @njit
@@ -517,17 +561,29 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     bodyp : [nb, 4] (:func:`body_params`); phys : (:data:`PHYS_FIELDS`)
     gvec : [dim] gravity [m/s²]; mdir : [dim] unit moment direction (B0)
     impulse : [B, dim] out — ∫G dt over the propulsion phase [T·s/m]
+
+    Environments are independent: each runs all its sub-steps in turn (one compiled call
+    per batch; a call per environment would pass ~20 arrays, whose reference counting costs
+    more than the arithmetic).
     """
     nbatch, nb, dim = pos.shape
-    forces = np.zeros((nb, dim))
-    radial = np.zeros(dim)
-    g = np.zeros(dim)
+    advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
+                    children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, np.zeros((nb, dim)),
+                    np.zeros(dim), np.zeros(dim))
+
+
+@njit_kernel
+def advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
+                   children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, radial, g):
+    """:func:`advance_cycle` with its scratch ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]``
+    (compiled without reference counting, see :data:`mrinav.mri.njit_kernel`)."""
+    nbatch, nb, dim = pos.shape
     n_sub = int(cyc[2]) + int(cyc[3])
-    for j in range(n_sub):
-        _substep_batch(j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
-                       parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g)
     tp = cyc[1] * cyc[0]
     for b in range(nbatch):
+        for j in range(n_sub):
+            _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
+                         children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g)
         for k in range(dim):
             impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
         time[b] = time[b] + cyc[0]

@@ -36,6 +36,13 @@ from .config import Quantity, Record
 
 #: The one place the navigation modules (mri, tracking, body, envs) set their jit options.
 njit = numba.njit(cache=True)
+#: For the hot kernels of a step (and their helpers), which allocate nothing: compiled
+#: without numba's reference-counting runtime (NRT). With it, every array argument of a
+#: compiled call and every view (``pos[b]``) costs an atomic increment and decrement of a
+#: reference count, executed per body and sub-step — measured at about half of a step's
+#: time on a 2-core VM. Without it a kernel cannot create arrays: callers pass scratch.
+#: Results are unchanged (same arithmetic).
+njit_kernel = numba.njit(cache=True, _nrt=False)
 
 _LAWS_JIT: dict = {}
 
@@ -178,7 +185,7 @@ def scanner(name_or_record: str | Scanner | dict | None = None, **overrides) -> 
 # ---------------------------------------------------------------------------------------
 
 
-@njit
+@njit_kernel
 def plan_cycle(action, params, rms_state, peak, ramp):
     """Limit one cycle's command and update the coil-heating average (in place).
 

@@ -39,7 +39,7 @@ import numpy as np
 from pydantic import Field
 
 from .config import Quantity, Record
-from .mri import njit
+from .mri import njit, njit_kernel
 
 
 class TrackingConfig(Record):
@@ -143,7 +143,7 @@ def hash_normal_ref(key, counter, channel):
 DROP_CHANNEL = 1000
 
 
-@njit
+@njit_kernel
 def measure_one(x_true, key, counter, noise_std, p_drop, z_out):
     """One body's measurement of this cycle into ``z_out [dim]``; returns True if received."""
     for i in range(x_true.shape[0]):
@@ -396,7 +396,7 @@ def isotropic_params(model: dict) -> np.ndarray:
     return np.array([t, mu, q, r]) if ok else np.array([-1.0, 0.0, 0.0, 0.0])
 
 
-@njit
+@njit_kernel
 def _iso_predict(x, P, u, d, t, mu, q):
     """Block form of :func:`kf_predict` (P stored full, = P₂ ⊗ I)."""
     for k in range(d):
@@ -411,7 +411,7 @@ def _iso_predict(x, P, u, d, t, mu, q):
         P[k, k], P[k, d + k], P[d + k, k], P[d + k, d + k] = n00, n01, n10, n11
 
 
-@njit
+@njit_kernel
 def _iso_update(x, P, z, d, r):
     """Block form of :func:`kf_update` (Joseph form; P stored full, = P₂ ⊗ I)."""
     p00, p01, p10, p11 = P[0, 0], P[0, d], P[d, 0], P[d, d]
@@ -431,7 +431,7 @@ def _iso_update(x, P, z, d, r):
         P[k, k], P[k, d + k], P[d + k, k], P[d + k, d + k] = n00, n01, n10, n11
 
 
-@njit
+@njit_kernel
 def tracker_batch_iso(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_new, ok_new, iso, x_out, P_out):
     """:func:`tracker_batch` for a per-axis model (``iso`` from :func:`isotropic_params`).
 
@@ -439,6 +439,7 @@ def tracker_batch_iso(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_n
     about 4× fewer operations at dim 2, 9× at dim 3.
     """
     nbatch, nbod, d = x_lag.shape[0], x_lag.shape[1], z_new.shape[2]
+    n = x_lag.shape[2]
     t, mu, q, r = iso[0], iso[1], iso[2], iso[3]
     nbuf = latency + 1
     for b in range(nbatch):
@@ -446,8 +447,9 @@ def tracker_batch_iso(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_n
         for i in range(nbod):
             xl, Pl = x_lag[b, i], P_lag[b, i]
             slot = kb % nbuf
-            u_buf[b, i, slot, :] = u_new[b]
-            z_buf[b, i, slot, :] = z_new[b, i]
+            for kk in range(d):  # element loops: a slice copy would need the allocating runtime
+                u_buf[b, i, slot, kk] = u_new[b, kk]
+                z_buf[b, i, slot, kk] = z_new[b, i, kk]
             ok_buf[b, i, slot] = ok_new[b, i]
             if kb >= latency:
                 j = (kb - latency) % nbuf
@@ -455,8 +457,10 @@ def tracker_batch_iso(x_lag, P_lag, z_buf, ok_buf, u_buf, k, latency, u_new, z_n
                     _iso_update(xl, Pl, z_buf[b, i, j], d, r)
                 _iso_predict(xl, Pl, u_buf[b, i, j], d, t, mu, q)
             xo, Po = x_out[b, i], P_out[b, i]
-            xo[:] = xl
-            Po[:, :] = Pl
+            for kk in range(n):
+                xo[kk] = xl[kk]
+                for jj in range(n):
+                    Po[kk, jj] = Pl[kk, jj]
             for tt in range(max(0, kb - latency + 1), kb + 1):
                 _iso_predict(xo, Po, u_buf[b, i, tt % nbuf], d, t, mu, q)
 
