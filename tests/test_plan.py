@@ -231,3 +231,16 @@ def test_note_on_saturated_torques_with_tangential_contacts():
     assert any(d.name == "note" and d.value == "saturated torques" for d in p.decisions)
     q = plan_of(**scene(forces={"friction": 0.0}))
     assert not any(d.value == "saturated torques" for d in q.decisions)
+
+
+def test_contacts_too_soft_for_the_dipole_load_are_refused():
+    from mrinav.config import ConfigError
+    from mrinav.dem.plan import MAX_SOFT_OVERLAP
+
+    p = plan_of(**scene(forces={"max_overlap": 0.03}))
+    s_auto = p.physics.contact_stiffness_scale          # overlap 0.03 a
+    s_limit = s_auto * (0.03 / MAX_SOFT_OVERLAP) ** 1.5  # overlap exactly MAX_SOFT_OVERLAP a
+    ok = plan_of(**scene(forces={"contact_stiffness_scale": 1.01 * s_limit}))
+    assert ok.scales["overlap_soft"] < MAX_SOFT_OVERLAP
+    with pytest.raises(ConfigError, match=r"forces.contact_stiffness_scale = .*allowed up to 0.2 a"):
+        plan_of(**scene(forces={"contact_stiffness_scale": 0.5 * s_limit}))

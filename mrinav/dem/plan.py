@@ -44,6 +44,12 @@ from .scene import Scene, check_scene, fluid_values, load_scene
 __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
            "OVERDAMPED_MAX_STOKES", "EXACT_DIPOLE_MAX_N"]
 
+#: Largest equilibrium contact overlap [radii] a softened contact may have under the contact
+#: load. Measured with a compact 13-sphere cluster of 10 µm composite spheres pressed on a
+#: pipe wall (3 T, 50 mT/m, overdamped): stable at the guard's step for overlaps 0.04 a and
+#: 0.08 a, non-finite within 100-1000 steps at 0.38 a and above, even at 1/10 of the step.
+MAX_SOFT_OVERLAP = 0.2
+
 #: The overdamped integrator is chosen below this Stokes number (its error is O(St)).
 OVERDAMPED_MAX_STOKES = 0.1
 #: ``dipole_cutoff = "auto"`` sums all pairs up to this N (cheap and exact).
@@ -507,6 +513,13 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         sc["contact_time_real_s"] = tc_real
         sc["contact_time_soft_s"] = tc_soft
         sc["overlap_soft"] = xi_soft / a
+        if xi_soft > MAX_SOFT_OVERLAP * a:
+            raise ConfigError(
+                f"forces.contact_stiffness_scale = {s:.3g}: the equilibrium overlap under the contact load "
+                f"{f_load:.3g} N would be {xi_soft / a:.2g} a (allowed up to {MAX_SOFT_OVERLAP:g} a); contacts this "
+                "soft do not hold the spheres' dipole attraction and the overlapping dipoles collapse into each "
+                f"other (measured: compact clusters blow up at any step); use a scale >= "
+                f"{f_load / (k_n * (MAX_SOFT_OVERLAP * a) ** 1.5):.3g} or 'auto'")
     else:
         reason = f"×{s:.3g} ({src})"
     dec.append(Decision("contact_stiffness_scale", s, reason))
