@@ -57,8 +57,6 @@ PI = math.pi
 
 # compiled twins of the laws for the kernels (the formulas live only in mrinav.laws)
 _reynolds = jit_law(laws.particle_reynolds)
-_drag_corr = jit_law(laws.drag_correction)
-_wall_kdf = jit_law(laws.wall_factor_kdf)
 _stokes = jit_law(laws.stokes_drag)
 _pipe_speed = jit_law(laws.poiseuille_pipe_speed)
 _chan_speed = jit_law(laws.poiseuille_channel_speed)
@@ -387,10 +385,28 @@ def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
 
 @njit_kernel
 def _drag_coefficient(speed, a, lam, phys):
-    """Drag per relative speed c = 6πηa f(Re)/W [N·s/m]."""
+    """Drag per relative speed c = 6πηa f(Re)/W [N·s/m]: :func:`laws.drag_correction` and
+    :func:`laws.wall_factor_kdf` (with :func:`laws.kdf_parameters`).
+
+    The five powers of those laws (Re^0.687, Re^0.434, Re^0.524, λ^p, (λ/λ0)^p) are
+    evaluated as ``exp(y ln x)`` sharing ``ln Re`` and ``ln λ``: 2–3 logarithms and five
+    exponentials instead of five ``pow`` calls, the hot spot of a sub-step. Same formulas
+    and coefficients; the result differs from the laws by rounding only (relative error
+    ≤ ~1e-15 for Re ≤ 1e3, λ ≥ 1e-6; ``test_drag_coefficient_equals_the_laws`` checks
+    1e-13 over that range). The NumPy reference twin uses the laws themselves."""
     re = _reynolds(speed, a, phys[1], phys[0])
-    f = _drag_corr(re) if phys[5] > 0.5 else 1.0
-    w = _wall_kdf(lam, re) if phys[6] > 0.5 else 1.0
+    lre = math.log(re) if re > 0.0 else -math.inf   # exp(y · −inf) = 0 = 0^y
+    f = 1.0
+    if phys[5] > 0.5:   # Schiller–Naumann joined to the Newton regime (laws.drag_correction)
+        f = max(1.0 + 0.15 * math.exp(0.687 * lre), 0.44 * re / 24.0)
+    w = 1.0
+    if phys[6] > 0.5:   # Kehlenbeck–Di Felice (laws.kdf_parameters, laws.wall_factor_kdf)
+        r1 = math.exp(0.434 * lre)
+        r2 = math.exp(0.524 * lre)
+        p = (1.44 + 0.5466 * r1) / (1.0 + 0.2555 * r1)
+        lambda0 = (0.283 + 0.041 * r2) / (1.0 + 0.0254 * r2)
+        llam = math.log(lam)
+        w = (1.0 - math.exp(p * llam)) / (1.0 + math.exp(p * (llam - math.log(lambda0))))
     return _stokes(1.0, a, phys[0]) * f / w
 
 

@@ -211,3 +211,19 @@ def test_feasibility_numbers_follow_physics_section_4():
     v1 = relative_speed(1e-9 * 1.0, compact_agglomerate(10e-6), 1.0, wall=False, finite_re=False)
     v2 = relative_speed(1e-9 * 8.0, compact_agglomerate(20e-6), 1.0, wall=False, finite_re=False)
     assert v2 / v1 == pytest.approx(4.0, rel=1e-12)
+
+
+def test_drag_coefficient_equals_the_laws():
+    """The kernel's log-domain evaluation of the drag laws agrees with mrinav.laws to rounding."""
+    from mrinav.body import _drag_coefficient
+    a, eta, rho = 75e-6, BLOOD.viscosity, BLOOD.density
+    for finite_re, wall in ((1.0, 1.0), (1.0, 0.0), (0.0, 1.0), (0.0, 0.0)):
+        phys = np.array([eta, rho, 0.0, 1.0, 0.0, finite_re, wall, 1.0, 1.0, 0.0])
+        for lam in (1e-6, 1e-3, 0.075, 0.3, 0.9):
+            for re in (0.0, 1e-8, 1e-3, 0.5, 3.0, 50.0, 990.0, 1e3):
+                speed = re * eta / (rho * 2.0 * a)
+                r = laws.particle_reynolds(speed, a, rho, eta)
+                f = laws.drag_correction(r) if finite_re else 1.0
+                w = laws.wall_factor_kdf(lam, r) if wall else 1.0
+                expect = laws.stokes_drag(1.0, a, eta) * f / w
+                assert _drag_coefficient(speed, a, lam, phys) == pytest.approx(expect, rel=1e-13, abs=0.0)
