@@ -289,27 +289,16 @@ def plan(bodies: list[Body], tree, flow, scanner, fluid: Fluid = BLOOD, substeps
 # Kernels
 # ---------------------------------------------------------------------------------------
 #
-# The batched kernels index the state arrays as ``pos[b, i, k]`` and pass whole arrays
-# with the indices to the helpers: a view (``pos[b]``, ``pos[b, i]``) costs an atomic
-# reference-count increment and decrement in numba whenever the helper it is handed to is
-# not inlined, which was about half of the sub-step time. The helpers taking ``p``/``v``
-# vectors are the same arithmetic for one body (kept for direct use and tests).
-
-
-@njit
-def _project(p, seg, starts, dirs, radial):
-    """Axial coordinate of ``p`` on ``seg``; writes the radial offset into ``radial``."""
-    s = 0.0
-    for k in range(p.shape[0]):
-        s += (p[k] - starts[seg, k]) * dirs[seg, k]
-    for k in range(p.shape[0]):
-        radial[k] = p[k] - starts[seg, k] - s * dirs[seg, k]
-    return s
+# With numba's reference-counting runtime every view (``pos[b]``) and every array argument
+# of a compiled call that is not inlined costs an atomic increment and decrement, executed
+# per body and sub-step (about half of a sub-step's time, measured). The kernels here are
+# compiled without it (:data:`mrinav.mri.njit_kernel`; scratch comes from the caller), index
+# the state as ``pos[b, i, k]`` and advance one environment at a time.
 
 
 @njit_kernel
 def _project_at(pos, b, i, seg, starts, dirs, radial):
-    """:func:`_project` of body ``pos[b, i]``."""
+    """Axial coordinate [m] of body ``pos[b, i]`` on ``seg``; writes its radial offset into ``radial``."""
     s = 0.0
     for k in range(pos.shape[2]):
         s += (pos[b, i, k] - starts[seg, k]) * dirs[seg, k]
@@ -326,26 +315,10 @@ def _norm(v):
     return math.sqrt(s)
 
 
-@njit
-def _clamp_to_lumen(p, v, seg, a, starts, dirs, radii, inertial, radial):
-    """Project ``p`` back inside the lumen of ``seg`` (centre ≥ a from the wall)."""
-    s = _project(p, seg, starts, dirs, radial)
-    rn = _norm(radial)
-    lim = max(radii[seg] - a, 0.0)
-    if rn > lim:
-        f = lim / rn
-        vr = 0.0
-        for k in range(p.shape[0]):
-            vr += v[k] * radial[k] / rn
-        for k in range(p.shape[0]):
-            p[k] = starts[seg, k] + s * dirs[seg, k] + radial[k] * f
-            if inertial and vr > 0.0:
-                v[k] -= vr * radial[k] / rn
-
-
 @njit_kernel
 def _clamp_at(pos, vel, b, i, seg, a, starts, dirs, radii, inertial, radial):
-    """:func:`_clamp_to_lumen` of body ``[b, i]``."""
+    """Project body ``[b, i]`` back inside the lumen of ``seg`` (centre ≥ a from the wall);
+    in inertial mode the outward velocity is removed."""
     s = _project_at(pos, b, i, seg, starts, dirs, radial)
     rn = _norm(radial)
     lim = max(radii[seg] - a, 0.0)
@@ -373,14 +346,6 @@ def _flow_speed(xi, vm, lam, phys):
 def _pulse_factor(t, phys):
     """Quasi-steady pulsatile factor of the mean flow at time ``t`` [s] (1 if steady)."""
     return 1.0 + phys[2] * math.sin(2.0 * PI * phys[3] * t) if phys[2] != 0.0 else 1.0
-
-
-@njit
-def _fluid_speed(p, seg, a, t, starts, dirs, radii, vmean, phys, radial):
-    """Axial speed of a free sphere in the local Poiseuille flow (Faxén) [m/s]."""
-    _project(p, seg, starts, dirs, radial)
-    xi = _norm(radial) / radii[seg]
-    return _flow_speed(xi, vmean[seg] * _pulse_factor(t, phys), a / radii[seg], phys)
 
 
 @njit_kernel
