@@ -63,6 +63,9 @@ _chan_speed = jit_law(laws.poiseuille_channel_speed)
 _faxen_pipe = jit_law(laws.faxen_correction_pipe)
 _faxen_chan = jit_law(laws.faxen_correction_channel)
 _dip_force = jit_law(laws.dipole_force_coeffs)
+#: The drag laws' coefficients, for the log-domain evaluation in :func:`_drag_coefficient`.
+_SN, _NEWTON_CD = laws.SCHILLER_NAUMANN, laws.NEWTON_CD
+_KDF_P, _KDF_L0 = laws.KDF_P, laws.KDF_LAMBDA0
 
 
 class Body(Record):
@@ -358,18 +361,20 @@ def _drag_coefficient(speed, a, lam, phys):
     exponentials instead of five ``pow`` calls, the hot spot of a sub-step. Same formulas
     and coefficients; the result differs from the laws by rounding only (relative error
     ≤ ~1e-15 for Re ≤ 1e3, λ ≥ 1e-6; ``test_drag_coefficient_equals_the_laws`` checks
-    1e-13 over that range). The NumPy reference twin uses the laws themselves."""
+    1e-13 over that range). The coefficients are the laws' own (``laws.SCHILLER_NAUMANN``,
+    ``laws.NEWTON_CD``, ``laws.KDF_P``, ``laws.KDF_LAMBDA0``). The NumPy reference twin uses
+    the laws themselves."""
     re = _reynolds(speed, a, phys[1], phys[0])
     lre = math.log(re) if re > 0.0 else -math.inf   # exp(y · −inf) = 0 = 0^y
     f = 1.0
     if phys[5] > 0.5:   # Schiller–Naumann joined to the Newton regime (laws.drag_correction)
-        f = max(1.0 + 0.15 * math.exp(0.687 * lre), 0.44 * re / 24.0)
+        f = max(1.0 + _SN[0] * math.exp(_SN[1] * lre), _NEWTON_CD * re / 24.0)
     w = 1.0
     if phys[6] > 0.5:   # Kehlenbeck–Di Felice (laws.kdf_parameters, laws.wall_factor_kdf)
-        r1 = math.exp(0.434 * lre)
-        r2 = math.exp(0.524 * lre)
-        p = (1.44 + 0.5466 * r1) / (1.0 + 0.2555 * r1)
-        lambda0 = (0.283 + 0.041 * r2) / (1.0 + 0.0254 * r2)
+        r1 = math.exp(_KDF_P[3] * lre)
+        r2 = math.exp(_KDF_L0[3] * lre)
+        p = (_KDF_P[0] + _KDF_P[1] * r1) / (1.0 + _KDF_P[2] * r1)
+        lambda0 = (_KDF_L0[0] + _KDF_L0[1] * r2) / (1.0 + _KDF_L0[2] * r2)
         llam = math.log(lam)
         w = (1.0 - math.exp(p * llam)) / (1.0 + math.exp(p * (llam - math.log(lambda0))))
     return _stokes(1.0, a, phys[0]) * f / w

@@ -42,6 +42,12 @@ def wall_factor_paper(lam, p=PAPER_WALL_P, lambda0=PAPER_WALL_LAMBDA0):
     return (1.0 - lam**p) / (1.0 + lam / lambda0)
 
 
+#: Kehlenbeck–Di Felice coefficients (c0, c1, c2, exponent) of ``p`` and ``λ0``,
+#: ``(c0 + c1 Re^e) / (1 + c2 Re^e)`` (:func:`kdf_parameters`).
+KDF_P = (1.44, 0.5466, 0.2555, 0.434)
+KDF_LAMBDA0 = (0.283, 0.041, 0.0254, 0.524)
+
+
 def kdf_parameters(reynolds):
     """Reynolds dependence of the Kehlenbeck–Di Felice wall-factor parameters.
 
@@ -60,10 +66,12 @@ def kdf_parameters(reynolds):
     -------
     (p, lambda0)
     """
-    r1 = reynolds**0.434
-    r2 = reynolds**0.524
-    p = (1.44 + 0.5466 * r1) / (1.0 + 0.2555 * r1)
-    lambda0 = (0.283 + 0.041 * r2) / (1.0 + 0.0254 * r2)
+    p0, p1, p2, pe = KDF_P
+    l0, l1, l2, le = KDF_LAMBDA0
+    r1 = reynolds**pe
+    r2 = reynolds**le
+    p = (p0 + p1 * r1) / (1.0 + p2 * r1)
+    lambda0 = (l0 + l1 * r2) / (1.0 + l2 * r2)
     return p, lambda0
 
 
@@ -111,6 +119,11 @@ def stokes_drag(speed, radius, viscosity):
     return 6.0 * PI * viscosity * radius * speed
 
 
+#: Schiller–Naumann coefficient and exponent, ``1 + 0.15 Re^0.687``; Newton-regime C_d.
+SCHILLER_NAUMANN = (0.15, 0.687)
+NEWTON_CD = 0.44
+
+
 def drag_correction(reynolds):
     """Finite-Re drag over Stokes drag, ``F/(6πηaU) = C_d Re / 24`` [-].
 
@@ -120,7 +133,7 @@ def drag_correction(reynolds):
     which is continuous; the two curves cross at Re ≈ 990, so this departs from the literal
     piecewise switch at Re = 1000 only for 990 < Re < 1000, by < 0.5 %.
     """
-    return np.maximum(1.0 + 0.15 * reynolds**0.687, 0.44 * reynolds / 24.0)
+    return np.maximum(1.0 + SCHILLER_NAUMANN[0] * reynolds ** SCHILLER_NAUMANN[1], NEWTON_CD * reynolds / 24.0)
 
 
 def sphere_drag(speed, radius, viscosity, fluid_density):

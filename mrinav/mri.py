@@ -41,8 +41,21 @@ njit = numba.njit(cache=True)
 #: compiled call and every view (``pos[b]``) costs an atomic increment and decrement of a
 #: reference count, executed per body and sub-step — measured at about half of a step's
 #: time on a 2-core VM. Without it a kernel cannot create arrays: callers pass scratch.
-#: Results are unchanged (same arithmetic).
-njit_kernel = numba.njit(cache=True, _nrt=False)
+#: Results are unchanged (same arithmetic). ``_nrt`` is a numba target option that is not
+#: part of its documented API: if a numba release refuses it, :func:`_kernel_decorator`
+#: falls back to :data:`njit` (same results, slower).
+
+
+def _kernel_decorator():
+    try:
+        from numba.core.cpu import CPUTargetOptions
+        known = hasattr(CPUTargetOptions, "_nrt")
+    except ImportError:
+        known = False
+    return numba.njit(cache=True, _nrt=False) if known else njit
+
+
+njit_kernel = _kernel_decorator()
 
 _LAWS_JIT: dict = {}
 
@@ -63,8 +76,15 @@ def refresh_cache(namespace: dict, dependencies: tuple[str, ...]) -> None:
     for dep in dependencies:
         h.update(Path(importlib.util.find_spec(dep).origin).read_bytes())
     digest = h.hexdigest()[:20]
-    disps = [v for v in namespace.values() if isinstance(v, numba.core.registry.CPUDispatcher)
-             and v.py_func.__module__ == namespace["__name__"] and getattr(v, "_cache", None) is not None]
+    found = []
+    for v in namespace.values():
+        if isinstance(v, numba.core.registry.CPUDispatcher):
+            found.append(v)
+        else:   # kernels compiled twice (mrinav.dem._jit.Dual: .serial and .parallel)
+            found.extend(d for d in (getattr(v, "serial", None), getattr(v, "parallel", None))
+                         if isinstance(d, numba.core.registry.CPUDispatcher))
+    disps = [v for v in found if v.py_func.__module__ == namespace["__name__"]
+             and getattr(v, "_cache", None) is not None]
     if not disps or not hasattr(disps[0]._cache, "_cache_path"):
         return
     stamp = Path(disps[0]._cache._cache_path) / (namespace["__name__"].rsplit(".", 1)[-1] + ".deps-stamp")

@@ -1120,3 +1120,10 @@ def _overdamped_update(pos, force, torque, rad, viscosity, lam_f, lam_m, flow_co
         x_out[i, 0] = pos[i, 0] + vx * dt
         x_out[i, 1] = pos[i, 1] + vy * dt
         x_out[i, 2] = pos[i, 2] + vz * dt if not dim2 else 0.0
+
+
+# numba keys a cached kernel on this file only; the laws and helpers compiled into these
+# kernels live in other modules, so drop the cache when any of them changes
+from mrinav.mri import refresh_cache  # noqa: E402
+
+refresh_cache(globals(), ("mrinav.laws", "mrinav.dem._jit", "mrinav.dem.magnetics", "mrinav.dem.forces_ref"))
