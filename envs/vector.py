@@ -47,6 +47,9 @@ class NavigateVectorEnv(VectorEnv):
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self.prev_done = np.zeros(self.num_envs, dtype=np.bool_)
         self._rngs: list[np.random.Generator] | None = None
+        #: the info masks (every entry is set for every environment): one read-only array
+        self._all = np.ones(self.num_envs, dtype=np.bool_)
+        self._all.flags.writeable = False
 
     def _seed_all(self, seed: int | list[int] | None) -> None:
         if seed is None:
@@ -92,7 +95,7 @@ class NavigateVectorEnv(VectorEnv):
         info = {"reward_progress": parts[:, 0], "reward_terminal": parts[:, 1], "reward_effort": parts[:, 2],
                 "success": np.all(c.decided == 1, axis=1), "segment": c.seg.copy(),
                 "sim_time_s": c.time.copy()}
-        info.update({f"_{k}": np.ones(self.num_envs, dtype=np.bool_) for k in list(info)})
+        info.update({f"_{k}": self._all for k in list(info)})
         return c.obs.copy(), reward, terminated, truncated, info
 
     def render(self):
