@@ -78,6 +78,7 @@ class CoreParams:
     tree: tuple              # (starts, dirs, lens, radii, vmean, children, parent, div_n, div_c)
     bodyp: np.ndarray        # [nb, 4]
     phys: np.ndarray
+    wtab: np.ndarray         # [nb, S, N, 2] wall-factor table (mrinav.body.wall_table)
     gvec: np.ndarray         # [dim]
     mdir: np.ndarray         # [dim]
     kf: tuple                # (F, B, H, Q, R)
@@ -262,7 +263,7 @@ def _progress_batch(pos, seg, status, target_idx, leaves, starts, dirs, lens, on
 
 @njit
 def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                  radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode,
+                  radii, vmean, children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, keys, episode,
                   k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est, last_action,
                   target_idx, leaves, on_route, route_next, route_cum, route_len, scales, progress, decided,
                   privileged, obs, parts, terminated, kf_iso):
@@ -278,7 +279,7 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
     zs = np.empty((nbatch, nb, dim))
     oks = np.empty((nbatch, nb), dtype=np.bool_)
     _step_motion(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
-                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise,
+                 vmean, children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, keys, episode, k, noise,
                  last_action, parts, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim), np.zeros(dim))
     if kf_iso[0] > 0.0:   # per-axis model: the 2 × 2 block filter (same results)
         tracker_batch_iso(x_lag, P_lag, zbuf, okbuf, ubuf, k, latency, impulse, zs, oks, kf_iso, x_est, P_est)
@@ -291,7 +292,7 @@ def navigate_step(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time
 
 @njit_kernel
 def _step_motion(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens, radii,
-                 vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys, episode, k, noise,
+                 vmean, children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, keys, episode, k, noise,
                  last_action, parts, zs, oks, a, forces, radial, g):
     """Scanner limits, the effort part of the reward, the cycle's measurements (``zs [B, nb,
     dim]``, ``oks [B, nb]``, out) and the body motion of every environment. Scratch: ``a
@@ -314,7 +315,7 @@ def _step_motion(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time,
             ok = measure_one(pos[b, i], key, cnt, noise[0], noise[1], zs[b, i])
             oks[b, i] = ok and status[b, i] == 0
     advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children, parent,
-                   div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, radial, g)
+                   div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, forces, radial, g)
 
 
 @njit_kernel
@@ -333,7 +334,7 @@ def _step_outcome(pos, seg, status, k, x_est, P_est, last_action, target_idx, le
 
 @numba.njit(cache=True, parallel=True)
 def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, status, time, cyc, starts, dirs, lens,
-                           radii, vmean, children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, keys,
+                           radii, vmean, children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, keys,
                            episode, k, noise, x_lag, P_lag, zbuf, okbuf, ubuf, F, B, H, Q, R, latency, x_est, P_est,
                            last_action, target_idx, leaves, on_route, route_next, route_cum, route_len, scales,
                            progress, decided, privileged, obs, parts, terminated, kf_iso):
@@ -344,7 +345,7 @@ def navigate_step_parallel(actions, scanner, rms, peak, ramp, pos, vel, seg, sta
         lo, hi = c * nbatch // nchunks, (c + 1) * nbatch // nchunks
         navigate_step(actions[lo:hi], scanner, rms[lo:hi], peak[lo:hi], ramp[lo:hi], pos[lo:hi], vel[lo:hi],
                       seg[lo:hi], status[lo:hi], time[lo:hi], cyc, starts, dirs, lens, radii, vmean, children, parent,
-                      div_n, div_c, bodyp, phys, gvec, mdir, impulse[lo:hi], keys[lo:hi], episode[lo:hi], k[lo:hi],
+                      div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse[lo:hi], keys[lo:hi], episode[lo:hi], k[lo:hi],
                       noise, x_lag[lo:hi], P_lag[lo:hi], zbuf[lo:hi], okbuf[lo:hi], ubuf[lo:hi], F, B, H, Q, R,
                       latency, x_est[lo:hi], P_est[lo:hi], last_action[lo:hi], target_idx[lo:hi], leaves, on_route,
                       route_next, route_cum, route_len, scales, progress[lo:hi], decided[lo:hi], privileged,
@@ -513,7 +514,7 @@ class NavigateCore:
             driver = navigate_step_parallel
         driver(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, p.dim), p.scanner, self.rms,
                       self.peak, self.ramp, self.pos, self.vel, self.seg, self.status, self.time, p.cyc, starts, dirs,
-                      lens, radii, vmean, children, parent, div_n, div_c, p.bodyp, p.phys, p.gvec, p.mdir,
+                      lens, radii, vmean, children, parent, div_n, div_c, p.bodyp, p.phys, p.wtab, p.gvec, p.mdir,
                       self.impulse, self.keys, self.episode, self.k, p.noise, self.x_lag, self.P_lag, self.zbuf,
                       self.okbuf, self.ubuf, F, Bm, H, Q, R, p.latency, self.x_est, self.P_est, self.last_action,
                       self.target_idx, p.leaves, p.on_route, p.route_next, p.route_cum, p.route_len, p.scales,
@@ -543,7 +544,7 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
     pos, vel, seg, status, time, impulse = advance_cycle_ref(st["pos"], st["vel"], st["seg"], st["status"], st["time"],
                                                              st["peak"], st["ramp"], p.cyc, p.tree, p.bodyp, p.phys,
-                                                             p.gvec, p.mdir)
+                                                             p.gvec, p.mdir, p.wtab)
     st.update(pos=pos, vel=vel, seg=seg, status=status, time=time, impulse=impulse)
     F, Bm, H, Q, R = p.kf
     for b in range(B):

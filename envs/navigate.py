@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mrinav import vessels
-from mrinav.body import body_params
+from mrinav.body import body_params, wall_table
 from mrinav.tracking import isotropic_params, kf_model
 
 from ._core import OBS_BOUND, CoreParams, NavigateCore, obs_size, route_tables
@@ -34,7 +34,8 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         cyc=np.array([scn.scanner.repetition_time, scn.scanner.duty_cycle, *scn.substeps], dtype=float),
         tree=(ta["starts"], ta["directions"], ta["lengths"], ta["radii"], ta["mean_speeds"], ta["children"],
               ta["parent"], ta["div_normal"], ta["div_offset"]),
-        bodyp=body_params(scn.bodies, scn.fluid), phys=pl["phys"], gvec=np.asarray(scn.gravity, dtype=float),
+        bodyp=body_params(scn.bodies, scn.fluid), phys=pl["phys"],
+        wtab=wall_table(body_params(scn.bodies, scn.fluid), ta["radii"]), gvec=np.asarray(scn.gravity, dtype=float),
         mdir=mdir, kf=tuple(np.ascontiguousarray(kf[k]) for k in "FBHQR"), kf_iso=isotropic_params(kf),
         noise=np.array([scn.tracking.noise_std, scn.tracking.dropout_probability]),
         prior=np.array([scn.tracking.initial_position_std, scn.tracking.initial_velocity_std]),

@@ -142,7 +142,6 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     Returns the JSON-ready comparison (SI units), keys as :func:`compare_reduced_body` plus
     the body's properties.
     """
-    from .analysis import hydrodynamic_radius
     from .body import Body, body_from_agglomerate
     from .config import load
     from .constants import COMPOSITE_50
@@ -155,8 +154,10 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     n = len(local)
     part = Particles.from_material(np.full(n, sphere_radius), COMPOSITE_50)
     vm = part.saturation_moment / COMPOSITE_50.saturation_magnetization
-    b_kr = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres")
-    b = load(Body, b_kr, hydrodynamic_radius=hydrodynamic_radius(local, part.radius, "rpy"))
+    b = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
+                              hydrodynamics="rpy")
+    b_kr = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
+                                 hydrodynamics="kirkwood")
     if gradient is None:
         speed = lateral_target / (length / mean_speed) * 6.0 * math.pi * 3.5e-3 * b.hydrodynamic_radius
         gradient = speed / b.moment
@@ -194,7 +195,7 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     rg = float(np.sqrt(((local - local.mean(axis=0)) ** 2).sum(axis=1).mean()))
     out = {"body": {"kind": f"{shape}: {n} touching composite_50 spheres, rigid", "sphere_radius_m": sphere_radius,
                     "n_spheres": n, "hydrodynamic_radius_m": b.hydrodynamic_radius,
-                    "hydrodynamic_radius_source": "rigid-body RPY, mrinav.analysis.hydrodynamic_radius(method='rpy')",
+                    "hydrodynamic_radius_source": "rigid-body RPY, body_from_agglomerate(hydrodynamics='rpy')",
                     "hydrodynamic_radius_kirkwood_m": b_kr.hydrodynamic_radius,
                     "magnetic_volume_m3": b.magnetic_volume, "extent_m": extent, "centre_rms_radius_m": rg},
            "simulator_model": f"mrinav.dem.rigid.RigidOverdamped, hydrodynamics = {hydrodynamics}",
@@ -211,7 +212,7 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     # diagnostic: the body's own mobility for motion perpendicular to B0 (ẑ), where it moves
     mu = rigid_mobility(local, part.radius, 1.0)
     a_perp = 1.0 / (6.0 * math.pi * 0.5 * (mu[0, 0] + mu[1, 1]))
-    out["body"]["hydrodynamic_radius_perpendicular_to_B0_m"] = a_perp * 1.0
+    out["body"]["hydrodynamic_radius_perpendicular_to_B0_m"] = a_perp
     out["body"]["hydrodynamic_radius_along_B0_m"] = 1.0 / (6.0 * math.pi * mu[2, 2])
     if abs(a_perp / b.hydrodynamic_radius - 1.0) > 1e-6:
         b_perp = load(Body, b_kr, hydrodynamic_radius=a_perp)

@@ -137,19 +137,38 @@ def single_bead(radius: float, material: Material = COMPOSITE_50, name: str | No
 
 
 def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material = COMPOSITE_50,
-                          name: str = "simulated") -> Body:
+                          name: str = "simulated", hydrodynamics: str = "auto") -> Body:
     """A :class:`Body` from a simulator configuration (one agglomerate's spheres).
 
-    Uses :func:`mrinav.analysis.agglomerate_properties`: Kirkwood–Riseman hydrodynamic
-    radius, summed solid and magnetic volumes.
+    Uses :func:`mrinav.analysis.agglomerate_properties`: summed solid and magnetic volumes
+    and the hydrodynamic radius by ``hydrodynamics``:
+
+    - ``"rpy"``: the rigid body's orientation-averaged mobility with Rotne–Prager–Yamakawa
+      interactions between its spheres (O(N³));
+    - ``"kirkwood"``: the Kirkwood–Riseman (pre-averaged) formula, O(N²);
+    - ``"auto"`` (default): ``rpy`` up to :data:`RPY_MAX_SPHERES` spheres, else ``kirkwood``.
+
+    Against a rigid DEM run of the same agglomerate over a vessel segment
+    (:mod:`mrinav.bench_reduced`), the RPY radius reproduces a compact 13-sphere cluster's
+    lateral drift to 0.1 %; Kirkwood's is 8 % smaller and overestimates the drift by 8 %.
     """
     from .analysis import agglomerate_properties
 
-    props = agglomerate_properties(positions, radii, magnetic_volumes)
+    n = len(np.asarray(positions))
+    if hydrodynamics not in ("auto", "rpy", "kirkwood"):
+        raise ConfigError(f"hydrodynamics = {hydrodynamics!r}: allowed auto, rpy, kirkwood")
+    if hydrodynamics == "auto":
+        hydrodynamics = "rpy" if n <= RPY_MAX_SPHERES else "kirkwood"
+    props = agglomerate_properties(positions, radii, magnetic_volumes, hydrodynamics=hydrodynamics)
     return Body(name=name, n_particles=props.n_particles, hydrodynamic_radius=props.hydrodynamic_radius,
                 solid_volume=props.volume, magnetic_volume=props.magnetic_volume,
                 particle_density=material.density, saturation_magnetization=material.saturation_magnetization,
-                source="mrinav.analysis.agglomerate_properties of a simulator result")
+                source=f"mrinav.analysis.agglomerate_properties of a simulator result ({hydrodynamics} radius)")
+
+
+#: Largest agglomerate (spheres) whose radius ``body_from_agglomerate`` computes by RPY by
+#: default (a dense (3N + 6)² solve: ~0.3 s at 1000 spheres).
+RPY_MAX_SPHERES = 1000
 
 
 #: Presets: a 150 µm compact agglomerate of 200 nm composite beads (the size at which a
@@ -380,6 +399,73 @@ def _drag_coefficient(speed, a, lam, phys):
     return _stokes(1.0, a, phys[0]) * f / w
 
 
+#: The KDF wall factor of each (body, segment) is tabulated on x = ln Re at
+#: ``WALL_TABLE_N`` nodes over [ln 1e-6, ln 1e3] (:func:`wall_table`) and interpolated by
+#: cubic Hermite polynomials (:func:`_drag_coefficient_tab`); outside that range the law
+#: is evaluated directly. Interpolation error < 1e-8 relative (6e-9 at λ = 0.9, 4e-10 at
+#: λ = 0.1; tested), far below the
+#: correlation's own uncertainty; it replaces 2 logarithms and 4 exponentials per sub-step.
+WALL_TABLE_X0 = math.log(1e-6)
+WALL_TABLE_X1 = math.log(1e3)
+WALL_TABLE_N = 256
+_WT_DX = (WALL_TABLE_X1 - WALL_TABLE_X0) / (WALL_TABLE_N - 1)
+_WT_INV_DX = 1.0 / _WT_DX
+
+
+def wall_table(bodyp: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """KDF wall factor W(λ = a_i/R_s, Re) and dW/d(ln Re) of every body ``i`` in every
+    segment ``s`` at the table's nodes: ``[nb, nseg, WALL_TABLE_N, 2]`` (from
+    :func:`laws.wall_factor_kdf`; the derivative by central differences, step 1e-5)."""
+    x = WALL_TABLE_X0 + _WT_DX * np.arange(WALL_TABLE_N)
+    lam = (np.asarray(bodyp, dtype=float)[:, 0][:, None] / np.asarray(radii, dtype=float)[None, :])[..., None]
+    h = 1e-5
+    w = laws.wall_factor_kdf(lam, np.exp(x))
+    dw = (laws.wall_factor_kdf(lam, np.exp(x + h)) - laws.wall_factor_kdf(lam, np.exp(x - h))) / (2.0 * h)
+    return np.ascontiguousarray(np.stack([w, dw], axis=-1))
+
+
+@njit_kernel
+def _wall_lookup(lre, wtab, i, sg):
+    """Cubic Hermite interpolation of ``wtab[i, sg]`` at x = ln Re (inside the table)."""
+    u = (lre - WALL_TABLE_X0) * _WT_INV_DX
+    k = min(int(u), WALL_TABLE_N - 2)
+    t = u - k
+    t2 = t * t
+    t3 = t2 * t
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * wtab[i, sg, k, 0] + (t3 - 2.0 * t2 + t) * _WT_DX * wtab[i, sg, k, 1]
+            + (3.0 * t2 - 2.0 * t3) * wtab[i, sg, k + 1, 0] + (t3 - t2) * _WT_DX * wtab[i, sg, k + 1, 1])
+
+
+@njit_kernel
+def _drag_coefficient_tab(speed, a, lam, phys, wtab, i, sg):
+    """:func:`_drag_coefficient` of body ``i`` in segment ``sg`` with the wall factor from
+    the table ``wtab`` (:func:`wall_table`) inside its range."""
+    re = _reynolds(speed, a, phys[1], phys[0])
+    lre = math.log(re) if re > 0.0 else -math.inf
+    if phys[6] > 0.5 and not (WALL_TABLE_X0 <= lre <= WALL_TABLE_X1):
+        return _drag_coefficient(speed, a, lam, phys)
+    f = 1.0
+    if phys[5] > 0.5:
+        f = max(1.0 + _SN[0] * math.exp(_SN[1] * lre), _NEWTON_CD * re / 24.0)
+    w = _wall_lookup(lre, wtab, i, sg) if phys[6] > 0.5 else 1.0
+    return _stokes(1.0, a, phys[0]) * f / w
+
+
+def _wall_lookup_ref(lre, wtab, body_index, seg):
+    """NumPy twin of :func:`_wall_lookup` (any shape; ``lre`` inside the table)."""
+    u = (lre - WALL_TABLE_X0) * _WT_INV_DX
+    k = np.minimum(u.astype(np.int64), WALL_TABLE_N - 2)
+    t = u - k
+    tab = wtab[body_index, seg]          # [..., N, 2]
+    w0 = np.take_along_axis(tab[..., 0], k[..., None], axis=-1)[..., 0]
+    d0 = np.take_along_axis(tab[..., 1], k[..., None], axis=-1)[..., 0]
+    w1 = np.take_along_axis(tab[..., 0], k[..., None] + 1, axis=-1)[..., 0]
+    d1 = np.take_along_axis(tab[..., 1], k[..., None] + 1, axis=-1)[..., 0]
+    t2, t3 = t * t, t * t * t
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * w0 + (t3 - 2.0 * t2 + t) * _WT_DX * d0
+            + (3.0 * t2 - 2.0 * t3) * w1 + (t3 - t2) * _WT_DX * d1)
+
+
 @njit_kernel
 def _pair_forces(pos, status, b, bodyp, mdir, cutoff, forces):
     """Dipole forces between the bodies of environment ``b`` (added into ``forces [nb, dim]``)."""
@@ -433,7 +519,7 @@ def _separate(pos, status, b, bodyp):
 
 @njit_kernel
 def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean, children,
-                 parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g):
+                 parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, forces, radial, g):
     """Sub-step ``j`` of the cycle (the first ``n_t`` in the tracking phase) of environment
     ``b``; ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]`` are scratch."""
     nb, dim = pos.shape[1], pos.shape[2]
@@ -473,7 +559,7 @@ def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dir
             for k in range(dim):
                 d = vel[b, i, k] - uf * dirs[sg, k]
                 rel2 += d * d
-            c = _drag_coefficient(math.sqrt(rel2), a, lam, phys)
+            c = _drag_coefficient_tab(math.sqrt(rel2), a, lam, phys, wtab, i, sg)
             m = bodyp[i, 3]
             for k in range(dim):
                 vel[b, i, k] = (vel[b, i, k] + dt / m * (forces[i, k] + c * uf * dirs[sg, k])) / (1.0 + dt * c / m)
@@ -485,7 +571,7 @@ def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dir
             c0 = _stokes(1.0, a, phys[0])
             u = fn / c0
             for _ in range(4):
-                u = fn / _drag_coefficient(u, a, lam, phys)
+                u = fn / _drag_coefficient_tab(u, a, lam, phys, wtab, i, sg)
             scale = u / fn if fn > 0.0 else 0.0
             for k in range(dim):
                 vel[b, i, k] = uf * dirs[sg, k] + forces[i, k] * scale
@@ -533,7 +619,7 @@ def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dir
 
 @njit
 def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
-                  children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse):
+                  children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, wtab):
     """Move every body through one MRI cycle (tracking phase, then propulsion), in place.
 
     Parameters
@@ -547,6 +633,7 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     bodyp : [nb, 4] (:func:`body_params`); phys : (:data:`PHYS_FIELDS`)
     gvec : [dim] gravity [m/s²]; mdir : [dim] unit moment direction (B0)
     impulse : [B, dim] out — ∫G dt over the propulsion phase [T·s/m]
+    wtab : [nb, S, N, 2] wall-factor table (:func:`wall_table`; build it once per tree and bodies)
 
     Environments are independent: each runs all its sub-steps in turn (one compiled call
     per batch; a call per environment would pass ~20 arrays, whose reference counting costs
@@ -554,13 +641,13 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     """
     nbatch, nb, dim = pos.shape
     advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
-                    children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, np.zeros((nb, dim)),
-                    np.zeros(dim), np.zeros(dim))
+                   children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, np.zeros((nb, dim)),
+                   np.zeros(dim), np.zeros(dim))
 
 
 @njit_kernel
 def advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
-                   children, parent, div_n, div_c, bodyp, phys, gvec, mdir, impulse, forces, radial, g):
+                   children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, impulse, forces, radial, g):
     """:func:`advance_cycle` with its scratch ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]``
     (compiled without reference counting, see :data:`mrinav.mri.njit_kernel`)."""
     nbatch, nb, dim = pos.shape
@@ -569,7 +656,7 @@ def advance_kernel(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, l
     for b in range(nbatch):
         for j in range(n_sub):
             _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, lens, radii, vmean,
-                         children, parent, div_n, div_c, bodyp, phys, gvec, mdir, forces, radial, g)
+                         children, parent, div_n, div_c, bodyp, phys, wtab, gvec, mdir, forces, radial, g)
         for k in range(dim):
             impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
         time[b] = time[b] + cyc[0]
@@ -601,8 +688,10 @@ def _clamp_ref(p, v, seg, a, starts, dirs, radii, inertial, active):
     return p, v
 
 
-def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir):
-    """One sub-step for all environments: pos [B, nb, dim], g [B, dim], t [B]."""
+def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir, wtab=None):
+    """One sub-step for all environments: pos [B, nb, dim], g [B, dim], t [B]. With
+    ``wtab`` (:func:`wall_table`) the wall factor is interpolated as the kernel does inside
+    the table's range; without, the law is evaluated everywhere."""
     starts, dirs, lens, radii, vmean, children, parent, div_n, div_c = tree
     nbatch, nb, dim = pos.shape
     inertial = phys[4] > 0.5
@@ -640,6 +729,12 @@ def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir)
         re = laws.particle_reynolds(speed, a, phys[1], phys[0])
         f = laws.drag_correction(re) if phys[5] > 0.5 else 1.0
         w = laws.wall_factor_kdf(lam, re) if phys[6] > 0.5 else 1.0
+        if wtab is not None and phys[6] > 0.5:
+            with np.errstate(divide="ignore"):
+                lre = np.log(re)
+            inside = (lre >= WALL_TABLE_X0) & (lre <= WALL_TABLE_X1)
+            body_index = np.broadcast_to(np.arange(nb)[None, :], seg.shape)
+            w = np.where(inside, _wall_lookup_ref(np.where(inside, lre, WALL_TABLE_X0), wtab, body_index, seg), w)
         return laws.stokes_drag(1.0, a, phys[0]) * f / w
 
     if inertial:
@@ -690,7 +785,7 @@ def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir)
     return pos, vel, seg, status
 
 
-def advance_cycle_ref(pos, vel, seg, status, time, peak, ramp, cyc, tree, bodyp, phys, gvec, mdir):
+def advance_cycle_ref(pos, vel, seg, status, time, peak, ramp, cyc, tree, bodyp, phys, gvec, mdir, wtab=None):
     """NumPy reference of :func:`advance_cycle`; ``tree`` is the tuple
     ``(starts, dirs, lens, radii, vmean, children, parent, div_n, div_c)``. Inputs are not
     modified. Returns ``(pos, vel, seg, status, time, impulse)``."""
@@ -702,12 +797,12 @@ def advance_cycle_ref(pos, vel, seg, status, time, peak, ramp, cyc, tree, bodyp,
     dt = t_track / n_t
     for j in range(n_t):
         pos, vel, seg, status = _substep_ref(pos, vel, seg, status, g0, time + (j + 0.5) * dt, dt, tree, bodyp, phys,
-                                             gvec, mdir)
+                                             gvec, mdir, wtab)
     dt = tp / n_p
     for j in range(n_p):
         g = (pulse_integral_ref(peak, ramp, tp, (j + 1) * dt) - pulse_integral_ref(peak, ramp, tp, j * dt)) / dt
         pos, vel, seg, status = _substep_ref(pos, vel, seg, status, g, time + t_track + (j + 0.5) * dt, dt, tree,
-                                             bodyp, phys, gvec, mdir)
+                                             bodyp, phys, gvec, mdir, wtab)
     return pos, vel, seg, status, time + tr, pulse_integral_ref(peak, ramp, tp, tp)
 
 

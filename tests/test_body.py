@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from mrinav import laws, vessels
-from mrinav.body import (BODIES, advance_cycle, advance_cycle_ref, body_from_agglomerate, body_params,
+from mrinav.body import (BODIES, advance_cycle, advance_cycle_ref, body_from_agglomerate, body_params, wall_table,
                          compact_agglomerate, feasibility, plan, relative_speed)
+from mrinav.config import ConfigError
 from mrinav.constants import BLOOD, COMPOSITE_50
 from mrinav.mri import plan_cycle, scanner
 
@@ -35,12 +36,13 @@ def _run_both(tree, tr, bodyp, phys, sc, pos, actions, steps, gvec=None, substep
     state_k = [pos.copy(), vel.copy(), seg.copy(), status.copy(), time.copy()]
     state_r = [pos.copy(), vel.copy(), seg.copy(), status.copy(), time.copy()]
     imp = np.zeros((B, d))
+    wtab = wall_table(bodyp, tr[3])
     for t in range(steps):
         peak, ramp = np.zeros((B, d)), np.zeros((B, d))
         for b in range(B):
             plan_cycle(actions[t, b], sc.params(), rms[b], peak[b], ramp[b])
-        advance_cycle(*state_k, peak, ramp, cyc, *tr, bodyp, phys, gvec, mdir, imp)
-        out = advance_cycle_ref(*state_r, peak, ramp, cyc, tr, bodyp, phys, gvec, mdir)
+        advance_cycle(*state_k, peak, ramp, cyc, *tr, bodyp, phys, gvec, mdir, imp, wtab)
+        out = advance_cycle_ref(*state_r, peak, ramp, cyc, tr, bodyp, phys, gvec, mdir, wtab)
         state_r = list(out[:5])
         np.testing.assert_allclose(out[5], imp, rtol=1e-12, atol=1e-20)
         np.testing.assert_array_equal(state_k[2], state_r[2])
@@ -227,3 +229,48 @@ def test_drag_coefficient_equals_the_laws():
                 w = laws.wall_factor_kdf(lam, r) if wall else 1.0
                 expect = laws.stokes_drag(1.0, a, eta) * f / w
                 assert _drag_coefficient(speed, a, lam, phys) == pytest.approx(expect, rel=1e-13, abs=0.0)
+
+
+def test_body_from_agglomerate_hydrodynamic_radius_methods():
+    from mrinav.bench_reduced import agglomerate_shape
+
+    a = 1e-6
+    p = agglomerate_shape("compact13", a)
+    vm = 0.5 * 4 / 3 * math.pi * a**3
+    rpy = body_from_agglomerate(p, a, vm, hydrodynamics="rpy")
+    kr = body_from_agglomerate(p, a, vm, hydrodynamics="kirkwood")
+    auto = body_from_agglomerate(p, a, vm)
+    assert auto.hydrodynamic_radius == rpy.hydrodynamic_radius
+    assert rpy.hydrodynamic_radius == pytest.approx(2.479 * a, rel=1e-3)   # rigid-body RPY
+    assert kr.hydrodynamic_radius == pytest.approx(2.273 * a, rel=1e-3)    # pre-averaged
+    assert rpy.magnetic_volume == kr.magnetic_volume == pytest.approx(13 * vm)
+    with pytest.raises(ConfigError, match="hydrodynamics = 'oseen'"):
+        body_from_agglomerate(p, a, vm, hydrodynamics="oseen")
+
+
+def test_wall_table_interpolation_equals_the_law():
+    """The tabulated KDF wall factor (kernel and NumPy twin) against laws.wall_factor_kdf."""
+    from mrinav.body import (WALL_TABLE_X0, WALL_TABLE_X1, _drag_coefficient, _drag_coefficient_tab,
+                             _wall_lookup, _wall_lookup_ref)
+    a, eta, rho = 75e-6, BLOOD.viscosity, BLOOD.density
+    radii = a / np.array([1e-4, 0.01, 0.1, 0.3, 0.6, 0.9])
+    bodyp = np.array([[a, 1.0, 0.0, 1.0]])
+    tab = wall_table(bodyp, radii)
+    lre = np.linspace(WALL_TABLE_X0, WALL_TABLE_X1, 1777)       # off the nodes
+    worst = 0.0
+    for sg, lam in enumerate(a / radii):
+        exact = laws.wall_factor_kdf(lam, np.exp(lre))
+        twin = _wall_lookup_ref(lre, tab, np.zeros(lre.shape, np.int64), np.full(lre.shape, sg))
+        kern = np.array([_wall_lookup(x, tab, 0, sg) for x in lre])
+        np.testing.assert_allclose(kern, twin, rtol=1e-14, atol=0)
+        worst = max(worst, float(np.max(np.abs(twin / exact - 1.0))))
+    assert worst < 1e-8          # measured 6e-9 at λ = 0.9, 4e-10 at λ = 0.1
+    # the tabulated drag coefficient: in range as the law to the table's error, outside exactly the law
+    phys = np.array([eta, rho, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    for sg, lam in enumerate(a / radii):
+        for re in (0.0, 1e-8, 1e-3, 0.5, 50.0, 990.0, 5e3):
+            speed = re * eta / (rho * 2.0 * a)
+            exact = _drag_coefficient(speed, a, lam, phys)
+            got = _drag_coefficient_tab(speed, a, lam, phys, tab, 0, sg)
+            inside = re > 0 and WALL_TABLE_X0 <= math.log(re) <= WALL_TABLE_X1
+            assert got == pytest.approx(exact, rel=1e-8 if inside else 1e-15)
