@@ -79,6 +79,8 @@ def episode_figure(scenario, history: list[dict], target: int):
         ax.plot(pos[:, i, 0], pos[:, i, 1], color="tab:blue", lw=1.2, label="true path" if i == 0 else None)
         ax.plot(est[:, i, 0], est[:, i, 1], color="tab:orange", lw=0.9, ls="--",
                 label="Kalman estimate" if i == 0 else None)
+    ax.plot(pos[0, :, 0], pos[0, :, 1], "o", color="tab:blue", ms=5, mfc="white", label="start")
+    ax.plot(pos[-1, :, 0], pos[-1, :, 1], "X", color="tab:blue", ms=7, label=f"end (t = {history[-1]['t']:.2f} s)")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(f"{scenario.name}: target segment {target} (green)", fontsize=9)
     ax2 = fig.add_axes([0.64, 0.12, 0.33, 0.8])
