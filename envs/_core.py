@@ -76,7 +76,7 @@ class CoreParams:
     scanner: np.ndarray      # [6]
     cyc: np.ndarray          # [4]
     tree: tuple              # (starts, dirs, lens, radii, vmean, children, parent, div_n, div_c)
-    bodyp: np.ndarray        # [nb, 4]
+    bodyp: np.ndarray        # [nb, 6] (mrinav.body.BODY_FIELDS)
     phys: np.ndarray
     wtab: np.ndarray         # [nb, S, N, 2] wall-factor table (mrinav.body.wall_table)
     gvec: np.ndarray         # [dim]

@@ -142,11 +142,10 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     Returns the JSON-ready comparison (SI units), keys as :func:`compare_reduced_body` plus
     the body's properties.
     """
-    from .body import Body, body_from_agglomerate
-    from .config import load
+    from .body import body_from_agglomerate
     from .constants import COMPOSITE_50
     from .dem import Particles, State
-    from .dem.rigid import RigidOverdamped, rigid_mobility
+    from .dem.rigid import RigidOverdamped
 
     t_wall = time.perf_counter()
     R = 0.5 * pipe_diameter
@@ -155,7 +154,9 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     part = Particles.from_material(np.full(n, sphere_radius), COMPOSITE_50)
     vm = part.saturation_moment / COMPOSITE_50.saturation_magnetization
     b = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
-                              hydrodynamics="rpy")
+                              hydrodynamics="rpy", field_direction=(0.0, 0.0, 1.0))
+    b_iso = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
+                                  hydrodynamics="rpy")
     b_kr = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
                                  hydrodynamics="kirkwood")
     if gradient is None:
@@ -209,16 +210,11 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     kr = _reduced_variants(b_kr, dem_t, dem_p, start_offset, pipe_diameter, length, mean_speed, gradient, dt,
                            t_end, progress, f"reduced {shape}, Kirkwood radius")
     out["kirkwood"] = kr
-    # diagnostic: the body's own mobility for motion perpendicular to B0 (ẑ), where it moves
-    mu = rigid_mobility(local, part.radius, 1.0)
-    a_perp = 1.0 / (6.0 * math.pi * 0.5 * (mu[0, 0] + mu[1, 1]))
-    out["body"]["hydrodynamic_radius_perpendicular_to_B0_m"] = a_perp
-    out["body"]["hydrodynamic_radius_along_B0_m"] = 1.0 / (6.0 * math.pi * mu[2, 2])
-    if abs(a_perp / b.hydrodynamic_radius - 1.0) > 1e-6:
-        b_perp = load(Body, b_kr, hydrodynamic_radius=a_perp)
-        out["perpendicular_radius"] = _reduced_variants(b_perp, dem_t, dem_p, start_offset, pipe_diameter, length,
-                                                        mean_speed, gradient, dt, t_end, progress,
-                                                        f"reduced {shape}, radius for motion across B0")
+    out["body"]["drag_along_field"] = b.drag_along_field
+    out["body"]["drag_across_field"] = b.drag_across_field
+    if b.drag_along_field != b.drag_across_field:
+        out["isotropic"] = _reduced_variants(b_iso, dem_t, dem_p, start_offset, pipe_diameter, length, mean_speed,
+                                             gradient, dt, t_end, progress, f"reduced {shape}, isotropic drag")
     out["wall_s"] = time.perf_counter() - t_wall
     out["target"] = "within 5 % over a segment"
     out["within_target_matched"] = bool(out["matched"]["within_5_percent"])

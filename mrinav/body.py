@@ -14,7 +14,9 @@ Forces (the simulator's laws from :mod:`mrinav.laws`, no second copy):
 - dipole–dipole forces between agglomerates (:func:`laws.dipole_force_coeffs`), only for
   pairs closer than a cutoff (the plan sets it where the pair force falls below a tolerance
   of the gradient force; beyond it the term is skipped);
-- drag on the velocity relative to the local flow, ``6πη a_h U · f(Re) / W(λ, Re)`` with the
+- drag on the velocity relative to the local flow, ``6πη a_h U · f(Re) / W(λ, Re)`` (times
+  the body's drag factors ``drag_along_field``/``drag_across_field`` for the components along
+  and across B0: an elongated agglomerate held along B0 has an anisotropic drag) with the
   Schiller–Naumann correction ``f`` (:func:`laws.drag_correction`) and the
   Kehlenbeck–Di Felice wall factor ``W`` (:func:`laws.wall_factor_kdf`, ``λ = a_h/R``) —
   the same combination the steerability analysis uses. ``W`` is the confinement factor of
@@ -85,6 +87,11 @@ class Body(Record):
     """Density of the solid material ρ_s [kg/m³]."""
     saturation_magnetization: Quantity = Field(MAGNETITE.saturation_magnetization, gt=0.0, le=2e6)
     """M_s of the magnetic phase [A/m]."""
+    drag_along_field: float = Field(1.0, gt=0.0, le=10.0)
+    """Drag of motion along B0 over the orientation-averaged drag ``6πη a_h`` [-] (1: an
+    isotropic body; a chain held along B0 moves more easily along it, < 1)."""
+    drag_across_field: float = Field(1.0, gt=0.0, le=10.0)
+    """Drag of motion across B0 over ``6πη a_h`` [-] (a chain along B0: > 1)."""
     source: str = ""
     """Where the numbers come from."""
 
@@ -137,7 +144,7 @@ def single_bead(radius: float, material: Material = COMPOSITE_50, name: str | No
 
 
 def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material = COMPOSITE_50,
-                          name: str = "simulated", hydrodynamics: str = "auto") -> Body:
+                          name: str = "simulated", hydrodynamics: str = "auto", field_direction=None) -> Body:
     """A :class:`Body` from a simulator configuration (one agglomerate's spheres).
 
     Uses :func:`mrinav.analysis.agglomerate_properties`: summed solid and magnetic volumes
@@ -147,6 +154,12 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
       interactions between its spheres (O(N³));
     - ``"kirkwood"``: the Kirkwood–Riseman (pre-averaged) formula, O(N²);
     - ``"auto"`` (default): ``rpy`` up to :data:`RPY_MAX_SPHERES` spheres, else ``kirkwood``.
+
+    With ``field_direction`` (the direction of B0 in the frame of ``positions``, which the
+    agglomerate keeps in the scanner) and the RPY method, the drag factors along and across
+    B0 come from the rigid body's mobility tensor ``μ``: ``drag_along_field = a_∥/a_h`` with
+    ``a_∥ = 1/(6πη b̂·μ·b̂)`` and ``drag_across_field = a_⊥/a_h`` with
+    ``a_⊥ = 2/(6πη tr[(I − b̂b̂) μ])``; without it the body is isotropic.
 
     Against a rigid DEM run of the same agglomerate over a vessel segment
     (:mod:`mrinav.bench_reduced`), the RPY radius reproduces a compact 13-sphere cluster's
@@ -160,10 +173,31 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     if hydrodynamics == "auto":
         hydrodynamics = "rpy" if n <= RPY_MAX_SPHERES else "kirkwood"
     props = agglomerate_properties(positions, radii, magnetic_volumes, hydrodynamics=hydrodynamics)
+    k_par = k_perp = 1.0
+    if field_direction is not None:
+        if hydrodynamics != "rpy":
+            raise ConfigError(f"field_direction needs hydrodynamics = 'rpy' (got {hydrodynamics!r})")
+        from .dem.rigid import rigid_mobility
+
+        bh = np.asarray(field_direction, dtype=float).reshape(-1)
+        if bh.shape != (3,) or not np.isfinite(bh).all() or np.linalg.norm(bh) == 0:
+            raise ConfigError(f"field_direction = {field_direction!r}: allowed a non-zero 3-vector")
+        bh = bh / np.linalg.norm(bh)
+        p = np.asarray(positions, dtype=float)
+        if p.shape[1] == 2:
+            p = np.column_stack([p, np.zeros(len(p))])
+        mu = rigid_mobility(p, np.broadcast_to(np.asarray(radii, dtype=float), (len(p),)), 1.0)
+        a_par = 1.0 / (6.0 * PI * float(bh @ mu @ bh))
+        a_perp = 2.0 / (6.0 * PI * float(np.trace(mu) - bh @ mu @ bh))
+        k_par, k_perp = a_par / props.hydrodynamic_radius, a_perp / props.hydrodynamic_radius
+        if abs(k_par - k_perp) < 1e-9 * k_par:   # isotropic to rounding (e.g. a cubic cluster)
+            k_par = k_perp = 1.0
     return Body(name=name, n_particles=props.n_particles, hydrodynamic_radius=props.hydrodynamic_radius,
                 solid_volume=props.volume, magnetic_volume=props.magnetic_volume,
                 particle_density=material.density, saturation_magnetization=material.saturation_magnetization,
-                source=f"mrinav.analysis.agglomerate_properties of a simulator result ({hydrodynamics} radius)")
+                drag_along_field=k_par, drag_across_field=k_perp,
+                source=f"mrinav.analysis.agglomerate_properties of a simulator result ({hydrodynamics} radius"
+                       + (", drag factors about B0)" if field_direction is not None else ")"))
 
 
 #: Largest agglomerate (spheres) whose radius ``body_from_agglomerate`` computes by RPY by
@@ -252,16 +286,19 @@ def feasibility(b: Body, tree, flow, scanner, route: list[int], fluid: Fluid = B
 
 
 #: Layout of the per-body parameter rows the kernels take (:func:`body_params`).
-BODY_FIELDS = ("hydrodynamic_radius", "moment", "buoyant_mass", "effective_mass")
+BODY_FIELDS = ("hydrodynamic_radius", "moment", "buoyant_mass", "effective_mass", "drag_along_field",
+               "drag_across_field")
 #: Layout of the physics vector (:func:`plan`).
 PHYS_FIELDS = ("viscosity", "fluid_density", "pulsatility", "frequency", "inertial", "finite_re", "wall",
                "faxen", "pipe", "dipole_cutoff")
 
 
 def body_params(bodies: list[Body], fluid: Fluid = BLOOD) -> np.ndarray:
-    """[nb, 4] float64 rows: a_h [m], moment M_s V_m [A·m²], V_s(ρ_s−ρ_f) [kg], m_eff [kg]."""
+    """[nb, 6] float64 rows: a_h [m], moment M_s V_m [A·m²], V_s(ρ_s−ρ_f) [kg], m_eff [kg], and
+    the drag factors along and across B0 [-] (:data:`BODY_FIELDS`)."""
     return np.array([[b.hydrodynamic_radius, b.moment, b.solid_volume * (b.particle_density - fluid.density),
-                      b.effective_mass(fluid)] for b in bodies], dtype=float)
+                      b.effective_mass(fluid), b.drag_along_field, b.drag_across_field] for b in bodies],
+                    dtype=float)
 
 
 def plan(bodies: list[Body], tree, flow, scanner, fluid: Fluid = BLOOD, substeps: int = 3,
@@ -561,12 +598,36 @@ def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dir
                 rel2 += d * d
             c = _drag_coefficient_tab(math.sqrt(rel2), a, lam, phys, wtab, i, sg)
             m = bodyp[i, 3]
-            for k in range(dim):
-                vel[b, i, k] = (vel[b, i, k] + dt / m * (forces[i, k] + c * uf * dirs[sg, k])) / (1.0 + dt * c / m)
+            k_par, k_perp = bodyp[i, 4], bodyp[i, 5]
+            if k_par == k_perp:     # isotropic drag c k
+                ck = c * k_par
+                for k in range(dim):
+                    vel[b, i, k] = (vel[b, i, k] + dt / m * (forces[i, k] + ck * uf * dirs[sg, k])) / (1.0 + dt * ck / m)
+            else:                   # drag c k∥ along B0 (mdir), c k⊥ across: solve per direction
+                um = 0.0
+                for k in range(dim):
+                    um += uf * dirs[sg, k] * mdir[k]
+                rm = 0.0
+                for k in range(dim):
+                    radial[k] = vel[b, i, k] + dt / m * (forces[i, k] + c * k_perp * uf * dirs[sg, k]
+                                                         + c * (k_par - k_perp) * um * mdir[k])
+                    rm += radial[k] * mdir[k]
+                d_par, d_perp = 1.0 + dt * c * k_par / m, 1.0 + dt * c * k_perp / m
+                for k in range(dim):
+                    vel[b, i, k] = rm * mdir[k] / d_par + (radial[k] - rm * mdir[k]) / d_perp
         else:
+            # relative velocity C⁻¹F with C = c (k∥ m̂m̂ + k⊥ (I − m̂m̂)); the Re fixed point on its norm
+            k_par, k_perp = bodyp[i, 4], bodyp[i, 5]
+            fm = 0.0
+            for k in range(dim):
+                fm += forces[i, k] * mdir[k]
             fn2 = 0.0
             for k in range(dim):
-                fn2 += forces[i, k] * forces[i, k]
+                if k_par == k_perp:
+                    radial[k] = forces[i, k] / k_par
+                else:
+                    radial[k] = fm * mdir[k] / k_par + (forces[i, k] - fm * mdir[k]) / k_perp
+                fn2 += radial[k] * radial[k]
             fn = math.sqrt(fn2)
             c0 = _stokes(1.0, a, phys[0])
             u = fn / c0
@@ -574,7 +635,7 @@ def _substep_env(b, j, pos, vel, seg, status, time, peak, ramp, cyc, starts, dir
                 u = fn / _drag_coefficient_tab(u, a, lam, phys, wtab, i, sg)
             scale = u / fn if fn > 0.0 else 0.0
             for k in range(dim):
-                vel[b, i, k] = uf * dirs[sg, k] + forces[i, k] * scale
+                vel[b, i, k] = uf * dirs[sg, k] + radial[k] * scale
         for k in range(dim):
             pos[b, i, k] += vel[b, i, k] * dt
         # junctions
@@ -630,7 +691,7 @@ def advance_cycle(pos, vel, seg, status, time, peak, ramp, cyc, starts, dirs, le
     peak, ramp : [B, dim] T/m, s — this cycle's trapezoid (:func:`mrinav.mri.plan_cycle`)
     cyc : [4] (TR [s], duty, tracking sub-steps, propulsion sub-steps)
     starts … div_c : tree arrays (:func:`mrinav.vessels.tree_arrays`)
-    bodyp : [nb, 4] (:func:`body_params`); phys : (:data:`PHYS_FIELDS`)
+    bodyp : [nb, 6] (:func:`body_params`); phys : (:data:`PHYS_FIELDS`)
     gvec : [dim] gravity [m/s²]; mdir : [dim] unit moment direction (B0)
     impulse : [B, dim] out — ∫G dt over the propulsion phase [T·s/m]
     wtab : [nb, S, N, 2] wall-factor table (:func:`wall_table`; build it once per tree and bodies)
@@ -737,17 +798,35 @@ def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir,
             w = np.where(inside, _wall_lookup_ref(np.where(inside, lre, WALL_TABLE_X0), wtab, body_index, seg), w)
         return laws.stokes_drag(1.0, a, phys[0]) * f / w
 
+    k_par, k_perp = bodyp[None, :, 4], bodyp[None, :, 5]
+    iso = (k_par == k_perp)[..., None]
+    mm = mdir[None, None, :]
+
+    def split(x):
+        """Components of x [B, nb, dim] along B0 (mdir) and across."""
+        xm = np.einsum("...d,d->...", x, mdir)[..., None] * mm
+        return xm, x - xm
+
     if inertial:
         c = coeff(np.linalg.norm(vel - ufv, axis=-1))
         m = bodyp[None, :, 3]
-        v_new = (vel + (dt / m)[..., None] * (forces + c[..., None] * ufv)) / (1.0 + dt * c / m)[..., None]
+        ck = c * k_par
+        v_iso = (vel + (dt / m)[..., None] * (forces + ck[..., None] * ufv)) / (1.0 + dt * ck / m)[..., None]
+        u_par, u_perp = split(ufv)
+        rhs = vel + (dt / m)[..., None] * (forces + (c * k_perp)[..., None] * ufv
+                                           + (c * (k_par - k_perp))[..., None] * u_par)
+        r_par, r_perp = split(rhs)
+        v_aniso = r_par / (1.0 + dt * c * k_par / m)[..., None] + r_perp / (1.0 + dt * c * k_perp / m)[..., None]
+        v_new = np.where(iso, v_iso, v_aniso)
     else:
-        fn = np.linalg.norm(forces, axis=-1)
+        f_par, f_perp = split(forces)
+        g = np.where(iso, forces / k_par[..., None], f_par / k_par[..., None] + f_perp / k_perp[..., None])
+        fn = np.linalg.norm(g, axis=-1)
         u = fn / laws.stokes_drag(1.0, a, phys[0])
         for _ in range(4):
             u = fn / coeff(u)
         scale = np.where(fn > 0, u / np.where(fn > 0, fn, 1.0), 0.0)
-        v_new = ufv + forces * scale[..., None]
+        v_new = ufv + g * scale[..., None]
     vel = np.where(active[..., None], v_new, vel)
     pos = np.where(active[..., None], pos + vel * dt, pos)
     s, radial = _project_ref(pos, seg, starts, dirs)

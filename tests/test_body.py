@@ -8,7 +8,8 @@ import pytest
 from mrinav import laws, vessels
 from mrinav.body import (BODIES, advance_cycle, advance_cycle_ref, body_from_agglomerate, body_params, wall_table,
                          compact_agglomerate, feasibility, plan, relative_speed)
-from mrinav.config import ConfigError
+from mrinav.body import Body
+from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, COMPOSITE_50
 from mrinav.mri import plan_cycle, scanner
 
@@ -52,11 +53,14 @@ def _run_both(tree, tr, bodyp, phys, sc, pos, actions, steps, gvec=None, substep
     return state_k
 
 
-@pytest.mark.parametrize("dim,inertial,nb", [(2, False, 1), (2, True, 1), (3, False, 2), (3, True, 3)])
-def test_kernel_matches_reference(dim, inertial, nb):
+@pytest.mark.parametrize("dim,inertial,nb,aniso", [(2, False, 1, False), (2, True, 1, False), (3, False, 2, False),
+                                                   (3, True, 3, False), (2, False, 1, True), (3, True, 2, True)])
+def test_kernel_matches_reference(dim, inertial, nb, aniso):
     rng = np.random.default_rng(dim + nb)
     tree = vessels.murray_tree(2, 1e-3, 12e-3, dim=dim, angle=math.radians(35))
     bodies = [BODIES["agglomerate_150um"]] * nb
+    if aniso:   # a chain-like body: easier along B0, harder across
+        bodies = [load(Body, bodies[0], drag_along_field=0.78, drag_across_field=1.09)] * nb
     sc = scanner("insert")
     flow, tr, bodyp, phys = _setup(tree, 0.01, bodies, sc, inertial=inertial, pulsatility=0.3)
     B = 6
@@ -274,3 +278,26 @@ def test_wall_table_interpolation_equals_the_law():
             got = _drag_coefficient_tab(speed, a, lam, phys, tab, 0, sg)
             inside = re > 0 and WALL_TABLE_X0 <= math.log(re) <= WALL_TABLE_X1
             assert got == pytest.approx(exact, rel=1e-8 if inside else 1e-15)
+
+
+@pytest.mark.parametrize("inertial", [False, True])
+def test_anisotropic_drag_scales_the_drift_per_direction(inertial):
+    """Still fluid, Stokes drag (finite-Re and wall factor off): a body with drag factors
+    k∥, k⊥ about B0 drifts 1/k⊥ as far across B0 and 1/k∥ as far along it as the isotropic one."""
+    tree = vessels.murray_tree(0, 2e-3, 40e-3, dim=3)
+    iso = BODIES["agglomerate_50um"]
+    aniso = load(Body, iso, drag_along_field=0.7, drag_across_field=1.2)
+    sc = scanner("clinical", duty_cycle=0.5, slew_rate=1e5)
+    out = {}
+    for name, b in (("iso", iso), ("aniso", aniso)):
+        flow, tr, bodyp, phys = _setup(tree, 0.01, [b], sc, inertial=inertial)
+        phys = phys.copy()
+        phys[5] = phys[6] = phys[7] = 0.0       # Stokes drag, no wall factor, no Faxén
+        tr = tr[:4] + (np.zeros_like(tr[4]),) + tr[5:]  # still fluid
+        pos = np.array([[[5e-3, 0.0, 0.0]]])
+        actions = np.tile([0.7, 0.0, 0.5], (6, 1, 1))   # across B0 (x) and along it (z)
+        out[name] = _run_both(tree, tr, bodyp, phys, sc, pos, actions, 6)[0][0, 0] - pos[0, 0]
+    rel = 1e-9 if not inertial else 2e-2    # inertial: the velocity relaxation depends on the drag too
+    assert out["aniso"][0] == pytest.approx(out["iso"][0] / 1.2, rel=rel)
+    assert out["aniso"][2] == pytest.approx(out["iso"][2] / 0.7, rel=rel)
+    assert abs(out["aniso"][1]) < 1e-15

@@ -214,3 +214,37 @@ def test_reduced_body_against_rigid_agglomerate_short_segment():
     assert out["kirkwood"]["matched"]["lateral_displacement_rel_error"] > 0.03
     one = compare_reduced_body(length=2e-3, progress=lambda s: None)
     assert one["matched"]["max_path_deviation_rel_lateral"] < 1e-9
+
+
+def test_reduced_chain_needs_its_anisotropic_drag():
+    out = compare_reduced_agglomerate("chain5", length=2e-3, progress=lambda s: None)
+    assert out["body"]["drag_along_field"] < 1 < out["body"]["drag_across_field"]
+    assert out["matched"]["lateral_displacement_rel_error"] < 0.01
+    assert out["within_target_matched"]
+    # the same chain with one orientation-averaged radius drifts measurably faster across B0
+    assert out["isotropic"]["matched"]["lateral_displacement_rel_error"] > 0.04
+
+
+def test_body_drag_factors_from_the_mobility_tensor():
+    from mrinav.body import body_from_agglomerate
+    from mrinav.config import ConfigError
+
+    c = agglomerate_shape("chain5", A)
+    vm = np.full(5, 1e-16)
+    b = body_from_agglomerate(c, A, vm, hydrodynamics="rpy", field_direction=(0, 0, 2.0))
+    mu = rigid_mobility(c, np.full(5, A), 1.0)
+    assert b.drag_along_field * b.hydrodynamic_radius == pytest.approx(1 / (6 * math.pi * mu[2, 2]), rel=1e-12)
+    assert b.drag_across_field * b.hydrodynamic_radius == pytest.approx(1 / (6 * math.pi * mu[0, 0]), rel=1e-12)
+    # the orientation-averaged mobility is the mean of the directional ones
+    inv = (1 / b.drag_along_field + 2 / b.drag_across_field) / 3
+    assert inv == pytest.approx(1.0, rel=1e-12)
+    # a chain lying across B0 swaps the roles
+    b2 = body_from_agglomerate(c, A, vm, hydrodynamics="rpy", field_direction=(1, 0, 0))
+    assert b2.drag_along_field == pytest.approx(b.drag_across_field, rel=1e-12)
+    cube = body_from_agglomerate(agglomerate_shape("compact13", A), A, np.full(13, 1e-16), hydrodynamics="rpy",
+                                 field_direction=(0, 0, 1))
+    assert cube.drag_along_field == cube.drag_across_field == 1.0
+    with pytest.raises(ConfigError, match="field_direction needs hydrodynamics = 'rpy'"):
+        body_from_agglomerate(c, A, vm, hydrodynamics="kirkwood", field_direction=(0, 0, 1))
+    with pytest.raises(ConfigError, match="field_direction"):
+        body_from_agglomerate(c, A, vm, hydrodynamics="rpy", field_direction=(0, 0, 0))
