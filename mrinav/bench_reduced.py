@@ -21,11 +21,13 @@ cluster or a 5-sphere chain along B0):
   hydrodynamic interaction by Rotne–Prager–Yamakawa mobilities; the body moves rigidly, so
   the step is not limited by the stiffness of its internal bonds);
 - **reduced**: one body from :func:`mrinav.body.body_from_agglomerate` (summed magnetic
-  volume, Kirkwood–Riseman hydrodynamic radius) in the navigation's body step, ``matched``
-  and ``navigation`` as above.
+  volume; the rigid body's RPY radius and its drag factors along and across B0) in the
+  navigation's body step, ``matched`` and ``navigation`` as above; for comparison the same
+  body with isotropic drag (``isotropic``, when the body is anisotropic) and with
+  Kirkwood–Riseman's pre-averaged radius (``kirkwood``).
 
-The agglomerate comparison tests the reduction itself: orientation-averaged (Kirkwood–
-Riseman) drag of one equivalent sphere against the full sphere-by-sphere hydrodynamics.
+The agglomerate comparison tests the reduction itself: one body's drag against the full
+sphere-by-sphere hydrodynamics, and the flow sampled at one point against every sphere.
 
 Gravity is off in both runs and the gradient keeps the body away from the wall, so neither
 model's wall contact enters (the DEM run has no wall term; a run stops with an error if the
