@@ -9,10 +9,11 @@ import numpy as np
 
 
 def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, scanner: str | None = None,
-                max_steps: int | None = None, frames: int = 60, progress: bool = True) -> dict:
+                max_steps: int | None = None, frames: int = 60, progress: bool = True, body=None) -> dict:
     """Run one episode; write ``episode.png``, ``episode.gif`` and ``summary.json`` into ``out``.
 
-    Returns the summary dict.
+    ``body``: a preset name, a :class:`mrinav.body.Body` or a dict replacing the scenario's
+    body (e.g. from :func:`mrinav.body.bodies_from_run`). Returns the summary dict.
     """
     from tqdm import tqdm
 
@@ -24,7 +25,7 @@ def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, s
     from .render import draw_navigation, episode_figure
     from .scenarios import make_scenario
 
-    scn = make_scenario(scenario, scanner=scanner)   # validates before anything is written
+    scn = make_scenario(scenario, scanner=scanner, body=body)   # validates before anything is written
     if policy not in POLICIES:
         from mrinav.config import ConfigError
         raise ConfigError(f"policy = {policy!r}: allowed {', '.join(POLICIES)}")

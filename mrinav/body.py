@@ -51,7 +51,7 @@ import numpy as np
 from pydantic import Field
 
 from . import laws
-from .config import ConfigError, Quantity, Record
+from .config import ConfigError, Quantity, Record, load
 from .constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, MU0, Fluid, Material
 from .mri import jit_law, njit, njit_kernel, pulse_integral, pulse_integral_ref, refresh_cache
 
@@ -200,6 +200,52 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
                        + (", drag factors about B0)" if field_direction is not None else ")"))
 
 
+def bodies_from_run(run_dir, count: int = 1, min_size: int = 1, frame: int = -1,
+                    hydrodynamics: str = "auto", anisotropic: bool = True) -> list[Body]:
+    """Navigated bodies from a ``mrinav simulate`` output directory (its ``trajectory.npz``).
+
+    The ``count`` largest agglomerates (bonded clusters of at least ``min_size`` spheres,
+    :func:`mrinav.analysis.clusters`) of frame ``frame`` (default: the last), each through
+    :func:`body_from_agglomerate` with the scene's material; with ``anisotropic`` and the RPY
+    method, their drag factors about the scene's B0 direction (agglomerates keep it).
+
+    Raises
+    ------
+    ConfigError
+        No ``trajectory.npz`` in ``run_dir``, or fewer agglomerates than asked for.
+    """
+    import json
+    from pathlib import Path
+
+    from .analysis import clusters
+    from .dem.scene import load_scene
+    from .dem.scene import material as scene_material
+
+    path = Path(run_dir) / "trajectory.npz"
+    if not path.exists():
+        raise ConfigError(f"run_dir = {str(run_dir)!r}: no trajectory.npz there (the output of mrinav simulate)")
+    with np.load(path) as d:
+        pos = d["positions"][frame]
+        radii = d["radii"]
+        vm = d["magnetic_volume"]
+        scene = load_scene(json.loads(str(d["scene_json"])))
+    mat = scene_material(scene)
+    labels = clusters(pos, radii)
+    groups = sorted((np.flatnonzero(labels == g) for g in np.unique(labels)), key=lambda m: (-len(m), int(m[0])))
+    groups = [m for m in groups if len(m) >= min_size]
+    if len(groups) < count:
+        raise ConfigError(f"count = {count}: the run has {len(groups)} agglomerates of at least {min_size} spheres")
+    b0 = np.asarray(scene.field.B0, dtype=float)
+    out = []
+    for k, m in enumerate(groups[:count]):
+        method = hydrodynamics if hydrodynamics != "auto" else ("rpy" if len(m) <= RPY_MAX_SPHERES else "kirkwood")
+        fd = b0 if (anisotropic and method == "rpy" and np.linalg.norm(b0) > 0) else None
+        b = body_from_agglomerate(pos[m], radii[m], vm[m], mat, name=f"{scene.name} agglomerate {k} ({len(m)} spheres)",
+                                  hydrodynamics=method, field_direction=fd)
+        out.append(load(Body, b, source=f"{path} frame {frame}: " + b.source))
+    return out
+
+
 #: Largest agglomerate (spheres) whose radius ``body_from_agglomerate`` computes by RPY by
 #: default (a dense (3N + 6)² solve: ~0.3 s at 1000 spheres).
 RPY_MAX_SPHERES = 1000
@@ -217,8 +263,6 @@ BODIES: dict[str, Body] = {
 
 def body(name_or_record, **overrides) -> Body:
     """A :class:`Body` from a preset name, a dict or a record."""
-    from .config import load
-
     if isinstance(name_or_record, str):
         if name_or_record not in BODIES:
             raise ConfigError(f"body = {name_or_record!r}: allowed {', '.join(BODIES)}")

@@ -281,3 +281,35 @@ def test_a_refused_segment_is_repeated_with_half_the_step(tmp_path, monkeypatch)
     calls["n"] = 0
     with pytest.raises(SimulationStopped, match="rule 'overlap'.*policy 'refuse'"):
         simulate(scene, tmp_path / "refuse", progress=False, backend="numpy", write_pictures=False)
+
+
+def test_bodies_from_run_and_navigate_body_from(tmp_path):
+    """A simulated pair along B0 becomes a navigated body with the RPY dimer's drag factors."""
+    from mrinav.body import bodies_from_run
+
+    scene = {
+        "name": "pair", "dim": 3, "seed": 1, "t_end": "5 ns",
+        "particles": {"count": 3, "radius": "200 nm"},
+        "placement": {"kind": "explicit", "positions": [[0, 0, 0], ["0.4 um", 0, 0], ["3 um", "2 um", 0]]},
+        "field": {"B0": ["3 T", 0, 0]},
+        "integrator": {"dt": "1 ns"},
+        "output": {"frames": 2, "checkpoint_every": 1e6},
+    }
+    out = tmp_path / "run"
+    simulate(load_scene(scene), out, progress=False, backend="numpy", write_pictures=False)
+    pair, single = bodies_from_run(out, count=2)
+    assert pair.n_particles == 2 and single.n_particles == 1
+    a = 200e-9   # (the pair's contact overlaps by < 1 % during the run)
+    assert pair.hydrodynamic_radius == pytest.approx(4 * a / 3, rel=1e-2)        # RPY = Kirkwood for a dimer
+    assert pair.drag_along_field == pytest.approx((2 / 1.625) / (4 / 3), rel=1e-2)   # along the pair (B0)
+    assert pair.drag_across_field == pytest.approx((2 / 1.4375) / (4 / 3), rel=1e-2)
+    assert single.drag_along_field == single.drag_across_field == 1.0
+    assert pair.magnetic_volume == pytest.approx(2 * single.magnetic_volume)
+    with pytest.raises(ConfigError, match="count = 3"):
+        bodies_from_run(out, count=3)
+    with pytest.raises(ConfigError, match="no trajectory.npz"):
+        bodies_from_run(tmp_path / "missing")
+    assert main(["navigate", "--scenario", "phantom", "--body-from", str(out), "--max-steps", "3",
+                 "--out", str(tmp_path / "nav"), "--no-progress", "--frames", "2"]) == 0
+    s = json.loads((tmp_path / "nav" / "summary.json").read_text())
+    assert s["body"]["n_particles"] == 2 and s["steps"] == 3

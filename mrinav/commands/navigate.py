@@ -19,6 +19,12 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--scanner", default=None, help="override the scanner preset (clinical, enhanced, insert)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--body", default=None,
+                   help="override the body preset (agglomerate_150um, agglomerate_50um, bead_200nm)")
+    g.add_argument("--body-from", default=None, metavar="RUN_DIR",
+                   help="use the largest agglomerate of a `mrinav simulate` run (its trajectory.npz; RPY drag, "
+                        "anisotropic about the run's B0)")
     p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: the scenario's)")
     p.add_argument("--frames", type=int, default=60, help="largest number of GIF frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -28,8 +34,14 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..envs.navigate_run import run_episode
 
+    body = args.body
+    if args.body_from is not None:
+        from ..body import bodies_from_run
+        body = bodies_from_run(args.body_from)[0]
+        print(f"body: {body.name}, a_h = {body.hydrodynamic_radius:.3g} m, drag factors along / across B0 "
+              f"{body.drag_along_field:.3f} / {body.drag_across_field:.3f}")
     summary = run_episode(args.scenario, args.policy, args.out, seed=args.seed, scanner=args.scanner,
-                          max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress)
+                          max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress, body=body)
     print(f"{args.scenario} / {args.policy}: success={summary['success']} steps={summary['steps']} "
           f"t={summary['sim_time_s']:.2f} s final_segment={summary['final_segment']} "
           f"target_segment={summary['target_segment']} feasible={summary['feasibility']['feasible']} "
