@@ -810,9 +810,25 @@ def flow_code(physics: Physics) -> int:
     return FLOW_CODES[fl.kind]
 
 
-def list_cutoff(particles: Particles, physics: Physics) -> float:
-    """Neighbour-list cutoff [m]: the largest cutoff of the pair terms in use (inf = all pairs)."""
-    amax = float(np.max(particles.radius)) if particles.n else 0.0
+def _particle_constants(particles: Particles, nl: NeighborList | None) -> tuple:
+    """``(M_s V_m [N], χ [N], largest radius)`` of ``particles``, cached on the neighbour list
+    of a run (the same Particles object from step to step; a small run's step is dominated
+    by such per-call Python work)."""
+    cached = getattr(nl, "particle_cache", None) if nl is not None else None
+    if cached is not None and cached[0] is particles:
+        return cached[1]
+    consts = (particles.saturation_moment, susceptibility(particles),
+              float(np.max(particles.radius)) if particles.n else 0.0)
+    if nl is not None:
+        nl.particle_cache = (particles, consts)
+    return consts
+
+
+def list_cutoff(particles: Particles, physics: Physics, amax: float | None = None) -> float:
+    """Neighbour-list cutoff [m]: the largest cutoff of the pair terms in use (inf = all pairs).
+    ``amax``: the largest radius, if known."""
+    if amax is None:
+        amax = float(np.max(particles.radius)) if particles.n else 0.0
     rc = 2.0 * amax
     if "dipole" in physics.terms:
         rc = max(rc, physics.dipole_cutoff)
@@ -842,7 +858,7 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
             _reduce_buffers(n, bounds, buf, b)
             return b
         return solve_mutual(pos, particles, physics, field_fn, warm=warm)
-    uniform = not np.any(physics.gradient)
+    uniform = physics.uniform_field
     if neighbors is not None:
         neighbors.moments_equal = None      # unknown unless cached below
     if uniform and neighbors is not None:
@@ -852,8 +868,8 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
         if cached is not None and cached[0] == key and cached[2] is particles:
             neighbors.moments_equal = cached[3]
             return cached[1]            # read-only, shared between steps
-    _external_moments(n, pos, physics.B0, physics.gradient, particles.saturation_moment,
-                      susceptibility(particles), physics.magnetization == "saturated", out)
+    msat, chi, _ = _particle_constants(particles, neighbors)
+    _external_moments(n, pos, physics.B0, physics.gradient, msat, chi, physics.magnetization == "saturated", out)
     if uniform and neighbors is not None:
         equal = bool(n > 0 and _rows_equal(out))
         shared = out.copy()
@@ -929,7 +945,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     rc_dip2 = physics.dipole_cutoff ** 2 if math.isfinite(physics.dipole_cutoff) else np.inf
     ebuf = np.zeros((1, 2))
     if pair_terms:
-        nl.update(pos, list_cutoff(particles, physics))
+        nl.update(pos, list_cutoff(particles, physics, _particle_constants(particles, nl)[2]))
         bounds = nl.bounds(n, n_tasks() if _pair_kernel.use_parallel(n) else 1)
         nch = bounds.size - 1
         if nch == 1:
@@ -1030,7 +1046,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     # one-body terms
     do_field = "field" in terms
     if (FAST_PATHS and do_field and own_moments and not energies
-            and physics.magnetization != "mutual" and not np.any(physics.gradient)):
+            and physics.magnetization != "mutual" and physics.uniform_field):
         # moments computed here along a uniform B0: (m·∇)B = 0 and m × B0 = 0 (to round-off)
         do_field = False
     do_drag = "drag" in terms

@@ -321,6 +321,7 @@ class Physics:
                "a finite 3-vector [m/s^2]", self.gravity)
         object.__setattr__(self, "B0", b0)
         object.__setattr__(self, "gradient", g)
+        object.__setattr__(self, "_uniform_field", not bool(np.any(g)))
         object.__setattr__(self, "gravity", grav)
         for name in ("viscosity", "contact_stiffness_scale", "vdw_min_gap", "dipole_cutoff",
                      "vdw_cutoff"):
@@ -346,6 +347,11 @@ class Physics:
         if self.walls.kind == "pipe":
             _check(self.dim == 3, "walls.kind", "channel or none in 2-D (pipe needs dim = 3)",
                    self.walls.kind)
+
+    @property
+    def uniform_field(self) -> bool:
+        """True when the gradient is zero (the field is B0 everywhere)."""
+        return self._uniform_field
 
     def with_terms(self, terms) -> "Physics":
         """A copy computing only ``terms``."""

@@ -205,10 +205,15 @@ class NeighborList:
     def bounds(self, n: int, n_chunks: int) -> np.ndarray:
         """Chunk boundaries of the rows for ``n_chunks`` parallel tasks (cached)."""
         if self.all_pairs:
+            cached = getattr(self, "_all_pairs_bounds", None)
+            if cached is not None and cached[0] == (n, n_chunks):
+                return cached[1]
             # rows of an all-pairs half loop have n-1-i pairs: equalise the triangle
             i = np.arange(n + 1, dtype=np.float64)
             cum = i * n - i * (i + 1) / 2
-            return np.searchsorted(cum, np.linspace(0, cum[-1], n_chunks + 1)).astype(np.int64)
+            b = np.searchsorted(cum, np.linspace(0, cum[-1], n_chunks + 1)).astype(np.int64)
+            self._all_pairs_bounds = ((n, n_chunks), b)
+            return b
         if self.chunks is None or self.chunks.size != n_chunks + 1:
             self.chunks = chunk_bounds(self.start, n_chunks)
         return self.chunks
