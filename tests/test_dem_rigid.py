@@ -248,3 +248,4 @@ def test_body_drag_factors_from_the_mobility_tensor():
         body_from_agglomerate(c, A, vm, hydrodynamics="kirkwood", field_direction=(0, 0, 1))
     with pytest.raises(ConfigError, match="field_direction"):
         body_from_agglomerate(c, A, vm, hydrodynamics="rpy", field_direction=(0, 0, 0))
+
