@@ -101,6 +101,22 @@ def mobility_matrix(positions, radii, viscosity: float, hydrodynamics: str = "rp
     return m.reshape(3 * n, 3 * n)
 
 
+def _rigid_system(r: np.ndarray, mobility: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """The (3n + 6)² matrix of the unknowns (f, V, Ω) of one body (module docstring), with
+    ``r`` [n, 3] the offsets from the centre and ``zeta`` [n] the rotational drags."""
+    n = len(r)
+    k = 3 * n
+    A = np.zeros((k + 6, k + 6))
+    A[:k, :k] = mobility
+    sk = _skew(r)                                            # [n, 3, 3], [r_i]×
+    A[:k, k:k + 3] = np.tile(-np.eye(3), (n, 1))             # −V
+    A[:k, k + 3:] = sk.reshape(k, 3)                         # −Ω × r_i = r_i × Ω
+    A[k:k + 3, :k] = np.tile(np.eye(3), (1, n))              # Σ f_j
+    A[k + 3:, :k] = sk.transpose(1, 0, 2).reshape(3, k)      # Σ r_j × f_j
+    A[k + 3:, k + 3:] = zeta.sum() * np.eye(3)
+    return A
+
+
 def rigid_velocity(positions, radii, forces, torques, fluid_velocity, fluid_spin, viscosity: float,
                    hydrodynamics: str = "rpy", lambda_f: float = 1.0, lambda_m: float = 1.0,
                    mobility=None):
@@ -128,24 +144,13 @@ def rigid_velocity(positions, radii, forces, torques, fluid_velocity, fluid_spin
     if mobility is None:
         mobility = mobility_matrix(p, a, viscosity, hydrodynamics, lambda_f)
     zeta = lambda_m * laws.rotational_drag(1.0, a, viscosity)
-    f_tot = forces.sum(axis=0)
-    t_tot = np.cross(r, forces).sum(axis=0) + torques.sum(axis=0) + (zeta[:, None] * fluid_spin).sum(axis=0)
     k = 3 * n
-    A = np.zeros((k + 6, k + 6))
     rhs = np.zeros(k + 6)
-    A[:k, :k] = mobility
-    sk = _skew(r)                                    # [n, 3, 3]
-    for i in range(n):
-        A[3 * i:3 * i + 3, k:k + 3] = -np.eye(3)     # −V
-        A[3 * i:3 * i + 3, k + 3:k + 6] = sk[i]      # −Ω × r_i = r_i × Ω
-        A[k:k + 3, 3 * i:3 * i + 3] = np.eye(3)      # Σ f_j
-        A[k + 3:k + 6, 3 * i:3 * i + 3] = sk[i]      # Σ r_j × f_j
-    A[k + 3:k + 6, k + 3:k + 6] = zeta.sum() * np.eye(3)
     rhs[:k] = -np.asarray(fluid_velocity, dtype=float).reshape(-1)
-    rhs[k:k + 3] = f_tot
-    rhs[k + 3:k + 6] = t_tot
-    sol = np.linalg.solve(A, rhs)
-    return sol[k:k + 3], sol[k + 3:k + 6], c
+    rhs[k:k + 3] = forces.sum(axis=0)
+    rhs[k + 3:] = np.cross(r, forces).sum(axis=0) + torques.sum(axis=0) + (zeta[:, None] * fluid_spin).sum(axis=0)
+    sol = np.linalg.solve(_rigid_system(r, mobility, zeta), rhs)
+    return sol[k:k + 3], sol[k + 3:], c
 
 
 def rigid_mobility(positions, radii, viscosity: float, hydrodynamics: str = "rpy") -> np.ndarray:
@@ -153,22 +158,20 @@ def rigid_mobility(positions, radii, viscosity: float, hydrodynamics: str = "rpy
 
     ``V = μ F`` for a force ``F`` on the body without torque about its volume-weighted
     centre (loaded in proportion to the sphere volumes), with the spin the body takes up
-    (translation–rotation coupling included). From :func:`rigid_velocity` with unit loads.
+    (translation–rotation coupling included): the system of :func:`rigid_velocity` solved
+    for the three unit loads at once.
     """
     p = np.asarray(positions, dtype=float)
     a = np.asarray(radii, dtype=float)
     n = len(p)
-    w = a**3 / (a**3).sum()
-    mob = mobility_matrix(p, a, viscosity, hydrodynamics)
-    zero = np.zeros((n, 3))
-    mu = np.zeros((3, 3))
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = 1.0
-        V, _, _ = rigid_velocity(p, a, w[:, None] * e[None, :], zero, zero, zero, viscosity, hydrodynamics,
-                                 mobility=mob)
-        mu[:, k] = V
-    return mu
+    vol = a**3
+    r = p - (vol[:, None] * p).sum(axis=0) / vol.sum()
+    zeta = laws.rotational_drag(1.0, a, viscosity)
+    k = 3 * n
+    rhs = np.zeros((k + 6, 3))
+    rhs[k:k + 3] = np.eye(3)      # unit total force; volume-proportional loads have no torque about c
+    sol = np.linalg.solve(_rigid_system(r, mobility_matrix(p, a, viscosity, hydrodynamics), zeta), rhs)
+    return sol[k:k + 3]
 
 
 def _rotate(r: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
