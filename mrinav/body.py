@@ -247,7 +247,7 @@ def bodies_from_run(run_dir, count: int = 1, min_size: int = 1, frame: int = -1,
 
 
 #: Largest agglomerate (spheres) whose radius ``body_from_agglomerate`` computes by RPY by
-#: default (a dense (3N + 6)² solve: ~0.3 s at 1000 spheres).
+#: default (a dense (3N + 6)² solve: 1.4 s at 1000 spheres, 0.05 s at 300, on this machine).
 RPY_MAX_SPHERES = 1000
 
 
