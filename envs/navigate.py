@@ -28,14 +28,14 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     kf = kf_model(d, scn.scanner.repetition_time, scn.mobility(), scn.tracking.process_noise,
                   scn.tracking.noise_std)
     r0, l0 = float(tree.radii[tree.root]), float(tree.lengths[tree.root])
+    bodyp = body_params(scn.bodies, scn.fluid)
     return CoreParams(
         dim=d, n_bodies=len(scn.bodies), latency=scn.tracking.latency_cycles, privileged=bool(privileged),
         scanner=scn.scanner.params(),
         cyc=np.array([scn.scanner.repetition_time, scn.scanner.duty_cycle, *scn.substeps], dtype=float),
         tree=(ta["starts"], ta["directions"], ta["lengths"], ta["radii"], ta["mean_speeds"], ta["children"],
               ta["parent"], ta["div_normal"], ta["div_offset"]),
-        bodyp=body_params(scn.bodies, scn.fluid), phys=pl["phys"],
-        wtab=wall_table(body_params(scn.bodies, scn.fluid), ta["radii"]), gvec=np.asarray(scn.gravity, dtype=float),
+        bodyp=bodyp, phys=pl["phys"], wtab=wall_table(bodyp, ta["radii"]), gvec=np.asarray(scn.gravity, dtype=float),
         mdir=mdir, kf=tuple(np.ascontiguousarray(kf[k]) for k in "FBHQR"), kf_iso=isotropic_params(kf),
         noise=np.array([scn.tracking.noise_std, scn.tracking.dropout_probability]),
         prior=np.array([scn.tracking.initial_position_std, scn.tracking.initial_velocity_std]),
