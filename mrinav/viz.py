@@ -2,7 +2,8 @@
 
 All functions take plain arrays (what ``trajectory.npz`` holds) and write files atomically
 (:func:`mrinav.plotting.atomic_savefig`, :func:`mrinav.io.atomic_path`). Lengths are drawn
-in µm, times in µs, forces in nN. Spheres are drawn at their true radius; spheres of one
+in µm, times in µs (ms or s for longer runs, :func:`time_unit`), forces in nN. Spheres
+are drawn at their true radius; spheres of one
 cluster share a colour, free spheres are grey. 3-D scenes are projected on the x–y plane.
 """
 
@@ -16,7 +17,7 @@ from .io import atomic_path
 from .plotting import atomic_savefig
 
 __all__ = ["plot_snapshots", "plot_snapshot", "plot_forces", "plot_chain_history",
-           "write_animation", "cluster_colors"]
+           "write_animation", "cluster_colors", "time_unit"]
 
 UM = 1e-6
 US = 1e-6
@@ -31,6 +32,17 @@ FORCE_GROUPS = (
     ("van der Waals", ("vdw",)),
     ("gravity", ("gravity",)),
 )
+
+
+def time_unit(times) -> tuple[float, str]:
+    """``(scale [s], name)`` of the time axis: µs for runs up to 1 ms (the paper's scenes),
+    ms below 1 s, else s."""
+    t_end = float(np.max(np.abs(np.asarray(times, dtype=float)))) if np.size(times) else 0.0
+    if t_end <= 1e-3:
+        return US, "µs"
+    if t_end < 1.0:
+        return 1e-3, "ms"
+    return 1.0, "s"
 
 
 def cluster_colors(labels: np.ndarray) -> np.ndarray:
@@ -52,6 +64,9 @@ def _window(pos: np.ndarray, radii: np.ndarray, walls_kind: str, width: float | 
     x1 = float((pos[:, 0] + radii).max())
     if walls_kind != "none" and width:
         y0, y1 = -width / 2.0, width / 2.0
+        if x1 - x0 < width:     # a small cloud in a wide vessel: a square window around it
+            xc = 0.5 * (x0 + x1)
+            x0, x1 = xc - width / 2.0, xc + width / 2.0
     else:
         y0 = float((pos[:, 1] - radii).min())
         y1 = float((pos[:, 1] + radii).max())
@@ -129,15 +144,18 @@ def plot_snapshots(path, times, positions, radii, labels, *, n: int = 6, walls_k
     w_in = 10.0
     panel_h = min(6.0, max(1.4, w_in / aspect + 0.6))
     fig = Figure(figsize=(w_in, panel_h * len(idx) + 0.6))
+    ts, tu = time_unit(times)
     for q, (k, win) in enumerate(zip(idx, wins)):
         ax = fig.add_subplot(len(idx), 1, q + 1)
         _draw(ax, positions[k], radii, labels[k], walls_kind, width, b0, win,
-              f"t = {times[k] / US:.4g} µs")
+              f"t = {times[k] / ts:.4g} {tu}")
         if q < len(idx) - 1:
             ax.set_xlabel("")
     if title or flow_text:
         fig.suptitle(f"{title}  {flow_text}".strip(), fontsize=10)
-    fig.tight_layout()
+        fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))   # room for the title
+    else:
+        fig.tight_layout()
     atomic_savefig(fig, path, dpi=130)
     return idx
 
@@ -166,7 +184,8 @@ def plot_forces(path, times, forces: dict, *, max_particles: int = 6, title: str
             groups.append((name, g))
     if not groups:
         groups = [("no force", np.zeros((len(times), 1, 3)))]
-    t = np.asarray(times) / US
+    ts, tu = time_unit(times)
+    t = np.asarray(times) / ts
     n = groups[0][1].shape[1]
     if n <= max_particles:
         fig = Figure(figsize=(3.2 * n + 0.8, 2.1 * len(groups) + 0.6))
@@ -184,7 +203,7 @@ def plot_forces(path, times, forces: dict, *, max_particles: int = 6, title: str
                 if c == 0:
                     ax.set_ylabel(f"{name} [nN]", fontsize=8)
                 if r == len(groups) - 1:
-                    ax.set_xlabel("t [µs]")
+                    ax.set_xlabel(f"t [{tu}]")
                 ax.tick_params(labelsize=7)
                 ax.grid(alpha=0.3)
                 if r == 0 and c == n - 1:
@@ -199,7 +218,7 @@ def plot_forces(path, times, forces: dict, *, max_particles: int = 6, title: str
             ax.set_ylabel(f"{name} [nN]", fontsize=8)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
-        ax.set_xlabel("t [µs]")
+        ax.set_xlabel(f"t [{tu}]")
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -214,7 +233,8 @@ def plot_chain_history(path, times, history: dict, length_distribution: dict, ti
     """
     from matplotlib.figure import Figure
 
-    t = np.asarray(times) / US
+    ts, tu = time_unit(times)
+    t = np.asarray(times) / ts
     fig = Figure(figsize=(10, 6))
     keys = [("n_chains", "chains"), ("mean_chain_length", "mean chain length [spheres]"),
             ("fraction_in_chains", "fraction in chains"),
@@ -223,7 +243,7 @@ def plot_chain_history(path, times, history: dict, length_distribution: dict, ti
         ax = fig.add_subplot(2, 3, q + 1 if q < 2 else q + 2)
         if k in history:
             ax.plot(t, history[k], lw=1.2)
-        ax.set_xlabel("t [µs]")
+        ax.set_xlabel(f"t [{tu}]")
         ax.set_ylabel(lab, fontsize=8)
         ax.grid(alpha=0.3)
     ax = fig.add_subplot(1, 3, 3)
@@ -255,6 +275,7 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     from PIL import Image
 
     f = len(times)
+    ts, tu = time_unit(times)
     idx = np.unique(np.linspace(0, f - 1, min(f, max_frames)).round().astype(int))
     wins = [_window(positions[k], radii, walls_kind, width) for k in idx]
     win = (min(w[0] for w in wins), max(w[1] for w in wins),
@@ -267,7 +288,7 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
     ax = fig.add_subplot(1, 1, 1)
     k0 = int(idx[0])
     _draw(ax, positions[k0], radii, labels[k0], walls_kind, width, b0, win,
-          f"{title}  t = {times[k0] / US:.4g} µs")
+          f"{title}  t = {times[k0] / ts:.4g} {tu}")
     ec = ax.collections[-1]
     order = np.argsort(positions[k0][:, 2], kind="stable")   # the drawing order of _draw
     fig.tight_layout()
@@ -281,7 +302,7 @@ def write_animation(path, times, positions, radii, labels, *, walls_kind="none",
         canvas.restore_region(background)
         ec.set_offsets(np.column_stack([p[order, 0] / UM, p[order, 1] / UM]))
         ec.set_facecolors(cluster_colors(labels[k])[order])
-        ax.title.set_text(f"{title}  t = {times[k] / US:.4g} µs")
+        ax.title.set_text(f"{title}  t = {times[k] / ts:.4g} {tu}")
         ax.draw_artist(ec)
         ax.draw_artist(ax.title)
         rgb = np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -249,3 +249,41 @@ def test_body_drag_factors_from_the_mobility_tensor():
     with pytest.raises(ConfigError, match="field_direction"):
         body_from_agglomerate(c, A, vm, hydrodynamics="rpy", field_direction=(0, 0, 0))
 
+
+
+def test_rigid_scene_plan_guard_and_run(tmp_path):
+    """The agglomerate-transport scene: rigid_overdamped chosen, drift-limited step, a run that
+    keeps the body rigid and drifts it across the stream as the reduced body does."""
+    from mrinav.config import ConfigError
+    from mrinav.dem.guard import stable_step
+    from mrinav.dem.plan import make_plan
+    from mrinav.dem.scene import load_scene
+    from mrinav.dem.simulate import simulate
+
+    scene = load_scene("agglomerate-transport", t_end="50 ms")
+    plan = make_plan(scene)
+    assert plan.integrator == "rigid_overdamped"
+    assert "rigid_drift" in next(d.reason for d in plan.decisions if d.name == "dt")
+    # the dipole shape torque brings in the alignment rule, far below the drift step
+    part = Particles.from_material(np.full(2, A), COMPOSITE_50)
+    rules = stable_step(part, plan.physics.with_terms(plan.physics.terms | {"dipole"}), "rigid_overdamped")
+    m = float(part.saturation_moment[0])
+    tau = 28 * math.pi * plan.physics.viscosity * A**3 / (6 * 1e-7 * m * m / (2 * A) ** 3)
+    assert rules["rigid_alignment"] == pytest.approx(0.1 * tau, rel=1e-3)
+    assert rules["rigid_alignment"] < 1e-3 * rules["rigid_drift"]
+    with pytest.raises(ConfigError, match="rigid_overdamped"):
+        make_plan(load_scene("agglomerate-transport", forces={"brownian": "on"}))
+    out = simulate(scene, tmp_path / "r", progress=False, backend="numba", write_pictures=False)
+    with np.load(tmp_path / "r" / "trajectory.npz") as d:
+        p0, p1 = d["positions"][0], d["positions"][-1]
+    d0 = np.linalg.norm(p0[:, None] - p0[None], axis=2)
+    d1 = np.linalg.norm(p1[:, None] - p1[None], axis=2)
+    assert np.abs(d1 - d0).max() < 1e-15
+    c0, c1 = p0.mean(axis=0), p1.mean(axis=0)
+    # lateral drift over 50 ms against the isotropic cluster's RPY mobility (flow is along x only)
+    from mrinav.dem.rigid import rigid_mobility
+    mu = rigid_mobility(p0, np.full(13, A), plan.physics.viscosity)
+    v = mu[1, 1] * 13 * m * 0.025
+    assert c1[1] - c0[1] == pytest.approx(v * 0.05, rel=0.01)
+    assert c1[0] - c0[0] > 0.2e-3       # carried downstream (~8 mm/s)
+    assert out["integrator"] == "rigid_overdamped"

@@ -33,6 +33,14 @@ Rules (safety factors in parentheses):
   ``0.025 a / v*`` — measured: at ``0.1 a/v*`` bound pairs broke apart in the accuracy
   benchmark (silently wrong chain statistics), at a quarter of it the statistics matched
   the reference.
+- ``rigid_drift`` (``rigid_overdamped``, :mod:`mrinav.dem.rigid`): ``0.1 a / v_ext`` with the
+  speed of a sphere under the external forces only (gradient, gravity; the dipole, contact
+  and vdW forces inside a rigid body cancel) plus the shear;
+- ``rigid_alignment`` (``rigid_overdamped`` with ``dipole``): 0.1 × the time a touching
+  pair of saturated spheres takes to turn back to the field,
+  ``28πηa³ / (6 μ0/(4π) (M_s V_m)² / (2a)³)`` (rotational drag of the pair over the
+  stiffness of its dipole shape torque); contacts between bodies keep the overdamped
+  ``contact_relaxation`` and ``contact_entry`` rules.
 """
 
 from __future__ import annotations
@@ -49,6 +57,9 @@ EXPLICIT = ("newton_euler",)
 OVERDAMPED = ("overdamped", "overdamped_implicit")
 #: methods whose contact forces are implicit: the contact rules do not apply
 IMPLICIT_CONTACTS = ("overdamped_implicit",)
+#: rigid agglomerates (:mod:`mrinav.dem.rigid`): forces inside a body cancel, so only the
+#: external forces set the drift; contacts between bodies keep the overdamped contact rules
+RIGID = ("rigid_overdamped",)
 
 RULE_TEXT = {
     "collision": "Hertz collision time / 15 (10-20 steps per collision)",
@@ -59,6 +70,11 @@ RULE_TEXT = {
     "drift": "0.1 radius / drift speed",
     "implicit_drift": "0.025 radius / drift speed (implicit contacts: at 0.1 radius bound "
                       "pairs broke apart in the accuracy benchmark)",
+    "rigid_drift": "0.1 radius / drift speed of a sphere under the external forces (gradient, "
+                   "gravity) and the shear (rigid bodies: internal forces cancel)",
+    "rigid_alignment": "0.1 x the time in which a touching pair of saturated spheres turns back "
+                       "to the field, 28 pi eta a^3 / (6 mu0/(4 pi) m^2/(2a)^3) (the dipole "
+                       "shape torque of a rigid body)",
 }
 
 
@@ -116,14 +132,16 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
 
     Parameters
     ----------
-    method : {"newton_euler", "overdamped", "overdamped_implicit"}
+    method : {"newton_euler", "overdamped", "overdamped_implicit", "rigid_overdamped"}
 
     Returns
     -------
     dict rule -> dt_max [s] (see the module docstring for the rules)
     """
-    if method not in EXPLICIT + OVERDAMPED:
-        raise ValueError(f"method = {method!r}: allowed {', '.join(EXPLICIT + OVERDAMPED)}")
+    if method not in EXPLICIT + OVERDAMPED + RIGID:
+        raise ValueError(f"method = {method!r}: allowed {', '.join(EXPLICIT + OVERDAMPED + RIGID)}")
+    if method in RIGID:
+        return _rigid_rules(particles, physics)
     s = scales(particles, physics)
     a = particles.radius
     contacts = bool({"contact_normal", "contact_tangential", "wall"} & physics.terms)
@@ -150,6 +168,26 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
         out["drift"] = float(np.min(0.1 * a / s["speed"]))
         if method in IMPLICIT_CONTACTS and contacts:
             out["implicit_drift"] = float(np.min(0.025 * a / s["speed"]))
+    return out
+
+
+def _rigid_rules(particles: Particles, physics: Physics) -> dict:
+    """Rules of ``rigid_overdamped``: the drift under the external forces only, the dipole
+    alignment of a body's shape (if ``dipole``) and, if contacts are on, the overdamped
+    contact rules for contacts between bodies (their scales as for single spheres)."""
+    a = particles.radius
+    ext = physics.with_terms(physics.terms & {"field", "gravity", "drag"})
+    s_ext = scales(particles, ext)
+    out = {"rigid_drift": float(np.min(0.1 * a / s_ext["speed"]))}
+    if "dipole" in physics.terms:
+        msat = particles.saturation_moment
+        kappa = 6.0 * laws.MU0_OVER_4PI * msat * msat / (2.0 * a) ** 3
+        zeta = 28.0 * math.pi * physics.viscosity * a**3
+        out["rigid_alignment"] = float(np.min(0.1 * zeta / np.maximum(kappa, 1e-300)))
+    if {"contact_normal", "contact_tangential", "wall"} & physics.terms:
+        over = stable_step(particles, physics, "overdamped")
+        out["contact_relaxation"] = over["contact_relaxation"]
+        out["contact_entry"] = over["contact_entry"]
     return out
 
 
@@ -183,7 +221,7 @@ def check_step(particles: Particles, physics: Physics, dt: float, method: str,
     raise StepRefused(
         f"time step dt = {dt:.3g} s refused for {method}: rule '{rule}' "
         f"({RULE_TEXT[rule]}) allows at most {dt_max:.3g} s; use dt <= {dt_max:.3g} s"
-        + ("" if method in OVERDAMPED else " or an overdamped integrator"),
+        + ("" if method in OVERDAMPED + RIGID else " or an overdamped integrator"),
         rule, dt, dt_max)
 
 

@@ -420,12 +420,18 @@ def _brownian_forces(particles, physics, dt, rng, n):
     return fb, tb
 
 
+def _rigid(backend: str = "numba"):
+    from .rigid import RigidOverdamped
+    return RigidOverdamped(backend=backend)
+
+
 INTEGRATORS = {"newton_euler": NewtonEuler, "overdamped": Overdamped,
-               "overdamped_implicit": OverdampedImplicit}
+               "overdamped_implicit": OverdampedImplicit, "rigid_overdamped": _rigid}
 
 
 def make_integrator(name: str, backend: str = "numba"):
-    """Integrator by name (``newton_euler`` or ``overdamped``)."""
+    """Integrator by name (a key of :data:`INTEGRATORS`; ``rigid_overdamped``: each bonded
+    cluster of the first step moves as a rigid body, :class:`mrinav.dem.rigid.RigidOverdamped`)."""
     try:
         return INTEGRATORS[name](backend=backend)
     except KeyError:

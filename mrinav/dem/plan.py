@@ -482,9 +482,12 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         dec.append(Decision("integrator", "newton_euler",
                             f"inertia on (Newton-Euler, Eqs. 6-7): Stokes number {st:.2g} ≥ "
                             f"{OVERDAMPED_MAX_STOKES:g}"))
-    if integrator == "overdamped" and "drag" not in on:
-        raise ConfigError("forces.drag = 'off': the overdamped integrator needs the drag "
+    if integrator in ("overdamped", "rigid_overdamped") and "drag" not in on:
+        raise ConfigError(f"forces.drag = 'off': the {integrator} integrator needs the drag "
                           "(set integrator.kind = 'newton_euler')")
+    if integrator == "rigid_overdamped" and "brownian" in on:
+        raise ConfigError("forces.brownian = 'on': integrator.kind = 'rigid_overdamped' has no Brownian "
+                          "motion (set forces.brownian = 'off')")
 
     # -- contact softening -------------------------------------------------------------
     a = sc["radius_median_m"]

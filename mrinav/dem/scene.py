@@ -363,9 +363,12 @@ class ForcesSpec(Record):
 class IntegratorSpec(Record):
     """Time integration."""
 
-    kind: Literal["auto", "overdamped", "newton_euler"] = "auto"
+    kind: Literal["auto", "overdamped", "newton_euler", "rigid_overdamped"] = "auto"
     """``newton_euler``: the paper's explicit inertial scheme (Eqs. 6–7), the reference;
-    ``overdamped``: inertia-free; ``auto``: overdamped when the Stokes number is small."""
+    ``overdamped``: inertia-free; ``auto``: overdamped when the Stokes number is small;
+    ``rigid_overdamped``: every bonded cluster at the start of each output interval moves
+    as one rigid body (:mod:`mrinav.dem.rigid`, RPY hydrodynamics between its spheres), for
+    the transport of agglomerates over distances far beyond their internal time scales."""
     dt: AutoQuantity = "auto"
     """Time step [s]; ``auto``: the guard's stable step times ``safety``."""
     safety: float = Field(0.5, gt=0.0, le=1.0)
