@@ -244,3 +244,16 @@ def test_contacts_too_soft_for_the_dipole_load_are_refused():
     assert ok.scales["overlap_soft"] < MAX_SOFT_OVERLAP
     with pytest.raises(ConfigError, match=r"forces.contact_stiffness_scale = .*allowed up to 0.2 a"):
         plan_of(**scene(forces={"contact_stiffness_scale": 0.5 * s_limit}))
+
+
+def test_stokes_number_uses_the_time_scales_of_the_terms_that_are_on():
+    """With the dipole term off, the dipole approach time sets no pace: the Stokes number
+    (and the integrator choice) follows the remaining scales."""
+    walls = {"walls": {"kind": "channel", "width": "10 um"}, "flow": {"kind": "poiseuille", "mean_speed": "5 cm/s"}}
+    on = plan_of(**scene(**walls))
+    off = plan_of(**scene(forces={"dipole": "off"}, **walls))
+    tau_p = on.scales["inertial_time_s"]
+    assert on.scales["stokes_number_on"] == pytest.approx(tau_p / on.scales["dynamic_times_s"]["dipole_approach"])
+    assert off.scales["stokes_number_on"] == pytest.approx(tau_p / off.scales["dynamic_times_s"]["shear"])
+    assert off.scales["stokes_number_on"] < on.scales["stokes_number_on"]
+    assert "τ_shear" in decision(off, "integrator").reason

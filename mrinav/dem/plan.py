@@ -50,6 +50,10 @@ __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
 #: 0.08 a, non-finite within 100-1000 steps at 0.38 a and above, even at 1/10 of the step.
 MAX_SOFT_OVERLAP = 0.2
 
+#: The term whose time scale each entry of ``scales["dynamic_times_s"]`` is.
+_TIME_TERMS = {"dipole_approach": "dipole", "shear": "drag", "gradient_drift": "field",
+               "sedimentation": "gravity"}
+
 #: The overdamped integrator is chosen below this Stokes number (its error is O(St)).
 OVERDAMPED_MAX_STOKES = 0.1
 #: ``dipole_cutoff = "auto"`` sums all pairs up to this N (cheap and exact).
@@ -464,9 +468,16 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                                 f"there {rel:.2g} of contact"))
 
     # -- integrator --------------------------------------------------------------------
-    st = sc["stokes_number"]
-    times = sc["dynamic_times_s"]
-    fastest = min(times, key=times.get) if times else "none"
+    # the Stokes number against the time scales of the terms that are on (a scale of a term
+    # switched off, e.g. the dipole approach with forces.dipole = 'off', sets no pace)
+    times = {k: v for k, v in sc["dynamic_times_s"].items() if _TIME_TERMS.get(k, k) in on}
+    if times:
+        fastest = min(times, key=times.get)
+        st = sc["inertial_time_s"] / times[fastest]
+        sc["fastest_time_on_s"] = times[fastest]
+    else:
+        fastest, st = "none", 0.0
+    sc["stokes_number_on"] = st
     if scene.integrator.kind != "auto":
         integrator = scene.integrator.kind
         dec.append(Decision("integrator", integrator,
@@ -476,7 +487,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         dec.append(Decision("integrator", "overdamped",
                             f"inertia off (overdamped): Stokes number τ_p/τ_{fastest} = {st:.2g} < "
                             f"{OVERDAMPED_MAX_STOKES:g} (τ_p = {sc['inertial_time_s']:.2g} s, "
-                            f"τ_{fastest} = {sc['fastest_time_s']:.2g} s); error O(St)"))
+                            f"τ_{fastest} = {times.get(fastest, math.inf):.2g} s); error O(St)"))
     else:
         integrator = "newton_euler"
         dec.append(Decision("integrator", "newton_euler",
