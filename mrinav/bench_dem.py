@@ -55,6 +55,10 @@ from mrinav.dem.integrators import make_integrator
 BENCH_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential", "drag"})
 
 
+#: Integrators the stability stress test draws from by default.
+STRESS_METHODS = ("overdamped", "newton_euler", "overdamped_implicit")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``mrinav bench dem``."""
     parser.add_argument("--json", metavar="FILE", default="bench_dem.json",
@@ -74,6 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="throughput: dimensions (default: 2 3)")
     parser.add_argument("--blocks", type=int, default=None,
                         help="throughput: timed blocks per size (default 5, 3 above N = 3e4)")
+    parser.add_argument("--stress-methods", nargs="+", default=None, metavar="METHOD",
+                        choices=STRESS_METHODS + ("rigid_overdamped",),
+                        help="integrators the stability stress test draws from (default: "
+                             + ", ".join(STRESS_METHODS) + "; add rigid_overdamped to stress the "
+                             "rigid-body integrator; another list draws other random scenes)")
     parser.add_argument("--compare-general", action="store_true",
                         help="throughput: also time the general kernels (no specialised fast "
                              "paths), blocks interleaved with the default ones")
@@ -373,7 +382,7 @@ def accuracy(quick: bool, seed: int) -> tuple[list, dict]:
 # ---------------------------------------------------------------------------------------
 
 
-def _stress_case(rng):
+def _stress_case(rng, methods=STRESS_METHODS):
     dim = int(rng.choice([2, 3]))
     n = int(rng.integers(8, 40))
     a = float(10 ** rng.uniform(-8, math.log10(5e-6)))
@@ -401,7 +410,7 @@ def _stress_case(rng):
                  gravity=(0.0, -9.80665, 0.0),
                  terms={"field", "dipole", "contact_normal", "contact_tangential", "drag",
                         "gravity"})
-    method = str(rng.choice(["overdamped", "newton_euler", "overdamped_implicit"]))
+    method = str(rng.choice(list(methods)))
     factor = float(10 ** rng.uniform(-1, 2))
     return p, s, ph, method, factor
 
@@ -429,7 +438,7 @@ def _run_stress(p, s, ph, method, dt, steps, guarded, budget_s=10.0):
     return bounded
 
 
-def stability(quick: bool, seed: int) -> dict:
+def stability(quick: bool, seed: int, methods=STRESS_METHODS) -> dict:
     rng = np.random.default_rng(seed + 17)
     runs = 40 if quick else 200
     steps = 150 if quick else 300
@@ -438,7 +447,7 @@ def stability(quick: bool, seed: int) -> dict:
                refused_but_unguarded_stayed_bounded=0, refused_unguarded_over_budget=0,
                examples=[])
     for _ in range(runs):
-        p, s, ph, method, factor = _stress_case(rng)
+        p, s, ph, method, factor = _stress_case(rng, methods)
         dt_stable = check_step(p, ph, 1.0, method, policy="adapt")
         dt = dt_stable * factor
         try:
@@ -536,7 +545,7 @@ def run(args) -> int:
         result["accuracy_scene"] = info
     if "stability" in parts:
         print("stability stress test ...", flush=True)
-        result["stability"] = stability(args.quick, args.seed)
+        result["stability"] = stability(args.quick, args.seed, tuple(args.stress_methods or STRESS_METHODS))
         st = result["stability"]
         print(f"  runs {st['runs']}: finite {st['finite']}, caught by guard "
               f"{st['caught_by_guard']}, failed {st['failed']}", flush=True)
