@@ -88,3 +88,20 @@ def test_serial_and_parallel_builds_give_identical_forces():
         out.append((f, t, eb, nc))
     for x, y in zip(*out):
         np.testing.assert_array_equal(x, y)
+
+
+def test_stress_methods_option():
+    import argparse
+
+    import numpy as np
+
+    from mrinav.bench_dem import STRESS_METHODS, _stress_case, add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert parser.parse_args([]).stress_methods is None
+    args = parser.parse_args(["--stress-methods", "rigid_overdamped", "overdamped"])
+    assert args.stress_methods == ["rigid_overdamped", "overdamped"]
+    rng = np.random.default_rng(0)
+    assert {_stress_case(rng, ("rigid_overdamped",))[3] for _ in range(5)} == {"rigid_overdamped"}
+    assert {_stress_case(rng)[3] for _ in range(30)} <= set(STRESS_METHODS)
