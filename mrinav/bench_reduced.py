@@ -94,13 +94,15 @@ def compare_reduced_body(radius: float = 50e-6, pipe_diameter: float = 1e-3, len
 
 def _pipe_physics(gradient, mean_speed, pipe_diameter, terms=("field",)):
     """DEM physics of the comparisons: B0 = 3 T ẑ, ``∂Bz/∂y = ∂By/∂z = G`` (curl-free),
-    Poiseuille pipe flow along x, the force terms ``terms`` (no walls, no gravity)."""
+    Poiseuille pipe flow along x, the force terms ``terms`` (no walls, no gravity); blood, as
+    the navigation's default fluid."""
+    from .constants import BLOOD
     from .dem import Flow, Physics, Walls
 
     grad = np.zeros((3, 3))
     grad[2, 1] = gradient
     grad[1, 2] = gradient
-    return Physics(dim=3, B0=(0.0, 0.0, 3.0), gradient=grad,
+    return Physics(dim=3, B0=(0.0, 0.0, 3.0), gradient=grad, viscosity=BLOOD.viscosity, fluid_density=BLOOD.density,
                    flow=Flow(kind="poiseuille", mean_speed=mean_speed, width=pipe_diameter),
                    walls=Walls(kind="none"), terms=frozenset(terms), magnetization="saturated")
 
@@ -137,15 +139,16 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     shape : one of :data:`SHAPES`
     sphere_radius : m — radius of the agglomerate's composite spheres.
     gradient : T/m or None — lateral gradient ∂Bz/∂y; None: the value whose Stokes estimate
-        (Kirkwood–Riseman drag) drifts the body by ``lateral_target`` [m] over the mean transit.
+        (the body's RPY radius) drifts it by ``lateral_target`` [m] over the mean transit.
     hydrodynamics : "rpy" or "free" — the simulator's sphere mobility
         (:class:`mrinav.dem.rigid.RigidOverdamped`).
 
     Returns the JSON-ready comparison (SI units), keys as :func:`compare_reduced_body` plus
     the body's properties.
     """
+    from . import laws
     from .body import body_from_agglomerate
-    from .constants import COMPOSITE_50
+    from .constants import BLOOD, COMPOSITE_50
     from .dem import Particles, State
     from .dem.rigid import RigidOverdamped
 
@@ -154,16 +157,16 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     local = agglomerate_shape(shape, sphere_radius)
     n = len(local)
     part = Particles.from_material(np.full(n, sphere_radius), COMPOSITE_50)
-    vm = part.saturation_moment / COMPOSITE_50.saturation_magnetization
+    vm = part.magnetic_volume
     b = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
                               hydrodynamics="rpy", field_direction=(0.0, 0.0, 1.0))
     b_iso = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
                                   hydrodynamics="rpy")
     b_kr = body_from_agglomerate(local, part.radius, vm, COMPOSITE_50, name=f"{shape} of {n} spheres",
                                  hydrodynamics="kirkwood")
-    if gradient is None:
-        speed = lateral_target / (length / mean_speed) * 6.0 * math.pi * 3.5e-3 * b.hydrodynamic_radius
-        gradient = speed / b.moment
+    if gradient is None:   # the force that drifts the body by lateral_target over the mean transit
+        force = laws.stokes_drag(lateral_target / (length / mean_speed), b.hydrodynamic_radius, BLOOD.viscosity)
+        gradient = force / b.moment
     # The field term only: the spheres' dipole forces on each other cancel in the body's force
     # and their torque (shape anisotropy, keeping chains along B0) makes the rotation stiff
     # (~10 µs), which this step does not resolve; by symmetry neither shape turns here (the

@@ -156,7 +156,8 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     - ``"auto"`` (default): ``rpy`` up to :data:`RPY_MAX_SPHERES` spheres, else ``kirkwood``.
 
     With ``field_direction`` (the direction of B0 in the frame of ``positions``, which the
-    agglomerate keeps in the scanner) and the RPY method, the drag factors along and across
+    agglomerate keeps in the scanner) and the RPY method (``auto`` resolving to Kirkwood for
+    a large body leaves it isotropic), the drag factors along and across
     B0 come from the rigid body's mobility tensor ``μ``: ``drag_along_field = a_∥/a_h`` with
     ``a_∥ = 1/(6πη b̂·μ·b̂)`` and ``drag_across_field = a_⊥/a_h`` with
     ``a_⊥ = 2/(6πη tr[(I − b̂b̂) μ])``; without it the body is isotropic.
@@ -165,39 +166,41 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     (:mod:`mrinav.bench_reduced`), the RPY radius reproduces a compact 13-sphere cluster's
     lateral drift to 0.1 %; Kirkwood's is 8 % smaller and overestimates the drift by 8 %.
     """
-    from .analysis import agglomerate_properties
+    from .analysis import _as_positions, _as_radii, agglomerate_properties
 
-    n = len(np.asarray(positions))
     if hydrodynamics not in ("auto", "rpy", "kirkwood"):
         raise ConfigError(f"hydrodynamics = {hydrodynamics!r}: allowed auto, rpy, kirkwood")
+    if field_direction is not None and hydrodynamics == "kirkwood":
+        raise ConfigError("field_direction needs hydrodynamics = 'rpy' or 'auto' (got 'kirkwood')")
+    p = _as_positions(positions)
     if hydrodynamics == "auto":
-        hydrodynamics = "rpy" if n <= RPY_MAX_SPHERES else "kirkwood"
-    props = agglomerate_properties(positions, radii, magnetic_volumes, hydrodynamics=hydrodynamics)
+        hydrodynamics = "rpy" if len(p) <= RPY_MAX_SPHERES else "kirkwood"
+    anisotropic = field_direction is not None and hydrodynamics == "rpy"
+    # the RPY radius comes from the mobility tensor below when it is needed anyway
+    props = agglomerate_properties(p, radii, magnetic_volumes,
+                                   hydrodynamics="kirkwood" if anisotropic else hydrodynamics)
+    a_h = props.hydrodynamic_radius
     k_par = k_perp = 1.0
-    if field_direction is not None:
-        if hydrodynamics != "rpy":
-            raise ConfigError(f"field_direction needs hydrodynamics = 'rpy' (got {hydrodynamics!r})")
+    if anisotropic:
         from .dem.rigid import rigid_mobility
 
         bh = np.asarray(field_direction, dtype=float).reshape(-1)
         if bh.shape != (3,) or not np.isfinite(bh).all() or np.linalg.norm(bh) == 0:
             raise ConfigError(f"field_direction = {field_direction!r}: allowed a non-zero 3-vector")
         bh = bh / np.linalg.norm(bh)
-        p = np.asarray(positions, dtype=float)
-        if p.shape[1] == 2:
-            p = np.column_stack([p, np.zeros(len(p))])
-        mu = rigid_mobility(p, np.broadcast_to(np.asarray(radii, dtype=float), (len(p),)), 1.0)
+        mu = rigid_mobility(p, _as_radii(radii, len(p)), 1.0)
+        a_h = 3.0 / (6.0 * PI * float(np.trace(mu)))          # = hydrodynamic_radius(method="rpy")
         a_par = 1.0 / (6.0 * PI * float(bh @ mu @ bh))
         a_perp = 2.0 / (6.0 * PI * float(np.trace(mu) - bh @ mu @ bh))
-        k_par, k_perp = a_par / props.hydrodynamic_radius, a_perp / props.hydrodynamic_radius
+        k_par, k_perp = a_par / a_h, a_perp / a_h
         if abs(k_par - k_perp) < 1e-9 * k_par:   # isotropic to rounding (e.g. a cubic cluster)
             k_par = k_perp = 1.0
-    return Body(name=name, n_particles=props.n_particles, hydrodynamic_radius=props.hydrodynamic_radius,
+    return Body(name=name, n_particles=props.n_particles, hydrodynamic_radius=a_h,
                 solid_volume=props.volume, magnetic_volume=props.magnetic_volume,
                 particle_density=material.density, saturation_magnetization=material.saturation_magnetization,
                 drag_along_field=k_par, drag_across_field=k_perp,
                 source=f"mrinav.analysis.agglomerate_properties of a simulator result ({hydrodynamics} radius"
-                       + (", drag factors about B0)" if field_direction is not None else ")"))
+                       + (", drag factors about B0)" if anisotropic else ")"))
 
 
 def bodies_from_run(run_dir, count: int = 1, min_size: int = 1, frame: int = -1,
@@ -236,12 +239,11 @@ def bodies_from_run(run_dir, count: int = 1, min_size: int = 1, frame: int = -1,
     if len(groups) < count:
         raise ConfigError(f"count = {count}: the run has {len(groups)} agglomerates of at least {min_size} spheres")
     b0 = np.asarray(scene.field.B0, dtype=float)
+    fd = b0 if (anisotropic and hydrodynamics != "kirkwood" and np.linalg.norm(b0) > 0) else None
     out = []
     for k, m in enumerate(groups[:count]):
-        method = hydrodynamics if hydrodynamics != "auto" else ("rpy" if len(m) <= RPY_MAX_SPHERES else "kirkwood")
-        fd = b0 if (anisotropic and method == "rpy" and np.linalg.norm(b0) > 0) else None
         b = body_from_agglomerate(pos[m], radii[m], vm[m], mat, name=f"{scene.name} agglomerate {k} ({len(m)} spheres)",
-                                  hydrodynamics=method, field_direction=fd)
+                                  hydrodynamics=hydrodynamics, field_direction=fd)
         out.append(load(Body, b, source=f"{path} frame {frame}: " + b.source))
     return out
 
@@ -466,18 +468,28 @@ def _drag_coefficient(speed, a, lam, phys):
     the laws themselves."""
     re = _reynolds(speed, a, phys[1], phys[0])
     lre = math.log(re) if re > 0.0 else -math.inf   # exp(y · −inf) = 0 = 0^y
-    f = 1.0
-    if phys[5] > 0.5:   # Schiller–Naumann joined to the Newton regime (laws.drag_correction)
-        f = max(1.0 + _SN[0] * math.exp(_SN[1] * lre), _NEWTON_CD * re / 24.0)
-    w = 1.0
-    if phys[6] > 0.5:   # Kehlenbeck–Di Felice (laws.kdf_parameters, laws.wall_factor_kdf)
-        r1 = math.exp(_KDF_P[3] * lre)
-        r2 = math.exp(_KDF_L0[3] * lre)
-        p = (_KDF_P[0] + _KDF_P[1] * r1) / (1.0 + _KDF_P[2] * r1)
-        lambda0 = (_KDF_L0[0] + _KDF_L0[1] * r2) / (1.0 + _KDF_L0[2] * r2)
-        llam = math.log(lam)
-        w = (1.0 - math.exp(p * llam)) / (1.0 + math.exp(p * (llam - math.log(lambda0))))
+    f = _finite_re_factor(re, lre) if phys[5] > 0.5 else 1.0
+    w = _kdf_factor(lre, lam) if phys[6] > 0.5 else 1.0
     return _stokes(1.0, a, phys[0]) * f / w
+
+
+@njit_kernel
+def _finite_re_factor(re, lre):
+    """Schiller–Naumann joined to the Newton regime (:func:`laws.drag_correction`) with the
+    power as ``exp(0.687 ln Re)``; ``lre`` = ln Re."""
+    return max(1.0 + _SN[0] * math.exp(_SN[1] * lre), _NEWTON_CD * re / 24.0)
+
+
+@njit_kernel
+def _kdf_factor(lre, lam):
+    """Kehlenbeck–Di Felice wall factor (:func:`laws.kdf_parameters`,
+    :func:`laws.wall_factor_kdf`) with its powers as ``exp(y ln x)``; ``lre`` = ln Re."""
+    r1 = math.exp(_KDF_P[3] * lre)
+    r2 = math.exp(_KDF_L0[3] * lre)
+    p = (_KDF_P[0] + _KDF_P[1] * r1) / (1.0 + _KDF_P[2] * r1)
+    lambda0 = (_KDF_L0[0] + _KDF_L0[1] * r2) / (1.0 + _KDF_L0[2] * r2)
+    llam = math.log(lam)
+    return (1.0 - math.exp(p * llam)) / (1.0 + math.exp(p * (llam - math.log(lambda0))))
 
 
 #: The KDF wall factor of each (body, segment) is tabulated on x = ln Re at
@@ -523,12 +535,10 @@ def _drag_coefficient_tab(speed, a, lam, phys, wtab, i, sg):
     the table ``wtab`` (:func:`wall_table`) inside its range."""
     re = _reynolds(speed, a, phys[1], phys[0])
     lre = math.log(re) if re > 0.0 else -math.inf
-    if phys[6] > 0.5 and not (WALL_TABLE_X0 <= lre <= WALL_TABLE_X1):
-        return _drag_coefficient(speed, a, lam, phys)
-    f = 1.0
-    if phys[5] > 0.5:
-        f = max(1.0 + _SN[0] * math.exp(_SN[1] * lre), _NEWTON_CD * re / 24.0)
-    w = _wall_lookup(lre, wtab, i, sg) if phys[6] > 0.5 else 1.0
+    f = _finite_re_factor(re, lre) if phys[5] > 0.5 else 1.0
+    w = 1.0
+    if phys[6] > 0.5:
+        w = _wall_lookup(lre, wtab, i, sg) if WALL_TABLE_X0 <= lre <= WALL_TABLE_X1 else _kdf_factor(lre, lam)
     return _stokes(1.0, a, phys[0]) * f / w
 
 
@@ -856,7 +866,7 @@ def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir,
         m = bodyp[None, :, 3]
         ck = c * k_par
         v_iso = (vel + (dt / m)[..., None] * (forces + ck[..., None] * ufv)) / (1.0 + dt * ck / m)[..., None]
-        u_par, u_perp = split(ufv)
+        u_par, _ = split(ufv)
         rhs = vel + (dt / m)[..., None] * (forces + (c * k_perp)[..., None] * ufv
                                            + (c * (k_par - k_perp))[..., None] * u_par)
         r_par, r_perp = split(rhs)
@@ -864,13 +874,13 @@ def _substep_ref(pos, vel, seg, status, g, t, dt, tree, bodyp, phys, gvec, mdir,
         v_new = np.where(iso, v_iso, v_aniso)
     else:
         f_par, f_perp = split(forces)
-        g = np.where(iso, forces / k_par[..., None], f_par / k_par[..., None] + f_perp / k_perp[..., None])
-        fn = np.linalg.norm(g, axis=-1)
+        f_rel = np.where(iso, forces / k_par[..., None], f_par / k_par[..., None] + f_perp / k_perp[..., None])
+        fn = np.linalg.norm(f_rel, axis=-1)
         u = fn / laws.stokes_drag(1.0, a, phys[0])
         for _ in range(4):
             u = fn / coeff(u)
         scale = np.where(fn > 0, u / np.where(fn > 0, fn, 1.0), 0.0)
-        v_new = ufv + g * scale[..., None]
+        v_new = ufv + f_rel * scale[..., None]
     vel = np.where(active[..., None], v_new, vel)
     pos = np.where(active[..., None], pos + vel * dt, pos)
     s, radial = _project_ref(pos, seg, starts, dirs)

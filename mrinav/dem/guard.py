@@ -182,7 +182,10 @@ def _rigid_rules(particles: Particles, physics: Physics) -> dict:
     if "dipole" in physics.terms:
         msat = particles.saturation_moment
         kappa = 6.0 * laws.MU0_OVER_4PI * msat * msat / (2.0 * a) ** 3
-        zeta = 28.0 * math.pi * physics.viscosity * a**3
+        # rotational drag of a touching pair about its centre: two spheres at lever arm a plus
+        # their own rotation, 2 (6πηa a² + 8πηa³) = 28πηa³
+        zeta = 2.0 * (laws.stokes_drag(1.0, a, physics.viscosity) * a * a
+                      + laws.rotational_drag(1.0, a, physics.viscosity))
         out["rigid_alignment"] = float(np.min(0.1 * zeta / np.maximum(kappa, 1e-300)))
     if {"contact_normal", "contact_tangential", "wall"} & physics.terms:
         over = stable_step(particles, physics, "overdamped")

@@ -470,7 +470,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
     # -- integrator --------------------------------------------------------------------
     # the Stokes number against the time scales of the terms that are on (a scale of a term
     # switched off, e.g. the dipole approach with forces.dipole = 'off', sets no pace)
-    times = {k: v for k, v in sc["dynamic_times_s"].items() if _TIME_TERMS.get(k, k) in on}
+    times = {k: v for k, v in sc["dynamic_times_s"].items() if _TIME_TERMS[k] in on}
     if times:
         fastest = min(times, key=times.get)
         st = sc["inertial_time_s"] / times[fastest]

@@ -47,8 +47,8 @@ import numpy as np
 
 from mrinav import laws
 
-from . import compute_forces
-from .model import ContactHistory, Particles, Physics, State
+from .integrators import _advance_history, _Base
+from .model import Particles, Physics, State
 
 HYDRODYNAMICS = ("free", "rpy")
 
@@ -184,7 +184,7 @@ def _rotate(r: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     return r * cos + np.cross(k, r) * sin + np.outer(r @ k, k) * (1.0 - cos)
 
 
-class RigidOverdamped:
+class RigidOverdamped(_Base):
     """Overdamped rigid-body motion of agglomerates (multi-sphere method; module docstring).
 
     Parameters
@@ -218,15 +218,13 @@ class RigidOverdamped:
                  max_rotation: float = 0.1):
         if hydrodynamics not in HYDRODYNAMICS:
             raise ValueError(f"hydrodynamics = {hydrodynamics!r}: allowed one of {', '.join(HYDRODYNAMICS)}")
+        super().__init__(backend)
         self.hydrodynamics = hydrodynamics
-        self.backend = backend
         self.bond_tol = bond_tol
         self.max_rotation = max_rotation
         self.labels = None if bodies is None else np.asarray(bodies, dtype=np.int64)
-        self.neighbors = None
-        self.last = None
         self._groups = None
-        self._mob = None       # per body: (mobility in the body frame, reference offsets, rotation)
+        self._mob = None       # per body: [mobility at the first step, rotation since then]
 
     def _setup(self, state: State, particles: Particles, physics: Physics):
         if self.labels is None:
@@ -241,16 +239,6 @@ class RigidOverdamped:
                                 self.hydrodynamics, physics.lambda_f)
             self._mob.append([m, np.eye(3)])
 
-    def _forces(self, state, particles, physics):
-        terms = physics.terms - {"drag", "brownian"}
-        ph = physics.with_terms(terms)
-        if self.backend == "numba":
-            from .neighbors import NeighborList
-            if self.neighbors is None:
-                self.neighbors = NeighborList()
-            return compute_forces(state, particles, ph, backend="numba", damping=False, neighbors=self.neighbors)
-        return compute_forces(state, particles, ph, backend=self.backend, damping=False)
-
     def step(self, state: State, particles: Particles, physics: Physics, dt: float,
              rng: np.random.Generator | None = None) -> State:
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
@@ -258,7 +246,7 @@ class RigidOverdamped:
             raise ValueError("physics.terms: 'brownian' is not supported by rigid_overdamped")
         if self._groups is None:
             self._setup(state, particles, physics)
-        res = self._forces(state, particles, physics)
+        res = self.forces(state, particles, physics, damping=False, terms=physics.terms - {"drag", "brownian"})
         self.last = res
         x = state.positions.copy()
         v = np.zeros_like(x)
@@ -287,18 +275,12 @@ class RigidOverdamped:
             r = state.positions[idx] - c
             v[idx] = V + np.cross(W, r)
             w[idx] = W
-            r_new = _rotate(r, W, dt)
-            x[idx] = c + V * dt + r_new
-            ang = float(np.linalg.norm(W)) * dt
-            if ang > 0.0:
+            x[idx] = c + V * dt + _rotate(r, W, dt)
+            if turn > 0.0:
                 self._mob[gi][1] = _rotate(rot.T, W, dt).T   # rotate the frame's columns
         if physics.dim == 2:
             x[:, 2] = 0.0
-        c = res.contacts
-        hist = ContactHistory(c.pairs, c.zeta + res.slip * dt,
-                              (c.wall_zeta + res.wall_slip * dt) if (c.wall_zeta is not None and
-                                                                     res.wall_slip is not None) else c.wall_zeta)
-        return State(state.t + dt, x, v, w, res.moments, hist)
+        return State(state.t + dt, x, v, w, res.moments, _advance_history(res, dt))
 
 
 __all__ = ["RigidOverdamped", "rigid_velocity", "rigid_mobility", "mobility_matrix", "HYDRODYNAMICS"]
