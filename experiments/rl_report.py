@@ -61,7 +61,14 @@ def load_run(d: Path) -> dict:
 
 
 def run_label(s: dict) -> str:
-    return s["algo"].upper() + (" + DR" if s.get("domain_randomization") else "") + f" (seed {s['seed']})"
+    hp = s["hyperparameters"]
+    extra = []
+    if hp.get("train_length"):
+        extra.append("trains as episodes" if hp.get("train_as_episode") else "per-bolus episodes")
+    if hp.get("effort_penalty"):
+        extra.append(f"effort {hp['effort_penalty']:g}")
+    return (s["algo"].upper() + (" + DR" if s.get("domain_randomization") else "")
+            + (f" ({', '.join(extra)})" if extra else "") + f", seed {s['seed']}")
 
 
 def runs_table(runs: list[dict]) -> str:
@@ -110,13 +117,14 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
             ax.fill_between(x, lo, hi, color=colours[k % 6], alpha=0.15, lw=0)
             ax.plot(x, y, "-", color=colours[k % 6], lw=1.2, label=run_label(s))
     styles = {"push": ":", "nmpc": "--", "oracle †": "-.", "lookahead_oracle †": (0, (1, 1))}
+    xmax = max((r["wall_s"] for s in runs for r in s["records"]), default=60.0) / 60
     for name, r in refs.items():
-        if name.startswith("rl:"):
+        if name not in styles:
             continue
         for ax in axes:
-            ax.axhline(r["success_rate"], color="0.35", lw=0.9, ls=styles.get(name, "-"))
-        axes[0].text(0.0, r["success_rate"],
-                     f" {name} {r['success_rate']:.2f}", fontsize=7, va="bottom", color="0.25")
+            ax.axhline(r["success_rate"], color="0.35", lw=0.9, ls=styles[name])
+        axes[0].text(xmax, r["success_rate"], f"{name} {r['success_rate']:.2f} ", fontsize=7, va="bottom",
+                     ha="right", color="0.25")
     axes[0].axvline(20.0, color="tab:red", lw=0.6, alpha=0.5)
     axes[0].set_xlabel("wall time [min] (2-core machine shared with other jobs)")
     axes[1].set_xlabel("environment steps")

@@ -224,5 +224,19 @@ def documented_fields(algo: str) -> list[tuple[str, str, str]]:
     return out
 
 
-__all__ = ["ALGOS", "TrainSettings", "PPOHyperparams", "SACHyperparams", "task_id_of", "record_class", "defaults",
+def defaults_table(algo: str, tasks=("phantom", "bifurcation_heat", "tree_lookahead")) -> str:
+    """Markdown: every field of ``algo``'s record with its resolved default per task (docs/rl.md);
+    bold where the packaged file sets a value other than the record's own default."""
+    cls = record_class(algo)
+    base = cls().model_dump()
+    res = {t: resolve(algo, t)[0].model_dump() for t in tasks}
+    lines = ["| key | " + " | ".join(tasks) + " | meaning |", "|---|" + "---|" * len(tasks) + "---|"]
+    for name, f in cls.model_fields.items():
+        cells = [f"**{res[t][name]}**" if res[t][name] != base[name] else str(res[t][name]) for t in tasks]
+        doc = " ".join((f.description or "").split())
+        lines.append(f"| `{name}` | " + " | ".join(cells) + f" | {doc} |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["ALGOS", "defaults_table", "TrainSettings", "PPOHyperparams", "SACHyperparams", "task_id_of", "record_class", "defaults",
            "resolve", "algo_kwargs", "documented_fields"]
