@@ -27,18 +27,21 @@ import mrinav  # noqa: F401
 from mrinav.bench.controllers import BOLUS_TRAIN, EVAL_SEED_BASE, boluses_for, short_name, wilson_interval
 
 
-def lookahead_oracle(scenario: str, episodes: int) -> dict:
-    """The privileged lookahead oracle on the benchmark's seeds (batched; trains where the rung carries heat)."""
+def lookahead_oracle(scenario: str, episodes: int, condition: str = "nominal") -> dict:
+    """The privileged lookahead oracle on the benchmark's seeds (batched; trains where the rung
+    carries heat); under a mismatch condition it is built from the nominal world and steps the
+    perturbed one (its true-state input is the perturbed world's)."""
     from mrinav.envs.ladder import LookaheadOracle
+    from mrinav.envs.mismatch import condition as get_condition
     from mrinav.envs.sb3 import NavigateSB3VecEnv
 
     nb = boluses_for(scenario)
     trains = max(1, math.ceil(episodes / nb))
     seeds = [EVAL_SEED_BASE + i for i in range(trains)]
-    v = NavigateSB3VecEnv(trains, scenario)
+    v = NavigateSB3VecEnv(trains, scenario, world=get_condition(condition))
     v._seeds = list(seeds)
     v.reset()
-    orc = LookaheadOracle(v.scenario, v.params)
+    orc = LookaheadOracle(v.scenario, v.params)      # v.params: the nominal scenario's
     done = np.zeros(trains, dtype=int)
     wins = 0
     while done.min() < nb:
@@ -49,7 +52,7 @@ def lookahead_oracle(scenario: str, episodes: int) -> dict:
             done[i] += 1
     n = trains * nb
     lo, hi = wilson_interval(wins, n)
-    return {"controller": "lookahead_oracle", "successes": wins, "episodes": n, "success_rate": wins / n,
+    return {"controller": "lookahead_oracle", "condition": condition, "successes": wins, "episodes": n, "success_rate": wins / n,
             "success_ci": [lo, hi], "seeds": [seeds[0], seeds[-1]], "boluses": nb}
 
 
@@ -72,10 +75,10 @@ def run_label(s: dict) -> str:
 
 
 def runs_table(runs: list[dict]) -> str:
-    lines = ["| algo | task | env steps | wall min | steps/s | load (1-min, mean / max) | held-out success "
+    lines = ["| run | algo | task | env steps | wall min | steps/s | load (1-min, mean / max) | held-out success "
              "(best policy) [95 % CI] | held-out success (final policy) | validation ≥ 0.8 at min | ≥ 0.9 at min |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in runs:
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k, s in enumerate(runs, 1):
         def ci(name):
             r = s["heldout"].get(name)
             if r is None:
@@ -85,7 +88,7 @@ def runs_table(runs: list[dict]) -> str:
         at = s["first_validation_at_least"]
         f = (lambda v: "–" if v is None else f"{v / 60:.1f}")
         la = s["load_average"]
-        lines.append(f"| {run_label(s)} | {s['scenario']} | {s['env_steps']:,} | {s['wall_s'] / 60:.1f} | "
+        lines.append(f"| {k} | {run_label(s)} | {s['scenario']} | {s['env_steps']:,} | {s['wall_s'] / 60:.1f} | "
                      f"{s['env_steps_per_s']:.0f} | {la['during_1min_mean']:.1f} / {la['during_1min_max']:.1f} | "
                      f"{ci('best_policy')} | {ci('policy')} | {f(at.get('0.80'))} | {f(at.get('0.90'))} |")
     return "\n".join(lines) + "\n"
@@ -143,6 +146,8 @@ def main() -> None:
     ap.add_argument("--bench", nargs="*", default=[], help="mrinav bench controllers JSON files (reference lines)")
     ap.add_argument("--oracle-episodes", type=int, default=100,
                     help="episodes (boluses) of the lookahead oracle per task on seeds 10000+ (0: skip)")
+    ap.add_argument("--oracle-conditions", nargs="*", default=[],
+                    help="also run the lookahead oracle under these mismatch conditions ('all': every one)")
     ap.add_argument("--figures", default="docs/figures", help="figure directory")
     ap.add_argument("--json", default=None, help="write everything as JSON")
     args = ap.parse_args()
@@ -158,6 +163,14 @@ def main() -> None:
             refs["lookahead_oracle †"] = o
             print(f"{task}: lookahead oracle † {o['successes']}/{o['episodes']} = {o['success_rate']:.3f} "
                   f"[{o['success_ci'][0]:.3f}, {o['success_ci'][1]:.3f}] (seeds {o['seeds']}, boluses {o['boluses']})")
+            conds = args.oracle_conditions
+            if "all" in conds:
+                from mrinav.envs.mismatch import CONDITIONS
+                conds = [c for c in CONDITIONS if c != "nominal"]
+            for k in conds:
+                ok = lookahead_oracle(task, args.oracle_episodes, k)
+                out["oracle"][f"{task}/{k}"] = ok
+                print(f"  {k}: {ok['successes']}/{ok['episodes']} = {ok['success_rate']:.3f}")
         path = Path(args.figures) / f"rl_{task}_wall.png"
         nb = boluses_for(task)
         plot_task([s for s in runs if s["scenario"] == task], refs, path,
