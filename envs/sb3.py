@@ -62,11 +62,6 @@ from ._core import OBS_BOUND, NavigateCore, obs_size
 from .navigate import _target_index, core_params, key_from
 from .scenarios import Scenario, resolve_scenario
 
-#: Attributes of a sub-environment view that read the core (``heat`` is writable too).
-_STATE = ("position", "velocity", "segment", "estimate", "sim_time_s", "target_segment", "heat", "episode",
-          "steps", "bolus", "key", "last_action", "observation", "success")
-
-
 class NavigateSubEnv:
     """Sub-environment ``index`` of a :class:`NavigateSB3VecEnv` (what ``get_attr``,
     ``set_attr`` and ``env_method`` reach).
@@ -326,6 +321,15 @@ class NavigateSB3VecEnv(VecEnv):
         return arrs[0].copy() if len(arrs) == 1 else np.concatenate(arrs, axis=0)
 
     # -- seeding / reset -------------------------------------------------------------
+    def seed_each(self, seeds) -> list[int | None]:
+        """Seed sub-environment ``i`` with ``seeds[i]`` at the next ``reset()`` (one seed per
+        sub-environment, instead of ``seed(s)``'s ``s + i``)."""
+        seeds = list(seeds)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed_each: {len(seeds)} seeds for {self.num_envs} sub-environments")
+        self._seeds = [None if s is None else int(s) for s in seeds]
+        return list(self._seeds)
+
     def _new_train(self, i: int, seed: int | None, *, fresh: bool = True) -> None:
         """Start a new train of sub-environment ``i``: a seeded generator (``fresh``) or the
         next draw of its own generator gives the key; episode counter 0."""

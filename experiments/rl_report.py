@@ -39,7 +39,7 @@ def lookahead_oracle(scenario: str, episodes: int, condition: str = "nominal") -
     trains = max(1, math.ceil(episodes / nb))
     seeds = [EVAL_SEED_BASE + i for i in range(trains)]
     v = NavigateSB3VecEnv(trains, scenario, world=get_condition(condition))
-    v._seeds = list(seeds)
+    v.seed_each(seeds)
     v.reset()
     orc = LookaheadOracle(v.scenario, v.params)      # v.params: the nominal scenario's
     done = np.zeros(trains, dtype=int)

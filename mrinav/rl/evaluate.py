@@ -63,7 +63,7 @@ def evaluate(act: Callable[[np.ndarray], np.ndarray], scenario, seeds, boluses: 
     if not seeds:
         raise ConfigError("evaluate: at least one seed")
     v = NavigateSB3VecEnv(len(seeds), scenario, max_episode_steps, privileged=privileged, world=world)
-    v._seeds = list(seeds)
+    v.seed_each(seeds)
     obs = v.reset()
     done_count = np.zeros(len(seeds), dtype=np.int64)
     episodes: list[dict] = []

@@ -242,8 +242,6 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
     from mrinav.envs.sb3 import NavigateSB3VecEnv
     from mrinav.io import atomic_write_json, atomic_write_text
 
-    from mrinav.bench.controllers import wilson_interval
-
     tid, scn_name = task_id_of(task)
     hp, sources = resolve(algo, task, hyperparams, n_envs=n_envs)
     steps = int(total_steps if total_steps is not None else hp.n_timesteps)
