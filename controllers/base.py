@@ -223,7 +223,7 @@ class PriorKnowledge:
                    arrays=vessels.tree_arrays(tree, flow), scanner=scn.scanner, tracking=scn.tracking,
                    body=scn.bodies[0], mobility=float(mob), target_leaf=target, route=route,
                    gravity=np.asarray(scn.gravity, dtype=float).copy(),
-                   fields=obs_fields(d, len(scn.bodies), bool(privileged)),
+                   fields=obs_fields(d, len(scn.bodies), bool(privileged), getattr(scn, "ladder", None)),
                    scales=(float(tree.radii[tree.root]), float(tree.lengths[tree.root]),
                            float(flow.mean_speeds[tree.root])),
                    limits=CommandLimits.from_scanner(scn.scanner, d, max_change),
@@ -270,6 +270,21 @@ class BodyView:
     @property
     def has_divider(self) -> bool:
         return bool(np.any(self.divider_normal != 0.0))
+
+
+def route_child(children, dirs, segment: int, normal) -> int | None:
+    """The child of ``segment`` on the route, read from the observation's route-oriented
+    ``divider_normal`` of that segment (the child whose axis leans most toward the normal),
+    or None when the segment has no divider or the normal is zero.
+
+    ``children`` [S, 2] and ``dirs`` [S, dim] are the vessel map's
+    (:class:`mrinav.nav.vessels.TreeArrays`). This is how a controller facing a target drawn
+    at reset learns the route ahead from what it observes (one junction per observation)."""
+    ch = children[segment]
+    n = np.asarray(normal, dtype=float)
+    if ch[1] < 0 or float(np.linalg.norm(n)) < 1e-6:
+        return None
+    return int(ch[0] if float(dirs[ch[0]] @ n) > float(dirs[ch[1]] @ n) else ch[1])
 
 
 def read_observation(obs, knowledge: PriorKnowledge) -> list[BodyView]:

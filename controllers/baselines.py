@@ -33,7 +33,7 @@ from pydantic import Field
 
 from mrinav.config import Record
 
-from .base import Controller, read_observation, register_controller, scale_into_box
+from .base import Controller, read_observation, register_controller, route_child, scale_into_box
 
 
 # ---------------------------------------------------------------------------------------
@@ -116,6 +116,11 @@ class PushOracleController(Controller):
     estimate — and pushes at full command toward the target side of *its* next divider.
     This removes push's failures from estimates that run ahead into a child (or lag behind)
     near a junction; it cannot remove the physics (a body that cannot cross in time).
+
+    With a target drawn at reset (the route unknown at build time) it learns the route as
+    the episode shows it: each observation's route-oriented divider normal names the
+    route's child of the estimate's segment (:func:`route_child`), and a lookahead field,
+    where the scenario has one, the child after it.
     """
 
     name = "push_oracle"
@@ -125,13 +130,32 @@ class PushOracleController(Controller):
         a = self.knowledge.arrays
         self._starts, self._dirs = a.starts, a.dirs
         self._lens, self._radii = a.lens, a.radii
+        self.on_reset(None)
+
+    def on_reset(self, seed):
         route = self.knowledge.route
         self._on_route = np.zeros(len(self._lens), dtype=bool)
-        if route is not None:
-            self._on_route[list(route)] = True
         self._next = {}
         if route is not None:
+            self._on_route[list(route)] = True
             self._next = {s: n for s, n in zip(route[:-1], route[1:])}
+
+    def _learn_route(self, v, observation) -> None:
+        """Route memory from the estimate's segment (random target only)."""
+        if self.knowledge.route is not None or not v.on_route:
+            return
+        a, f = self.knowledge.arrays, self.knowledge.fields
+        e = self._estimate_segment(v)
+        c = route_child(a.children, a.dirs, e, v.divider_normal)
+        if c is None:
+            return
+        self._next[e] = c
+        self._on_route[[e, c]] = True
+        if "next2_divider_normal" in f:
+            c2 = route_child(a.children, a.dirs, c, np.asarray(observation, dtype=float)[f["next2_divider_normal"][0]])
+            if c2 is not None:
+                self._next[c] = c2
+                self._on_route[c2] = True
 
     def _estimate_segment(self, v) -> int:
         r0, l0, _ = self.knowledge.scales
@@ -149,7 +173,10 @@ class PushOracleController(Controller):
         d = np.linalg.norm(cand - p_est[None, :], axis=1)
         # the true lateral offset is normal to the true segment's axis, and the route flag must match
         ok = np.abs(self._dirs @ lat) < 1e-4 + 1e-3 * float(np.linalg.norm(lat))
-        ok &= self._on_route == bool(v.true_on_route)
+        if self.knowledge.route is not None or bool(v.true_on_route):
+            ok &= self._on_route == bool(v.true_on_route)
+        else:                       # learned route: off-route segments are not all known
+            ok &= ~self._on_route
         if np.any(ok):
             d = np.where(ok, d, np.inf)
         return int(np.argmin(d))
@@ -159,6 +186,7 @@ class PushOracleController(Controller):
         views = read_observation(observation, k)
         normals = []
         for v in views:
+            self._learn_route(v, observation)
             seg = self.true_segment(v)
             nxt = self._next.get(seg)
             n = k.arrays.div_n[seg]

@@ -513,18 +513,14 @@ class NMPC:
         f, ta = self.fields, self.ta
         if o[f["on_route"][0]][0] < 0.5:
             return
-        n = o[f["divider_normal"][0]]
-        ch = ta.children[sg]
-        if np.linalg.norm(n) < 1e-6 or ch[1] < 0:
+        c1 = route_child(ta.children, ta.dirs, sg, o[f["divider_normal"][0]])
+        if c1 is None:
             return
-        c1 = int(ch[0] if ta.dirs[ch[0]] @ n > ta.dirs[ch[1]] @ n else ch[1])
         self.route_next[sg] = c1
         if "next2_divider_normal" in f:
-            n2 = o[f["next2_divider_normal"][0]]
-            ch2 = ta.children[c1]
-            if np.linalg.norm(n2) > 1e-6 and ch2[1] >= 0:
-                self.route_next[c1] = int(ch2[0] if ta.dirs[ch2[0]] @ n2 > ta.dirs[ch2[1]] @ n2
-                                          else ch2[1])
+            c2 = route_child(ta.children, ta.dirs, c1, o[f["next2_divider_normal"][0]])
+            if c2 is not None:
+                self.route_next[c1] = c2
 
     def _flow_velocity(self, seg, pos):
         """Mean-flow velocity [m/s] at ``pos`` in ``seg`` (the model's initial velocity)."""
@@ -887,7 +883,7 @@ from dataclasses import fields as _dc_fields, replace as _dc_replace  # noqa: E4
 
 from mrinav.config import ConfigError  # noqa: E402
 
-from .base import Controller, register_controller  # noqa: E402
+from .base import Controller, register_controller, route_child  # noqa: E402
 
 
 class NMPCController(Controller):

@@ -136,6 +136,35 @@ def test_push_oracle_finds_the_true_segment():
         assert n > 100
 
 
+def test_push_oracle_learns_a_random_targets_route():
+    """With a target drawn at reset (tree_lookahead) the route is not known at build time:
+    push_oracle learns it from the observation and pushes toward the true segment's route
+    child (it used to command zero on this rung)."""
+    scn = make_scenario("tree_lookahead")
+    assert scn.target == "random"
+    ctrl = make_controller("push_oracle", scn)
+    env = NavigateEnv(scn, privileged=True)
+    from mrinav.controllers.base import read_observation
+    for seed in (3, 4):
+        obs, _ = env.reset(seed=seed)
+        ctrl.reset(seed)
+        done, commanded, checked = False, 0, 0
+        while not done:
+            v = read_observation(obs, ctrl.knowledge)[0]
+            a = ctrl.act(obs)
+            commanded += bool(np.any(a != 0.0))
+            seg = int(env.core.seg[0, 0])
+            if seg in ctrl._next:      # a learned route step is the tree's own route step
+                leaf = int(env.params.route.leaves[env.core.target_idx[0]])
+                route = [int(s) for s in scn.tree.route(leaf)]
+                assert seg in route and ctrl._next[seg] == route[route.index(seg) + 1]
+                checked += 1
+            assert ctrl.true_segment(v) == seg or not v.on_route
+            obs, _, term, trunc, _ = env.step(a)
+            done = term or trunc
+        assert commanded > 0 and checked > 0
+
+
 def test_registry_names_errors_and_lazy_modules(tmp_path, monkeypatch):
     names = controller_names()
     for n in BASELINES:
