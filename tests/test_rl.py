@@ -110,6 +110,30 @@ def test_training_is_reproducible(trained, tmp_path):
     assert a == b
 
 
+def test_shipped_policies_load_and_act_identically():
+    """Every shipped policy: ≤ 1 MB, its exact command and seed and a held-out result in its
+    JSON, an observation size equal to its rung's environment on this code, and two loads
+    acting identically (batch and single observations) on observations of that rung."""
+    shipped = shipped_policies()
+    assert {"ppo_bifurcation_heat", "ppo_tree_lookahead"} <= set(shipped)
+    for name, path in shipped.items():
+        assert path.stat().st_size <= 1_000_000, name
+        meta = json.loads(path.with_suffix(".json").read_text())
+        cmd = meta["training"]["command"]
+        assert cmd.startswith("mrinav train") and f"--seed {meta['training']['seed']}" in cmd, name
+        assert meta["heldout"]["n"] > 0 and 0 <= meta["heldout"]["successes"] <= meta["heldout"]["n"], name
+        env = NavigateEnv(meta["scenario"])
+        assert env.observation_space.shape == (meta["obs_size"],), name
+        assert env.action_space.shape == (meta["action_dim"],), name
+        obs = _observations(meta["scenario"])
+        a, b = Policy(path), Policy(path)
+        acts = a.act(obs)
+        assert acts.shape == (len(obs), meta["action_dim"]) and np.all(np.isfinite(acts)), name
+        np.testing.assert_array_equal(acts, b.act(obs))
+        np.testing.assert_array_equal(a.act(obs[3]), b.act(obs[3]))
+        np.testing.assert_allclose(a.act(obs[3]), acts[3], atol=1e-6)
+
+
 def test_smoke_training_sac(tmp_path):
     (tmp_path / "hp.toml").write_text(SMOKE)
     from mrinav.rl.train import train
