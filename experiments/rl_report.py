@@ -110,25 +110,30 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
 
     fig = Figure(figsize=(10.0, 4.0))
     axes = fig.subplots(1, 2)
-    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+               "tab:cyan"]
     for k, s in enumerate(runs):
         rec = s["records"]
         for ax, x in zip(axes, (np.array([r["wall_s"] for r in rec]) / 60, np.array([r["steps"] for r in rec]))):
             y = np.array([r["success_rate"] for r in rec])
             lo = np.array([r["success_ci"][0] for r in rec])
             hi = np.array([r["success_ci"][1] for r in rec])
-            ax.fill_between(x, lo, hi, color=colours[k % 6], alpha=0.15, lw=0)
-            ax.plot(x, y, "-", color=colours[k % 6], lw=1.2, label=run_label(s))
-    styles = {"push": ":", "nmpc": "--", "oracle †": "-.", "lookahead_oracle †": (0, (1, 1))}
-    xmax = max((r["wall_s"] for s in runs for r in s["records"]), default=60.0) / 60
-    for name, r in refs.items():
-        if name not in styles:
+            ax.fill_between(x, lo, hi, color=colours[k % len(colours)], alpha=0.15, lw=0)
+            ax.plot(x, y, "-", color=colours[k % len(colours)], lw=1.2,
+                    label=f"{run_label(s)}; {s['wall_s'] / 60:.1f} min at load {s['load_average']['during_1min_mean']:.1f}")
+    styles = {"push": (":", "0.35"), "nmpc": ("--", "black"), "oracle †": ("-.", "tab:gray"),
+              "lookahead_oracle †": ((0, (1, 1)), "tab:olive")}
+    for name, (ls, colour) in styles.items():
+        r = refs.get(name)
+        if r is None:
             continue
-        for ax in axes:
-            ax.axhline(r["success_rate"], color="0.35", lw=0.9, ls=styles[name])
-        axes[0].text(xmax, r["success_rate"], f"{name} {r['success_rate']:.2f} ", fontsize=7, va="bottom",
-                     ha="right", color="0.25")
+        n = r.get("episodes", r.get("n"))
+        label = f"{name}: {r['success_rate']:.2f}" + (f" ({r['successes']}/{n})" if n else "")
+        for k, ax in enumerate(axes):
+            ax.axhline(r["success_rate"], color=colour, lw=1.0, ls=ls, label=label if k == 0 else None)
     axes[0].axvline(20.0, color="tab:red", lw=0.6, alpha=0.5)
+    if any(name in refs for name in styles):
+        axes[0].legend(fontsize=7, loc="lower right", title="benchmark, seeds 10000+", title_fontsize=7)
     axes[0].set_xlabel("wall time [min] (2-core machine shared with other jobs)")
     axes[1].set_xlabel("environment steps")
     for ax in axes:
