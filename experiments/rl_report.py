@@ -123,6 +123,7 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
                     label=f"{run_label(s)}; {s['wall_s'] / 60:.1f} min at load {s['load_average']['during_1min_mean']:.1f}")
     styles = {"push": (":", "0.35"), "nmpc": ("--", "black"), "oracle †": ("-.", "tab:gray"),
               "lookahead_oracle †": ((0, (1, 1)), "tab:olive")}
+    ref_handles = []
     for name, (ls, colour) in styles.items():
         r = refs.get(name)
         if r is None:
@@ -130,10 +131,13 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
         n = r.get("episodes", r.get("n"))
         label = f"{name}: {r['success_rate']:.2f}" + (f" ({r['successes']}/{n})" if n else "")
         for k, ax in enumerate(axes):
-            ax.axhline(r["success_rate"], color=colour, lw=1.0, ls=ls, label=label if k == 0 else None)
+            h = ax.axhline(r["success_rate"], color=colour, lw=1.0, ls=ls)
+            if k == 0:
+                ref_handles.append((h, label))
     axes[0].axvline(20.0, color="tab:red", lw=0.6, alpha=0.5)
-    if any(name in refs for name in styles):
-        axes[0].legend(fontsize=7, loc="lower right", title="benchmark, seeds 10000+", title_fontsize=7)
+    if ref_handles:
+        axes[0].legend([h for h, _ in ref_handles], [t for _, t in ref_handles], fontsize=7, loc="lower right",
+                       title="benchmark's nominal success, seeds 10000+", title_fontsize=7)
     axes[0].set_xlabel("wall time [min] (2-core machine shared with other jobs)")
     axes[1].set_xlabel("environment steps")
     for ax in axes:
