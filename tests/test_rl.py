@@ -275,3 +275,14 @@ def test_bolus_train_mode_in_the_benchmark():
     assert cell["episodes"] == 2 and cell["trains"] == 1 and cell["boluses"] == 2
     assert rep["scenarios"][0]["boluses"] == 2
     assert "1 trains × 2" in bc.markdown_table(rep)
+
+
+def test_docs_hyperparameter_tables_match_the_records():
+    """docs/rl.md's per-task defaults tables are the records' resolved defaults (regenerate
+    with ``mrinav.rl.hyperparams.defaults_table`` when they change)."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "rl.md").read_text()
+    for algo in hpm.ALGOS:
+        missing = [line for line in hpm.defaults_table(algo).strip().splitlines() if line not in doc]
+        assert not missing, (algo, missing[:3])
