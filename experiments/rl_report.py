@@ -120,7 +120,8 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
             hi = np.array([r["success_ci"][1] for r in rec])
             ax.fill_between(x, lo, hi, color=colours[k % len(colours)], alpha=0.15, lw=0)
             ax.plot(x, y, "-", color=colours[k % len(colours)], lw=1.2,
-                    label=f"{run_label(s)}; {s['wall_s'] / 60:.1f} min at load {s['load_average']['during_1min_mean']:.1f}")
+                    label=f"{Path(s['dir']).name}: {s['wall_s'] / 60:.1f} min at load "
+                          f"{s['load_average']['during_1min_mean']:.1f}")
     styles = {"push": (":", "0.35"), "nmpc": ("--", "black"), "oracle †": ("-.", "tab:gray"),
               "lookahead_oracle †": ((0, (1, 1)), "tab:olive")}
     ref_handles = []
