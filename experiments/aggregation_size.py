@@ -118,6 +118,34 @@ def run_job(job):
     return r
 
 
+def sweep_spec(job) -> dict:
+    """One job as a task of the sweep engine's ``aggregation`` kind."""
+    kind, case, c, seed = job
+    spec = {k: (list(v) if isinstance(v, tuple) else v) for k, v in c.items()}
+    return {"study": kind, "case": case, "seed": seed, **spec}
+
+
+def run_through_sweep(js, out_dir, workers: int, scheduler: str | None) -> list[dict]:
+    """The jobs on the sweep engine (``mrinav.sweep.run_tasks``): the same results as
+    :func:`run_job` (a task's wall time in one single-threaded worker stands for ``cpu_s``)."""
+    from mrinav.sweep import run_tasks
+
+    rows = run_tasks("aggregation", [sweep_spec(j) for j in js], out_dir, jobs=workers, scheduler=scheduler,
+                     progress=True)
+    out = []
+    for job, row in zip(js, rows):
+        kind, case, c, seed = job
+        if row["status"] != "ok":
+            out.append({"case": case, "label": c.get("label"), "config": c, "seed": seed,
+                        "error": row.get("error"), "cpu_s": row["provenance"]["wall_s"]})
+            continue
+        r = dict(row["result"])
+        r.setdefault("label", c.get("label"))
+        r["cpu_s"] = row["provenance"]["wall_s"]
+        out.append(r)
+    return out
+
+
 MEASURES = ("n_mean", "chain_mean", "weight_mean")
 
 
@@ -408,6 +436,11 @@ def main(argv=None) -> int:
     ap.add_argument("--from-json", default=None, help="only redraw the figures from this JSON")
     ap.add_argument("--breakup-json", default=str(ROOT / "experiments" / "aggregation_breakup.json"))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--sweep", default=None, metavar="DIR",
+                    help="run the jobs through the sweep engine (task kind 'aggregation') into DIR: "
+                         "resumable, one result folder per job; --workers processes of the local pool")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="with --sweep: a Dask scheduler (tcp://HOST:PORT) instead of the local pool")
     args = ap.parse_args(argv)
     if args.from_json:
         data = json.loads(Path(args.from_json).read_text())
@@ -420,8 +453,11 @@ def main(argv=None) -> int:
     only = set(args.only.split(",")) if args.only else None
     js = sorted(jobs(args.quick, only), key=_cost, reverse=True)
     t0 = time.time()
-    with ProcessPoolExecutor(args.workers) as ex:
-        results = list(ex.map(run_job, js))
+    if args.sweep:
+        results = run_through_sweep(js, args.sweep, args.workers, args.scheduler)
+    else:
+        with ProcessPoolExecutor(args.workers) as ex:
+            results = list(ex.map(run_job, js))
     errors = [r for r in results if "error" in r]
     results = [r for r in results if "error" not in r]
     phys = ag.scales_of(ag.size_scene({"count": 10, "phi": 0.05}))

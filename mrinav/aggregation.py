@@ -666,3 +666,145 @@ def fit_power_law(x, y, n_boot: int = 2000, seed: int = 0) -> dict:
             "b_ci95": [float(v) for v in np.percentile(bs[:, 1], [2.5, 97.5])],
             "A_ci95": [float(v) for v in np.exp(np.percentile(bs[:, 0], [2.5, 97.5]))],
             "n": n}
+
+
+# ---------------------------------------------------------------------------------------
+# The sweep engine's task kind ``aggregation`` (docs/sweeps.md, docs/aggregation.md §6)
+# ---------------------------------------------------------------------------------------
+
+#: Studies of the ``aggregation`` task kind: function, required config keys, allowed keys.
+_COMMON_KEYS = frozenset(DEFAULTS) | {"field_axis", "magnetization"}
+_STUDY_KEYS: dict[str, tuple[str, frozenset, frozenset]] = {
+    "size": ("size_run", frozenset({"count", "phi"}),
+             _COMMON_KEYS | {"count", "phi", "mason", "t_tmag", "frames", "extra_times", "extra_tols",
+                             "dipole_cutoff", "brownian", "temperature", "pipe", "safety", "dt"}),
+    "thermal": ("thermal_run", frozenset({"count", "phi", "Gamma", "t_tauD"}),
+                _COMMON_KEYS | {"count", "phi", "Gamma", "t_tauD", "frames", "extra_times", "extra_tols",
+                                "dipole_cutoff", "brownian_step", "pipe", "temperature"}),
+    "breakup": ("breakup_run", frozenset({"n", "flow"}),
+                _COMMON_KEYS | {"structure", "n", "flow", "mason", "rate", "t_tmag", "relax_tmag",
+                                "max_tmag"}),
+    "breakup_threshold": ("breakup_threshold", frozenset({"n", "flow"}),
+                          _COMMON_KEYS | {"structure", "n", "flow", "t_tmag", "relax_tmag", "max_tmag",
+                                          "guess", "rel_width", "max_runs", "max_mason"}),
+}
+#: Defaults a study sets over :data:`DEFAULTS` (:func:`thermal_run`'s own).
+_STUDY_DEFAULTS: dict[str, dict] = {
+    "thermal": {"dim": 3, "field_axis": [1.0, 0.0, 0.0], "brownian": True, "pipe": 12.0, "magnetization": "linear"},
+}
+#: Keys a task may carry for the analysis (table columns), not passed to the study.
+_NOTE_KEYS = frozenset({"case", "label"})
+_THRESHOLD_ARGS = ("guess", "rel_width", "max_runs", "max_mason")
+
+
+def _positive(spec: dict, key: str, lo: float = 0.0, hi: float = math.inf, closed_lo: bool = False) -> None:
+    from mrinav.config import ConfigError
+
+    if key not in spec or spec[key] is None:
+        return
+    v = spec[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise ConfigError(f"{key} = {v!r}: must be a finite number")
+    ok = (v >= lo if closed_lo else v > lo) and v <= hi
+    if not ok:
+        left = "[" if closed_lo else "("
+        raise ConfigError(f"{key} = {v!r}: allowed {left}{lo:g}, {hi:g}]")
+
+
+def validate_aggregation_task(spec: dict) -> dict:
+    """Resolve one ``aggregation`` task: ``study`` (``size``, ``thermal``, ``breakup``,
+    ``breakup_threshold``), the study's config keys at the top level (those of
+    :func:`size_run`, :func:`thermal_run`, :func:`breakup_run`, :func:`breakup_threshold`
+    with :data:`DEFAULTS` filled in), an optional ``seed``, and optional ``case`` / ``label``
+    notes for the analysis. A misspelt or missing key is refused naming it."""
+    import difflib
+
+    from mrinav.config import ConfigError
+
+    s = dict(spec)
+    study = s.pop("study", None)
+    if study not in _STUDY_KEYS:
+        raise ConfigError(f"study = {study!r}: allowed {', '.join(_STUDY_KEYS)}")
+    _, required, allowed = _STUDY_KEYS[study]
+    seed = s.pop("seed", None)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ConfigError(f"seed = {seed!r}: a non-negative integer")
+    for k in s:
+        if k not in allowed and k not in _NOTE_KEYS:
+            close = difflib.get_close_matches(k, sorted(allowed), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(f"{k}: unknown key of study {study!r}{hint} (allowed: {', '.join(sorted(allowed))})")
+    missing = sorted(required - set(s))
+    if study == "breakup" and "mason" not in s and "rate" not in s:
+        missing.append("mason (or rate)")
+    if missing:
+        raise ConfigError(f"study {study!r}: missing {', '.join(missing)}")
+    if s.get("flow", "shear") not in ("shear", "extension"):
+        raise ConfigError(f"flow = {s['flow']!r}: allowed shear, extension")
+    if s.get("structure", "chain") not in ("chain", "hex", "cubocta", "fcc"):
+        raise ConfigError(f"structure = {s['structure']!r}: allowed chain, hex, cubocta, fcc")
+    if s.get("dim", 2) not in (2, 3):
+        raise ConfigError(f"dim = {s['dim']!r}: allowed 2, 3")
+    _positive(s, "phi", 0.0, 0.6)
+    _positive(s, "radius", 0.0, 1e-3)
+    _positive(s, "B", 0.0, 20.0)
+    _positive(s, "mason", 0.0, 1e3, closed_lo=study == "size")
+    _positive(s, "rate", 0.0)
+    _positive(s, "t_tmag", 0.0)
+    _positive(s, "t_tauD", 0.0)
+    _positive(s, "Gamma", 0.0)
+    for key in ("count", "n"):
+        if key in s and (isinstance(s[key], bool) or not isinstance(s[key], int) or s[key] < 1):
+            raise ConfigError(f"{key} = {s[key]!r}: a positive integer")
+    out = {"study": study, **{k: s[k] for k in sorted(s)}}
+    for k, v in {**DEFAULTS, **_STUDY_DEFAULTS.get(study, {})}.items():
+        out.setdefault(k, v)
+    out["seed"] = seed
+    return out
+
+
+_CLOCK_KEYS = frozenset({"wall_s", "cpu_s"})
+
+
+def _jsonable(x, drop: frozenset = frozenset()):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v, drop) for k, v in x.items() if k not in drop}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v, drop) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist(), drop)
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def run_aggregation_task(spec: dict, seed: int | None, task_dir) -> dict:
+    """Run one resolved ``aggregation`` task: the study's function on its config and seed
+    (a pure function: the same spec and seed give the same result). The studies' own clock
+    readings (``wall_s``, ``cpu_s``, at any depth) are left out of the result: the engine
+    records each task's wall time in its provenance."""
+    spec = dict(spec)
+    study = spec.pop("study")
+    spec.pop("seed", None)
+    notes = {k: spec.pop(k) for k in list(spec) if k in _NOTE_KEYS}
+    fn = globals()[_STUDY_KEYS[study][0]]
+    s = 0 if seed is None else int(seed)
+    if study == "breakup_threshold":
+        kw = {k: spec.pop(k) for k in _THRESHOLD_ARGS if k in spec}
+        r = fn(spec, s, **kw)
+    else:
+        r = fn(spec, s)
+    r = _jsonable(r, _CLOCK_KEYS)
+    r.update(notes)
+    return r
+
+
+def _register_sweep_kind() -> None:
+    from mrinav.sweep.registry import register_task_kind
+
+    register_task_kind("aggregation", run_aggregation_task, validate_aggregation_task, uses_seed=True,
+                       version=1, description="aggregation studies of the simulator: size, thermal, "
+                       "breakup, breakup_threshold (mrinav.aggregation)")
+
+
+_register_sweep_kind()

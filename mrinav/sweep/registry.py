@@ -55,7 +55,7 @@ __all__ = ["TaskKind", "register_task_kind", "get_kind", "kind_names", "KIND_MOD
 
 #: Modules that register task kinds when imported (imported on the first look-up). The
 #: controller benchmark and RL training add theirs here.
-KIND_MODULES: list[str] = ["mrinav.sweep.kinds"]
+KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.aggregation"]
 
 RunFn = Callable[[dict, "int | None", Any], dict]
 ValidateFn = Callable[[dict], dict]
