@@ -1,0 +1,401 @@
+"""A compiled multi-step loop over the engine's kernels, for small scenes stepped many times.
+
+One call of :func:`advance_kernel` takes ``n_steps`` steps of an integrator inside numba: the
+moments (:func:`mrinav.dem.kernels_magnetic.external_moments`), the pair terms over all
+pairs (:func:`mrinav.dem.kernels_pairs.pair_kernel`, or the equal-moment
+:func:`~mrinav.dem.kernels_pairs.pair_kernel_uniform` where the driver would take it), the
+contacts with their history (:func:`~mrinav.dem.kernels_contacts.collect_contacts`, the
+compiled history merge, :func:`~mrinav.dem.kernels_contacts.contact_kernel`,
+:func:`~mrinav.dem.kernels_contacts.scatter_contacts`), walls, the one-body terms and the
+update of the method (:func:`~mrinav.dem.kernels_body.overdamped_update`,
+:func:`~mrinav.dem.kernels_body.drag_exact_update`, or Newton–Euler's semi-implicit Euler).
+It calls the serial builds of the same kernels the Python driver
+(:func:`mrinav.dem.kernels.compute_forces_numba`) calls, in the same order and with the same
+arguments, so no law is written here and the result is the Python path's: its twin is a loop
+of :meth:`mrinav.dem.integrators.Integrator.step` (``tests/test_dem_multistep.py`` compares
+them, with Brownian motion and contacts, to 1e-12 relative).
+
+What it leaves out (:func:`unsupported` names it; callers then use the Python path):
+mutual induction, linear flows (``shear``, ``extension``), pulsatile flow, the implicit,
+inertial-overdamped and rigid integrators, more than :data:`MAX_PARTICLES` spheres (the
+pair loop is over all pairs, O(N²)). The per-step check of coincident spheres
+(:func:`mrinav.dem.guard.check_positions`) is replaced by a check that the state stays
+finite after every step (coincident spheres give non-finite forces): the step is then
+refused with rule ``non-finite``.
+
+Brownian random numbers are drawn by the caller, in Python, from its ``numpy.random.Generator``,
+as ``standard_normal((n_steps, 2, N, 3))`` — the same numbers, in the same order, that the
+Python integrators draw step by step (two ``(N, 3)`` draws per step), so both paths give the
+same trajectory for the same generator state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mrinav.constants import K_B
+from mrinav.jit import jit, refresh_cache
+from mrinav.dem.kernels import _merge_history, FAST_PATHS, WALL_CODES, flow_code
+from mrinav.dem.kernels_magnetic import external_moments
+from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform
+from mrinav.dem.kernels_contacts import (collect_contacts, offsets, rows_equal, contact_kernel,
+                                         scatter_contacts, wall_kernel)
+from mrinav.dem.compiled_laws import stokes as law_stokes, rot_drag as law_rot_drag
+from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
+from mrinav.dem.model import ContactHistory, Particles, Physics, State
+
+# the serial builds of the engine's kernels (a Dual is not callable from compiled code)
+_external_moments = external_moments.serial
+_pair_kernel = pair_kernel.serial
+_pair_kernel_uniform = pair_kernel_uniform.serial
+_collect_contacts = collect_contacts.serial
+_contact_kernel = contact_kernel.serial
+_wall_kernel = wall_kernel.serial
+_one_body_kernel = one_body_kernel.serial
+_overdamped_update = overdamped_update.serial
+_drag_exact_update = drag_exact_update.serial
+
+#: Integrators the compiled loop implements (code passed to the kernel).
+METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
+#: Largest scene the loop takes (its pair loop is over all pairs).
+MAX_PARTICLES = 512
+
+# flags (bool array) and float parameters (float array) of the kernel, by index
+F_DIP, F_VDW, F_NORMAL, F_TANG, F_WALL, F_FIELD, F_DRAG, F_GRAV, F_BROWN, F_DIM2, F_FAST, F_SAT = range(12)
+(P_VISC, P_LAMF, P_LAMM, P_RHOF, P_RCDIP2, P_VDWCUT, P_VDWGAP, P_HAMSCALE, P_KSCALE, P_ZN, P_KAPPA,
+ P_ZT, P_FRICTION, P_HALF, P_VBAR, P_WIDTH, P_KT) = range(17)
+
+#: Kernel status codes.
+OK, NON_FINITE = 0, 1
+
+
+@jit
+def _finite(a):
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            if not math.isfinite(a[i, k]):
+                return False
+    return True
+
+
+@jit
+def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, rad, mass, inertia,
+                   density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par,
+                   flow_code, wall_code, noise, t0, dt):
+    """Take ``n_steps`` steps of ``dt`` [s] from the state ``pos, vel, om`` [N, 3] (SI,
+    updated in place, with the moments ``mom`` [N, 3] A·m²).
+
+    ``pairs`` [K, 2] int64 and ``zeta`` [K, 3] m are the contact history (sorted pairs),
+    ``wall_zeta`` [N, 3] m the wall history; ``noise`` [n_steps, 2, N, 3] standard normal
+    draws (Brownian term) or [0, 2, N, 3]. Returns ``(status, steps_taken, t, pairs, zeta,
+    wall_zeta, max_overlap)``: the new history, the last step's largest overlap ξ/a, status
+    :data:`OK` or :data:`NON_FINITE` (the state after the step is not finite; the state
+    then is the last finite one and ``steps_taken`` the steps taken before it).
+    """
+    n = pos.shape[0]
+    do_dip = flags[F_DIP]
+    do_vdw = flags[F_VDW]
+    do_n = flags[F_NORMAL]
+    do_t = flags[F_TANG]
+    do_wall = flags[F_WALL] and wall_code != 0
+    do_field = flags[F_FIELD]
+    do_drag = flags[F_DRAG]
+    do_grav = flags[F_GRAV]
+    brown = flags[F_BROWN]
+    dim2 = flags[F_DIM2]
+    fast = flags[F_FAST]
+    saturated = flags[F_SAT]
+    uniform_field = True
+    for a in range(3):
+        for b in range(3):
+            if grad[a, b] != 0.0:
+                uniform_field = False
+    damping = method != 0                     # the overdamped step turns contact dampers off
+    zn = par[P_ZN] if damping else 0.0
+    zt = par[P_ZT] if damping else 0.0
+    # the driver skips the field term for moments along a uniform B0 (force and torque 0)
+    if fast and do_field and uniform_field:
+        do_field = False
+    magnetic = do_dip or flags[F_FIELD]
+    half = 1.0 if saturated else 0.5
+    pair_terms = do_dip or do_vdw or do_n or do_t
+    start = np.zeros(1, dtype=np.int64)
+    index = np.zeros(1, dtype=np.int64)
+    bounds = np.zeros(2, dtype=np.int64)
+    bounds[1] = n
+    ebuf = np.zeros((1, 2))
+    ncont = np.zeros(n, dtype=np.int64)
+    offs = np.empty(n + 1, dtype=np.int64)
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    e_f = np.zeros(n)
+    e_g = np.zeros(n)
+    x = np.empty((n, 3))
+    v = np.empty((n, 3))
+    w = np.empty((n, 3))
+    nv = np.zeros((n, 3))
+    nw = np.zeros((n, 3))
+    empty_noise = np.zeros((0, 3))
+    wz_prev = wall_zeta
+    t = t0
+    max_overlap = 0.0
+    moments_equal = False
+    if magnetic and uniform_field:
+        # position-independent moments: once per call (the driver caches them likewise)
+        _external_moments(pos, b0, grad, msat, chi, saturated, mom)
+        moments_equal = n > 0 and rows_equal(mom)
+    amp_od = math.sqrt(2.0 * par[P_KT] / dt)
+    for s in range(n_steps):
+        if magnetic and not uniform_field:
+            _external_moments(pos, b0, grad, msat, chi, saturated, mom)
+            moments_equal = n > 0 and rows_equal(mom)
+        elif not magnetic:
+            mom[:, :] = 0.0
+        force[:, :] = 0.0
+        torque[:, :] = 0.0
+        ncont[:] = 0
+        if pair_terms:
+            fbuf = force.reshape((1, n, 3))
+            tbuf = torque.reshape((1, n, 3))
+            ebuf[0, 0] = 0.0
+            ebuf[0, 1] = 0.0
+            if fast and do_dip and not do_vdw and n > 0 and moments_equal:
+                m0 = mom[0].copy()
+                _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par[P_RCDIP2],
+                                           False, fbuf, ebuf, ncont)
+            else:
+                _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, do_dip,
+                                   par[P_RCDIP2], do_vdw, par[P_VDWCUT], par[P_VDWGAP],
+                                   par[P_HAMSCALE], False, fbuf, tbuf, ebuf, ncont, False)
+        # contacts
+        k = offsets(ncont, offs)
+        new_pairs = np.empty((k, 2), dtype=np.int64)
+        if k:
+            _collect_contacts(pos, rad, start, index, True, offs, new_pairs)
+        zeta_prev = np.zeros((k, 3))
+        if pairs.shape[0] > 0 and k > 0:
+            _merge_history(pairs, zeta, new_pairs, zeta_prev)
+        zeta_new = zeta_prev.copy()
+        slip = np.zeros((k, 3))
+        max_overlap = 0.0
+        if k:
+            fc = np.empty((k, 3))
+            tci = np.empty((k, 3))
+            tcj = np.empty((k, 3))
+            e_c = np.empty(k)
+            rel = np.empty(k)
+            _contact_kernel(new_pairs, zeta_prev, pos, vel, om, rad, mass, young, poisson,
+                                  par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], do_n, do_t,
+                                  fc, tci, tcj, zeta_new, slip, e_c, rel)
+            max_overlap = rel.max()
+            if do_n or do_t:
+                scatter_contacts(new_pairs, fc, tci, tcj, force, torque)
+        wz_new = wz_prev
+        wslip = wz_prev
+        if do_wall:
+            wz_new = np.zeros((n, 3))
+            wslip = np.zeros((n, 3))
+            e_w = np.empty(n)
+            relw = np.empty(n)
+            _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par[P_HALF],
+                               par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], wz_prev,
+                               force, torque, wz_new, wslip, e_w, relw)
+            if n:
+                max_overlap = max(max_overlap, relw.max())
+        if do_field or do_drag or do_grav:
+            _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag,
+                                   do_grav, flow_code, par[P_VBAR], par[P_WIDTH], par[P_VISC],
+                                   par[P_LAMF], par[P_LAMM], par[P_RHOF], gvec, force, torque,
+                                   e_f, e_g, half)
+        if dim2:
+            for i in range(n):
+                force[i, 2] = 0.0
+                torque[i, 0] = 0.0
+                torque[i, 1] = 0.0
+        # the update of the method
+        if method == 0:
+            if brown:
+                for i in range(n):
+                    for c in range(3):
+                        nv[i, c] = amp_od * noise[s, 0, i, c]
+                        nw[i, c] = amp_od * noise[s, 1, i, c]
+                _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
+                                         par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                                         nv, nw, x, v, w)
+            else:
+                _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
+                                         par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                                         empty_noise, empty_noise, x, v, w)
+        elif method == 1:
+            _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par[P_VISC],
+                                     par[P_LAMF], par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH],
+                                     dt, dim2, x, v, w)
+        else:
+            for i in range(n):
+                if brown:
+                    gam = par[P_LAMF] * law_stokes(1.0, rad[i], par[P_VISC])
+                    gam_r = par[P_LAMM] * law_rot_drag(1.0, rad[i], par[P_VISC])
+                    sf = math.sqrt(2.0 * gam * par[P_KT] / dt)
+                    st = math.sqrt(2.0 * gam_r * par[P_KT] / dt)
+                for c in range(3):
+                    f = force[i, c]
+                    tq = torque[i, c]
+                    if brown:
+                        f = f + sf * noise[s, 0, i, c]
+                        tq = tq + st * noise[s, 1, i, c]
+                    v[i, c] = vel[i, c] + f / mass[i] * dt
+                    w[i, c] = om[i, c] + tq / inertia[i] * dt
+                    x[i, c] = pos[i, c] + v[i, c] * dt
+            if dim2:
+                for i in range(n):
+                    x[i, 2] = 0.0
+                    v[i, 2] = 0.0
+                    w[i, 0] = 0.0
+                    w[i, 1] = 0.0
+        if not (_finite(x) and _finite(v) and _finite(w)):
+            return NON_FINITE, s, t, pairs, zeta, wz_prev, max_overlap
+        pos[:, :] = x
+        vel[:, :] = v
+        om[:, :] = w
+        pairs = new_pairs
+        zeta = zeta_new + slip * dt
+        if do_wall:
+            wz_prev = wz_new + wslip * dt
+        t = t + dt
+    return OK, n_steps, t, pairs, zeta, wz_prev, max_overlap
+
+
+def unsupported(method: str, particles: Particles, physics: Physics) -> str | None:
+    """Why the compiled loop cannot run this case (None if it can)."""
+    if method not in METHODS:
+        return f"integrator {method!r} (the compiled loop has {', '.join(METHODS)})"
+    if particles.n > MAX_PARTICLES:
+        return f"{particles.n} particles (the compiled loop's all-pairs loop takes at most {MAX_PARTICLES})"
+    if physics.magnetization == "mutual" and "dipole" in physics.terms:
+        return "mutual induction (an iterative solve per step)"
+    fl = physics.flow
+    if fl.linear:
+        return f"linear flow {fl.kind!r} (added in NumPy by the driver)"
+    if fl.kind != "none" and fl.pulsatile_amplitude != 0.0:
+        return "pulsatile flow"
+    if method == "drag_exact" and "brownian" in physics.terms:
+        return "Brownian motion with drag_exact (refused by the integrator)"
+    if method == "drag_exact" and "drag" not in physics.terms:
+        return "drag_exact without the drag term (refused by the integrator)"
+    return None
+
+
+class MultiStep:
+    """The compiled loop for one scene (constants packed once); :meth:`advance` steps a State.
+
+    ``method``: ``overdamped``, ``drag_exact`` or ``newton_euler``; ``physics``: the physics
+    the integrator would get (its ``B0``, ``gradient`` are replaced per call by
+    :meth:`advance`'s ``b0``, ``grad`` when given). Raises ``ValueError`` naming what the loop
+    does not implement (:func:`unsupported`).
+    """
+
+    def __init__(self, method: str, particles: Particles, physics: Physics):
+        why = unsupported(method, particles, physics)
+        if why is not None:
+            raise ValueError(f"compiled loop: {why} is not implemented; use the Python integrators")
+        from mrinav.dem.magnetics import susceptibility
+
+        self.method = method
+        self.code = METHODS[method]
+        self.particles = p = particles
+        self.physics = ph = physics
+        terms = set(ph.terms)
+        if method == "overdamped":
+            force_terms = terms - {"drag", "brownian"}
+        elif method == "drag_exact":
+            force_terms = terms - {"drag"}
+        else:
+            force_terms = terms - {"brownian"}
+        self.brownian = "brownian" in terms
+        flags = np.zeros(12, dtype=np.bool_)
+        flags[F_DIP] = "dipole" in force_terms
+        flags[F_VDW] = "vdw" in force_terms
+        flags[F_NORMAL] = "contact_normal" in force_terms
+        flags[F_TANG] = "contact_tangential" in force_terms
+        flags[F_WALL] = "wall" in force_terms
+        flags[F_FIELD] = "field" in force_terms
+        flags[F_DRAG] = "drag" in force_terms
+        flags[F_GRAV] = "gravity" in force_terms
+        flags[F_BROWN] = self.brownian
+        flags[F_DIM2] = ph.dim == 2
+        flags[F_FAST] = FAST_PATHS
+        flags[F_SAT] = ph.magnetization == "saturated"
+        self.flags = flags
+        par = np.zeros(17)
+        par[P_VISC] = ph.viscosity
+        par[P_LAMF] = ph.lambda_f
+        par[P_LAMM] = ph.lambda_m
+        par[P_RHOF] = ph.fluid_density
+        par[P_RCDIP2] = ph.dipole_cutoff ** 2 if math.isfinite(ph.dipole_cutoff) else np.inf
+        par[P_VDWCUT] = ph.vdw_cutoff
+        par[P_VDWGAP] = ph.vdw_min_gap
+        par[P_HAMSCALE] = ph.hamaker_scale
+        par[P_KSCALE] = ph.contact_stiffness_scale
+        par[P_ZN] = ph.normal_damping
+        par[P_KAPPA] = ph.tangential_stiffness
+        par[P_ZT] = ph.tangential_damping
+        par[P_FRICTION] = -1.0 if ph.friction is None else float(ph.friction)
+        par[P_HALF] = 0.5 * ph.walls.width
+        par[P_VBAR] = ph.flow.mean_speed_at(0.0)
+        par[P_WIDTH] = ph.flow.width if math.isfinite(ph.flow.width) else 1.0
+        par[P_KT] = K_B * ph.temperature
+        self.par = par
+        self.flow_code = int(flow_code(ph))
+        self.wall_code = int(WALL_CODES[ph.walls.kind])
+        self.gvec = np.ascontiguousarray(ph.gravity, dtype=np.float64)
+        c = np.ascontiguousarray
+        self._arrays = (c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
+                        c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
+                        c(p.youngs_modulus, float), c(p.poisson_ratio, float))
+        self._no_noise = np.zeros((0, 2, p.n, 3))
+
+    def noise_shape(self, n_steps: int) -> tuple:
+        """Shape of the standard-normal draws :meth:`advance` needs for ``n_steps`` steps."""
+        return (int(n_steps), 2, self.particles.n, 3) if self.brownian else (0, 2, self.particles.n, 3)
+
+    def advance(self, state: State, n_steps: int, dt: float, b0=None, grad=None, noise=None):
+        """``n_steps`` steps of ``dt`` [s] from ``state``; returns ``(new State, status,
+        max_overlap)``. ``b0`` [3] T, ``grad`` [3, 3] T/m: the field (default the physics');
+        ``noise``: ``standard_normal(self.noise_shape(n_steps))`` when Brownian motion is on.
+        On status :data:`NON_FINITE` the returned state is the last finite one."""
+        ph = self.physics
+        b0 = np.ascontiguousarray(ph.B0 if b0 is None else b0, dtype=np.float64)
+        grad = np.ascontiguousarray(ph.gradient if grad is None else grad, dtype=np.float64)
+        if self.brownian:
+            if noise is None or noise.shape != self.noise_shape(n_steps):
+                raise ValueError(f"noise: Brownian motion needs standard normal draws of shape "
+                                 f"{self.noise_shape(n_steps)}")
+        else:
+            noise = self._no_noise
+        pos = np.array(state.positions, dtype=np.float64, order="C")
+        vel = np.array(state.velocities, dtype=np.float64, order="C")
+        om = np.array(state.omegas, dtype=np.float64, order="C")
+        mom = np.zeros_like(pos)
+        if state.moments is not None and np.shape(state.moments) == pos.shape:
+            mom[:] = state.moments
+        hist = state.contacts
+        pairs = np.ascontiguousarray(hist.pairs, dtype=np.int64).reshape(-1, 2)
+        zeta = np.ascontiguousarray(hist.zeta, dtype=np.float64).reshape(-1, 3)
+        wz = (np.ascontiguousarray(hist.wall_zeta, dtype=np.float64) if hist.wall_zeta is not None
+              and np.shape(hist.wall_zeta) == pos.shape else np.zeros_like(pos))
+        status, taken, t, pairs, zeta, wz, mo = advance_kernel(
+            int(n_steps), self.code, pos, vel, om, mom, pairs, zeta, wz, *self._arrays, b0, grad,
+            self.gvec, self.flags, self.par, self.flow_code, self.wall_code,
+            np.ascontiguousarray(noise, dtype=np.float64), float(state.t), float(dt))
+        walls = self.flags[F_WALL] and self.wall_code != 0
+        new = State(t, pos, vel, om, mom, ContactHistory(pairs, zeta, wz if walls else None))
+        return new, int(status), float(mo), int(taken)
+
+
+refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws", "mrinav.dem.kernels",
+                          "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
+                          "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
+
+__all__ = ["METHODS", "MAX_PARTICLES", "OK", "NON_FINITE", "advance_kernel", "unsupported", "MultiStep"]
