@@ -1,11 +1,19 @@
-"""Wall time per step of ``mrinav/Aggregate-v0`` (default scene, random actions).
+"""Wall time per step of ``mrinav/Aggregate-v0``: the compiled loop against the Python path, A/B.
 
-Usage: ``python experiments/aggregate_timing.py [ROUNDS] [STEPS]`` — prints the median over
-ROUNDS (default 5) of the mean time of STEPS (default 30) steps, and every round. To compare
-two versions, run it alternately in both checkouts (the machine is shared and noisy).
+Usage: ``python experiments/aggregate_timing.py [ROUNDS] [STEPS] [--id ID] [--json FILE]``
+
+Both backends (``backend="compiled"`` and the reference ``backend="python"``) are built in
+the same process, warmed up, then timed in interleaved rounds (compiled, python, compiled,
+…), each round the mean of STEPS steps with random actions (default 5 rounds × 30 steps);
+prints the medians, every round, their ratio and the load average at the start and end.
+The final positions of both after the same seeded actions are compared too.
 """
 
-import sys
+from __future__ import annotations
+
+import argparse
+import json
+import os
 import time
 
 import gymnasium as gym
@@ -14,23 +22,58 @@ import numpy as np
 import mrinav  # noqa: F401  (registers the environments)
 
 
-def main(rounds: int = 5, steps: int = 30) -> None:
-    env = gym.make("mrinav/Aggregate-v0")
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    for _ in range(5):                      # compile / warm up
-        env.step(env.action_space.sample())
-    ts = []
+def _round(env, actions) -> float:
+    t = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return (time.perf_counter() - t) / len(actions)
+
+
+def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", **kwargs) -> dict:
+    load0 = os.getloadavg()
+    envs = {b: gym.make(env_id, backend=b, **kwargs) for b in ("compiled", "python")}
+    rng = np.random.default_rng(0)
+    space = envs["compiled"].action_space
+    actions = [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(steps)]
+    final = {}
+    for b, env in envs.items():          # same seed, same actions: compare the trajectories
+        env.reset(seed=0)
+        for a in actions[:10]:
+            env.step(a)
+        final[b] = env.unwrapped.state.positions.copy()
+        env.reset(seed=0)
+        for a in actions[:3]:            # warm-up (compilation, caches)
+            env.step(a)
+    times = {b: [] for b in envs}
     for _ in range(rounds):
-        t = time.perf_counter()
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if terminated or truncated:
-                env.reset()
-        ts.append((time.perf_counter() - t) / steps)
-    print(f"Aggregate-v0: median {1e3 * np.median(ts):.2f} ms per step over {rounds} rounds of {steps} steps "
-          f"({', '.join(f'{1e3 * x:.2f}' for x in ts)} ms)")
+        for b, env in envs.items():
+            times[b].append(_round(env, actions))
+    load1 = os.getloadavg()
+    med = {b: float(np.median(t)) for b, t in times.items()}
+    diff = float(np.max(np.abs(final["compiled"] - final["python"])) / envs["compiled"].unwrapped.radius)
+    out = {"env": env_id, "kwargs": kwargs, "rounds": rounds, "steps": steps,
+           "median_s_per_step": med, "rounds_s_per_step": times, "speedup": med["python"] / med["compiled"],
+           "max_position_difference_radii_after_10_steps": diff, "load_average_start": load0,
+           "load_average_end": load1}
+    print(f"{env_id} {kwargs or ''}: compiled {1e3 * med['compiled']:.3f} ms, python {1e3 * med['python']:.2f} ms "
+          f"per step (medians of {rounds} interleaved rounds of {steps} steps); speed-up {out['speedup']:.0f}x; "
+          f"positions after 10 steps differ by {diff:.2g} radii; load average {load0[0]:.2f} -> {load1[0]:.2f}")
+    for b in envs:
+        print(f"  {b}: " + ", ".join(f"{1e3 * x:.3f}" for x in times[b]) + " ms")
+    return out
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:3]))
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("rounds", nargs="?", type=int, default=5)
+    p.add_argument("steps", nargs="?", type=int, default=30)
+    p.add_argument("--id", default="mrinav/Aggregate-v0")
+    p.add_argument("--brownian", action="store_true", help="switch Brownian motion on")
+    p.add_argument("--json", default=None)
+    a = p.parse_args()
+    res = main(a.rounds, a.steps, a.id, **({"brownian": True} if a.brownian else {}))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)

@@ -11,6 +11,9 @@
   :data:`TASK_STEPS`; a test checks it against the presets).
 - ``mrinav/Aggregate-v0``: :class:`mrinav.envs.aggregate.AggregateEnv` (no ``reward_threshold``:
   its return grows with the episode length and the scene, and no "solved" level is defined).
+- ``mrinav/Aggregate-size-v0``: the size-regulation preset, :func:`mrinav.envs.aggregate.make_size_env`
+  (:data:`mrinav.envs.aggregate.SIZE_TASK`); no ``TimeLimit``: the episode terminates at its
+  own time budget, where its success is judged.
 
 Every navigation id has ``reward_threshold`` = :data:`REWARD_THRESHOLD` (8.0): a policy
 "solves" a task when its mean episode return (default reward weights) reaches it. A
@@ -52,6 +55,9 @@ def register_envs() -> None:
                      reward_threshold=REWARD_THRESHOLD, kwargs={"scenario": name})
     if "mrinav/Aggregate-v0" not in registry:
         register(id="mrinav/Aggregate-v0", entry_point="mrinav.envs.aggregate:AggregateEnv", max_episode_steps=200)
+    if "mrinav/Aggregate-size-v0" not in registry:
+        # the episode ends itself at its time budget (terminated, success judged there)
+        register(id="mrinav/Aggregate-size-v0", entry_point="mrinav.envs.aggregate:make_size_env")
 
 
 register_envs()

@@ -68,7 +68,10 @@ F_DIP, F_VDW, F_NORMAL, F_TANG, F_WALL, F_FIELD, F_DRAG, F_GRAV, F_BROWN, F_DIM2
  P_ZT, P_FRICTION, P_HALF, P_VBAR, P_WIDTH, P_KT) = range(17)
 
 #: Kernel status codes.
-OK, NON_FINITE = 0, 1
+OK, NON_FINITE, CAPACITY = 0, 1, 2
+# control arrays of the kernel, by index
+I_STEPS, I_METHOD, I_FLOW, I_WALL, I_K, I_STATUS, I_TAKEN = range(7)
+C_T, C_DT, C_OVERLAP = range(3)
 
 
 @jit
@@ -81,20 +84,26 @@ def _finite(a):
 
 
 @jit
-def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, rad, mass, inertia,
-                   density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par,
-                   flow_code, wall_code, noise, t0, dt):
-    """Take ``n_steps`` steps of ``dt`` [s] from the state ``pos, vel, om`` [N, 3] (SI,
-    updated in place, with the moments ``mom`` [N, 3] A·m²).
+def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, mass, inertia,
+                   density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par, noise):
+    """Take ``ictl[I_STEPS]`` steps of ``ctl[C_DT]`` [s] from time ``ctl[C_T]`` and the state
+    ``pos, vel, om`` [N, 3] (SI; updated in place, with the moments ``mom`` [N, 3] A·m²).
 
-    ``pairs`` [K, 2] int64 and ``zeta`` [K, 3] m are the contact history (sorted pairs),
-    ``wall_zeta`` [N, 3] m the wall history; ``noise`` [n_steps, 2, N, 3] standard normal
-    draws (Brownian term) or [0, 2, N, 3]. Returns ``(status, steps_taken, t, pairs, zeta,
-    wall_zeta, max_overlap)``: the new history, the last step's largest overlap ξ/a, status
-    :data:`OK` or :data:`NON_FINITE` (the state after the step is not finite; the state
-    then is the last finite one and ``steps_taken`` the steps taken before it).
+    ``hist_pairs`` [Kmax, 2] int64 and ``hist_zeta`` [Kmax, 3] m hold the contact history
+    (sorted pairs; the first ``ictl[I_K]`` rows), ``wall_zeta`` [N, 3] m the wall history;
+    ``noise`` [≥ steps, 2, N, 3] standard normal draws (Brownian term; else any shape).
+    ``ictl`` = (steps, method, flow code, wall code, K, status, steps taken), ``ctl`` = (t,
+    dt, the last step's largest overlap ξ/a); the kernel writes K, status, steps taken, t
+    and the overlap. Status :data:`OK`, :data:`NON_FINITE` (the state after a step was not
+    finite: the state is the last finite one) or :data:`CAPACITY` (more than Kmax contacts).
+    Everything in place; nothing is returned.
     """
     n = pos.shape[0]
+    n_steps = ictl[I_STEPS]
+    method = ictl[I_METHOD]
+    flow_code = ictl[I_FLOW]
+    wall_code = ictl[I_WALL]
+    dt = ctl[C_DT]
     do_dip = flags[F_DIP]
     do_vdw = flags[F_VDW]
     do_n = flags[F_NORMAL]
@@ -121,6 +130,7 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
     magnetic = do_dip or flags[F_FIELD]
     half = 1.0 if saturated else 0.5
     pair_terms = do_dip or do_vdw or do_n or do_t
+    kmax = hist_pairs.shape[0]
     start = np.zeros(1, dtype=np.int64)
     index = np.zeros(1, dtype=np.int64)
     bounds = np.zeros(2, dtype=np.int64)
@@ -130,6 +140,8 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
     offs = np.empty(n + 1, dtype=np.int64)
     force = np.zeros((n, 3))
     torque = np.zeros((n, 3))
+    fbuf = force.reshape((1, n, 3))
+    tbuf = torque.reshape((1, n, 3))
     e_f = np.zeros(n)
     e_g = np.zeros(n)
     x = np.empty((n, 3))
@@ -137,9 +149,26 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
     w = np.empty((n, 3))
     nv = np.zeros((n, 3))
     nw = np.zeros((n, 3))
+    m0 = np.zeros(3)
     empty_noise = np.zeros((0, 3))
-    wz_prev = wall_zeta
-    t = t0
+    # contact scratch (Kmax rows; each step uses the first k): two history buffers swapped
+    pairs_b = np.empty((kmax, 2), dtype=np.int64)
+    zeta_p = np.empty((kmax, 3))
+    zeta_b = np.empty((kmax, 3))
+    slip = np.empty((kmax, 3))
+    fc = np.empty((kmax, 3))
+    tci = np.empty((kmax, 3))
+    tcj = np.empty((kmax, 3))
+    e_c = np.empty(kmax)
+    rel = np.empty(kmax)
+    wz_new = np.zeros((n, 3))
+    wslip = np.zeros((n, 3))
+    e_w = np.empty(n)
+    relw = np.empty(n)
+    pairs = hist_pairs
+    zeta = hist_zeta
+    k_old = ictl[I_K]
+    t = ctl[C_T]
     max_overlap = 0.0
     moments_equal = False
     if magnetic and uniform_field:
@@ -147,6 +176,9 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
         _external_moments(pos, b0, grad, msat, chi, saturated, mom)
         moments_equal = n > 0 and rows_equal(mom)
     amp_od = math.sqrt(2.0 * par[P_KT] / dt)
+    status = OK
+    taken = 0
+    swapped = False
     for s in range(n_steps):
         if magnetic and not uniform_field:
             _external_moments(pos, b0, grad, msat, chi, saturated, mom)
@@ -157,58 +189,54 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
         torque[:, :] = 0.0
         ncont[:] = 0
         if pair_terms:
-            fbuf = force.reshape((1, n, 3))
-            tbuf = torque.reshape((1, n, 3))
             ebuf[0, 0] = 0.0
             ebuf[0, 1] = 0.0
             if fast and do_dip and not do_vdw and n > 0 and moments_equal:
-                m0 = mom[0].copy()
+                m0[0] = mom[0, 0]
+                m0[1] = mom[0, 1]
+                m0[2] = mom[0, 2]
                 _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par[P_RCDIP2],
-                                           False, fbuf, ebuf, ncont)
+                                     False, fbuf, ebuf, ncont)
             else:
                 _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, do_dip,
-                                   par[P_RCDIP2], do_vdw, par[P_VDWCUT], par[P_VDWGAP],
-                                   par[P_HAMSCALE], False, fbuf, tbuf, ebuf, ncont, False)
+                             par[P_RCDIP2], do_vdw, par[P_VDWCUT], par[P_VDWGAP],
+                             par[P_HAMSCALE], False, fbuf, tbuf, ebuf, ncont, False)
         # contacts
         k = offsets(ncont, offs)
-        new_pairs = np.empty((k, 2), dtype=np.int64)
-        if k:
-            _collect_contacts(pos, rad, start, index, True, offs, new_pairs)
-        zeta_prev = np.zeros((k, 3))
-        if pairs.shape[0] > 0 and k > 0:
-            _merge_history(pairs, zeta, new_pairs, zeta_prev)
-        zeta_new = zeta_prev.copy()
-        slip = np.zeros((k, 3))
+        if k > kmax:
+            status = CAPACITY
+            break
         max_overlap = 0.0
-        if k:
-            fc = np.empty((k, 3))
-            tci = np.empty((k, 3))
-            tcj = np.empty((k, 3))
-            e_c = np.empty(k)
-            rel = np.empty(k)
-            _contact_kernel(new_pairs, zeta_prev, pos, vel, om, rad, mass, young, poisson,
-                                  par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], do_n, do_t,
-                                  fc, tci, tcj, zeta_new, slip, e_c, rel)
-            max_overlap = rel.max()
+        if k > 0:
+            new_pairs = pairs_b[:k]
+            zp = zeta_p[:k]
+            zeta_new = zeta_b[:k]
+            sl = slip[:k]
+            _collect_contacts(pos, rad, start, index, True, offs, new_pairs)
+            zp[:, :] = 0.0
+            if k_old > 0:
+                _merge_history(pairs[:k_old], zeta[:k_old], new_pairs, zp)
+            zeta_new[:, :] = zp
+            sl[:, :] = 0.0
+            _contact_kernel(new_pairs, zp, pos, vel, om, rad, mass, young, poisson,
+                            par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], do_n, do_t,
+                            fc[:k], tci[:k], tcj[:k], zeta_new, sl, e_c[:k], rel[:k])
+            max_overlap = rel[:k].max()
             if do_n or do_t:
-                scatter_contacts(new_pairs, fc, tci, tcj, force, torque)
-        wz_new = wz_prev
-        wslip = wz_prev
+                scatter_contacts(new_pairs, fc[:k], tci[:k], tcj[:k], force, torque)
         if do_wall:
-            wz_new = np.zeros((n, 3))
-            wslip = np.zeros((n, 3))
-            e_w = np.empty(n)
-            relw = np.empty(n)
+            wz_new[:, :] = 0.0
+            wslip[:, :] = 0.0
             _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par[P_HALF],
-                               par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], wz_prev,
-                               force, torque, wz_new, wslip, e_w, relw)
+                         par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], wall_zeta,
+                         force, torque, wz_new, wslip, e_w, relw)
             if n:
                 max_overlap = max(max_overlap, relw.max())
         if do_field or do_drag or do_grav:
             _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag,
-                                   do_grav, flow_code, par[P_VBAR], par[P_WIDTH], par[P_VISC],
-                                   par[P_LAMF], par[P_LAMM], par[P_RHOF], gvec, force, torque,
-                                   e_f, e_g, half)
+                             do_grav, flow_code, par[P_VBAR], par[P_WIDTH], par[P_VISC],
+                             par[P_LAMF], par[P_LAMM], par[P_RHOF], gvec, force, torque,
+                             e_f, e_g, half)
         if dim2:
             for i in range(n):
                 force[i, 2] = 0.0
@@ -222,18 +250,20 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
                         nv[i, c] = amp_od * noise[s, 0, i, c]
                         nw[i, c] = amp_od * noise[s, 1, i, c]
                 _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
-                                         par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
-                                         nv, nw, x, v, w)
+                                   par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                                   nv, nw, x, v, w)
             else:
                 _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
-                                         par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
-                                         empty_noise, empty_noise, x, v, w)
+                                   par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                                   empty_noise, empty_noise, x, v, w)
         elif method == 1:
             _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par[P_VISC],
-                                     par[P_LAMF], par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH],
-                                     dt, dim2, x, v, w)
+                               par[P_LAMF], par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH],
+                               dt, dim2, x, v, w)
         else:
             for i in range(n):
+                sf = 0.0
+                st = 0.0
                 if brown:
                     gam = par[P_LAMF] * law_stokes(1.0, rad[i], par[P_VISC])
                     gam_r = par[P_LAMM] * law_rot_drag(1.0, rad[i], par[P_VISC])
@@ -255,16 +285,35 @@ def advance_kernel(n_steps, method, pos, vel, om, mom, pairs, zeta, wall_zeta, r
                     w[i, 0] = 0.0
                     w[i, 1] = 0.0
         if not (_finite(x) and _finite(v) and _finite(w)):
-            return NON_FINITE, s, t, pairs, zeta, wz_prev, max_overlap
+            status = NON_FINITE
+            break
         pos[:, :] = x
         vel[:, :] = v
         om[:, :] = w
-        pairs = new_pairs
-        zeta = zeta_new + slip * dt
+        # the new history: ζ advanced by the slip (stepping.advance_history); swap buffers
+        if k > 0:
+            for q in range(k):
+                for c in range(3):
+                    zeta_b[q, c] = zeta_b[q, c] + slip[q, c] * dt
+            pairs, pairs_b = pairs_b, pairs
+            zeta, zeta_b = zeta_b, zeta
+            swapped = not swapped
+        k_old = k
         if do_wall:
-            wz_prev = wz_new + wslip * dt
+            for i in range(n):
+                for c in range(3):
+                    wall_zeta[i, c] = wz_new[i, c] + wslip[i, c] * dt
         t = t + dt
-    return OK, n_steps, t, pairs, zeta, wz_prev, max_overlap
+        taken += 1
+    if swapped:
+        # the history ended in the scratch buffers: copy it to the caller's
+        hist_pairs[:k_old] = pairs[:k_old]
+        hist_zeta[:k_old] = zeta[:k_old]
+    ictl[I_K] = k_old
+    ictl[I_STATUS] = status
+    ictl[I_TAKEN] = taken
+    ctl[C_T] = t
+    ctl[C_OVERLAP] = max_overlap
 
 
 def unsupported(method: str, particles: Particles, physics: Physics) -> str | None:
@@ -354,44 +403,95 @@ class MultiStep:
         self._arrays = (c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
                         c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
                         c(p.youngs_modulus, float), c(p.poisson_ratio, float))
-        self._no_noise = np.zeros((0, 2, p.n, 3))
+        n = p.n
+        # persistent kernel arguments (the same objects on every call: mrinav.jit.Bound)
+        self.kmax = n * (n - 1) // 2 if n <= 64 else 16 * n
+        self._pos, self._vel, self._om, self._mom = (np.zeros((n, 3)) for _ in range(4))
+        self._pairs = np.zeros((max(self.kmax, 1), 2), dtype=np.int64)
+        self._zeta = np.zeros((max(self.kmax, 1), 3))
+        self._wz = np.zeros((n, 3))
+        self._b0 = np.zeros(3)
+        self._grad = np.zeros((3, 3))
+        self._ictl = np.zeros(7, dtype=np.int64)
+        self._ictl[I_METHOD] = self.code
+        self._ictl[I_FLOW] = self.flow_code
+        self._ictl[I_WALL] = self.wall_code
+        self._ctl = np.zeros(3)
+        self.noise = np.zeros((0, 2, n, 3))
+        self._bind()
+
+    def _bind(self):
+        from mrinav.jit import Bound
+        self._call = Bound(advance_kernel, self._ictl, self._ctl, self._pos, self._vel, self._om, self._mom,
+                           self._pairs, self._zeta, self._wz, *self._arrays, self._b0, self._grad, self.gvec,
+                           self.flags, self.par, self.noise)
 
     def noise_shape(self, n_steps: int) -> tuple:
         """Shape of the standard-normal draws :meth:`advance` needs for ``n_steps`` steps."""
         return (int(n_steps), 2, self.particles.n, 3) if self.brownian else (0, 2, self.particles.n, 3)
 
+    def draw_noise(self, rng: np.random.Generator, n_steps: int) -> np.ndarray:
+        """Fill the kernel's noise buffer with ``rng.standard_normal(noise_shape(n_steps))``
+        (in place, no allocation once the buffer is large enough); returns the draws."""
+        shape = self.noise_shape(n_steps)
+        if shape[0] > self.noise.shape[0]:
+            self.noise = np.zeros(shape)
+            self._bind()
+        out = self.noise[:shape[0]]
+        rng.standard_normal(out=out)
+        return out
+
     def advance(self, state: State, n_steps: int, dt: float, b0=None, grad=None, noise=None):
         """``n_steps`` steps of ``dt`` [s] from ``state``; returns ``(new State, status,
-        max_overlap)``. ``b0`` [3] T, ``grad`` [3, 3] T/m: the field (default the physics');
-        ``noise``: ``standard_normal(self.noise_shape(n_steps))`` when Brownian motion is on.
-        On status :data:`NON_FINITE` the returned state is the last finite one."""
+        max_overlap, steps_taken)``. ``b0`` [3] T, ``grad`` [3, 3] T/m: the field (default the
+        physics'). With Brownian motion on, ``noise`` is ``standard_normal(noise_shape(n_steps))``
+        or None when :meth:`draw_noise` has just filled the buffer. On status
+        :data:`NON_FINITE` the returned state is the last finite one."""
         ph = self.physics
-        b0 = np.ascontiguousarray(ph.B0 if b0 is None else b0, dtype=np.float64)
-        grad = np.ascontiguousarray(ph.gradient if grad is None else grad, dtype=np.float64)
+        n_steps = int(n_steps)
         if self.brownian:
-            if noise is None or noise.shape != self.noise_shape(n_steps):
-                raise ValueError(f"noise: Brownian motion needs standard normal draws of shape "
-                                 f"{self.noise_shape(n_steps)}")
-        else:
-            noise = self._no_noise
-        pos = np.array(state.positions, dtype=np.float64, order="C")
-        vel = np.array(state.velocities, dtype=np.float64, order="C")
-        om = np.array(state.omegas, dtype=np.float64, order="C")
-        mom = np.zeros_like(pos)
-        if state.moments is not None and np.shape(state.moments) == pos.shape:
-            mom[:] = state.moments
+            if noise is not None:
+                if noise.shape != self.noise_shape(n_steps):
+                    raise ValueError(f"noise: Brownian motion needs standard normal draws of shape "
+                                     f"{self.noise_shape(n_steps)}, got {noise.shape}")
+                if noise.base is not self.noise and noise is not self.noise:
+                    if n_steps > self.noise.shape[0]:
+                        self.noise = np.zeros(self.noise_shape(n_steps))
+                        self._bind()
+                    self.noise[:n_steps] = noise
+            elif self.noise.shape[0] < n_steps:
+                raise ValueError("noise: Brownian motion is on; pass the draws or call draw_noise first")
+        self._b0[:] = ph.B0 if b0 is None else b0
+        self._grad[:] = ph.gradient if grad is None else grad
+        self._pos[:] = state.positions
+        self._vel[:] = state.velocities
+        self._om[:] = state.omegas
+        if state.moments is not None and np.shape(state.moments) == self._pos.shape:
+            self._mom[:] = state.moments
         hist = state.contacts
-        pairs = np.ascontiguousarray(hist.pairs, dtype=np.int64).reshape(-1, 2)
-        zeta = np.ascontiguousarray(hist.zeta, dtype=np.float64).reshape(-1, 3)
-        wz = (np.ascontiguousarray(hist.wall_zeta, dtype=np.float64) if hist.wall_zeta is not None
-              and np.shape(hist.wall_zeta) == pos.shape else np.zeros_like(pos))
-        status, taken, t, pairs, zeta, wz, mo = advance_kernel(
-            int(n_steps), self.code, pos, vel, om, mom, pairs, zeta, wz, *self._arrays, b0, grad,
-            self.gvec, self.flags, self.par, self.flow_code, self.wall_code,
-            np.ascontiguousarray(noise, dtype=np.float64), float(state.t), float(dt))
-        walls = self.flags[F_WALL] and self.wall_code != 0
-        new = State(t, pos, vel, om, mom, ContactHistory(pairs, zeta, wz if walls else None))
-        return new, int(status), float(mo), int(taken)
+        k = hist.pairs.shape[0]
+        if k > self.kmax:
+            raise ValueError(f"compiled loop: {k} contacts exceed its buffer of {self.kmax}")
+        self._pairs[:k] = hist.pairs
+        self._zeta[:k] = hist.zeta
+        if hist.wall_zeta is not None and np.shape(hist.wall_zeta) == self._wz.shape:
+            self._wz[:] = hist.wall_zeta
+        else:
+            self._wz[:] = 0.0
+        ic, c = self._ictl, self._ctl
+        ic[I_STEPS] = n_steps
+        ic[I_K] = k
+        c[C_T] = state.t
+        c[C_DT] = dt
+        self._call()
+        if ic[I_STATUS] == CAPACITY:
+            raise ValueError(f"compiled loop: more contacts than its buffer of {self.kmax}")
+        k = int(ic[I_K])
+        walls = bool(self.flags[F_WALL]) and self.wall_code != 0
+        new = State(float(c[C_T]), self._pos.copy(), self._vel.copy(), self._om.copy(), self._mom.copy(),
+                    ContactHistory(self._pairs[:k].copy(), self._zeta[:k].copy(),
+                                   self._wz.copy() if walls else None))
+        return new, int(ic[I_STATUS]), float(c[C_OVERLAP]), int(ic[I_TAKEN])
 
 
 refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws", "mrinav.dem.kernels",
