@@ -19,7 +19,7 @@ BACKENDS = ("auto", "compiled", "python")
 
 #: Keyword arguments of ``mrinav/Aggregate-size-v0`` (the size-regulation preset).
 SIZE_TASK = dict(scene="size-regulation", task="size", stimuli="electromagnet", steps_per_action=250,
-                 max_gradient=0.0, target_size=3.0, size_tolerance=0.15, time_budget_steps=80,
+                 max_gradient=0.0, target_size=3.0, size_tolerance=0.15, time_budget_steps=160,
                  bond_tolerance=0.1, jitter=0.0, placement="seeded")
 
 

@@ -718,3 +718,27 @@ def kinetic_size(t_over_tmag, area_fraction):
     ⟨N⟩ = 1 + A (t φ^β)^z (KINETIC_SIZE; measured for t = 1–300 t_mag, φ = 0.05–0.2)."""
     a, z, beta = KINETIC_SIZE
     return 1.0 + a * (t_over_tmag * area_fraction ** beta) ** z
+
+
+# ---------------------------------------------------------------------------------------
+# Size regulation: inverses of the size laws and the moment below saturation, used by the
+# model-based size controller (mrinav.controllers.aggregation, docs/aggregation.md
+# "Size regulation"). Derived from kinetic_size and induced_moment_coefficient above; no
+# new measurement.
+# ---------------------------------------------------------------------------------------
+
+
+def kinetic_time(size, area_fraction):
+    """Time [t_mag] after which the kinetic law reaches the number-average size ``size``
+    (> 1) without flow: the inverse of :func:`kinetic_size`,
+    ``t/t_mag = ((⟨N⟩ − 1)/A)^(1/z) / φ^β`` (KINETIC_SIZE)."""
+    a, z, beta = KINETIC_SIZE
+    return ((size - 1.0) / a) ** (1.0 / z) / area_fraction ** beta
+
+
+def capped_linear_moment(field, coefficient, saturation_moment):
+    """Moment magnitude [A·m²] of a sphere in a field ``field`` [T] with the linear law
+    ``m = c B`` (``c`` = :func:`induced_moment_coefficient` [A·m²/T]) capped at the
+    saturation moment ``M_s V_m`` (the DEM's ``linear`` magnetisation)."""
+    m = coefficient * field
+    return m * saturation_scale(m, saturation_moment)

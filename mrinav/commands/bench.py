@@ -1,6 +1,7 @@
-"""``mrinav bench {dem,env}``: benchmarks that report measured figures as JSON.
+"""``mrinav bench {dem,env,aggregate}``: benchmarks that report measured figures as JSON.
 
-``bench dem`` lives in :mod:`mrinav.bench.dem`, ``bench env`` in :mod:`mrinav.bench.env`;
+``bench dem`` lives in :mod:`mrinav.bench.dem`, ``bench env`` in :mod:`mrinav.bench.env`,
+``bench aggregate`` in :mod:`mrinav.bench.aggregate`;
 each module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 """
 
@@ -12,6 +13,7 @@ import importlib
 TARGETS = {
     "dem": ("mrinav.bench.dem", "aggregation simulator: throughput, run time vs error, stability"),
     "env": ("mrinav.bench.env", "environments: steps/s single and vectorised, reduced-body error"),
+    "aggregate": ("mrinav.bench.aggregate", "size regulation (Aggregate-size-v0): controllers on paired seeds, Wilson CIs"),
 }
 
 
