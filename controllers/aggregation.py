@@ -39,7 +39,7 @@ import numpy as np
 from pydantic import Field
 
 from mrinav import laws
-from mrinav.config import ConfigError, Record
+from mrinav.config import ConfigError, Record, load
 
 from .base import NotApplicable, register_controller
 
@@ -144,10 +144,7 @@ class AggregationController:
     def __init__(self, scenario: Any, **settings: Any):
         if not isinstance(scenario, AggregateScenario):
             raise NotApplicable(f"controller {self.name!r} applies to the aggregation size task only")
-        try:
-            self.settings = self.Settings(**settings)
-        except Exception as err:   # pydantic validation: one line naming the field
-            raise ConfigError(f"controller {self.name!r} settings: {err}".splitlines()[0]) from None
+        self.settings = load(self.Settings, settings)      # ConfigError naming the field
         self.scenario = scenario
         self.knowledge = AggregateKnowledge.from_scenario(scenario)
         if self.knowledge.stimuli != "electromagnet":

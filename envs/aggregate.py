@@ -155,8 +155,8 @@ class AggregateEnv(gym.Env):
             raise ConfigError(f"stimuli = {stimuli!r}: allowed {', '.join(STIMULI)}")
         if backend not in BACKENDS:
             raise ConfigError(f"backend = {backend!r}: allowed {', '.join(BACKENDS)}")
-        if not (math.isfinite(max_gradient) and 0.0 <= max_gradient <= 1e6):
-            raise ConfigError(f"max_gradient = {max_gradient}: allowed range [0, 1e6] T/m")
+        if not (math.isfinite(max_gradient) and 0.0 <= max_gradient <= 1e9):
+            raise ConfigError(f"max_gradient = {max_gradient}: allowed range [0, 1e9] T/m")
         if not (math.isfinite(target_size) and 1.0 <= target_size <= 1e6):
             raise ConfigError(f"target_size = {target_size}: allowed range [1, 1e6]")
         if not (math.isfinite(size_tolerance) and 0.0 < size_tolerance <= 1.0):
