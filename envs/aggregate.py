@@ -220,6 +220,7 @@ class AggregateEnv(gym.Env):
         self.centre = np.asarray(self.prepared.positions, float).mean(axis=0)
         self.state = None
         self._label = "Aggregate-v0.step" if task == "assemble" else "Aggregate-size-v0.step"
+        self._obs_buf = np.zeros(self.observation_space.shape[0])
         self._last = np.zeros(n_act, dtype=np.float32)
 
     # -- helpers -----------------------------------------------------------------------
@@ -239,16 +240,29 @@ class AggregateEnv(gym.Env):
     def _obs(self, est):
         pos = self.state.positions if self.privileged else est
         frac, centre, ncl, mean = self.est_clusters(pos) if not self.privileged else self.true_clusters(pos)
-        n = self.particles.n
+        n, d = self.particles.n, self.dim
+        o = self._obs_buf
+        rel = o[:n * d].reshape(n, d)
+        ref = self.target if self.task == "assemble" else self.centre
+        np.subtract(pos[:, :d], ref[:d], out=rel)
+        rel *= 1.0 / self.radius
+        j = n * d
         if self.task == "assemble":
-            rel = (pos[:, :self.dim] - self.target[:self.dim]) / self.radius
-            dist = np.linalg.norm((centre - self.target)[:self.dim]) / self.target_scale
-            feat = [frac, dist, ncl / n]
+            c = centre - self.target
+            o[j] = frac
+            o[j + 1] = math.sqrt(float(c[:d] @ c[:d])) / self.target_scale
+            o[j + 2] = ncl / n
+            j += 3
         else:
-            rel = (pos[:, :self.dim] - self.centre[:self.dim]) / self.radius
-            feat = [mean / self.target_size, frac, ncl / n, self.steps / self.time_budget_steps]
-        o = np.concatenate([rel.ravel(), feat, self._last])
-        return np.clip(o, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+            o[j] = mean / self.target_size
+            o[j + 1] = frac
+            o[j + 2] = ncl / n
+            o[j + 3] = self.steps / self.time_budget_steps
+            j += 4
+        o[j:] = self._last
+        np.minimum(o, OBS_BOUND, out=o)
+        np.maximum(o, -OBS_BOUND, out=o)
+        return o.astype(np.float32)
 
     def _truth(self):
         frac, centre, ncl, mean = self.true_clusters(self.state.positions)
@@ -312,7 +326,8 @@ class AggregateEnv(gym.Env):
     def step(self, action):
         from mrinav.dem.guard import StepRefused
 
-        self._last = np.clip(finite_actions(action, self._label).astype(np.float32), -1.0, 1.0)
+        a = finite_actions(action, self._label).astype(np.float32)
+        self._last = np.maximum(np.minimum(a, 1.0, out=a), -1.0, out=a)
         b0, grad = self._command(self._last)
         refusal = None
         k = 1

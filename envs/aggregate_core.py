@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -294,25 +293,46 @@ class Tracker:
         self.q = (cfg.process_std * radius) ** 2
         self.r = self.sigma ** 2
 
+    #: steps of imaging noise drawn at once (the draws depend on the seed only)
+    BLOCK = 64
+
     def reset(self, true, rng: np.random.Generator) -> np.ndarray:
         self.rng = rng
         x = np.asarray(true, dtype=np.float64)[:, :self.dim]
         self.est = x + self.sigma * rng.standard_normal((self.n, self.dim))
         self.p = self.r
-        self.queue = deque()
+        lag = self.cfg.latency_steps
+        self._ring = np.zeros((lag + 1, self.n, self.dim))
+        self._have = np.zeros(lag + 1, dtype=bool)
+        self._k = 0                      # images taken
+        self._i = self.BLOCK             # position in the drawn block
         return self.est
 
+    def _draw(self):
+        self._nu = self.rng.standard_normal((self.BLOCK, self.n, self.dim))
+        self._lost = self.rng.random(self.BLOCK) < self.cfg.dropout_probability
+        self._i = 0
+
     def step(self, true) -> np.ndarray:
-        x = np.asarray(true, dtype=np.float64)[:, :self.dim]
-        nu = self.rng.standard_normal((self.n, self.dim))
-        lost = self.rng.random() < self.cfg.dropout_probability
-        self.queue.append(None if lost else x + self.sigma * nu)
-        z = self.queue.popleft() if len(self.queue) > self.cfg.latency_steps else None
+        if self._i >= self.BLOCK:
+            self._draw()
+        x = np.asarray(true)[:, :self.dim]
+        slot = self._k % self._ring.shape[0]
+        have = not self._lost[self._i]
+        if have:
+            np.multiply(self._nu[self._i], self.sigma, out=self._ring[slot])
+            self._ring[slot] += x
+        self._have[slot] = have
+        self._i += 1
+        self._k += 1
+        lag = self.cfg.latency_steps
         self.p += self.q                                   # predict: random walk
-        if z is not None:                                  # update
-            k = self.p / (self.p + self.r) if self.p + self.r > 0 else 1.0
-            self.est = self.est + k * (z - self.est)
-            self.p = (1.0 - k) * self.p
+        if self._k > lag:                                  # the image of L steps ago arrives
+            old = (self._k - 1 - lag) % self._ring.shape[0]
+            if self._have[old]:                            # update
+                k = self.p / (self.p + self.r) if self.p + self.r > 0 else 1.0
+                self.est += k * (self._ring[old] - self.est)
+                self.p = (1.0 - k) * self.p
         return self.est
 
 

@@ -4,7 +4,8 @@ Usage: ``python experiments/aggregate_timing.py [ROUNDS] [STEPS] [--id ID] [--js
 
 Both backends (``backend="compiled"`` and the reference ``backend="python"``) are built in
 the same process, warmed up, then timed in interleaved rounds (compiled, python, compiled,
-…), each round the mean of STEPS steps with random actions (default 5 rounds × 30 steps);
+…), each round the mean of STEPS steps with random actions (default 5 rounds × 30 steps;
+the compiled rounds cycle the same actions 10 times, so that a round lasts tens of ms);
 prints the medians, every round, their ratio and the load average at the start and end.
 The final positions of both after the same seeded actions are compared too.
 """
@@ -22,13 +23,14 @@ import numpy as np
 import mrinav  # noqa: F401  (registers the environments)
 
 
-def _round(env, actions) -> float:
+def _round(env, actions, repeat: int = 1) -> float:
     t = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    return (time.perf_counter() - t) / len(actions)
+    for _ in range(repeat):
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+    return (time.perf_counter() - t) / (len(actions) * repeat)
 
 
 def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", **kwargs) -> dict:
@@ -49,7 +51,9 @@ def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", 
     times = {b: [] for b in envs}
     for _ in range(rounds):
         for b, env in envs.items():
-            times[b].append(_round(env, actions))
+            # the compiled rounds cycle the actions 10 times (≈ 0.05 s, as long as a few
+            # scheduler slices: a round of 30 compiled steps alone lasts only ≈ 5 ms)
+            times[b].append(_round(env, actions, 10 if b == "compiled" else 1))
     load1 = os.getloadavg()
     med = {b: float(np.median(t)) for b, t in times.items()}
     diff = float(np.max(np.abs(final["compiled"] - final["python"])) / envs["compiled"].unwrapped.radius)

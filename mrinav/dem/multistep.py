@@ -218,12 +218,18 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
                 _merge_history(pairs[:k_old], zeta[:k_old], new_pairs, zp)
             zeta_new[:, :] = zp
             sl[:, :] = 0.0
+            fck = fc[:k]
+            tcik = tci[:k]
+            tcjk = tcj[:k]
+            relk = rel[:k]
             _contact_kernel(new_pairs, zp, pos, vel, om, rad, mass, young, poisson,
                             par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], do_n, do_t,
-                            fc[:k], tci[:k], tcj[:k], zeta_new, sl, e_c[:k], rel[:k])
-            max_overlap = rel[:k].max()
+                            fck, tcik, tcjk, zeta_new, sl, e_c[:k], relk)
+            for q in range(k):
+                if relk[q] > max_overlap:
+                    max_overlap = relk[q]
             if do_n or do_t:
-                scatter_contacts(new_pairs, fc[:k], tci[:k], tcj[:k], force, torque)
+                scatter_contacts(new_pairs, fck, tcik, tcjk, force, torque)
         if do_wall:
             wz_new[:, :] = 0.0
             wslip[:, :] = 0.0
