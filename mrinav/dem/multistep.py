@@ -32,11 +32,13 @@ same trajectory for the same generator state.
 from __future__ import annotations
 
 import math
+import types
 
+import numba
 import numpy as np
 
 from mrinav.constants import K_B
-from mrinav.jit import jit, refresh_cache
+from mrinav.jit import OPTIONS, jit, refresh_cache
 from mrinav.dem.kernels import _merge_history, FAST_PATHS, WALL_CODES, flow_code
 from mrinav.dem.kernels_magnetic import external_moments
 from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform
@@ -46,16 +48,42 @@ from mrinav.dem.compiled_laws import stokes as law_stokes, rot_drag as law_rot_d
 from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
 from mrinav.dem.model import ContactHistory, Particles, Physics, State
 
-# the serial builds of the engine's kernels (a Dual is not callable from compiled code)
-_external_moments = external_moments.serial
-_pair_kernel = pair_kernel.serial
-_pair_kernel_uniform = pair_kernel_uniform.serial
-_collect_contacts = collect_contacts.serial
-_contact_kernel = contact_kernel.serial
-_wall_kernel = wall_kernel.serial
-_one_body_kernel = one_body_kernel.serial
-_overdamped_update = overdamped_update.serial
-_drag_exact_update = drag_exact_update.serial
+def _no_nrt(kernel):
+    """A build of ``kernel`` (a :class:`mrinav.jit.Dual` or a jit dispatcher) with the same
+    options as its serial build but without numba's reference-counting runtime (NRT), for
+    calls from the loop below: the loop and everything it calls allocate nothing, and with
+    NRT every array argument and view costs atomic reference-count updates (the navigation
+    core's measurement, docs/environments.md). Same source, same options otherwise, so the
+    same arithmetic. Falls back to the serial build if this numba lacks the option."""
+    disp = getattr(kernel, "serial", kernel)
+    if not _NRT_OPTION or not hasattr(disp, "py_func"):
+        return disp
+    f = disp.py_func
+    twin = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_multistep", f.__defaults__, f.__closure__)
+    twin.__qualname__ = f.__qualname__ + "_multistep"
+    opts = {k: v for k, v in disp.targetoptions.items() if k not in ("parallel", "_nrt", "nopython")}
+    return numba.njit(_nrt=False, **opts)(twin)
+
+
+try:
+    from numba.core.cpu import CPUTargetOptions
+    _NRT_OPTION = hasattr(CPUTargetOptions, "_nrt")
+except ImportError:        # pragma: no cover
+    _NRT_OPTION = False
+
+_external_moments = _no_nrt(external_moments)
+_pair_kernel = _no_nrt(pair_kernel)
+_pair_kernel_uniform = _no_nrt(pair_kernel_uniform)
+_collect_contacts = _no_nrt(collect_contacts)
+_contact_kernel = _no_nrt(contact_kernel)
+_wall_kernel = _no_nrt(wall_kernel)
+_one_body_kernel = _no_nrt(one_body_kernel)
+_overdamped_update = _no_nrt(overdamped_update)
+_drag_exact_update = _no_nrt(drag_exact_update)
+_offsets = _no_nrt(offsets)
+_rows_equal = _no_nrt(rows_equal)
+_scatter_contacts = _no_nrt(scatter_contacts)
+_merge = _no_nrt(_merge_history)
 
 #: Integrators the compiled loop implements (code passed to the kernel).
 METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
@@ -74,7 +102,7 @@ I_STEPS, I_METHOD, I_FLOW, I_WALL, I_K, I_STATUS, I_TAKEN = range(7)
 C_T, C_DT, C_OVERLAP = range(3)
 
 
-@jit
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
 def _finite(a):
     for i in range(a.shape[0]):
         for k in range(a.shape[1]):
@@ -83,9 +111,10 @@ def _finite(a):
     return True
 
 
-@jit
-def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, mass, inertia,
-                   density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par, noise):
+def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, mass, inertia,
+          density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par, noise,
+          start, index, bounds, ebuf, ncont, offs, force, torque, fbuf, tbuf, e_f, e_g, x, v, w, nv, nw,
+          m0, empty_noise, pairs_b, zeta_p, zeta_b, slip, fc, tci, tcj, e_c, rel, wz_new, wslip, e_w, relw):
     """Take ``ictl[I_STEPS]`` steps of ``ctl[C_DT]`` [s] from time ``ctl[C_T]`` and the state
     ``pos, vel, om`` [N, 3] (SI; updated in place, with the moments ``mom`` [N, 3] A·m²).
 
@@ -131,40 +160,8 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
     half = 1.0 if saturated else 0.5
     pair_terms = do_dip or do_vdw or do_n or do_t
     kmax = hist_pairs.shape[0]
-    start = np.zeros(1, dtype=np.int64)
-    index = np.zeros(1, dtype=np.int64)
-    bounds = np.zeros(2, dtype=np.int64)
+    bounds[0] = 0
     bounds[1] = n
-    ebuf = np.zeros((1, 2))
-    ncont = np.zeros(n, dtype=np.int64)
-    offs = np.empty(n + 1, dtype=np.int64)
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
-    fbuf = force.reshape((1, n, 3))
-    tbuf = torque.reshape((1, n, 3))
-    e_f = np.zeros(n)
-    e_g = np.zeros(n)
-    x = np.empty((n, 3))
-    v = np.empty((n, 3))
-    w = np.empty((n, 3))
-    nv = np.zeros((n, 3))
-    nw = np.zeros((n, 3))
-    m0 = np.zeros(3)
-    empty_noise = np.zeros((0, 3))
-    # contact scratch (Kmax rows; each step uses the first k): two history buffers swapped
-    pairs_b = np.empty((kmax, 2), dtype=np.int64)
-    zeta_p = np.empty((kmax, 3))
-    zeta_b = np.empty((kmax, 3))
-    slip = np.empty((kmax, 3))
-    fc = np.empty((kmax, 3))
-    tci = np.empty((kmax, 3))
-    tcj = np.empty((kmax, 3))
-    e_c = np.empty(kmax)
-    rel = np.empty(kmax)
-    wz_new = np.zeros((n, 3))
-    wslip = np.zeros((n, 3))
-    e_w = np.empty(n)
-    relw = np.empty(n)
     pairs = hist_pairs
     zeta = hist_zeta
     k_old = ictl[I_K]
@@ -174,7 +171,7 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
     if magnetic and uniform_field:
         # position-independent moments: once per call (the driver caches them likewise)
         _external_moments(pos, b0, grad, msat, chi, saturated, mom)
-        moments_equal = n > 0 and rows_equal(mom)
+        moments_equal = n > 0 and _rows_equal(mom)
     amp_od = math.sqrt(2.0 * par[P_KT] / dt)
     status = OK
     taken = 0
@@ -182,7 +179,7 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
     for s in range(n_steps):
         if magnetic and not uniform_field:
             _external_moments(pos, b0, grad, msat, chi, saturated, mom)
-            moments_equal = n > 0 and rows_equal(mom)
+            moments_equal = n > 0 and _rows_equal(mom)
         elif not magnetic:
             mom[:, :] = 0.0
         force[:, :] = 0.0
@@ -202,7 +199,7 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
                              par[P_RCDIP2], do_vdw, par[P_VDWCUT], par[P_VDWGAP],
                              par[P_HAMSCALE], False, fbuf, tbuf, ebuf, ncont, False)
         # contacts
-        k = offsets(ncont, offs)
+        k = _offsets(ncont, offs)
         if k > kmax:
             status = CAPACITY
             break
@@ -215,8 +212,10 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
             _collect_contacts(pos, rad, start, index, True, offs, new_pairs)
             zp[:, :] = 0.0
             if k_old > 0:
-                _merge_history(pairs[:k_old], zeta[:k_old], new_pairs, zp)
-            zeta_new[:, :] = zp
+                _merge(pairs[:k_old], zeta[:k_old], new_pairs, zp)
+            for q in range(k):
+                for c in range(3):
+                    zeta_new[q, c] = zp[q, c]
             sl[:, :] = 0.0
             fck = fc[:k]
             tcik = tci[:k]
@@ -229,15 +228,16 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
                 if relk[q] > max_overlap:
                     max_overlap = relk[q]
             if do_n or do_t:
-                scatter_contacts(new_pairs, fck, tcik, tcjk, force, torque)
+                _scatter_contacts(new_pairs, fck, tcik, tcjk, force, torque)
         if do_wall:
             wz_new[:, :] = 0.0
             wslip[:, :] = 0.0
             _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par[P_HALF],
                          par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], wall_zeta,
                          force, torque, wz_new, wslip, e_w, relw)
-            if n:
-                max_overlap = max(max_overlap, relw.max())
+            for i in range(n):
+                if relw[i] > max_overlap:
+                    max_overlap = relw[i]
         if do_field or do_drag or do_grav:
             _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag,
                              do_grav, flow_code, par[P_VBAR], par[P_WIDTH], par[P_VISC],
@@ -293,9 +293,11 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
         if not (_finite(x) and _finite(v) and _finite(w)):
             status = NON_FINITE
             break
-        pos[:, :] = x
-        vel[:, :] = v
-        om[:, :] = w
+        for i in range(n):
+            for c in range(3):
+                pos[i, c] = x[i, c]
+                vel[i, c] = v[i, c]
+                om[i, c] = w[i, c]
         # the new history: ζ advanced by the slip (stepping.advance_history); swap buffers
         if k > 0:
             for q in range(k):
@@ -313,13 +315,20 @@ def advance_kernel(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zet
         taken += 1
     if swapped:
         # the history ended in the scratch buffers: copy it to the caller's
-        hist_pairs[:k_old] = pairs[:k_old]
-        hist_zeta[:k_old] = zeta[:k_old]
+        for q in range(k_old):
+            for c in range(2):
+                hist_pairs[q, c] = pairs[q, c]
+            for c in range(3):
+                hist_zeta[q, c] = zeta[q, c]
     ictl[I_K] = k_old
     ictl[I_STATUS] = status
     ictl[I_TAKEN] = taken
     ctl[C_T] = t
     ctl[C_OVERLAP] = max_overlap
+
+
+#: The compiled loop: no NRT (it and its callees allocate nothing; the caller passes scratch).
+advance_kernel = (numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)(_loop)
 
 
 def unsupported(method: str, particles: Particles, physics: Physics) -> str | None:
@@ -424,13 +433,24 @@ class MultiStep:
         self._ictl[I_WALL] = self.wall_code
         self._ctl = np.zeros(3)
         self.noise = np.zeros((0, 2, n, 3))
+        km = max(self.kmax, 1)
+        force, torque = np.zeros((n, 3)), np.zeros((n, 3))
+        # scratch of the loop (it allocates nothing): start, index, bounds, ebuf, ncont, offs,
+        # force, torque and their [1, N, 3] views, e_f, e_g, x, v, w, nv, nw, m0, empty noise,
+        # pairs_b, zeta_p, zeta_b, slip, fc, tci, tcj, e_c, rel, wz_new, wslip, e_w, relw
+        self._scratch = (np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros((1, 2)),
+                         np.zeros(n, np.int64), np.zeros(n + 1, np.int64), force, torque,
+                         force.reshape(1, n, 3), torque.reshape(1, n, 3), np.zeros(n), np.zeros(n),
+                         *(np.zeros((n, 3)) for _ in range(5)), np.zeros(3), np.zeros((0, 3)),
+                         np.zeros((km, 2), np.int64), *(np.zeros((km, 3)) for _ in range(6)), np.zeros(km),
+                         np.zeros(km), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n))
         self._bind()
 
     def _bind(self):
         from mrinav.jit import Bound
         self._call = Bound(advance_kernel, self._ictl, self._ctl, self._pos, self._vel, self._om, self._mom,
                            self._pairs, self._zeta, self._wz, *self._arrays, self._b0, self._grad, self.gvec,
-                           self.flags, self.par, self.noise)
+                           self.flags, self.par, self.noise, *self._scratch)
 
     def noise_shape(self, n_steps: int) -> tuple:
         """Shape of the standard-normal draws :meth:`advance` needs for ``n_steps`` steps."""
