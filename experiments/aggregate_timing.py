@@ -33,7 +33,7 @@ def _round(env, actions, repeat: int = 1) -> float:
     return (time.perf_counter() - t) / (len(actions) * repeat)
 
 
-def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", **kwargs) -> dict:
+def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", json_path=None, **kwargs) -> dict:
     load0 = os.getloadavg()
     envs = {b: gym.make(env_id, backend=b, **kwargs) for b in ("compiled", "python")}
     rng = np.random.default_rng(0)
@@ -61,6 +61,9 @@ def main(rounds: int = 5, steps: int = 30, env_id: str = "mrinav/Aggregate-v0", 
            "median_s_per_step": med, "rounds_s_per_step": times, "speedup": med["python"] / med["compiled"],
            "max_position_difference_radii_after_10_steps": diff, "load_average_start": load0,
            "load_average_end": load1}
+    if json_path:                       # before printing: a closed pipe must not lose it
+        with open(json_path, "w") as f:
+            json.dump(out, f, indent=1)
     print(f"{env_id} {kwargs or ''}: compiled {1e3 * med['compiled']:.3f} ms, python {1e3 * med['python']:.2f} ms "
           f"per step (medians of {rounds} interleaved rounds of {steps} steps); speed-up {out['speedup']:.0f}x; "
           f"positions after 10 steps differ by {diff:.2g} radii; load average {load0[0]:.2f} -> {load1[0]:.2f}")
@@ -77,7 +80,4 @@ if __name__ == "__main__":
     p.add_argument("--brownian", action="store_true", help="switch Brownian motion on")
     p.add_argument("--json", default=None)
     a = p.parse_args()
-    res = main(a.rounds, a.steps, a.id, **({"brownian": True} if a.brownian else {}))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(res, f, indent=1)
+    main(a.rounds, a.steps, a.id, a.json, **({"brownian": True} if a.brownian else {}))

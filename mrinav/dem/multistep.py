@@ -61,6 +61,9 @@ def _no_nrt(kernel):
     f = disp.py_func
     twin = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_multistep", f.__defaults__, f.__closure__)
     twin.__qualname__ = f.__qualname__ + "_multistep"
+    # counted as this module's by refresh_cache below, which drops the twins' disk cache when
+    # a module they inline (the laws, the kernels' sources) changes
+    twin.__module__ = __name__
     opts = {k: v for k, v in disp.targetoptions.items() if k not in ("parallel", "_nrt", "nopython")}
     return numba.njit(_nrt=False, **opts)(twin)
 
