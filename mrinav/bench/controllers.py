@@ -65,9 +65,12 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
+from pydantic import Field
+
+from mrinav.config import Record
 
 #: First evaluation seed (``--seed S`` adds S); tuning/training seeds stay below it.
 EVAL_SEED_BASE = 10_000
@@ -250,8 +253,148 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
     return out
 
 
-def _run_spec(spec: dict) -> list[dict]:
-    return run_train(**spec)
+# ---------------------------------------------------------------------------------------
+# The sweep engine's task kind: a chunk of episodes of one cell
+# ---------------------------------------------------------------------------------------
+
+#: Name of the sweep task kind of the benchmark's episodes (``mrinav sweep``, :func:`benchmark`).
+KIND = "bench_controllers"
+#: Raise when a change of the episode runner changes results (part of every task's hash).
+KIND_VERSION = 1
+
+
+class EpisodeTask(Record):
+    """Fields of a ``bench_controllers`` task: episodes of one controller on one rung
+    under one condition, from the given seeds (one seed, or a chunk of seeds)."""
+
+    scenario: str
+    """Scenario rung (a preset name of ``mrinav.envs.scenarios.SCENARIOS``) or its task id
+    ``mrinav/Navigate-<scenario>-v0``."""
+    controller: str
+    """Controller name (``mrinav.controllers.controller_names()``) or ``rl:PATH``."""
+    seed: int | None = Field(None, ge=0, le=2**32 - 1)
+    """One episode (or bolus train) seed; give ``seed`` or ``seeds``."""
+    seeds: list[int] | None = Field(None, min_length=1, max_length=100_000)
+    """Several seeds, run one after the other in one task (the benchmark's chunks)."""
+    condition: str = "nominal"
+    """Mismatch condition (``mrinav.envs.mismatch.CONDITIONS``); the controller is built from
+    the nominal scenario."""
+    boluses: int | str = "auto"
+    """Boluses per seed: ``auto`` (trains of BOLUS_TRAIN on rungs that carry coil heat over,
+    else 1) or an integer ≥ 1."""
+    max_steps: int | None = Field(None, ge=1, le=1_000_000)
+    """Time limit in cycles (default: the scenario's)."""
+    scenario_overrides: dict[str, Any] = Field(default_factory=dict)
+    """Scenario options (as ``make_scenario``'s keyword arguments)."""
+    controller_settings: dict[str, Any] = Field(default_factory=dict)
+    """Controller settings (the fields of the controller's settings record)."""
+    decision_times: bool = False
+    """Keep every ``act`` wall time [ms] per episode (``decision_ms``; the benchmark does)."""
+
+
+
+def _scenario_name(name: str) -> str:
+    if name.startswith("mrinav/Navigate-") and name.endswith("-v0"):
+        return name[len("mrinav/Navigate-"):-len("-v0")]
+    return name
+
+
+def _policy_digest(controller: str) -> str | None:
+    """SHA-256 of an ``rl:`` policy's zip and record (so a retrained file is a new task)."""
+    if not controller.startswith("rl:"):
+        return None
+    import hashlib
+
+    from mrinav.rl.policy import resolve_path
+
+    z = resolve_path(controller[3:])
+    h = hashlib.sha256(z.read_bytes())
+    rec = z.with_suffix(".json")
+    if rec.exists():
+        h.update(rec.read_bytes())
+    return h.hexdigest()
+
+
+def validate_episode_task(spec: dict) -> dict:
+    """Resolve a ``bench_controllers`` task: names checked, the controller built once (bad
+    settings fail here), ``boluses`` and ``seeds`` made explicit. One-line
+    :class:`~mrinav.config.ConfigError` naming the field otherwise."""
+    from mrinav.config import ConfigError, load
+    from mrinav.controllers import get_factory
+    from mrinav.controllers.base import NotApplicable
+    from mrinav.envs.mismatch import CONDITIONS
+    from mrinav.envs.scenarios import SCENARIOS
+
+    t = load(EpisodeTask, spec)
+    scenario = _scenario_name(t.scenario)
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"scenario = {t.scenario!r}: allowed {', '.join(SCENARIOS)} "
+                          f"(or their task ids mrinav/Navigate-<scenario>-v0)")
+    if (t.seed is None) == (t.seeds is None):
+        raise ConfigError("seed, seeds: give exactly one (an episode seed, or a list of them)")
+    seeds = [int(t.seed)] if t.seed is not None else [int(x) for x in t.seeds]
+    bad = [x for x in seeds if not 0 <= x < 2**32]
+    if bad:
+        raise ConfigError(f"seeds: {bad[0]}: allowed integers in [0, 2^32)")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("seeds: a seed is given twice")
+    if t.condition not in CONDITIONS:
+        raise ConfigError(f"condition = {t.condition!r}: allowed {', '.join(CONDITIONS)}")
+    if t.boluses != "auto" and (isinstance(t.boluses, str) or t.boluses < 1 or t.boluses > 10_000):
+        raise ConfigError(f"boluses = {t.boluses!r}: allowed 'auto' or an integer in [1, 10000]")
+    try:
+        _scenario(scenario, _key(t.scenario_overrides))
+    except ConfigError as err:
+        raise ConfigError(f"scenario_overrides: {err}") from None
+    except TypeError as err:
+        raise ConfigError(f"scenario_overrides: {err}") from None
+    get_factory(t.controller)                      # an unknown name: the registered ones listed
+    try:
+        ctrl = _controller(t.controller, _key(t.controller_settings), scenario, _key(t.scenario_overrides))
+    except NotApplicable as err:
+        raise ConfigError(f"controller = {t.controller!r} does not apply to {scenario!r}: {err}") from None
+    except ConfigError as err:
+        raise ConfigError(f"controller_settings: {err}") from None
+    del ctrl
+    out = {"scenario": scenario, "controller": t.controller, "seeds": seeds,
+           "seed": seeds[0] if len(seeds) == 1 else None, "condition": t.condition,
+           "boluses": boluses_for(scenario, t.boluses, t.scenario_overrides), "max_steps": t.max_steps,
+           "scenario_overrides": dict(t.scenario_overrides), "controller_settings": dict(t.controller_settings),
+           "decision_times": t.decision_times}
+    digest = _policy_digest(t.controller)
+    if digest is not None:
+        out["policy_sha256"] = digest
+    return out
+
+
+def run_episode_task(spec: dict, seed: int | None, task_dir) -> dict:
+    """Run the task's episodes (:func:`run_train` per seed, in order); the engine's result.
+
+    ``{"episodes": [one run_episode result per bolus], "n_episodes", "successes"}`` and, for a
+    task of one episode, that episode's numbers at the top level too (table columns).
+    """
+    episodes: list[dict] = []
+    for sd in spec["seeds"]:
+        episodes += run_train(spec["scenario"], spec["controller"], int(sd), int(spec["boluses"]),
+                              scenario_overrides=spec["scenario_overrides"] or None,
+                              controller_settings=spec["controller_settings"] or None,
+                              max_steps=spec["max_steps"], decision_times=bool(spec["decision_times"]),
+                              condition=spec["condition"])
+    out: dict = {"n_episodes": len(episodes), "successes": sum(bool(e["success"]) for e in episodes)}
+    if len(episodes) == 1:
+        out.update({k: v for k, v in episodes[0].items() if k != "decision_ms"})
+    out["episodes"] = episodes
+    return out
+
+
+def _register_kind() -> None:
+    from mrinav.sweep.registry import register_task_kind
+
+    register_task_kind(KIND, run_episode_task, validate_episode_task, uses_seed=False, version=KIND_VERSION,
+                       description="controller-benchmark episodes: scenario x controller x seed(s) [x condition]")
+
+
+_register_kind()
 
 
 # ---------------------------------------------------------------------------------------
@@ -348,26 +491,79 @@ def validate(scenarios: list[str], controllers: list[str], episodes: int, seed: 
         raise ConfigError(f"--seed = {seed}: allowed ≥ 0 (evaluation seeds are {EVAL_SEED_BASE} + seed + i)")
 
 
+def default_chunk(episodes: int) -> int:
+    """Seeds per task (:func:`benchmark`'s ``chunk``): a quarter of a cell's seeds, so that a
+    cell is 4 tasks — few enough that the engine's overhead (ms per task) and the building of
+    the controller (once per task and process) stay small, enough to balance 2–8 workers."""
+    return max(1, math.ceil(int(episodes) / 4))
+
+
+def episode_specs(scenarios, controllers, conditions, seeds, *, chunk: int, boluses: dict,
+                  scenario_overrides: dict | None = None, controller_settings: dict | None = None,
+                  max_steps: int | None = None, applicable: dict | None = None) -> list[dict]:
+    """The benchmark's ``bench_controllers`` task specifications: one per rung × condition ×
+    controller × chunk of ``chunk`` consecutive seeds (in that order)."""
+    sovs, csets = scenario_overrides or {}, controller_settings or {}
+    out = []
+    for s in scenarios:
+        for k in conditions:
+            for c in controllers:
+                if applicable is not None and not applicable.get((s, c), True):
+                    continue
+                for i in range(0, len(seeds), chunk):
+                    out.append({"scenario": s, "controller": c, "seeds": list(seeds[i:i + chunk]), "condition": k,
+                                "boluses": boluses[s], "max_steps": max_steps,
+                                "scenario_overrides": dict(sovs.get(s) or {}),
+                                "controller_settings": dict(csets.get(c) or {}), "decision_times": True})
+    return out
+
+
+class BenchTaskError(RuntimeError):
+    """Episodes of the benchmark raised (recorded by the sweep engine); ``rows``: the failed rows."""
+
+    def __init__(self, message: str, rows: list[dict]):
+        super().__init__(message)
+        self.rows = rows
+
+
 def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50, seed: int = 0, *,
-              workers: int = 1, max_steps: int | None = None, progress: bool = True,
+              workers: int | None = None, max_steps: int | None = None, progress: bool = True,
               controller_settings: dict | None = None, scenario_overrides: dict | None = None,
-              conditions=("nominal",), boluses: int | str = "auto") -> tuple[dict, dict]:
-    """Run the grid; returns ``(report, decision_times)``.
+              conditions=("nominal",), boluses: int | str = "auto", jobs: int | None = None,
+              scheduler: str | None = None, client=None, chunk: int | None = None, sweep_dir=None,
+              log=None) -> tuple[dict, dict]:
+    """Run the grid through the sweep engine; returns ``(report, decision_times)``.
+
+    The episodes are tasks of the kind ``bench_controllers`` (:func:`run_episode_task`), one
+    per rung × condition × controller × chunk of ``chunk`` seeds (default
+    :func:`default_chunk`), run by :func:`mrinav.sweep.run_tasks`: in this process (the
+    default), on the engine's local process pool (``jobs`` processes), on a local Dask
+    cluster (``workers`` processes), on the Dask cluster at ``scheduler`` or on a given
+    ``client``. Results do not depend on the runner or the chunking (only the decision times
+    do). ``sweep_dir``: keep the task folders there (a rerun reuses finished tasks; on a
+    cluster of several hosts, a folder every worker can write); default: a temporary folder,
+    removed afterwards, so every call runs every episode.
 
     ``report``: ``{"results": [aggregate per cell], "scenarios": [scenario_summary],
     "episodes": [per-episode (per-bolus) results], "protocol": {...}, "controllers": {name:
     {"privileged", "settings", "design": {scenario: design numbers}}}, "skipped": [{scenario,
-    controller, reason}], "robustness": [...] (with conditions beyond nominal), "wall_s"}``;
-    ``decision_times``: ``{(scenario, controller): [ms, …]}`` (for plots, pooled over conditions).
+    controller, reason}], "robustness": [...] (with conditions beyond nominal), "sweep":
+    {runner, tasks, run, skipped, chunk, dir}, "wall_s"}``; ``decision_times``:
+    ``{(scenario, controller): [ms, …]}`` (for plots, pooled over conditions).
     ``controller_settings`` / ``scenario_overrides``: ``{name: dict}``. ``conditions``: mismatch
     conditions (``nominal`` is always included, first). ``boluses``: per seed, ``"auto"`` or an int.
+
+    Raises :class:`~mrinav.config.ConfigError` for bad input before any episode runs, and
+    :class:`BenchTaskError` if episodes raised.
     """
-    from tqdm import tqdm
+    import shutil
+    import tempfile
 
     from mrinav.config import ConfigError
     from mrinav.controllers import controller_names
     from mrinav.controllers.base import NotApplicable
     from mrinav.envs.mismatch import CONDITIONS
+    from mrinav.sweep import run_tasks
 
     scenarios = list(scenarios)
     controllers = list(controllers) if controllers is not None else _default_controllers(controller_names())
@@ -379,6 +575,9 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
             raise ConfigError(f"--conditions: {c!r}: allowed {', '.join(CONDITIONS)} or all")
     if boluses != "auto" and (int(boluses) < 1):
         raise ConfigError(f"--boluses = {boluses}: allowed 'auto' or ≥ 1")
+    chunk = default_chunk(episodes) if chunk is None else chunk
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ConfigError(f"--chunk = {chunk!r}: allowed an integer ≥ 1 (seeds per task)")
     csets = controller_settings or {}
     sovs = scenario_overrides or {}
     seeds = evaluation_seeds(episodes, seed)
@@ -399,24 +598,34 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                                              "design": {}})
             entry["design"][s] = desc["design"]
     nbol = {s: boluses_for(s, boluses, sovs.get(s)) for s in scenarios}
-    specs = [dict(scenario=s, controller=c, seed=sd, boluses=nbol[s], scenario_overrides=sovs.get(s),
-                  controller_settings=csets.get(c), max_steps=max_steps, decision_times=True, condition=k)
-             for s in scenarios for k in conditions for c in controllers if applicable[(s, c)] for sd in seeds]
-    t0 = time.perf_counter()
-    bar = tqdm(total=len(specs), desc="bench controllers", unit="ep",
-               disable=not (progress and sys.stderr.isatty()))
-    results: list[dict] = []
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(_run_spec, specs, chunksize=max(1, episodes // 4)):
-                results.extend(r)
-                bar.update(1)
+    specs = episode_specs(scenarios, controllers, conditions, seeds, chunk=chunk, boluses=nbol,
+                          scenario_overrides=sovs, controller_settings=csets, max_steps=max_steps,
+                          applicable=applicable)
+    runner = {"serial": True} if not (jobs or workers or scheduler or client) else {
+        k: v for k, v in (("jobs", jobs), ("workers", workers), ("scheduler", scheduler), ("client", client))
+        if v is not None}
+    tmp = None
+    if sweep_dir is None:
+        tmp = tempfile.mkdtemp(prefix="mrinav-bench-")
+        out_dir = Path(tmp)
     else:
-        for sp in specs:
-            results.extend(_run_spec(sp))
-            bar.update(1)
-    bar.close()
+        out_dir = Path(sweep_dir)
+    t0 = time.perf_counter()
+    try:
+        rows = run_tasks(KIND, specs, out_dir, progress=None if progress else False, table=None, log=log,
+                         **runner) if specs else []
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    failed = [r for r in rows if r.get("status") != "ok"]
+    if failed:
+        r = failed[0]
+        e = r.get("error") or {}
+        sp = r["spec"]
+        raise BenchTaskError(f"{len(failed)} of {len(rows)} tasks raised; the first ({sp['controller']} on "
+                             f"{sp['scenario']}, {sp['condition']}, seeds {sp['seeds'][0]}–{sp['seeds'][-1]}): "
+                             f"{e.get('type')}: {e.get('message')}", failed)
+    results: list[dict] = [ep for r in rows for ep in r["result"]["episodes"]]
     wall = time.perf_counter() - t0
     cells, times = [], {}
     by_cell: dict = {}
@@ -438,9 +647,15 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
         "protocol": {"seeds": seeds, "seed_rule": f"evaluation seeds {EVAL_SEED_BASE} + S + i, i < N (S = {seed}); "
                      f"tuning/training seeds < {EVAL_SEED_BASE}; paired: the same seeds for every controller "
                      f"and every condition", "episodes": episodes, "max_steps": max_steps, "workers": workers,
+                     "jobs": jobs, "scheduler": scheduler, "chunk": chunk,
                      "boluses": {s: nbol[s] for s in scenarios}, "conditions": conditions,
                      "condition_text": {k: _condition_text(k) for k in conditions}},
         "skipped": skipped,
+        "sweep": {"kind": KIND, "kind_version": KIND_VERSION,
+                  "runner": "serial" if "serial" in runner else "pool" if "jobs" in runner else "dask",
+                  "tasks": len(rows),
+                  "run": getattr(rows, "n_run", 0), "skipped": getattr(rows, "n_skipped", 0), "chunk": chunk,
+                  "dir": None if sweep_dir is None else str(sweep_dir)},
         "episodes": results, "wall_s": wall,
     }
     if len(conditions) > 1:
@@ -713,7 +928,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "give only files you trust), rl:shipped every shipped policy")
     p.add_argument("--episodes", type=int, default=50, help="episodes per rung and controller")
     p.add_argument("--seed", type=int, default=0, help=f"S: evaluation seeds are {EVAL_SEED_BASE} + S + i")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                   help="run the episodes on the sweep engine's local process pool of N processes "
+                        "(default: serially, in this process)")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the episodes on a local Dask cluster of N single-threaded worker processes")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the episodes on the Dask cluster at ADDRESS (tcp://HOST:PORT)")
+    p.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="seeds per task (one task: one controller on one rung under one condition for K seeds; "
+                        "default: a quarter of --episodes)")
+    p.add_argument("--sweep-dir", default=None, metavar="DIR",
+                   help="keep the engine's task folders in DIR (a rerun reuses finished tasks; on a cluster of "
+                        "several hosts a folder every worker can write); default: a temporary folder")
     p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: each scenario's)")
     p.add_argument("--settings", default=None, metavar="JSON",
                    help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
@@ -741,8 +969,10 @@ def run(args) -> int:
             raise ConfigError(f"--settings: not valid JSON: {err}") from None
         if not isinstance(settings, dict) or not all(isinstance(v, dict) for v in settings.values()):
             raise ConfigError('--settings: allowed a JSON object {"controller": {"field": value}}')
-    if args.workers < 1:
-        raise ConfigError(f"--workers = {args.workers}: allowed ≥ 1")
+    for name in ("jobs", "workers", "chunk"):
+        val = getattr(args, name)
+        if val is not None and not 1 <= val <= 4096:
+            raise ConfigError(f"--{name} = {val}: allowed an integer in [1, 4096]")
     if args.max_steps is not None and args.max_steps < 1:
         raise ConfigError(f"--max-steps = {args.max_steps}: allowed ≥ 1")
     conditions = _names(args.conditions)
@@ -755,9 +985,21 @@ def run(args) -> int:
             boluses = int(boluses)
         except ValueError:
             raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
-    report, times = benchmark(scenarios, controllers, args.episodes, args.seed, workers=args.workers,
-                              max_steps=args.max_steps, progress=not args.no_progress, controller_settings=settings,
-                              conditions=conditions, boluses=boluses)
+    def log(msg: str) -> None:      # the engine's few lines: finished tasks reused, Dask address, worker deaths
+        print(msg, file=sys.stderr, flush=True)
+
+    try:
+        report, times = benchmark(scenarios, controllers, args.episodes, args.seed, workers=args.workers,
+                                  jobs=args.jobs, scheduler=args.scheduler, chunk=args.chunk,
+                                  sweep_dir=args.sweep_dir, max_steps=args.max_steps,
+                                  progress=not args.no_progress, controller_settings=settings,
+                                  conditions=conditions, boluses=boluses, log=log)
+    except BenchTaskError as err:
+        tb = (err.rows[0].get("error") or {}).get("traceback")
+        if tb:
+            print(tb.rstrip(), file=sys.stderr)
+        print(f"mrinav bench controllers: {err}", file=sys.stderr)
+        return 1
     paths = output_paths(args.json)
     if "robustness" not in report:
         paths.pop("robustness_plot")
@@ -773,6 +1015,8 @@ def run(args) -> int:
         if "robustness_plot" in paths:
             plot_robustness(report, paths["robustness_plot"])
     print(table)
-    print(f"{len(report['episodes'])} episodes in {report['wall_s']:.1f} s; wrote "
+    sw = report["sweep"]
+    print(f"{len(report['episodes'])} episodes in {report['wall_s']:.1f} s ({sw['tasks']} tasks of ≤ {sw['chunk']} seeds, "
+          f"{sw['runner']}" + (f", {sw['skipped']} reused from {sw['dir']}" if sw["skipped"] else "") + "); wrote "
           + ", ".join(str(p) for k, p in paths.items() if not (args.no_plots and k.endswith("plot"))))
     return 0

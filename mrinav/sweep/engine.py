@@ -11,9 +11,9 @@ Steps:
    before anything is written or started: a bad one raises
    :class:`mrinav.config.ConfigError` (one line naming the task, the field and the allowed
    values);
-2. each task is identified by a hash of its kind and resolved specification (``task_id``,
-   16 hex digits); its result lives in ``DIR/tasks/<task_id>/result.json``, next to any
-   files the kind writes;
+2. each task is identified by a hash of the mrinav version, its kind (name and version) and
+   its resolved specification (``task_id``, 16 hex digits: :func:`task_hash`); its result
+   lives in ``DIR/tasks/<task_id>/result.json``, next to any files the kind writes;
 3. tasks whose ``result.json`` exists are skipped (resume after a crash or Ctrl-C); with
    ``retry_errors=True`` tasks recorded as errors run again;
 4. the rest run on a runner: ``serial`` (this process), ``pool`` (the default: a local
@@ -66,7 +66,7 @@ from mrinav.sweep.registry import TaskKind, get_kind, spec_base_dir
 from mrinav.sweep.provenance import environment
 
 __all__ = ["Task", "Results", "run_tasks", "run_sweep", "prepare_tasks", "execute_task", "task_hash", "derive_seed",
-           "canonical", "pin_threads", "PIN_ENV", "MAX_DEATHS", "TASKS", "RESULT"]
+           "canonical", "package_version", "pin_threads", "PIN_ENV", "MAX_DEATHS", "TASKS", "RESULT"]
 
 #: Thread limits every worker gets (set in the environment of spawned workers, and applied
 #: at run time to numba and torch in each worker).
@@ -92,9 +92,24 @@ def canonical(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=_default))
 
 
-def task_hash(kind: TaskKind, resolved: Mapping) -> str:
-    """SHA-256 (hex) of the kind's name and version and the resolved specification."""
-    text = json.dumps({"kind": kind.name, "version": kind.version, "spec": resolved},
+def package_version() -> str:
+    """The installed mrinav version (``mrinav.__version__``), part of every task's hash."""
+    import mrinav
+
+    return str(mrinav.__version__)
+
+
+def task_hash(kind: TaskKind, resolved: Mapping, version: str | None = None) -> str:
+    """SHA-256 (hex) of the mrinav version, the kind's name and version and the resolved
+    specification.
+
+    ``version``: the mrinav version to hash (default: :func:`package_version`). With it in
+    the hash, an upgrade of mrinav names every task anew, so results computed by an older
+    version in the same output folder are not reused (they stay on disk, unused); a
+    kind's own ``version`` does the same for a change of one kind between releases.
+    """
+    text = json.dumps({"mrinav": package_version() if version is None else str(version), "kind": kind.name,
+                       "version": kind.version, "spec": resolved},
                       sort_keys=True, separators=(",", ":"), default=_default)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -114,10 +129,13 @@ class Task:
     seed: int | None
     params: dict = field(default_factory=dict)
     kind_version: int = 1
+    mrinav_version: str | None = None
+    """The mrinav version in the task's hash (the version that validated it)."""
 
     def payload(self) -> dict:
         return {"task_id": self.task_id, "kind": self.kind, "kind_version": self.kind_version,
-                "spec": self.spec, "seed": self.seed, "params": self.params}
+                "mrinav_version": self.mrinav_version, "spec": self.spec, "seed": self.seed,
+                "params": self.params}
 
 
 def _describe(params: Mapping, index: int, n: int) -> str:
@@ -151,6 +169,7 @@ def prepare_tasks(kind: str, specs: Sequence[Mapping], params: Sequence[Mapping]
     if len(params) != len(specs):
         raise ValueError("params must have one entry per specification")
     tasks: dict[str, Task] = {}
+    version = package_version()
     with spec_base_dir(base_dir):
         for i, (spec, par) in enumerate(zip(specs, params)):
             if not isinstance(spec, Mapping):
@@ -166,7 +185,7 @@ def prepare_tasks(kind: str, specs: Sequence[Mapping], params: Sequence[Mapping]
                                   f"JSON data ({err})") from None
             if not isinstance(resolved, dict):
                 raise TypeError(f"validate_fn of kind {kind!r} returned {type(resolved).__name__}, not a dict")
-            digest = task_hash(k, resolved)
+            digest = task_hash(k, resolved, version)
             tid = digest[:16]
             if tid in tasks:
                 continue
@@ -175,7 +194,7 @@ def prepare_tasks(kind: str, specs: Sequence[Mapping], params: Sequence[Mapping]
                 seed = derive_seed(digest) if k.uses_seed else None
             elif isinstance(seed, bool) or not isinstance(seed, int):
                 raise ConfigError(f"{_describe(par, i, len(specs))}: seed = {seed!r}: allowed an integer ≥ 0")
-            tasks[tid] = Task(tid, k.name, resolved, seed, canonical(dict(par)), k.version)
+            tasks[tid] = Task(tid, k.name, resolved, seed, canonical(dict(par)), k.version, version)
     return list(tasks.values())
 
 
@@ -253,7 +272,8 @@ def _error_info(err: BaseException) -> dict:
 
 def _row(payload: Mapping, status: str, result: Any, error: Any, prov: dict) -> dict:
     return {"task_id": payload["task_id"], "kind": payload["kind"],
-            "kind_version": payload.get("kind_version", 1), "status": status,
+            "kind_version": payload.get("kind_version", 1), "mrinav_version": payload.get("mrinav_version"),
+            "status": status,
             "params": payload.get("params", {}), "seed": payload["seed"], "result": result,
             "error": error, "spec": payload["spec"], "provenance": prov}
 

@@ -29,6 +29,20 @@ dict`` (see :mod:`mrinav.sweep.registry`). Heavy modules are imported inside ``r
     arrival_fraction, max_episode_steps), ``render`` (write ``episode.png``/``.gif``,
     default false). Returns success, steps, simulated time [s], segments, return, gradient
     statistics [T/m], tracking error [m] and the feasibility numbers.
+
+``train`` — one ``mrinav train`` run (PPO/SAC on the batched SB3 adapter, :mod:`mrinav.rl.train`):
+    ``algo`` (``ppo``/``sac``), ``task`` (a task id ``mrinav/Navigate-<scenario>-v0`` or the
+    scenario name), ``seed`` (required, ``mrinav train --seed K``: sub-environment ``i`` is
+    seeded ``100 K + i``, below the validation seeds), ``total_steps`` (default: the task's
+    ``n_timesteps``), ``hyperparameters`` (fields of ``PPOHyperparams``/``SACHyperparams``
+    over the packaged per-task defaults; resolved in full, so a change of the packaged
+    defaults names new tasks), ``domain_randomization`` (default false). The run's output
+    directory is ``run/`` inside the task folder (``policy.zip``, ``best_policy.zip``,
+    ``summary.json``, ``learning_curve.png``, ``tb/``, …); returns the run's summary. Needs
+    the ``rl`` extra.
+
+The controller benchmark's episodes are the kind ``bench_controllers``, registered by
+:mod:`mrinav.bench.controllers`.
 """
 
 from __future__ import annotations
@@ -40,7 +54,7 @@ from pydantic import Field
 from mrinav.config import ConfigError, Record, load
 from mrinav.sweep.registry import register_task_kind, resolve_spec_path
 
-__all__ = ["SimulateTask", "SteerabilityTask", "NavigateTask"]
+__all__ = ["SimulateTask", "SteerabilityTask", "NavigateTask", "TrainTask"]
 
 
 def _validated(model, spec: dict):
@@ -226,9 +240,105 @@ def run_navigate(spec: dict, seed: int | None, task_dir) -> dict:
     return summary
 
 
+# ---------------------------------------------------------------------------------------
+# train
+# ---------------------------------------------------------------------------------------
+
+
+class TrainTask(Record):
+    """Fields of a ``train`` task (one ``mrinav train`` run)."""
+
+    algo: Literal["ppo", "sac"]
+    """Algorithm (stable-baselines3 PPO or SAC)."""
+    task: str
+    """Task id ``mrinav/Navigate-<scenario>-v0`` or the scenario name (e.g. ``phantom``)."""
+    seed: int = Field(ge=0, le=89)
+    """``mrinav train --seed K``: sub-environment ``i`` is seeded ``100 K + i`` (below the
+    validation seeds 9000+; ``100 K + n_envs ≤ 9000``)."""
+    total_steps: int | None = Field(None, ge=1, le=10**9)
+    """Environment steps (default: the task's ``n_timesteps``)."""
+    hyperparameters: dict[str, Any] = Field(default_factory=dict)
+    """Fields of ``PPOHyperparams``/``SACHyperparams`` replacing the packaged per-task
+    defaults (``mrinav/rl/hyperparams/{ppo,sac}.toml``), e.g. ``{n_envs = 4, learning_rate = 1e-3}``."""
+    domain_randomization: bool = False
+    """Train on worlds drawn over the benchmark's mismatch ranges (``--domain-randomization``)."""
+
+
+#: The run's output directory inside the task folder.
+TRAIN_RUN_DIR = "run"
+#: The resolved hyperparameters written for ``mrinav train --hyperparams`` (inside the task folder).
+TRAIN_HYPERPARAMS = "hyperparams_in.toml"
+
+
+def _rl_available() -> None:
+    import importlib.util
+
+    for mod in ("stable_baselines3", "torch"):
+        if importlib.util.find_spec(mod) is None:
+            raise ConfigError(f"kind = 'train' needs the rl extra (pip install 'mrinav[rl]'): {mod} is not installed")
+
+
+def validate_train(spec: dict) -> dict:
+    """Resolve a ``train`` task: the task id and every hyperparameter (packaged defaults +
+    the task's ``hyperparameters``), validated like ``mrinav train``'s."""
+    t = _validated(TrainTask, spec)
+    _rl_available()
+    from mrinav.rl.evaluate import training_seed
+    from mrinav.rl.hyperparams import resolve, task_id_of
+
+    try:
+        tid, _ = task_id_of(t.task)
+    except ConfigError as err:
+        raise ConfigError(str(err).replace("--task", "task", 1)) from None
+    try:
+        hp, _ = resolve(t.algo, tid, None, **t.hyperparameters)
+    except ConfigError as err:
+        raise ConfigError(f"hyperparameters: {err}") from None
+    try:
+        training_seed(t.seed, hp.n_envs)
+    except ConfigError as err:
+        raise ConfigError(str(err).replace("--seed", "seed", 1)) from None
+    steps = int(t.total_steps if t.total_steps is not None else hp.n_timesteps)
+    return {"algo": t.algo, "task": tid, "seed": t.seed, "total_steps": steps,
+            "hyperparameters": hp.model_dump(mode="json"), "domain_randomization": t.domain_randomization}
+
+
+def run_train(spec: dict, seed: int | None, task_dir) -> dict:
+    """Train into ``task_dir/run``; the run's summary (paths in it relative to the task folder)."""
+    from pathlib import Path
+
+    from mrinav.io import atomic_write_json, atomic_write_text
+    from mrinav.rl.hyperparams import record_class
+    from mrinav.rl.train import hyperparams_toml, train
+
+    task_dir = Path(task_dir)
+    hp = load(record_class(spec["algo"]), spec["hyperparameters"])
+    hp_file = task_dir / TRAIN_HYPERPARAMS
+    atomic_write_text(hp_file, hyperparams_toml(hp, spec["algo"], ["the sweep task's resolved hyperparameters"]))
+    out = task_dir / TRAIN_RUN_DIR
+    command = " ".join(["mrinav", "train", "--algo", spec["algo"], "--task", spec["task"], "--total-steps",
+                        str(spec["total_steps"]), "--seed", str(int(seed)), "--out", TRAIN_RUN_DIR,
+                        "--hyperparams", TRAIN_HYPERPARAMS]
+                       + (["--domain-randomization"] if spec["domain_randomization"] else []))
+    summary = train(spec["algo"], spec["task"], spec["total_steps"], int(seed), out, hyperparams=hp_file,
+                    domain_randomization=spec["domain_randomization"], progress=False, command=command)
+    if summary["hyperparameters"] != spec["hyperparameters"]:
+        diff = sorted(k for k in spec["hyperparameters"] if summary["hyperparameters"].get(k) != spec["hyperparameters"][k])
+        raise RuntimeError(f"the run's hyperparameters differ from the task's in {', '.join(diff)} "
+                           "(a None value the packaged defaults set cannot be written to TOML)")
+    # paths relative to the task folder (it is renamed from its .part name when the task ends)
+    summary["hyperparameter_sources"] = [TRAIN_HYPERPARAMS if s == str(hp_file) else s
+                                         for s in summary["hyperparameter_sources"]]
+    summary["out"] = TRAIN_RUN_DIR
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
 register_task_kind("simulate", run_simulate, validate_simulate, uses_seed=True,
                    description="one aggregation run (mrinav simulate): scene + overrides")
 register_task_kind("steerability", run_steerability, validate_steerability, uses_seed=False,
                    description="the steerability analysis (mrinav steerability): config overrides")
 register_task_kind("navigate", run_navigate, validate_navigate, uses_seed=True,
                    description="one Navigate-v0 episode (mrinav navigate): scenario, policy, seed")
+register_task_kind("train", run_train, validate_train, uses_seed=False,
+                   description="one RL training run (mrinav train): algo, task, seed, hyperparameters")

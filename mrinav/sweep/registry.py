@@ -53,9 +53,10 @@ from mrinav.config import ConfigError
 __all__ = ["TaskKind", "register_task_kind", "get_kind", "kind_names", "KIND_MODULES", "resolve_spec_path",
            "spec_base_dir"]
 
-#: Modules that register task kinds when imported (imported on the first look-up). The
-#: controller benchmark and RL training add theirs here.
-KIND_MODULES: list[str] = ["mrinav.sweep.kinds"]
+#: Modules that register task kinds when imported (imported on the first look-up):
+#: ``simulate``, ``steerability``, ``navigate`` and ``train`` (:mod:`mrinav.sweep.kinds`),
+#: ``bench_controllers`` (the controller benchmark's episodes, :mod:`mrinav.bench.controllers`).
+KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.bench.controllers"]
 
 RunFn = Callable[[dict, "int | None", Any], dict]
 ValidateFn = Callable[[dict], dict]
