@@ -168,19 +168,59 @@ def test_bad_input_exits_2(tmp_path, capsys):
     assert main(["bench", "controllers", "--json", str(out), "--episodes", "0"]) == 2
     assert main(["bench", "controllers", "--json", str(out), "--settings", '{"pid": {"kq": 1}}']) == 2
     assert "kq" in capsys.readouterr().err
+    for opt in ("--chunk", "--jobs", "--workers"):
+        assert main(["bench", "controllers", "--json", str(out), opt, "0"]) == 2
+        assert f"{opt} = 0: allowed an integer in [1, 4096]" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as ex:          # one runner at a time
+        main(["bench", "controllers", "--json", str(out), "--jobs", "2", "--workers", "2"])
+    assert ex.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
     assert not out.exists()
 
 
-def test_process_pool_gives_the_same_episodes():
-    """Episodes are pure functions of their arguments: a process pool changes nothing."""
+class Boom(Controller):
+    """Raises on its third decision (an episode that fails inside a sweep task)."""
+
+    name = "boom"
+
+    def on_reset(self, seed):
+        self.n = 0
+
+    def command(self, observation):
+        self.n += 1
+        if self.n == 3:
+            raise FloatingPointError("boom: the third decision fails")
+        return np.zeros(self.knowledge.dim)
+
+
+def test_an_episode_that_raises_fails_the_benchmark_with_one_line(tmp_path, capsys):
+    register_controller("boom", Boom, replace=True)
+    try:
+        out = tmp_path / "x.json"
+        rc = main(["bench", "controllers", "--json", str(out), "--scenarios", "phantom", "--controllers", "zero",
+                   "boom", "--episodes", "3", "--chunk", "2", "--no-progress"])
+        assert rc == 1 and not out.exists()
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1] == ("mrinav bench controllers: 2 of 4 tasks raised; the first (boom on phantom, nominal, "
+                           "seeds 10000–10001): FloatingPointError: boom: the third decision fails")
+        assert any("Traceback" in line for line in err[:-1])     # the task's traceback above it
+    finally:
+        unregister_controller("boom")
+        bc._controller.cache_clear()
+
+
+def test_episodes_do_not_depend_on_the_chunking():
+    """Episodes are pure functions of their arguments: how the seeds are cut into sweep tasks
+    (and the controllers reused between them) changes nothing but the decision times."""
     timing = {"decision_ms_median", "decision_ms_p99", "decision_ms_max"}
 
     def strip(report):
         return [{k: v for k, v in e.items() if k not in timing} for e in report["episodes"]]
 
-    serial, _ = bc.benchmark(["phantom"], ["push", "lqr"], 2, 3, workers=1, progress=False)
-    pooled, _ = bc.benchmark(["phantom"], ["push", "lqr"], 2, 3, workers=2, progress=False)
-    assert strip(serial) == strip(pooled) and len(strip(serial)) == 4
+    one, _ = bc.benchmark(["phantom"], ["push", "lqr"], 3, 3, chunk=1, progress=False)
+    three, _ = bc.benchmark(["phantom"], ["push", "lqr"], 3, 3, chunk=3, progress=False)
+    assert (one["sweep"]["tasks"], three["sweep"]["tasks"]) == (6, 2)
+    assert strip(one) == strip(three) and len(strip(one)) == 6
+    assert [e["seed"] for e in one["episodes"]] == [10_003, 10_004, 10_005] * 2
 
 
 def test_help(capsys):

@@ -99,6 +99,28 @@ def test_tasks_are_named_by_the_hash_of_the_resolved_spec_and_seeded_from_it():
     assert s1.task_id == s2.task_id and s1.seed is None
 
 
+def test_task_hash_includes_the_mrinav_version(tmp_path, monkeypatch):
+    """An upgrade of mrinav names every task anew: results of another version are not reused."""
+    import mrinav
+
+    log = tmp_path / "log"
+    spec = [{"x": 1, "log": str(log)}]
+    new = prepare_tasks("test_count", spec)[0]
+    assert new.mrinav_version == mrinav.__version__
+    kind = engine.get_kind("test_count")
+    assert new.task_id == engine.task_hash(kind, new.spec, mrinav.__version__)[:16]
+    assert engine.task_hash(kind, new.spec, "0.0.1") != engine.task_hash(kind, new.spec, mrinav.__version__)
+    monkeypatch.setattr(mrinav, "__version__", "0.0.1")
+    old_rows = run_tasks("test_count", spec, tmp_path / "out", serial=True, log=None)
+    assert old_rows[0]["task_id"] != new.task_id and old_rows[0]["mrinav_version"] == "0.0.1"
+    assert old_rows[0]["seed"] != new.seed                      # the derived seed follows the hash
+    monkeypatch.setattr(mrinav, "__version__", new.mrinav_version)
+    rows = run_tasks("test_count", spec, tmp_path / "out", serial=True, log=None)
+    assert rows.n_run == 1 and rows.n_skipped == 0 and rows[0]["task_id"] == new.task_id
+    assert log.read_text().split() == ["1", "1"]                # run again, not reused
+    assert rows[0]["mrinav_version"] == mrinav.__version__
+
+
 def test_register_task_kind_rejects_lambdas_and_silent_replacement():
     from mrinav.sweep.registry import get_kind, register_task_kind
 
@@ -128,6 +150,23 @@ def test_register_task_kind_rejects_lambdas_and_silent_replacement():
      "task 2 of 2 (overrides.duty_cycle=2.0): overrides: duty_cycle = 2.0: allowed range (0, 1]"),
     ('kind = "simulate"\n[base]\nscene = "chains-80"\n[grid.overrides.field]\nB0 = [["1 T", 0, 0], ["1 X", 0, 0]]\n',
      "scene 'chains-80': field.B0"),
+    ('kind = "train"\n[base]\nalgo = "ppo"\ntask = "phantom"\n[grid]\nseed = [0, 90]\n',
+     "task 2 of 2 (seed=90): seed = 90: allowed range [0, 89]"),
+    ('kind = "train"\n[base]\nalgo = "sac"\nseed = 0\n[grid]\ntask = ["phantom", "phantomx"]\n',
+     "task 2 of 2 (task='phantomx'): task = 'phantomx': allowed mrinav/Navigate-phantom-v0"),
+    ('kind = "train"\n[base]\nalgo = "ppo"\ntask = "phantom"\nseed = 0\n[grid]\n"hyperparameters.n_stepz" = [8]\n',
+     "hyperparameters: unknown key 'n_stepz' in top level; did you mean 'n_steps'?"),
+    ('kind = "train"\n[base]\nalgo = "ppo"\ntask = "phantom"\nseed = 0\n[grid]\n"hyperparameters.gamma" = [0.9, 1.5]\n',
+     "task 2 of 2 (hyperparameters.gamma=1.5): hyperparameters: gamma = 1.5: allowed range (0, 1]"),
+    ('kind = "bench_controllers"\n[base]\nscenario = "phantom"\nseed = 10000\n[grid]\ncontroller = ["push", "pusj"]\n',
+     "task 2 of 2 (controller='pusj'): controller = 'pusj': allowed zero, constant, push"),
+    ('kind = "bench_controllers"\n[base]\ncontroller = "push"\nseed = 10000\n[grid]\nscenario = ["mrinav/Navigate-phantom-v0"]\ncondition = ["flow+30"]\n',
+     "condition = 'flow+30': allowed nominal, radius+20"),
+    ('kind = "bench_controllers"\n[base]\ncontroller = "pid"\nscenario = "phantom"\n[grid]\nseed = [1]\n'
+     '"controller_settings.reference_fraction" = [7]\n',
+     "controller_settings: controller 'pid' settings: reference_fraction = 7: allowed range [0, 1]"),
+    ('kind = "bench_controllers"\n[base]\ncontroller = "push"\nscenario = "phantom"\nseed = 1\n[grid]\nseeds = [[1, 2]]\n',
+     "seed, seeds: give exactly one"),
 ])
 def test_bad_spec_exits_2_before_anything_starts(tmp_path, capsys, toml, message):
     f = tmp_path / "bad.toml"
@@ -321,3 +360,76 @@ def test_simulate_kind_writes_the_run_into_its_task_folder(tmp_path):
         assert r["seed"] == 0 and "wall_s" not in r["result"]
     assert rows[0]["spec"]["scene"]["field"]["B0"] == [1.0, 0.0, 0.0]
     assert rows[0]["params"] == {"overrides.field.B0": ["1 T", 0, 0]}
+
+
+# ---------------------------------------------------------------------------------------
+# train and bench_controllers
+# ---------------------------------------------------------------------------------------
+
+
+def test_a_tiny_train_sweep_runs_each_training_in_its_task_folder(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    spec = tmp_path / "train.toml"
+    spec.write_text('kind = "train"\n[base]\nalgo = "ppo"\ntask = "phantom"\ntotal_steps = 1024\n'
+                    '[base.hyperparameters]\nn_envs = 4\nn_steps = 128\nbatch_size = 256\nn_epochs = 1\n'
+                    'eval_freq = 1024\neval_episodes = 2\nfinal_eval_episodes = 2\n'
+                    '[grid]\nseed = [0, 1]\n')
+    out = tmp_path / "out"
+    rows = run_sweep(spec, out, serial=True, log=None)
+    assert [r["status"] for r in rows] == ["ok", "ok"] and [r["seed"] for r in rows] == [0, 1]
+    for r, first in zip(rows, (0, 100)):
+        run = out / "tasks" / r["task_id"] / "run"
+        for f in ("policy.zip", "best_policy.zip", "summary.json", "evaluations.json", "hyperparams.toml"):
+            assert (run / f).exists(), f
+        res = r["result"]
+        assert res == json.loads((run / "summary.json").read_text())
+        assert res["env_steps"] == 1024 and res["task"] == "mrinav/Navigate-phantom-v0" and res["out"] == "run"
+        assert res["seeds"]["training_envs"] == [first, first + 3]
+        assert res["hyperparameters"] == r["spec"]["hyperparameters"] and res["hyperparameters"]["n_envs"] == 4
+        assert res["hyperparameters"]["gamma"] == 0.99                      # the packaged default, resolved
+        assert res["command"].endswith(f"--seed {r['seed']} --out run --hyperparams hyperparams_in.toml")
+        assert ".part" not in json.dumps(res)                              # no path of the unfinished folder
+    assert rows[0]["task_id"] != rows[1]["task_id"]
+    assert run_sweep(spec, out, serial=True, log=None).n_skipped == 2     # resume
+
+
+BENCH_TIMING = {"decision_ms_median", "decision_ms_p99", "decision_ms_max", "decision_ms"}
+
+
+def bench_numbers(report: dict) -> tuple[list, list]:
+    """The report's cells and episodes without the decision times (the only wall-clock numbers)."""
+    def strip(rows):
+        return [json.dumps({k: v for k, v in r.items() if k not in BENCH_TIMING}, sort_keys=True) for r in rows]
+
+    return strip(report["results"]), strip(report["episodes"])
+
+
+def test_bench_controllers_gives_equal_results_serially_on_the_pool_and_on_dask(dask_client):
+    from mrinav.bench import controllers as bc
+
+    kw = dict(scenarios=["phantom"], controllers=["zero", "push"], episodes=3, seed=4, chunk=2, progress=False)
+    reports = {"serial": bc.benchmark(**kw)[0], "pool": bc.benchmark(jobs=2, **kw)[0],
+               "dask": bc.benchmark(client=dask_client, **kw)[0]}
+    for name, rep in reports.items():
+        assert rep["sweep"]["runner"] == name and rep["sweep"]["tasks"] == 4   # 2 controllers x 2 chunks
+        assert [e["seed"] for e in rep["episodes"]] == [10_004, 10_005, 10_006] * 2
+    assert bench_numbers(reports["serial"]) == bench_numbers(reports["pool"]) == bench_numbers(reports["dask"])
+    cells = reports["serial"]["results"]
+    assert [c["controller"] for c in cells] == ["zero", "push"] and cells[1]["successes"] == 3
+
+
+def test_bench_controllers_cli_on_a_scheduler_with_resume(tmp_path, dask_client, capsys):
+    out, tasks = tmp_path / "b.json", tmp_path / "tasks"
+    argv = ["bench", "controllers", "--json", str(out), "--scenarios", "artery_clinical", "--controllers", "zero",
+            "push", "--episodes", "2", "--no-plots", "--no-progress", "--scheduler", dask_client.scheduler.address,
+            "--sweep-dir", str(tasks)]
+    assert main(argv) == 0
+    assert f"dask: 2 workers at {dask_client.scheduler.address}" in capsys.readouterr().err
+    first = json.loads(out.read_text())
+    assert first["sweep"]["runner"] == "dask" and first["sweep"]["run"] == first["sweep"]["tasks"] == 4
+    assert len([p for p in (tasks / "tasks").iterdir()]) == 4
+    assert main(argv) == 0                                            # resumed: every task reused
+    again = json.loads(out.read_text())
+    assert again["sweep"]["run"] == 0 and again["sweep"]["skipped"] == 4
+    assert bench_numbers(again) == bench_numbers(first)
+    assert again["results"] == first["results"]                       # decision times too: the same rows

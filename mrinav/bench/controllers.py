@@ -622,8 +622,10 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
         r = failed[0]
         e = r.get("error") or {}
         sp = r["spec"]
+        sds = sp["seeds"]
+        which = f"seed {sds[0]}" if len(sds) == 1 else f"seeds {sds[0]}–{sds[-1]}"
         raise BenchTaskError(f"{len(failed)} of {len(rows)} tasks raised; the first ({sp['controller']} on "
-                             f"{sp['scenario']}, {sp['condition']}, seeds {sp['seeds'][0]}–{sp['seeds'][-1]}): "
+                             f"{sp['scenario']}, {sp['condition']}, {which}): "
                              f"{e.get('type')}: {e.get('message')}", failed)
     results: list[dict] = [ep for r in rows for ep in r["result"]["episodes"]]
     wall = time.perf_counter() - t0
