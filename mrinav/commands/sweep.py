@@ -7,7 +7,7 @@ import argparse
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "sweep", help="run a grid of tasks (simulate, steerability, navigate, ...) with resume",
+        "sweep", help="run a grid of tasks (simulate, steerability, navigate, bench_controllers, train) with resume",
         description="Expand SPEC.toml (kind, [base], [grid] cartesian axes, [[zip]] zipped axes; see "
                     "docs/sweeps.md) into tasks, validate them all, and run the unfinished ones: by default "
                     "on a local process pool (one process per core, one thread each), with --workers N on "

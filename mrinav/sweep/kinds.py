@@ -1,4 +1,4 @@
-"""The task kinds mrinav ships: ``simulate``, ``steerability`` and ``navigate``.
+"""The task kinds mrinav ships: ``simulate``, ``steerability``, ``navigate`` and ``train``.
 
 Each kind is a record of its task fields (validated like every configuration: unknown key
 or bad value → one-line :class:`mrinav.config.ConfigError`), a ``validate`` function that
