@@ -190,7 +190,7 @@ def test_dry_run_lists_the_tasks_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
     assert main(["sweep", "--list-kinds"]) == 0
     kinds = [ln.split()[0] for ln in capsys.readouterr().out.splitlines()]
-    assert {"navigate", "simulate", "steerability"} <= set(kinds)
+    assert {"navigate", "simulate", "steerability", "train", "bench_controllers"} <= set(kinds)
 
 
 def test_bad_runner_option_fails_before_anything_is_written(tmp_path):

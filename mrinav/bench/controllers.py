@@ -12,6 +12,18 @@ determinism test checks), resets both with the seed and loops::
 The *runner* reads ``info`` and the simulator's true state for the metrics; the controller
 never sees them.
 
+**Through the sweep engine.** :func:`benchmark` runs the episodes as tasks of the sweep
+kind ``bench_controllers`` (:func:`run_episode_task`, validated by
+:func:`validate_episode_task`, registered here and listed in
+:data:`mrinav.sweep.registry.KIND_MODULES`): one task per rung × condition × controller ×
+chunk of consecutive seeds (``chunk``, default :func:`default_chunk`), run by
+:func:`mrinav.sweep.run_tasks` serially (default), on the engine's local process pool
+(``--jobs N``), on a local Dask cluster (``--workers N``) or on a running one
+(``--scheduler ADDRESS``). The report is the same on every runner and for every chunking,
+the decision times excepted (tests/test_sweep.py, tests/test_bench_controllers.py). The
+task folders go to a temporary folder, or to ``--sweep-dir DIR`` where a rerun reuses them.
+The same kind runs from sweep files (``kind = "bench_controllers"``, docs/sweeps.md).
+
 **Seeds.** Evaluation seeds are ``10_000 + S, …, 10_000 + S + N − 1`` (``--seed S``, ``S ≥ 0``),
 the same for every controller on a rung (paired comparison). Seeds below 10 000 are for
 tuning and training; the baselines' designs use no seeds at all (model-based, from the
