@@ -42,8 +42,10 @@ def run(args) -> int:
     from mrinav.sweep.spec import load_sweep
 
     if args.list_kinds:
-        for name in kind_names():
-            print(f"{name:<16}{get_kind(name).description}")
+        names = kind_names()
+        width = max(len(n) for n in names) + 2
+        for name in names:
+            print(f"{name:<{width}}{get_kind(name).description}")
         return 0
     if args.spec is None:
         raise ConfigError("SPEC.toml: required (or --list-kinds)")
