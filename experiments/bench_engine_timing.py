@@ -1,7 +1,7 @@
 """Wall time of `mrinav bench controllers` through the sweep engine: serial, pool, local Dask.
 
 Usage: python experiments/bench_engine_timing.py [--scenarios tree_lookahead] [--controllers push nmpc]
-    [--episodes 50] [--repeat 1] [--out DIR] [--json FILE] [--no-dask]
+    [--episodes 50] [--repeat 1] [--out DIR] [--json FILE] [--no-dask] [--settings JSON]
 
 Runs the same benchmark command (a fresh process each time, so start-up, imports and the
 building of the controllers count) serially (the default runner), with ``--jobs 1``,
@@ -12,6 +12,11 @@ submitted to the last result), the number of tasks and the 1-minute load average
 and after; then the speed-ups against the serial run and of 2 over 1 pool processes (from
 the fastest run of each), and whether every run gave the same results as the serial one
 (the report's cells and episodes without the decision times).
+
+The NMPC replaces a solve that takes longer than its ``time_budget`` (default: TR, 30 ms on
+the hard rung) by its fallback command, so under CPU contention its episodes depend on the
+load, on any runner; ``--settings '{"nmpc": {"time_budget": 10}}'`` makes them reproducible
+(the decision times are still measured).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ def one_run(name: str, base: list[str], runner: list[str], out: Path) -> dict:
             "success": {f"{r['scenario']}/{r['controller']}": f"{r['successes']}/{r['episodes']}"
                         for r in rep["results"]},
             "decision_ms_median": {r["controller"]: r["decision_ms_median"] for r in rep["results"]},
+            "solver_failures": {r["controller"]: r["solver_failures"] for r in rep["results"]},
             "_numbers": numbers(rep)}
 
 
@@ -62,9 +68,12 @@ def main() -> None:
     ap.add_argument("--out", default="out/bench-engine-timing")
     ap.add_argument("--json", default=None)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--settings", default=None, help="passed to `mrinav bench controllers --settings`")
     args = ap.parse_args()
     base = ["bench", "controllers", "--scenarios", *args.scenarios, "--controllers", *args.controllers,
             "--episodes", str(args.episodes), "--no-plots", "--no-progress"]
+    if args.settings:
+        base += ["--settings", args.settings]
     variants = [("serial", []), ("pool1", ["--jobs", "1"]), ("pool2", ["--jobs", "2"])]
     if not args.no_dask:
         variants.append(("dask2", ["--workers", "2"]))
