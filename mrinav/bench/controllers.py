@@ -945,9 +945,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
                    help="run the episodes on the sweep engine's local process pool of N processes "
-                        "(default: serially, in this process)")
+                        "(without --jobs, --workers or --scheduler: serially, in this process)")
     g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run the episodes on a local Dask cluster of N single-threaded worker processes")
+                   help="run the episodes on a local Dask cluster of N single-threaded worker processes "
+                        "(the sweep extra)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the episodes on the Dask cluster at ADDRESS (tcp://HOST:PORT)")
     p.add_argument("--chunk", type=int, default=None, metavar="K",
