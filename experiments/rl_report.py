@@ -27,18 +27,21 @@ import mrinav  # noqa: F401
 from mrinav.bench.controllers import BOLUS_TRAIN, EVAL_SEED_BASE, boluses_for, short_name, wilson_interval
 
 
-def lookahead_oracle(scenario: str, episodes: int) -> dict:
-    """The privileged lookahead oracle on the benchmark's seeds (batched; trains where the rung carries heat)."""
+def lookahead_oracle(scenario: str, episodes: int, condition: str = "nominal") -> dict:
+    """The privileged lookahead oracle on the benchmark's seeds (batched; trains where the rung
+    carries heat); under a mismatch condition it is built from the nominal world and steps the
+    perturbed one (its true-state input is the perturbed world's)."""
     from mrinav.envs.ladder import LookaheadOracle
+    from mrinav.envs.mismatch import condition as get_condition
     from mrinav.envs.sb3 import NavigateSB3VecEnv
 
     nb = boluses_for(scenario)
     trains = max(1, math.ceil(episodes / nb))
     seeds = [EVAL_SEED_BASE + i for i in range(trains)]
-    v = NavigateSB3VecEnv(trains, scenario)
-    v._seeds = list(seeds)
+    v = NavigateSB3VecEnv(trains, scenario, world=get_condition(condition))
+    v.seed_each(seeds)
     v.reset()
-    orc = LookaheadOracle(v.scenario, v.params)
+    orc = LookaheadOracle(v.scenario, v.params)      # v.params: the nominal scenario's
     done = np.zeros(trains, dtype=int)
     wins = 0
     while done.min() < nb:
@@ -49,7 +52,7 @@ def lookahead_oracle(scenario: str, episodes: int) -> dict:
             done[i] += 1
     n = trains * nb
     lo, hi = wilson_interval(wins, n)
-    return {"controller": "lookahead_oracle", "successes": wins, "episodes": n, "success_rate": wins / n,
+    return {"controller": "lookahead_oracle", "condition": condition, "successes": wins, "episodes": n, "success_rate": wins / n,
             "success_ci": [lo, hi], "seeds": [seeds[0], seeds[-1]], "boluses": nb}
 
 
@@ -61,14 +64,21 @@ def load_run(d: Path) -> dict:
 
 
 def run_label(s: dict) -> str:
-    return s["algo"].upper() + (" + DR" if s.get("domain_randomization") else "") + f" (seed {s['seed']})"
+    hp = s["hyperparameters"]
+    extra = []
+    if hp.get("train_length"):
+        extra.append("trains as episodes" if hp.get("train_as_episode") else "per-bolus episodes")
+    if hp.get("effort_penalty"):
+        extra.append(f"effort {hp['effort_penalty']:g}")
+    return (s["algo"].upper() + (" + DR" if s.get("domain_randomization") else "")
+            + (f" ({', '.join(extra)})" if extra else "") + f", seed {s['seed']}")
 
 
 def runs_table(runs: list[dict]) -> str:
-    lines = ["| algo | task | env steps | wall min | steps/s | load (1-min, mean / max) | held-out success "
+    lines = ["| run | algo | task | env steps | wall min | steps/s | load (1-min, mean / max) | held-out success "
              "(best policy) [95 % CI] | held-out success (final policy) | validation ≥ 0.8 at min | ≥ 0.9 at min |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in runs:
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k, s in enumerate(runs, 1):
         def ci(name):
             r = s["heldout"].get(name)
             if r is None:
@@ -78,7 +88,7 @@ def runs_table(runs: list[dict]) -> str:
         at = s["first_validation_at_least"]
         f = (lambda v: "–" if v is None else f"{v / 60:.1f}")
         la = s["load_average"]
-        lines.append(f"| {run_label(s)} | {s['scenario']} | {s['env_steps']:,} | {s['wall_s'] / 60:.1f} | "
+        lines.append(f"| {k} | {run_label(s)} | {s['scenario']} | {s['env_steps']:,} | {s['wall_s'] / 60:.1f} | "
                      f"{s['env_steps_per_s']:.0f} | {la['during_1min_mean']:.1f} / {la['during_1min_max']:.1f} | "
                      f"{ci('best_policy')} | {ci('policy')} | {f(at.get('0.80'))} | {f(at.get('0.90'))} |")
     return "\n".join(lines) + "\n"
@@ -100,24 +110,35 @@ def plot_task(runs: list[dict], refs: dict, path: Path, title: str) -> None:
 
     fig = Figure(figsize=(10.0, 4.0))
     axes = fig.subplots(1, 2)
-    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+               "tab:cyan"]
     for k, s in enumerate(runs):
         rec = s["records"]
         for ax, x in zip(axes, (np.array([r["wall_s"] for r in rec]) / 60, np.array([r["steps"] for r in rec]))):
             y = np.array([r["success_rate"] for r in rec])
             lo = np.array([r["success_ci"][0] for r in rec])
             hi = np.array([r["success_ci"][1] for r in rec])
-            ax.fill_between(x, lo, hi, color=colours[k % 6], alpha=0.15, lw=0)
-            ax.plot(x, y, "-", color=colours[k % 6], lw=1.2, label=run_label(s))
-    styles = {"push": ":", "nmpc": "--", "oracle †": "-.", "lookahead_oracle †": (0, (1, 1))}
-    for name, r in refs.items():
-        if name.startswith("rl:"):
+            ax.fill_between(x, lo, hi, color=colours[k % len(colours)], alpha=0.15, lw=0)
+            ax.plot(x, y, "-", color=colours[k % len(colours)], lw=1.2,
+                    label=f"{Path(s['dir']).name}: {s['wall_s'] / 60:.1f} min at load "
+                          f"{s['load_average']['during_1min_mean']:.1f}")
+    styles = {"push": (":", "0.35"), "nmpc": ("--", "black"), "oracle †": ("-.", "tab:gray"),
+              "lookahead_oracle †": ((0, (1, 1)), "tab:olive")}
+    ref_handles = []
+    for name, (ls, colour) in styles.items():
+        r = refs.get(name)
+        if r is None:
             continue
-        for ax in axes:
-            ax.axhline(r["success_rate"], color="0.35", lw=0.9, ls=styles.get(name, "-"))
-        axes[0].text(0.0, r["success_rate"],
-                     f" {name} {r['success_rate']:.2f}", fontsize=7, va="bottom", color="0.25")
+        n = r.get("episodes", r.get("n"))
+        label = f"{name}: {r['success_rate']:.2f}" + (f" ({r['successes']}/{n})" if n else "")
+        for k, ax in enumerate(axes):
+            h = ax.axhline(r["success_rate"], color=colour, lw=1.0, ls=ls)
+            if k == 0:
+                ref_handles.append((h, label))
     axes[0].axvline(20.0, color="tab:red", lw=0.6, alpha=0.5)
+    if ref_handles:
+        axes[0].legend([h for h, _ in ref_handles], [t for _, t in ref_handles], fontsize=7, loc="lower right",
+                       title="benchmark's nominal success, seeds 10000+", title_fontsize=7)
     axes[0].set_xlabel("wall time [min] (2-core machine shared with other jobs)")
     axes[1].set_xlabel("environment steps")
     for ax in axes:
@@ -135,6 +156,8 @@ def main() -> None:
     ap.add_argument("--bench", nargs="*", default=[], help="mrinav bench controllers JSON files (reference lines)")
     ap.add_argument("--oracle-episodes", type=int, default=100,
                     help="episodes (boluses) of the lookahead oracle per task on seeds 10000+ (0: skip)")
+    ap.add_argument("--oracle-conditions", nargs="*", default=[],
+                    help="also run the lookahead oracle under these mismatch conditions ('all': every one)")
     ap.add_argument("--figures", default="docs/figures", help="figure directory")
     ap.add_argument("--json", default=None, help="write everything as JSON")
     args = ap.parse_args()
@@ -150,6 +173,14 @@ def main() -> None:
             refs["lookahead_oracle †"] = o
             print(f"{task}: lookahead oracle † {o['successes']}/{o['episodes']} = {o['success_rate']:.3f} "
                   f"[{o['success_ci'][0]:.3f}, {o['success_ci'][1]:.3f}] (seeds {o['seeds']}, boluses {o['boluses']})")
+            conds = args.oracle_conditions
+            if "all" in conds:
+                from mrinav.envs.mismatch import CONDITIONS
+                conds = [c for c in CONDITIONS if c != "nominal"]
+            for k in conds:
+                ok = lookahead_oracle(task, args.oracle_episodes, k)
+                out["oracle"][f"{task}/{k}"] = ok
+                print(f"  {k}: {ok['successes']}/{ok['episodes']} = {ok['success_rate']:.3f}")
         path = Path(args.figures) / f"rl_{task}_wall.png"
         nb = boluses_for(task)
         plot_task([s for s in runs if s["scenario"] == task], refs, path,
