@@ -7,7 +7,7 @@ import argparse
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "sweep", help="run a grid of tasks (simulate, steerability, navigate, ...) with resume",
+        "sweep", help="run a grid of tasks (simulate, steerability, navigate, bench_controllers, train) with resume",
         description="Expand SPEC.toml (kind, [base], [grid] cartesian axes, [[zip]] zipped axes; see "
                     "docs/sweeps.md) into tasks, validate them all, and run the unfinished ones: by default "
                     "on a local process pool (one process per core, one thread each), with --workers N on "
@@ -42,8 +42,10 @@ def run(args) -> int:
     from mrinav.sweep.spec import load_sweep
 
     if args.list_kinds:
-        for name in kind_names():
-            print(f"{name:<16}{get_kind(name).description}")
+        names = kind_names()
+        width = max(len(n) for n in names) + 2
+        for name in names:
+            print(f"{name:<{width}}{get_kind(name).description}")
         return 0
     if args.spec is None:
         raise ConfigError("SPEC.toml: required (or --list-kinds)")
