@@ -153,10 +153,16 @@ class NMPCSettings:
     qpOASES 13 µs median, daqp 11 µs but violating linearised constraints by up to 1e-5 on
     badly scaled QPs, qrqp up to 0.5 s and failing at its iteration limit)."""
     time_budget: float | None = None
-    """Wall-time budget of one solve [s]; None: the repetition time TR (a decision per
+    """Time budget of one solve [s]; None: the repetition time TR (a decision per
     cycle). A slower solve is counted as over budget and its command replaced by the
     fallback (its solution is kept as the plan for the following cycles). The solver is
     not stopped at the budget."""
+    budget_clock: str = "cpu"
+    """The clock the budget is checked on: ``"cpu"`` — the solving thread's CPU time
+    (``time.thread_time``), i.e. a controller with a core of its own, so that a benchmark's
+    results do not depend on other load on the machine (the same seeds give the same
+    episodes on a busy shared machine); ``"wall"`` — elapsed time (``time.perf_counter``),
+    which on a shared machine also counts the time the process waits for a core."""
     side_margin: float = 0.15
     """Target distance beyond the divider [fraction of the segment radius R]."""
     side_sigma: float = 1.5
@@ -224,6 +230,8 @@ class NMPC:
             raise ValueError("NMPC: single-body scenarios only")
         if s.qp_solver not in ("daqp", "qpoases", "qrqp"):
             raise ValueError(f"qp_solver = {s.qp_solver!r}: allowed 'daqp', 'qpoases', 'qrqp'")
+        if s.budget_clock not in ("cpu", "wall"):
+            raise ValueError(f"budget_clock = {s.budget_clock!r}: allowed 'cpu', 'wall'")
         if s.solver not in ("rti", "sqp", "ipopt"):
             raise ValueError(f"solver = {s.solver!r}: allowed 'rti', 'sqp', 'ipopt'")
         if s.pulsatile not in ("estimate", "mean", "clock"):
@@ -780,15 +788,16 @@ class NMPC:
             self.ubx_now = np.concatenate([caps.ravel(), [np.inf]])
             fallback = self._fallback(route)
             w0 = self._guess(route)
-            t_start = time.perf_counter()
+            clock = time.thread_time if s.budget_clock == "cpu" else time.perf_counter
+            t_start = clock()
             if s.solver == "rti":
                 fresh = self.plan_u is None
                 w, info = self._solve_rti(w0, par, s.rti_first_iter if fresh else s.rti_iter)
-                dt = time.perf_counter() - t_start
+                dt = clock() - t_start
             else:
                 sol = self.solver(x0=np.clip(w0, self.lbx_now, self.ubx_now), p=par, lbx=self.lbx_now,
                                   ubx=self.ubx_now, lbg=self.lbg, ubg=self.ubg)
-                dt = time.perf_counter() - t_start
+                dt = clock() - t_start
                 try:
                     info = self.solver.stats()
                 except RuntimeError:      # casadi raises when a solve aborted early

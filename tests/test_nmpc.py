@@ -182,6 +182,36 @@ def test_fallback_on_a_forced_failure_is_counted():
     assert ctrl2.stats["solver_failures"] == st2["solves"]
 
 
+def test_budget_clock_cpu_ignores_waiting_wall_counts_it():
+    """A solve that waits (as a process descheduled on a shared machine does) is over a wall
+    budget but not over a CPU-time budget: with the default ``budget_clock = "cpu"`` the
+    benchmark's episodes do not depend on other load."""
+    import time as _time
+
+    scn = make_scenario("phantom")
+    env = NavigateEnv(scn)
+    counts = {}
+    for clock in ("cpu", "wall"):
+        ctrl = make_controller("nmpc", scn, time_budget=0.02, budget_clock=clock)
+        real = ctrl.core._solve_rti
+
+        def waiting(w0, par, iters, real=real):
+            _time.sleep(0.03)
+            return real(w0, par, iters)
+
+        ctrl.core._solve_rti = waiting
+        obs, _ = env.reset(seed=10_000)
+        ctrl.reset(10_000)
+        for _ in range(3):
+            obs, *_ = env.step(ctrl.act(obs))
+        st = ctrl.core.stats
+        assert st["solves"] > 0
+        counts[clock] = st["over_budget"]
+    assert counts["cpu"] == 0 and counts["wall"] > 0
+    with pytest.raises(Exception, match="budget_clock"):
+        make_controller("nmpc", scn, budget_clock="tsc")
+
+
 def test_route_model_is_the_cycle_model_inside_a_segment():
     """At the environment's own sub-steps and without the coarse-step turn, the route
     model's cycle is the cycle model's (the one tested equal to the environment's step)
