@@ -49,7 +49,8 @@ import numba
 import numpy as np
 
 from mrinav.nav import vessels
-from mrinav.nav.dynamics import BodyParams, Phys, advance_cycle_ref, advance_kernel
+from mrinav.nav.dynamics import BodyParams, Phys, _pulse_factor, advance_cycle_ref, advance_kernel
+from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm_events_ref, swarm_reset)
 from mrinav.jit import Bound, njit, njit_kernel, pjit_nav, refresh_cache
 from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref
 from .ladder import extras as ladder_extras, reset_ladder, write_extras
@@ -65,14 +66,17 @@ RESET_COUNTER = np.uint64(0xFFFFFFFF)
 OBS_BOUND = 100.0
 
 
-def obs_size(dim: int, n_bodies: int, privileged: bool, ladder=None) -> int:
+def obs_size(dim: int, n_bodies: int, privileged: bool, ladder=None, swarm=None) -> int:
     """Length of the observation vector (see the environment docstring); ``ladder``: the
-    scenario's :class:`~mrinav.envs.ladder.LadderOptions` (its columns are appended)."""
+    scenario's :class:`~mrinav.envs.ladder.LadderOptions` (its columns are appended);
+    ``swarm``: its :class:`~mrinav.nav.swarm.SwarmOptions` (2 columns per body slot appended:
+    visible, magnetic volume fraction)."""
     per = 6 * dim + 8 + ((2 + dim) if privileged else 0)
-    return n_bodies * per + dim + (ladder.obs_size(dim, n_bodies) if ladder is not None else 0)
+    return (n_bodies * per + dim + (ladder.obs_size(dim, n_bodies) if ladder is not None else 0)
+            + (2 * n_bodies if swarm is not None else 0))
 
 
-def obs_fields(dim: int, n_bodies: int, privileged: bool, ladder=None) -> dict:
+def obs_fields(dim: int, n_bodies: int, privileged: bool, ladder=None, swarm=None) -> dict:
     """Slices of the named observation fields: ``{name: [slice per body]}`` plus ``last_action``."""
     names = [("axial", 1), ("lateral", dim), ("velocity", dim), ("position_std", dim), ("velocity_std", dim),
              ("direction", dim), ("radius", 1), ("mean_speed", 1), ("length", 1), ("on_route", 1),
@@ -89,6 +93,10 @@ def obs_fields(dim: int, n_bodies: int, privileged: bool, ladder=None) -> dict:
     out["last_action"] = slice(n_bodies * per, n_bodies * per + dim)
     if ladder is not None:
         out.update(ladder.obs_fields(dim, n_bodies, n_bodies * per + dim))
+    if swarm is not None:
+        o = n_bodies * per + dim + (ladder.obs_size(dim, n_bodies) if ladder is not None else 0)
+        out["visible"] = [slice(o + 2 * i, o + 2 * i + 1) for i in range(n_bodies)]
+        out["magnetic_fraction"] = [slice(o + 2 * i + 1, o + 2 * i + 2) for i in range(n_bodies)]
     return out
 
 
@@ -177,9 +185,11 @@ class CoreState(NamedTuple):
     terminated: np.ndarray      #: [B] bool
 
 
-def new_state(num_envs: int, dim: int, n_bodies: int, latency: int, privileged: bool, ladder=None) -> CoreState:
+def new_state(num_envs: int, dim: int, n_bodies: int, latency: int, privileged: bool, ladder=None,
+              swarm=None) -> CoreState:
     """Zeroed :class:`CoreState` arrays (``ladder``: the scenario's
-    :class:`~mrinav.envs.ladder.LadderOptions`, whose observation columns are appended)."""
+    :class:`~mrinav.envs.ladder.LadderOptions`, ``swarm`` its
+    :class:`~mrinav.nav.swarm.SwarmOptions`, whose observation columns are appended)."""
     B, nb, d, n, L = int(num_envs), int(n_bodies), int(dim), 2 * int(dim), int(latency)
     return CoreState(
         pos=np.zeros((B, nb, d)), vel=np.zeros((B, nb, d)), seg=np.zeros((B, nb), dtype=np.int64),
@@ -189,7 +199,8 @@ def new_state(num_envs: int, dim: int, n_bodies: int, latency: int, privileged: 
         P_lag=np.zeros((B, nb, n, n)), zbuf=np.zeros((B, nb, L + 1, d)), okbuf=np.zeros((B, nb, L + 1), dtype=np.bool_),
         ubuf=np.zeros((B, nb, L + 1, d)), x_est=np.zeros((B, nb, n)), P_est=np.zeros((B, nb, n, n)),
         last_action=np.zeros((B, d)), target_idx=np.zeros(B, dtype=np.int64), progress=np.zeros((B, nb)),
-        decided=np.zeros((B, nb), dtype=np.int64), obs=np.zeros((B, obs_size(d, nb, privileged, ladder)), dtype=np.float32),
+        decided=np.zeros((B, nb), dtype=np.int64),
+        obs=np.zeros((B, obs_size(d, nb, privileged, ladder, swarm)), dtype=np.float32),
         parts=np.zeros((B, 3)), terminated=np.zeros(B, dtype=np.bool_))
 
 
@@ -588,6 +599,151 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
 
 
 # ---------------------------------------------------------------------------------------
+# The swarm path: bodies that merge and break (mrinav.nav.swarm); its own compiled step,
+# so the step above compiles and runs exactly as without it
+# ---------------------------------------------------------------------------------------
+
+
+@njit
+def navigate_step_swarm(actions, params, sw, state, ss):
+    """:func:`navigate_step` with per-environment bodies that merge and break
+    (:mod:`mrinav.nav.swarm`; ``sw``: :class:`~mrinav.nav.swarm.SwarmParams`, ``ss``:
+    :class:`~mrinav.nav.swarm.SwarmState`). Rewards weight every body by its magnetic
+    volume (its units over the units injected): progress and the terminal part sum to the
+    delivered minus the lost fraction of the dose."""
+    nbatch, nb, dim = state.pos.shape
+    zs = np.empty((nbatch, nb, dim))
+    oks = np.empty((nbatch, nb), dtype=np.bool_)
+    _swarm_motion(actions, params, sw, state, ss, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim),
+                  np.zeros(dim))
+    s = state
+    if params.kf_iso.cycle_time > 0.0:
+        tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
+                          params.kf_iso, s.x_est, s.P_est)
+    else:
+        tracker_batch(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks, params.kf,
+                      s.x_est, s.P_est)
+    for b in range(nbatch):
+        s.k[b] += 1
+    _swarm_progress(params, sw, state, ss)
+    all_envs = np.ones(nbatch, dtype=np.bool_)
+    _observe_batch(all_envs, params, state)
+    swarm_observe(all_envs, params, sw, state, ss)
+
+
+@njit
+def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g):
+    """As :func:`_step_motion`, environment by environment with its own body rows, then
+    the merges and breaks of the cycle (:func:`mrinav.nav.swarm.swarm_events`)."""
+    pos, status, parts, last_action = state.pos, state.status, state.parts, state.last_action
+    keys, episode, k = state.keys, state.episode, state.k
+    noise_std, p_drop = params.noise.std, params.noise.dropout
+    nbatch, nb, dim = pos.shape
+    p, s = params, state
+    for b in range(nbatch):
+        e = 0.0
+        for j in range(dim):
+            a[j] = min(1.0, max(-1.0, actions[b, j]))
+            last_action[b, j] = a[j]
+            e += a[j] * a[j]
+        gradient_pulses(a, params.scanner, state.rms[b], state.peak[b], state.ramp[b])
+        parts[b, 0] = 0.0
+        parts[b, 1] = 0.0
+        parts[b, 2] = -EFFORT_WEIGHT * e / dim
+        cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
+        for i in range(nb):
+            key = keys[b] ^ (np.uint64(i) << np.uint64(56))
+            ok = measure_one(pos[b, i], key, cnt, noise_std, p_drop, zs[b, i])
+            oks[b, i] = ok and status[b, i] == 0
+        record_rho0(b, state, p.tree, ss)
+        lo, hi = b, b + 1
+        advance_kernel(s.pos[lo:hi], s.vel[lo:hi], s.seg[lo:hi], s.status[lo:hi], s.time[lo:hi], s.peak[lo:hi],
+                       s.ramp[lo:hi], p.cycle, p.tree, env_bodies(ss, b), p.phys, ss.wtab[b], p.gvec, p.mdir,
+                       s.impulse[lo:hi], forces, radial, g)
+        swarm_events(b, p.cycle.repetition_time, _pulse_factor(s.time[b], p.phys), sw, p.tree, p.mdir, state, ss)
+
+
+@njit
+def _swarm_progress(params, sw, state, ss):
+    """:func:`_progress_batch` with bodies weighted by their units (dead slots skipped);
+    ``ss.delivered`` / ``ss.lost`` accumulate the decided fractions of the dose."""
+    starts, dirs, lens = params.tree.starts, params.tree.dirs, params.tree.lens
+    route = params.route
+    leaves, on_route, route_cum, route_len = route.leaves, route.on_route, route.route_cum, route.route_len
+    arrival = params.scales.arrival_fraction
+    pos, seg, status, target_idx = state.pos, state.seg, state.status, state.target_idx
+    progress, decided, parts, terminated = state.progress, state.decided, state.parts, state.terminated
+    inv = 1.0 / sw.n_units
+    for b in range(pos.shape[0]):
+        nb, dim = pos.shape[1], pos.shape[2]
+        ti = target_idx[b]
+        target = leaves[ti]
+        for i in range(nb):
+            if status[b, i] == DEAD or decided[b, i] != 0:
+                continue
+            w = ss.units[b, i] * inv
+            sg = seg[b, i]
+            if on_route[ti, sg]:
+                s = 0.0
+                for k in range(dim):
+                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+                newp = route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
+                parts[b, 0] += (newp - progress[b, i]) * w
+                progress[b, i] = newp
+            if sg == target:
+                s = 0.0
+                for k in range(dim):
+                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+                if s >= arrival * lens[sg] or status[b, i] != 0:
+                    decided[b, i] = 1
+                    parts[b, 1] += TERMINAL_REWARD * w
+                    ss.delivered[b] += w
+            elif not on_route[ti, sg] or (status[b, i] != 0):
+                decided[b, i] = -1
+                parts[b, 1] -= TERMINAL_REWARD * w
+                ss.lost[b] += w
+        parts[b, 0] /= route_len[target_idx[b]]
+        done = True
+        for i in range(nb):
+            if status[b, i] != DEAD and decided[b, i] == 0:
+                done = False
+        terminated[b] = done
+
+
+@njit
+def swarm_observe(mask, params, sw, state, ss):
+    """The swarm columns of the observation (environments in ``mask``): a dead slot's
+    per-body columns are zero; per slot, appended: visible (a live body in the tree, 0/1)
+    and its magnetic volume over the injected dose (what the size of its signal void
+    tells a tracker)."""
+    nbatch, nb, dim = state.pos.shape
+    per = 6 * dim + 8 + ((2 + dim) if params.privileged else 0)
+    base = nb * per + dim
+    obs = state.obs
+    inv = 1.0 / sw.n_units
+    for b in range(nbatch):
+        if not mask[b]:
+            continue
+        for i in range(nb):
+            if state.status[b, i] == DEAD:
+                for j in range(i * per, (i + 1) * per):
+                    obs[b, j] = 0.0
+                obs[b, base + 2 * i] = 0.0
+                obs[b, base + 2 * i + 1] = 0.0
+            else:
+                obs[b, base + 2 * i] = 1.0 if state.status[b, i] == 0 else 0.0
+                obs[b, base + 2 * i + 1] = ss.units[b, i] * inv
+
+
+@njit
+def swarm_reset_observe(mask, params, sw, state, ss):
+    """After :func:`navigate_reset`: every slot one unit (:func:`mrinav.nav.swarm.swarm_reset`)
+    and the swarm observation columns."""
+    swarm_reset(mask, sw, ss)
+    swarm_observe(mask, params, sw, state, ss)
+
+
+# ---------------------------------------------------------------------------------------
 # The core object
 # ---------------------------------------------------------------------------------------
 
@@ -601,25 +757,39 @@ class NavigateCore:
     another array raises."""
 
     #: attributes bound into the compiled calls (fixed after construction)
-    _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index"}
+    _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index", "swarm",
+                                              "swarm_state"}
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
-                 parallel: bool = False, ladder=None):
+                 parallel: bool = False, ladder=None, swarm=None):
         self.p = params
         #: the scenario's :class:`~mrinav.envs.ladder.LadderOptions` (rung-only behaviour, in
         #: NumPy after the compiled calls) or None
         self.ladder = ladder
+        #: the :class:`~mrinav.nav.swarm.SwarmParams` of a scenario whose bodies merge and
+        #: break (its own compiled step, :func:`navigate_step_swarm`), or None
+        self.swarm = swarm
         self.parallel = bool(parallel)
         self.num_envs = B = int(num_envs)
         self.random_target = bool(random_target)
         self.target_index = int(target_index)
-        self.state = new_state(B, params.dim, params.n_bodies, params.latency, params.privileged, ladder)
+        self.state = new_state(B, params.dim, params.n_bodies, params.latency, params.privileged, ladder, swarm)
         self.__dict__.update(self.state._asdict())
         self._actions = np.zeros((B, params.dim))
         self._mask = np.zeros(B, dtype=np.bool_)
-        self._step = Bound(navigate_step, self._actions, params, self.state)
-        self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state)
         self._reset = Bound(navigate_reset, self._mask, self.random_target, self.target_index, params, self.state)
+        if swarm is None:
+            self.swarm_state = None
+            self._step = Bound(navigate_step, self._actions, params, self.state)
+            self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state)
+        else:
+            from mrinav.nav.swarm import new_swarm_state
+
+            self.swarm_state = new_swarm_state(B, params.n_bodies, params.tree.lens.shape[0], params.wtab.shape[2])
+            self._step = self._step_parallel = Bound(navigate_step_swarm, self._actions, params, swarm, self.state,
+                                                     self.swarm_state)
+            self._swarm_reset = Bound(swarm_reset_observe, self._mask, params, swarm, self.state, self.swarm_state)
+            self._swarm_observe = Bound(swarm_observe, self._mask, params, swarm, self.state, self.swarm_state)
         self._ready = True
 
     def __setattr__(self, name, value):
@@ -633,6 +803,8 @@ class NavigateCore:
         rms_before = self.rms.copy() if self.ladder is not None else None
         self._mask[...] = mask
         self._reset()
+        if self.swarm is not None:
+            self._swarm_reset()
         if self.ladder is not None:
             reset_ladder(self, mask, rms_before)
             write_extras(self)
@@ -647,9 +819,25 @@ class NavigateCore:
         if self.ladder is not None:
             write_extras(self)
 
+    def observe(self, mask: np.ndarray) -> None:
+        """Rewrite the observations of the environments in ``mask`` from the state."""
+        self._mask[...] = mask
+        _observe_batch(self._mask, self.p, self.state)
+        if self.swarm is not None:
+            self._swarm_observe()
+
+    def state_arrays(self) -> dict:
+        """Every state array by name (the :class:`CoreState` fields; with a swarm also the
+        :class:`~mrinav.nav.swarm.SwarmState` fields prefixed ``sw_``), not copied."""
+        out = dict(self.state._asdict())
+        if self.swarm_state is not None:
+            out.update({"sw_" + k: v for k, v in self.swarm_state._asdict().items()})
+        return out
+
     def state_copy(self) -> dict:
-        """A deep copy of every state array (for the reference comparison and snapshots)."""
-        return {k: v.copy() for k, v in self.state._asdict().items()}
+        """A deep copy of every state array (for the reference comparison and snapshots;
+        names as :meth:`state_arrays`)."""
+        return {k: v.copy() for k, v in self.state_arrays().items()}
 
 
 def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
@@ -706,6 +894,89 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     return st
 
 
+def navigate_step_swarm_ref(core: NavigateCore, actions: np.ndarray) -> dict:
+    """NumPy reference of one :meth:`NavigateCore.step` of a swarm core
+    (:func:`navigate_step_swarm`) from its current state; does not modify ``core``.
+    Returns the new state arrays (names as :meth:`NavigateCore.state_arrays`)."""
+    from mrinav.nav.dynamics import _pulse_factor as _pf
+
+    p, sw = core.p, core.swarm
+    st = core.state_copy()
+    B, nb, d = st["pos"].shape
+    a = np.clip(np.asarray(actions, dtype=float).reshape(B, d), -1.0, 1.0)
+    st["last_action"] = a
+    st["peak"], st["ramp"], st["rms"] = gradient_pulses_ref(a, p.scanner, st["rms"])
+    cnt = (st["episode"] << np.uint64(32)) | st["k"].astype(np.uint64)
+    keys = st["keys"][:, None] ^ (np.arange(nb, dtype=np.uint64)[None, :] << np.uint64(56))
+    z, ok = measure_ref(st["pos"].reshape(B * nb, d), keys.reshape(-1), np.repeat(cnt, nb), p.noise.std,
+                        p.noise.dropout)
+    z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
+    impulse = np.zeros((B, d))
+    tree = p.tree
+    for b in range(B):
+        for i in range(nb):
+            sg = st["seg"][b, i]
+            s_ax = (st["pos"][b, i] - tree.starts[sg]) @ tree.dirs[sg]
+            rad = st["pos"][b, i] - tree.starts[sg] - s_ax * tree.dirs[sg]
+            st["sw_rho0"][b, i] = np.sqrt(rad @ rad)
+        bodies = BodyParams(st["sw_radius"][b], st["sw_moment"][b], st["sw_buoyant"][b], st["sw_mass"][b],
+                            st["sw_along"][b], st["sw_across"][b])
+        sl = slice(b, b + 1)
+        out = advance_cycle_ref(st["pos"][sl], st["vel"][sl], st["seg"][sl], st["status"][sl], st["time"][sl],
+                                st["peak"][sl], st["ramp"][sl], p.cycle, tree, bodies, p.phys, st["sw_wtab"][b],
+                                p.gvec, p.mdir)
+        st["pos"][sl], st["vel"][sl], st["seg"][sl], st["status"][sl], st["time"][sl], impulse[sl] = out
+        swarm_events_ref(st, b, p.cycle.repetition_time, float(_pf(float(st["time"][b]), p.phys)), sw, tree, p.mdir)
+    st["impulse"] = impulse
+    for b in range(B):
+        out = tracker_step_ref(st["x_lag"][b], st["P_lag"][b], st["zbuf"][b], st["okbuf"][b], st["ubuf"][b],
+                               int(st["k"][b]), p.latency, np.tile(impulse[b], (nb, 1)), z[b], ok[b], p.kf)
+        (st["x_lag"][b], st["P_lag"][b], st["zbuf"][b], st["okbuf"][b], st["ubuf"][b], st["x_est"][b],
+         st["P_est"][b]) = out
+    st["k"] = st["k"] + 1
+    pos, seg, status = st["pos"], st["seg"], st["status"]
+    starts, dirs, lens = tree.starts, tree.dirs, tree.lens
+    route = p.route
+    parts = np.zeros((B, 3))
+    parts[:, 2] = -EFFORT_WEIGHT * np.mean(a**2, axis=1)
+    ti = st["target_idx"]
+    for b in range(B):
+        target = route.leaves[ti[b]]
+        for i in range(nb):
+            if status[b, i] == DEAD or st["decided"][b, i] != 0:
+                continue
+            w = st["sw_units"][b, i] / sw.n_units
+            sg = seg[b, i]
+            s_ax = (pos[b, i] - starts[sg]) @ dirs[sg]
+            onr = route.on_route[ti[b], sg]
+            if onr:
+                newp = route.route_cum[ti[b], sg] + min(max(s_ax, 0.0), lens[sg])
+                parts[b, 0] += (newp - st["progress"][b, i]) * w
+                st["progress"][b, i] = newp
+            if sg == target:
+                if s_ax >= p.scales.arrival_fraction * lens[sg] or status[b, i] != 0:
+                    st["decided"][b, i] = 1
+                    parts[b, 1] += TERMINAL_REWARD * w
+                    st["sw_delivered"][b] += w
+            elif not onr or status[b, i] != 0:
+                st["decided"][b, i] = -1
+                parts[b, 1] -= TERMINAL_REWARD * w
+                st["sw_lost"][b] += w
+        parts[b, 0] /= route.route_len[ti[b]]
+    st["parts"] = parts
+    st["terminated"] = np.all((status == DEAD) | (st["decided"] != 0), axis=1)
+    obs = observe_ref(p, st["x_est"], st["P_est"], pos, seg, a, ti)
+    per = 6 * d + 8 + ((2 + d) if p.privileged else 0)
+    dead = status == DEAD
+    for i in range(nb):
+        obs[dead[:, i], i * per:(i + 1) * per] = 0.0
+    extra = np.zeros((B, 2 * nb), dtype=np.float32)
+    extra[:, 0::2] = np.where(dead, 0.0, (status == 0).astype(float))
+    extra[:, 1::2] = np.where(dead, 0.0, st["sw_units"] / sw.n_units)
+    st["obs"] = np.hstack([obs, extra]).astype(np.float32)
+    return st
+
+
 def observe_ref(p: CoreParams, x_est, P_est, pos, seg, last_action, target_idx) -> np.ndarray:
     """NumPy reference of the observation rows [B, obs_size] float32."""
     tree, route = p.tree, p.route
@@ -753,4 +1024,5 @@ def reset_draws_ref(keys, episode, nb, nleaves):
     return np.minimum((u_t * nleaves).astype(np.int64), nleaves - 1)
 
 
-refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.nav.dynamics", "mrinav.nav.tracking", "mrinav.jit"))
+refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.nav.dynamics", "mrinav.nav.tracking", "mrinav.jit",
+                         "mrinav.nav.swarm"))

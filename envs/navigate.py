@@ -24,7 +24,14 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     """The constant kernel records of a scenario (:class:`mrinav.envs._core.CoreParams`)."""
     tree, flow = scn.tree, scn.flow
     ta = vessels.tree_arrays(tree, flow)
-    pl = scn.motion_plan()
+    if scn.swarm is None:
+        pl = scn.motion_plan()
+    else:   # terms and dipole cutoff for every body size the swarm can form (chains of 1 … N units)
+        from mrinav.nav.dynamics import motion_plan
+        from mrinav.nav.swarm import chain_bodies
+
+        pl = motion_plan(chain_bodies(scn.bodies[0], len(scn.bodies)), tree, flow, scn.scanner, scn.fluid,
+                         substeps=sum(scn.substeps), inertial=scn.inertial)
     d = tree.dim
     mdir = np.zeros(d)
     mdir[-1] = 1.0  # B0 along the last axis (the bore axis z in 3-D; in 2-D the in-plane y axis)
@@ -45,6 +52,15 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         start=Start(axial=float(scn.start_axial), spacing=float(scn.start_spacing), spread=float(scn.start_spread)),
         scales=Scales(root_radius=r0, root_length=l0, reference_speed=float(flow.mean_speeds[tree.root]),
                       arrival_fraction=float(scn.arrival_fraction)))
+
+
+def swarm_core_params(scn: Scenario):
+    """The :class:`~mrinav.nav.swarm.SwarmParams` of a scenario with ``swarm`` options, or None."""
+    if scn.swarm is None:
+        return None
+    from mrinav.nav.swarm import swarm_params
+
+    return swarm_params(scn.swarm, scn.bodies[0], len(scn.bodies), scn.tree.radii, scn.fluid.viscosity, scn.fluid)
 
 
 def _target_index(scn: Scenario) -> tuple[bool, int]:
@@ -161,6 +177,8 @@ def apply_reset_options(core: NavigateCore, mask: np.ndarray, opts: dict) -> Non
                 x = x + (opts["start_offset"][i, j] * free) * e
             core.pos[m, i] = x
     _observe_batch(m, p, core.state)
+    if core.swarm is not None:
+        core.observe(m)
     if core.ladder is not None:
         write_extras(core)
 
@@ -298,13 +316,14 @@ class NavigateEnv(gym.Env):
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
         self.params = core_params(self.scenario, self.privileged)
         rnd, ti = _target_index(self.scenario)
-        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder)
+        self.swarm = swarm_core_params(self.scenario)
+        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder, swarm=self.swarm)
         self._base = (self.params, self.core)
         self._body_cores: dict = {}       # per-episode body (reset option) → (params, core)
         self._episode_body = None
         d = self.params.dim
         self.action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder)
+        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self._history: list[dict] = []
         self._seeded = False
@@ -312,7 +331,7 @@ class NavigateEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        opts = check_reset_options(options, self.params, "Navigate-v0.reset")
+        opts = check_reset_options(options, self.params, "Navigate-v0.reset", allow_body=self.swarm is None)
         super().reset(seed=seed)
         self._use_body(opts.get("body"))
         c = self.core
@@ -369,7 +388,7 @@ class NavigateEnv(gym.Env):
     def set_state(self, state: dict) -> None:
         """Restore a :meth:`get_state` copy, writing into the core's arrays in place."""
         self._use_body(state["body"])
-        for name, arr in self.core.state._asdict().items():
+        for name, arr in self.core.state_arrays().items():
             arr[...] = state["core"][name]
         self.np_random.bit_generator.state = copy.deepcopy(state["np_random"])
         self._seeded = bool(state["seeded"])
@@ -383,6 +402,11 @@ class NavigateEnv(gym.Env):
         if parts is not None:
             info.update(reward_progress=float(parts[0]), reward_terminal=float(parts[1]),
                         reward_effort=float(parts[2]))
+        if self.swarm is not None:
+            ss = c.swarm_state
+            info.update(success=bool(ss.delivered[0] >= self.scenario.swarm.success_fraction - 1e-12),
+                        delivered_fraction=float(ss.delivered[0]), lost_fraction=float(ss.lost[0]),
+                        units=ss.units[0].copy(), merges=int(ss.merges[0]), breaks=int(ss.breaks[0]))
         if self.privileged:
             info["true_position"] = c.pos[0].copy()
         return info
@@ -392,7 +416,10 @@ class NavigateEnv(gym.Env):
         d = self.params.dim
         return {"t": float(c.time[0]), "pos": c.pos[0].copy(), "est": c.x_est[0, :, :d].copy(),
                 "cov": c.P_est[0, :, :d, :d].copy(), "action": c.last_action[0].copy(),
-                "gradient": c.peak[0].copy(), "segment": c.seg[0].copy()}
+                "gradient": c.peak[0].copy(), "segment": c.seg[0].copy(),
+                **({} if c.swarm_state is None else {"units": c.swarm_state.units[0].copy(),
+                                                     "events": c.swarm_state.events[0].copy(),
+                                                     "status": c.status[0].copy()})}
 
     @property
     def history(self) -> list[dict]:

@@ -45,6 +45,7 @@ class Scenario:
     fluid: Fluid = BLOOD
     gravity: np.ndarray = field(default=None)
     ladder: object = None        # mrinav.envs.ladder.LadderOptions: rung-only behaviour (None: off)
+    swarm: object = None         # mrinav.nav.swarm.SwarmOptions: bodies merge and break (None: off)
 
     def __post_init__(self):
         if self.gravity is None:
@@ -322,6 +323,62 @@ def tree_lookahead(**o) -> Scenario:
 
 
 SCENARIOS.update({"bifurcation_heat": bifurcation_heat, "tree_lookahead": tree_lookahead})
+
+
+# ---------------------------------------------------------------------------------------
+# Swarm tasks: bodies that merge and break (mrinav.nav.swarm)
+# ---------------------------------------------------------------------------------------
+
+
+def swarm_injection(**o) -> Scenario:
+    """A bolus of eight 100 µm agglomerates injected together into the phantom Y; they merge
+    and may break on the way; deliver as much magnetic volume as possible to the target leaf.
+
+    Tree, flow, scanner and tracking as :func:`phantom` (2-D Y, 2 mm parent at 1 cm/s, Murray
+    children at ±30°; clinical 40 mT/m, 200 T/m/s, TR 30 ms, duty 0.5; tracking noise 50 µm,
+    latency 1 cycle, 5 % dropouts). Bodies: ``n_bodies`` = 8 units, the preset
+    ``agglomerate_100um`` (:data:`mrinav.nav.body.BODIES`: compact agglomerates 100 µm
+    across of 200 nm composite beads at packing 0.6), released 1 mm into the parent 200 µm
+    apart along the axis (4 unit radii, the presets' spacing) with random lateral offsets
+    within half the free radius: a bolus from a catheter tip. Eight units and their spacing
+    are this task's assumptions (no source; dose and catheter geometry vary).
+
+    What the physics gives (numbers from the laws, not tuned): one unit alone cannot be steered
+    here — lateral travel over the parent transit 0.58 R (``feasibility()``: travel ∝ a_h²)
+    against 5.2 R for the 300 µm preset; at 200–400 µm apart the head-to-tail dipole force
+    between two units (10⁻⁷ N) is ~30–500× their gradient force, so they chain along B0
+    within the first cycles, and a chain of k units moves k times the moment against a drag
+    that grows slower (rigid-body RPY mobility of the chain, :mod:`mrinav.nav.swarm`): merged,
+    the dose becomes steerable. Break-up: the unit Mason number at this vessel's wall shear
+    rate (8 v̄/D = 40 1/s, :func:`mrinav.laws.wall_shear_rate_pipe`) is 1.9e-4, and the
+    measured law (:data:`mrinav.laws.CHAIN_BREAKUP_SHEAR`, docs/aggregation.md §3) holds
+    chains up to 142 units there — with eight units nothing breaks in shear in this vessel
+    (a chain of 8 needs γ̇ ≈ 1.2e4 1/s); wall impacts at the gradient-driven approach speeds
+    are far below the extensional threshold. Break-up is on, as the physics says, and
+    happens only in harsher flows (tests and experiments/swarm_validation.py).
+
+    Reward and success: every body counts by its magnetic volume (units over 8): route
+    progress, +10 × the fraction arriving in the target leaf, −10 × the fraction entering a
+    wrong branch; ``info["delivered_fraction"]``; success (``info["success"]``) when at least
+    half the dose (:attr:`mrinav.nav.swarm.SwarmOptions.success_fraction` = 0.5) arrives.
+    """
+    from mrinav.nav.swarm import SwarmOptions
+
+    o.setdefault("n_bodies", 8)
+    o.setdefault("substeps", (4, 8))
+    tree = vessels.y_bifurcation(1e-3, 20e-3, dim=2, angle=math.radians(30.0), name="phantom_y")
+    s = _build("swarm_injection", "2-D Y phantom, 2 mm tube at 1 cm/s, bolus of 8 x 100 um agglomerates that "
+               "merge and break, clinical 40 mT/m", tree, 0.01, "agglomerate_100um", "clinical",
+               {"noise_std": 50e-6, "latency_cycles": 1, "dropout_probability": 0.05},
+               target=2, start_axial=1e-3, max_steps=400, overrides=o)
+    if not s.tree.cross_section == "pipe":
+        raise ConfigError("swarm_injection: the shear law needs round tubes (cross_section 'pipe')")
+    s.swarm = SwarmOptions(source="chain break-up: laws.CHAIN_BREAKUP_SHEAR / CHAIN_BREAKUP_EXTENSION "
+                                  "(docs/aggregation.md §3); merged shape: rigid-body RPY mobility of the chain")
+    return s
+
+
+SCENARIOS.update({"swarm_injection": swarm_injection})
 
 
 #: The overrides :func:`apply_overrides` can apply to a built :class:`Scenario`.

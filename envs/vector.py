@@ -29,7 +29,8 @@ from gymnasium.vector.utils import batch_space
 
 from ._checks import finite_actions
 from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, obs_size
-from .navigate import _target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights
+from .navigate import (_target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights,
+                       swarm_core_params)
 from .scenarios import Scenario, resolve_scenario
 
 
@@ -59,11 +60,12 @@ class NavigateVectorEnv(VectorEnv):
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
         self.params = core_params(self.scenario, self.privileged)
         rnd, ti = _target_index(self.scenario)
-        self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel, ladder=self.scenario.ladder)
+        self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel, ladder=self.scenario.ladder,
+                                 swarm=swarm_core_params(self.scenario))
         d = self.params.dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder)
+        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
         self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
@@ -169,7 +171,7 @@ class NavigateVectorEnv(VectorEnv):
 
     def set_state(self, state: dict) -> None:
         """Restore a :meth:`get_state` copy (the core's arrays written in place)."""
-        for name, arr in self.core.state._asdict().items():
+        for name, arr in self.core.state_arrays().items():
             arr[...] = state["core"][name]
         self.steps[...] = state["steps"]
         self.prev_done[...] = state["prev_done"]

@@ -26,11 +26,15 @@ from __future__ import annotations
 #: Per-task ids: scenario → its ``max_episode_steps`` (kept equal to the presets' own
 #: limits by tests/test_ladder.py; listed here so that registering imports no physics).
 TASK_STEPS = {"phantom": 400, "phantom_swarm": 400, "tree3d": 800, "artery_clinical": 200, "arteriole_bead": 100,
-              "bifurcation_heat": 120, "tree_lookahead": 150}
+              "bifurcation_heat": 120, "tree_lookahead": 150, "swarm_injection": 400}
 
 
 #: Mean episode return (default reward weights) at which a navigation task counts as solved.
 REWARD_THRESHOLD = 8.0
+#: Per-task thresholds where the task's reward differs (the swarm tasks weight bodies by
+#: magnetic volume: a return ≈ 1 + 10 (f − l) for delivered fraction f and lost fraction l;
+#: 5.0 is a mean delivered fraction of ≈ 0.7 with the rest lost).
+TASK_THRESHOLDS = {"swarm_injection": 5.0}
 
 
 def task_id(scenario: str) -> str:
@@ -49,7 +53,7 @@ def register_envs() -> None:
         if task_id(name) not in registry:
             register(id=task_id(name), entry_point="mrinav.envs.navigate:NavigateEnv",
                      vector_entry_point="mrinav.envs.vector:NavigateVectorEnv", max_episode_steps=steps,
-                     reward_threshold=REWARD_THRESHOLD, kwargs={"scenario": name})
+                     reward_threshold=TASK_THRESHOLDS.get(name, REWARD_THRESHOLD), kwargs={"scenario": name})
     if "mrinav/Aggregate-v0" not in registry:
         register(id="mrinav/Aggregate-v0", entry_point="mrinav.envs.aggregate:AggregateEnv", max_episode_steps=200)
 

@@ -718,3 +718,46 @@ def kinetic_size(t_over_tmag, area_fraction):
     ⟨N⟩ = 1 + A (t φ^β)^z (KINETIC_SIZE; measured for t = 1–300 t_mag, φ = 0.05–0.2)."""
     a, z, beta = KINETIC_SIZE
     return 1.0 + a * (t_over_tmag * area_fraction ** beta) ** z
+
+
+# =======================================================================================
+# Merge and break of navigated bodies — section owned by the navigation model's
+# aggregation (mrinav.nav.swarm, experiments/swarm_validation.py, docs/aggregation.md §7).
+# What the navigation takes from the measured laws above when bodies merge and break
+# while they are steered. Same rules: arithmetic and np functions only (no branches).
+# ---------------------------------------------------------------------------------------
+
+
+def poiseuille_pipe_shear_rate(radial_fraction, mean_speed, diameter):
+    """Local shear rate |du/dr| of tube Poiseuille flow at ``r = ξ R`` [1/s]:
+    ``(8 v̄ / D) ξ`` — the wall shear rate (:func:`wall_shear_rate_pipe`) times ξ (the
+    profile ``u = 2 v̄ (1 − ξ²)`` has ``du/dr = −4 v̄ ξ / R``)."""
+    return wall_shear_rate_pipe(mean_speed, diameter) * radial_fraction
+
+
+def impact_strain_rate(normal_speed, half_length):
+    """Strain rate of a body stopped by a wall, ``v_n / ℓ`` [1/s]: its approach speed
+    ``v_n`` [m/s] brought to zero across its half-length ``ℓ`` [m] along the impact.
+    An assumption of the navigation model (no measured impact law), used with the
+    extensional break-up law (:func:`chain_breakup_mason_extension`): the wall loads the
+    body as an extensional flow of that rate would."""
+    return normal_speed / half_length
+
+
+def chain_contact_distance(units_i, units_j, unit_radius):
+    """Centre distance at which two straight chains of ``units_i`` and ``units_j`` equal
+    spheres of radius ``unit_radius``, collinear along B0, touch head to tail [m]:
+    ``(n_i + n_j) a`` (each chain's half-length is ``n a``)."""
+    return (units_i + units_j) * unit_radius
+
+
+#: The pieces a chain breaks into: at its middle bond (measured: n = 8 → 4 + 4 in
+#: extension, n = 96 → 48 + 48 in shear; docs/aggregation.md §3), i.e. ⌊n/2⌋ and ⌈n/2⌉.
+CHAIN_BREAK_FRACTION = 0.5
+
+
+def chain_break_pieces(n):
+    """Sizes ``(⌊n/2⌋, n − ⌊n/2⌋)`` of the two pieces of a chain of ``n`` units that breaks
+    (:data:`CHAIN_BREAK_FRACTION`: the middle bond; integer arithmetic)."""
+    first = n // 2
+    return first, n - first
