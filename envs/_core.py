@@ -615,7 +615,7 @@ def navigate_step_swarm(actions, params, sw, state, ss):
     zs = np.empty((nbatch, nb, dim))
     oks = np.empty((nbatch, nb), dtype=np.bool_)
     _swarm_motion(actions, params, sw, state, ss, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim),
-                  np.zeros(dim))
+                  np.zeros(dim), np.zeros((nb, dim)), np.zeros((nb, dim)))
     s = state
     if params.kf_iso.cycle_time > 0.0:
         tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
@@ -632,9 +632,11 @@ def navigate_step_swarm(actions, params, sw, state, ss):
 
 
 @njit
-def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g):
-    """As :func:`_step_motion`, environment by environment with its own body rows, then
-    the merges and breaks of the cycle (:func:`mrinav.nav.swarm.swarm_events`)."""
+def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g, f2, v2):
+    """As :func:`_step_motion`, environment by environment with its own body rows (the body
+    step without pair forces: ``params.phys.dipole_cutoff`` is 0 on a swarm core), then the
+    cycle's dipole-pair drift, merges and breaks (:func:`mrinav.nav.swarm.swarm_events`).
+    Scratch ``f2``, ``v2`` [nb, dim]."""
     pos, status, parts, last_action = state.pos, state.status, state.parts, state.last_action
     keys, episode, k = state.keys, state.episode, state.k
     noise_std, p_drop = params.noise.std, params.noise.dropout
@@ -660,7 +662,8 @@ def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g)
         advance_kernel(s.pos[lo:hi], s.vel[lo:hi], s.seg[lo:hi], s.status[lo:hi], s.time[lo:hi], s.peak[lo:hi],
                        s.ramp[lo:hi], p.cycle, p.tree, env_bodies(ss, b), p.phys, ss.wtab[b], p.gvec, p.mdir,
                        s.impulse[lo:hi], forces, radial, g)
-        swarm_events(b, p.cycle.repetition_time, _pulse_factor(s.time[b], p.phys), sw, p.tree, p.mdir, state, ss)
+        swarm_events(b, p.cycle.repetition_time, _pulse_factor(s.time[b], p.phys), sw, p.tree, p.phys, p.mdir, state,
+                     ss, f2, v2)
 
 
 @njit
@@ -926,7 +929,8 @@ def navigate_step_swarm_ref(core: NavigateCore, actions: np.ndarray) -> dict:
                                 st["peak"][sl], st["ramp"][sl], p.cycle, tree, bodies, p.phys, st["sw_wtab"][b],
                                 p.gvec, p.mdir)
         st["pos"][sl], st["vel"][sl], st["seg"][sl], st["status"][sl], st["time"][sl], impulse[sl] = out
-        swarm_events_ref(st, b, p.cycle.repetition_time, float(_pf(float(st["time"][b]), p.phys)), sw, tree, p.mdir)
+        swarm_events_ref(st, b, p.cycle.repetition_time, float(_pf(float(st["time"][b]), p.phys)), sw, tree, p.phys,
+                         p.mdir)
     st["impulse"] = impulse
     for b in range(B):
         out = tracker_step_ref(st["x_lag"][b], st["P_lag"][b], st["zbuf"][b], st["okbuf"][b], st["ubuf"][b],

@@ -32,6 +32,8 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
 
         pl = motion_plan(chain_bodies(scn.bodies[0], len(scn.bodies)), tree, flow, scn.scanner, scn.fluid,
                          substeps=sum(scn.substeps), inertial=scn.inertial)
+        # the pair forces move to the swarm's adaptive pair drift (mrinav.nav.swarm.pair_drift)
+        pl = {**pl, "phys": pl["phys"]._replace(dipole_cutoff=0.0)}
     d = tree.dim
     mdir = np.zeros(d)
     mdir[-1] = 1.0  # B0 along the last axis (the bore axis z in 3-D; in 2-D the in-plane y axis)
@@ -58,9 +60,14 @@ def swarm_core_params(scn: Scenario):
     """The :class:`~mrinav.nav.swarm.SwarmParams` of a scenario with ``swarm`` options, or None."""
     if scn.swarm is None:
         return None
-    from mrinav.nav.swarm import swarm_params
+    from mrinav.nav.dynamics import motion_plan
+    from mrinav.nav.swarm import chain_bodies, swarm_params
 
-    return swarm_params(scn.swarm, scn.bodies[0], len(scn.bodies), scn.tree.radii, scn.fluid.viscosity, scn.fluid)
+    bodies = chain_bodies(scn.bodies[0], len(scn.bodies))
+    pl = motion_plan(bodies, scn.tree, scn.flow, scn.scanner, scn.fluid, substeps=sum(scn.substeps),
+                     inertial=scn.inertial)
+    return swarm_params(scn.swarm, scn.bodies[0], len(scn.bodies), scn.tree.radii, scn.fluid.viscosity, scn.fluid,
+                        bodies=bodies, dipole_cutoff=pl["phys"].dipole_cutoff)
 
 
 def _target_index(scn: Scenario) -> tuple[bool, int]:

@@ -79,6 +79,8 @@ _stable = jit_law(laws.largest_stable_size)
 _shear_rate = jit_law(laws.poiseuille_pipe_shear_rate)
 _impact_rate = jit_law(laws.impact_strain_rate)
 _pieces = jit_law(laws.chain_break_pieces)
+_dip_force = jit_law(laws.dipole_force_coeffs)
+_stokes = jit_law(laws.stokes_drag)
 
 
 @dataclass(frozen=True)
@@ -95,8 +97,13 @@ class SwarmOptions:
     """(A, b) of the extensional threshold (impacts; ``laws.CHAIN_BREAKUP_EXTENSION``)."""
     vdw_ratio: float = 0.0
     """Λ = F_vdW/F_dd between units (0 for agglomerates of tens of µm: Λ ∝ 1/a)."""
-    merge_gap: float = 0.05
+    merge_gap: float = 0.01
     """Contact tolerance: capsule distance ≤ 2 a_u (1 + merge_gap) [-]."""
+    drift_fraction: float = 0.2
+    """Pair drift: no body moves more than this fraction of a_u, and no closing pair more
+    than this fraction of its gap, in one drift step [-]."""
+    max_drift_steps: int = 5000
+    """Drift steps per cycle at most (the rest of the cycle's pair drift is dropped)."""
     coaxial: float = 1.0
     """Head-to-tail contact: axes within coaxial · a_u across B0 [-]."""
     success_fraction: float = 0.5
@@ -131,6 +138,9 @@ class SwarmParams(NamedTuple):
     cohesion: float              #: 1 + Λ/ζ(3) [-]
     contact: float               #: 2 a_u (1 + merge_gap) [m]
     coaxial: float               #: coaxial · a_u [m]
+    dipole_cutoff: float         #: pair distance beyond which dipole forces are skipped [m]
+    drift_fraction: float        #: largest move per drift step, of a gap or of a_u [-]
+    max_drift_steps: int         #: drift steps per cycle at most
     k_radius: np.ndarray         #: [N+1] a_h(k) [m]
     k_moment: np.ndarray         #: [N+1] k m_u [A·m²]
     k_buoyant: np.ndarray        #: [N+1] V_s(ρ_s − ρ_f) [kg]
@@ -185,9 +195,10 @@ def chain_bodies(unit: Body, n: int) -> list[Body]:
 
 
 def swarm_params(options: SwarmOptions, unit: Body, n_units: int, radii: np.ndarray, viscosity: float,
-                 fluid: Fluid = BLOOD, bodies: list[Body] | None = None) -> SwarmParams:
+                 fluid: Fluid = BLOOD, bodies: list[Body] | None = None, dipole_cutoff: float = np.inf) -> SwarmParams:
     """The :class:`SwarmParams` of ``n_units`` units ``unit`` in a tree with segment radii
-    ``radii`` [m] (``bodies``: the chain bodies, :func:`chain_bodies`, if already built)."""
+    ``radii`` [m] (``bodies``: the chain bodies, :func:`chain_bodies`, if already built;
+    ``dipole_cutoff`` [m]: the plan's, :func:`mrinav.nav.dynamics.motion_plan` of the chains)."""
     bodies = chain_bodies(unit, n_units) if bodies is None else bodies
     bp = body_params([bodies[0]] + list(bodies), fluid)
     wt = wall_table(bp.hydrodynamic_radius, radii)
@@ -198,7 +209,8 @@ def swarm_params(options: SwarmOptions, unit: Body, n_units: int, radii: np.ndar
         shear_a=float(options.shear_law[0]), shear_b=float(options.shear_law[1]),
         ext_a=float(options.extension_law[0]), ext_b=float(options.extension_law[1]),
         cohesion=1.0 + float(options.vdw_ratio) / laws.ZETA3, contact=2.0 * a_u * (1.0 + float(options.merge_gap)),
-        coaxial=float(options.coaxial) * a_u, k_radius=bp.hydrodynamic_radius, k_moment=bp.moment,
+        coaxial=float(options.coaxial) * a_u, dipole_cutoff=float(dipole_cutoff),
+        drift_fraction=float(options.drift_fraction), max_drift_steps=int(options.max_drift_steps), k_radius=bp.hydrodynamic_radius, k_moment=bp.moment,
         k_buoyant=bp.buoyant_mass, k_mass=bp.effective_mass, k_along=bp.drag_along_field,
         k_across=bp.drag_across_field, k_wtab=wt)
 
@@ -305,24 +317,6 @@ def _merge_pair(b, i, j, sw, state, ss):
 
 
 @njit
-def _touching(b, i, j, sw, pos, mdir, ss):
-    """Whether the chains of slots ``i`` and ``j`` touch head to tail."""
-    dim = pos.shape[2]
-    dm = 0.0
-    d2 = 0.0
-    for k in range(dim):
-        d = pos[b, i, k] - pos[b, j, k]
-        dm += d * mdir[k]
-        d2 += d * d
-    perp = math.sqrt(max(d2 - dm * dm, 0.0))
-    if perp > sw.coaxial:
-        return False
-    a = sw.unit_radius
-    gap = max(abs(dm) - (ss.units[b, i] - 1) * a - (ss.units[b, j] - 1) * a, 0.0)
-    return gap * gap + perp * perp <= sw.contact * sw.contact
-
-
-@njit
 def _clamp_body(b, i, state, tree, a):
     """Keep body ``[b, i]`` (radius ``a``) inside the lumen of its segment."""
     pos, seg = state.pos, state.seg
@@ -407,28 +401,176 @@ def break_criterion(k, rho, rho0, radius, vmean_pulsed, mdir_radial, sw, a_h, at
 
 
 @njit
-def swarm_events(b, tr, pulse, sw, tree, mdir, state, ss):
-    """Merges, then breaks, of environment ``b`` after its cycle (module docstring).
-    ``tr``: the cycle [s]; ``pulse``: the pulsatile factor of the mean flow at the cycle end."""
+def _capsule(b, i, j, sw, pos, mdir, ss):
+    """Distance of the chains' axis segments (capsules along B0) of slots ``i``, ``j`` [m]
+    and the offset of their axes across B0 [m]."""
+    dim = pos.shape[2]
+    dm = 0.0
+    d2 = 0.0
+    for k in range(dim):
+        d = pos[b, i, k] - pos[b, j, k]
+        dm += d * mdir[k]
+        d2 += d * d
+    perp = math.sqrt(max(d2 - dm * dm, 0.0))
+    a = sw.unit_radius
+    ax = max(abs(dm) - (ss.units[b, i] - 1) * a - (ss.units[b, j] - 1) * a, 0.0)
+    return math.sqrt(ax * ax + perp * perp), perp
+
+
+@njit
+def _merge_all(b, sw, tree, mdir, state, ss):
+    """Merge every touching pair of undecided live bodies of environment ``b`` (repeated
+    until none is left)."""
+    nb = state.pos.shape[1]
+    status, decided = state.status, state.decided
+    changed = True
+    while changed:
+        changed = False
+        for i in range(nb):
+            if status[b, i] != 0 or decided[b, i] != 0:
+                continue
+            for j in range(i + 1, nb):
+                if status[b, j] != 0 or decided[b, j] != 0:
+                    continue
+                dist, perp = _capsule(b, i, j, sw, state.pos, mdir, ss)
+                if perp <= sw.coaxial and dist <= sw.contact:
+                    _merge_pair(b, i, j, sw, state, ss)
+                    _clamp_body(b, i, state, tree, ss.radius[b, i])
+                    changed = True
+
+
+@njit
+def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
+    """The dipole–dipole drift of the bodies of environment ``b`` over one cycle ``tr`` [s],
+    with the merges it brings (operator splitting: the body step runs without pair forces,
+    ``Phys.dipole_cutoff`` = 0, and this adds their overdamped drift). Adaptive steps: no
+    body moves more than ``drift_fraction · a_u`` and no closing pair more than
+    ``drift_fraction`` of its gap per step (the head-to-tail contact force of two units is
+    ~10⁴ × their gradient force: a fixed step would fling them through each other). Drag:
+    ``6πη a_h k / W`` with the drag factors along/across B0 and the KDF wall factor at the
+    table's lowest Re (the Stokes limit). Overlapping bodies are pushed apart as in the body
+    step and kept in the lumen; touching chains merge (:func:`_merge_all`). ``f``, ``v``:
+    scratch [nb, dim]. Returns the number of drift steps."""
+    pos, status = state.pos, state.status
+    seg = state.seg
+    nb, dim = pos.shape[1], pos.shape[2]
+    a_u = sw.unit_radius
+    frac = sw.drift_fraction
+    t = 0.0
+    n = 0
+    while t < tr and n < sw.max_drift_steps:
+        n += 1
+        for i in range(nb):
+            for k in range(dim):
+                f[i, k] = 0.0
+                v[i, k] = 0.0
+        pairs = False
+        for i in range(nb):
+            if status[b, i] != 0:
+                continue
+            for j in range(i + 1, nb):
+                if status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                for k in range(dim):
+                    d = pos[b, i, k] - pos[b, j, k]
+                    r2 += d * d
+                r = math.sqrt(r2)
+                if r >= sw.dipole_cutoff or r <= 0.0:
+                    continue
+                pairs = True
+                rc = max(r, ss.radius[b, i] + ss.radius[b, j])
+                mi, mj = ss.moment[b, i], ss.moment[b, j]
+                mi_r, mj_r = 0.0, 0.0
+                for k in range(dim):
+                    rh = (pos[b, i, k] - pos[b, j, k]) / r
+                    mi_r += mi * mdir[k] * rh
+                    mj_r += mj * mdir[k] * rh
+                c_mj, c_mi, c_r = _dip_force(rc, mi_r, mj_r, mi * mj)
+                for k in range(dim):
+                    rh = (pos[b, i, k] - pos[b, j, k]) / r
+                    fk = c_mj * mj * mdir[k] + c_mi * mi * mdir[k] + c_r * rh
+                    f[i, k] += fk
+                    f[j, k] -= fk
+        if not pairs:
+            break
+        dt = tr - t
+        for i in range(nb):
+            if status[b, i] != 0:
+                continue
+            c = _stokes(1.0, ss.radius[b, i], phys.viscosity)
+            if phys.wall:
+                c = c / ss.wtab[b, i, seg[b, i], 0, 0]
+            fm = 0.0
+            for k in range(dim):
+                fm += f[i, k] * mdir[k]
+            sp2 = 0.0
+            for k in range(dim):
+                v[i, k] = (fm * mdir[k] / ss.along[b, i] + (f[i, k] - fm * mdir[k]) / ss.across[b, i]) / c
+                sp2 += v[i, k] * v[i, k]
+            sp = math.sqrt(sp2)
+            if sp > 0.0:
+                dt = min(dt, frac * a_u / sp)
+        for i in range(nb):
+            if status[b, i] != 0:
+                continue
+            for j in range(i + 1, nb):
+                if status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                cl = 0.0
+                for k in range(dim):
+                    d = pos[b, i, k] - pos[b, j, k]
+                    r2 += d * d
+                    cl -= (v[i, k] - v[j, k]) * d
+                r = math.sqrt(r2)
+                if r <= 0.0 or cl <= 0.0:
+                    continue
+                cl = cl / r
+                dist, perp = _capsule(b, i, j, sw, pos, mdir, ss)
+                gap = min(r - ss.radius[b, i] - ss.radius[b, j], dist - 2.0 * a_u)
+                if gap > 0.0:
+                    dt = min(dt, frac * gap / cl)
+        for i in range(nb):
+            if status[b, i] != 0:
+                continue
+            for k in range(dim):
+                pos[b, i, k] += v[i, k] * dt
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                for k in range(dim):
+                    d = pos[b, i, k] - pos[b, j, k]
+                    r2 += d * d
+                r = math.sqrt(r2)
+                gap = ss.radius[b, i] + ss.radius[b, j] - r
+                if gap > 0.0 and r > 0.0:
+                    for k in range(dim):
+                        d = 0.5 * gap * (pos[b, i, k] - pos[b, j, k]) / r
+                        pos[b, i, k] += d
+                        pos[b, j, k] -= d
+        for i in range(nb):
+            if status[b, i] == 0:
+                _clamp_body(b, i, state, tree, ss.radius[b, i])
+        t += dt
+        if sw.merge:
+            _merge_all(b, sw, tree, mdir, state, ss)
+    return n
+
+
+@njit
+def swarm_events(b, tr, pulse, sw, tree, phys, mdir, state, ss, f, v):
+    """The cycle's pair drift and merges (:func:`pair_drift`), then the breaks, of
+    environment ``b`` (module docstring). ``tr``: the cycle [s]; ``pulse``: the pulsatile
+    factor of the mean flow at the cycle end; ``f``, ``v``: scratch [nb, dim]."""
     nb, dim = state.pos.shape[1], state.pos.shape[2]
     status, decided, seg, pos = state.status, state.decided, state.seg, state.pos
     starts, dirs, radii, vmean = tree.starts, tree.dirs, tree.radii, tree.vmean
     for i in range(nb):
         ss.events[b, i] = EVENT_NONE
-    if sw.merge:
-        changed = True
-        while changed:
-            changed = False
-            for i in range(nb):
-                if status[b, i] != 0 or decided[b, i] != 0:
-                    continue
-                for j in range(i + 1, nb):
-                    if status[b, j] != 0 or decided[b, j] != 0:
-                        continue
-                    if _touching(b, i, j, sw, pos, mdir, ss):
-                        _merge_pair(b, i, j, sw, state, ss)
-                        _clamp_body(b, i, state, tree, ss.radius[b, i])
-                        changed = True
+    pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v)
     if sw.breakup:
         for i in range(nb):
             k = ss.units[b, i]
@@ -456,18 +598,19 @@ def swarm_events(b, tr, pulse, sw, tree, mdir, state, ss):
 
 
 # ---------------------------------------------------------------------------------------
-# NumPy reference twin
+# NumPy reference twin (scalar Python, the kernels' operations in their order)
 # ---------------------------------------------------------------------------------------
 
 
-def swarm_events_ref(st: dict, b: int, tr: float, pulse: float, sw: SwarmParams, tree, mdir) -> None:
+def swarm_events_ref(st: dict, b: int, tr: float, pulse: float, sw: SwarmParams, tree, phys, mdir) -> int:
     """NumPy reference of :func:`swarm_events` on a dict of state arrays ``st`` (the
     :class:`~mrinav.envs._core.CoreState` and :class:`SwarmState` names, swarm ones
-    prefixed ``sw_``), in place, for environment ``b``."""
+    prefixed ``sw_``), in place, for environment ``b``. Returns the drift steps."""
     pos, vel, seg, status, decided = st["pos"], st["vel"], st["seg"], st["status"], st["decided"]
-    units = st["sw_units"]
-    nb = pos.shape[1]
+    units, rad, mom = st["sw_units"], st["sw_radius"], st["sw_moment"]
+    nb, dim = pos.shape[1], pos.shape[2]
     a = sw.unit_radius
+    md = [float(x) for x in mdir]
 
     def setk(i, k):
         units[b, i] = k
@@ -478,99 +621,221 @@ def swarm_events_ref(st: dict, b: int, tr: float, pulse: float, sw: SwarmParams,
 
     def clamp(i, a_h):
         sg = seg[b, i]
-        s = (pos[b, i] - tree.starts[sg]) @ tree.dirs[sg]
-        rad = pos[b, i] - tree.starts[sg] - s * tree.dirs[sg]
-        rn = np.sqrt(rad @ rad)
+        s = 0.0
+        for k in range(dim):
+            s += (pos[b, i, k] - tree.starts[sg, k]) * tree.dirs[sg, k]
+        r2 = 0.0
+        for k in range(dim):
+            d = pos[b, i, k] - tree.starts[sg, k] - s * tree.dirs[sg, k]
+            r2 += d * d
+        rn = math.sqrt(r2)
         lim = max(tree.radii[sg] - a_h, 0.0)
         if rn > lim:
-            pos[b, i] = tree.starts[sg] + s * tree.dirs[sg] + rad * (lim / rn)
+            fct = lim / rn
+            for k in range(dim):
+                d = pos[b, i, k] - tree.starts[sg, k] - s * tree.dirs[sg, k]
+                pos[b, i, k] = tree.starts[sg, k] + s * tree.dirs[sg, k] + d * fct
 
-    def live(i):
-        return status[b, i] == 0 and decided[b, i] == 0
+    def capsule(i, j):
+        dm, d2 = 0.0, 0.0
+        for k in range(dim):
+            d = pos[b, i, k] - pos[b, j, k]
+            dm += d * md[k]
+            d2 += d * d
+        perp = math.sqrt(max(d2 - dm * dm, 0.0))
+        ax = max(abs(dm) - (units[b, i] - 1) * a - (units[b, j] - 1) * a, 0.0)
+        return math.sqrt(ax * ax + perp * perp), perp
 
-    st["sw_events"][b] = EVENT_NONE
-    if sw.merge:
+    def merge(i, j):
+        ki, kj = int(units[b, i]), int(units[b, j])
+        wi, wj = ki / (ki + kj), kj / (ki + kj)
+        for k in range(dim):
+            pos[b, i, k] = wi * pos[b, i, k] + wj * pos[b, j, k]
+            vel[b, i, k] = wi * vel[b, i, k] + wj * vel[b, j, k]
+        if kj > ki:
+            seg[b, i] = seg[b, j]
+        st["progress"][b, i] = wi * st["progress"][b, i] + wj * st["progress"][b, j]
+        for name in ("x_est", "x_lag"):
+            st[name][b, i] = wi * st[name][b, i] + wj * st[name][b, j]
+        for name in ("P_est", "P_lag"):
+            st[name][b, i] = np.maximum(st[name][b, i], st[name][b, j])
+        setk(i, ki + kj)
+        units[b, j] = 0
+        status[b, j] = DEAD
+        vel[b, j] = 0.0
+        st["sw_events"][b, i] = EVENT_MERGED
+        st["sw_events"][b, j] = EVENT_NONE
+        st["sw_merges"][b] += 1
+        clamp(i, rad[b, i])
+
+    def merge_all():
         changed = True
         while changed:
             changed = False
             for i in range(nb):
-                if not live(i):
+                if status[b, i] != 0 or decided[b, i] != 0:
                     continue
                 for j in range(i + 1, nb):
-                    if not live(j):
+                    if status[b, j] != 0 or decided[b, j] != 0:
                         continue
-                    d = pos[b, i] - pos[b, j]
-                    dm = d @ mdir
-                    perp = np.sqrt(max(d @ d - dm * dm, 0.0))
-                    gap = max(abs(dm) - (units[b, i] - 1) * a - (units[b, j] - 1) * a, 0.0)
-                    if perp > sw.coaxial or gap * gap + perp * perp > sw.contact * sw.contact:
-                        continue
-                    ki, kj = units[b, i], units[b, j]
-                    wi, wj = ki / (ki + kj), kj / (ki + kj)
-                    pos[b, i] = wi * pos[b, i] + wj * pos[b, j]
-                    vel[b, i] = wi * vel[b, i] + wj * vel[b, j]
-                    if kj > ki:
-                        seg[b, i] = seg[b, j]
-                    st["progress"][b, i] = wi * st["progress"][b, i] + wj * st["progress"][b, j]
-                    for name in ("x_est", "x_lag"):
-                        st[name][b, i] = wi * st[name][b, i] + wj * st[name][b, j]
-                    for name in ("P_est", "P_lag"):
-                        st[name][b, i] = np.maximum(st[name][b, i], st[name][b, j])
-                    setk(i, ki + kj)
-                    units[b, j] = 0
-                    status[b, j] = DEAD
-                    vel[b, j] = 0.0
-                    st["sw_events"][b, i] = EVENT_MERGED
-                    st["sw_events"][b, j] = EVENT_NONE
-                    st["sw_merges"][b] += 1
-                    clamp(i, st["sw_radius"][b, i])
-                    changed = True
-    if sw.breakup:
+                    dist, perp = capsule(i, j)
+                    if perp <= sw.coaxial and dist <= sw.contact:
+                        merge(i, j)
+                        changed = True
+
+    st["sw_events"][b] = EVENT_NONE
+    # pair drift with merges
+    t, n = 0.0, 0
+    while t < tr and n < sw.max_drift_steps:
+        n += 1
+        f = np.zeros((nb, dim))
+        v = np.zeros((nb, dim))
+        pairs = False
         for i in range(nb):
-            k = int(units[b, i])
-            if not live(i) or k < 2 or st["sw_events"][b, i] == EVENT_BROKEN:
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                d = [pos[b, i, k] - pos[b, j, k] for k in range(dim)]
+                r = math.sqrt(sum_sq(d))
+                if r >= sw.dipole_cutoff or r <= 0.0:
+                    continue
+                pairs = True
+                rc = max(r, rad[b, i] + rad[b, j])
+                mi, mj = float(mom[b, i]), float(mom[b, j])
+                mi_r = mj_r = 0.0
+                for k in range(dim):
+                    rh = d[k] / r
+                    mi_r += mi * md[k] * rh
+                    mj_r += mj * md[k] * rh
+                c_mj, c_mi, c_r = laws.dipole_force_coeffs(rc, mi_r, mj_r, mi * mj)
+                for k in range(dim):
+                    fk = c_mj * mj * md[k] + c_mi * mi * md[k] + c_r * (d[k] / r)
+                    f[i, k] += fk
+                    f[j, k] -= fk
+        if not pairs:
+            break
+        dt = tr - t
+        for i in range(nb):
+            if status[b, i] != 0:
                 continue
-            sg = seg[b, i]
-            R = tree.radii[sg]
-            s = (pos[b, i] - tree.starts[sg]) @ tree.dirs[sg]
-            rad = pos[b, i] - tree.starts[sg] - s * tree.dirs[sg]
-            rho = np.sqrt(rad @ rad)
-            mrad = abs(rad @ mdir) / rho if rho > 0 else 0.0
-            a_h = st["sw_radius"][b, i]
-            gam = laws.poiseuille_pipe_shear_rate(rho / R, tree.vmean[sg] * pulse, 2.0 * R) * mrad
-            mn = laws.mason_number(sw.viscosity, gam, a, sw.unit_moment)
-            brk = mn > 0 and k > laws.largest_stable_size(mn, (sw.shear_a, sw.shear_b), 1.0)
-            rho0 = st["sw_rho0"][b, i]
-            if rho >= (R - a_h) * (1.0 - 1e-9) and rho > rho0:
-                eps = laws.impact_strain_rate((rho - rho0) / tr, k * a)
-                mi = laws.mason_number(sw.viscosity, eps, a, sw.unit_moment)
-                brk = brk or (mi > 0 and k > laws.largest_stable_size(mi, (sw.ext_a, sw.ext_b), sw.cohesion))
-            if not brk:
-                continue
-            dead = np.flatnonzero(status[b] == DEAD)
-            if dead.size == 0:
-                continue
-            j = int(dead[0])
-            k1, k2 = laws.chain_break_pieces(k)
-            c = pos[b, i].copy()
-            half = (sw.contact - 2.0 * a) + 0.01 * a
-            pos[b, j] = c + (k1 * a + half) * mdir
-            pos[b, i] = c + (-(k2 * a + half)) * mdir
-            vel[b, j] = vel[b, i]
-            seg[b, j] = seg[b, i]
-            status[b, j] = 0
-            decided[b, j] = 0
-            for name in ("progress",):
-                st[name][b, j] = st[name][b, i]
-            for name in ("x_est", "P_est", "x_lag", "P_lag", "zbuf", "okbuf", "ubuf"):
-                st[name][b, j] = st[name][b, i]
-            setk(i, k1)
-            setk(j, k2)
-            clamp(i, sw.k_radius[k1])
-            clamp(j, sw.k_radius[k2])
-            st["sw_events"][b, i] = EVENT_BROKEN
-            st["sw_events"][b, j] = EVENT_BROKEN
-            st["sw_breaks"][b] += 1
+            c = laws.stokes_drag(1.0, rad[b, i], phys.viscosity)
+            if phys.wall:
+                c = c / st["sw_wtab"][b, i, seg[b, i], 0, 0]
+            fm = 0.0
+            for k in range(dim):
+                fm += f[i, k] * md[k]
+            for k in range(dim):
+                v[i, k] = (fm * md[k] / st["sw_along"][b, i] + (f[i, k] - fm * md[k]) / st["sw_across"][b, i]) / c
+            sp = math.sqrt(sum_sq(v[i]))
+            if sp > 0.0:
+                dt = min(dt, sw.drift_fraction * a / sp)
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                r2, cl = 0.0, 0.0
+                for k in range(dim):
+                    d = pos[b, i, k] - pos[b, j, k]
+                    r2 += d * d
+                    cl -= (v[i, k] - v[j, k]) * d
+                r = math.sqrt(r2)
+                if r <= 0.0 or cl <= 0.0:
+                    continue
+                cl = cl / r
+                dist, _ = capsule(i, j)
+                gap = min(r - rad[b, i] - rad[b, j], dist - 2.0 * a)
+                if gap > 0.0:
+                    dt = min(dt, sw.drift_fraction * gap / cl)
+        for i in range(nb):
+            if status[b, i] == 0:
+                for k in range(dim):
+                    pos[b, i, k] += v[i, k] * dt
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                for k in range(dim):
+                    d = pos[b, i, k] - pos[b, j, k]
+                    r2 += d * d
+                r = math.sqrt(r2)
+                gap = rad[b, i] + rad[b, j] - r
+                if gap > 0.0 and r > 0.0:
+                    for k in range(dim):
+                        d = 0.5 * gap * (pos[b, i, k] - pos[b, j, k]) / r
+                        pos[b, i, k] += d
+                        pos[b, j, k] -= d
+        for i in range(nb):
+            if status[b, i] == 0:
+                clamp(i, rad[b, i])
+        t += dt
+        if sw.merge:
+            merge_all()
+    steps = n
+    if not sw.breakup:
+        return steps
+    for i in range(nb):
+        k = int(units[b, i])
+        if status[b, i] != 0 or decided[b, i] != 0 or k < 2 or st["sw_events"][b, i] == EVENT_BROKEN:
+            continue
+        sg = seg[b, i]
+        R = tree.radii[sg]
+        s = 0.0
+        for kk in range(dim):
+            s += (pos[b, i, kk] - tree.starts[sg, kk]) * tree.dirs[sg, kk]
+        r2, mr = 0.0, 0.0
+        for kk in range(dim):
+            d = pos[b, i, kk] - tree.starts[sg, kk] - s * tree.dirs[sg, kk]
+            r2 += d * d
+            mr += d * md[kk]
+        rho = math.sqrt(r2)
+        mrad = abs(mr) / rho if rho > 0 else 0.0
+        a_h = rad[b, i]
+        gam = laws.poiseuille_pipe_shear_rate(rho / R, tree.vmean[sg] * pulse, 2.0 * R) * mrad
+        mn = laws.mason_number(sw.viscosity, gam, a, sw.unit_moment)
+        brk = mn > 0 and k > laws.largest_stable_size(mn, (sw.shear_a, sw.shear_b), 1.0)
+        rho0 = st["sw_rho0"][b, i]
+        if rho >= (R - a_h) * (1.0 - 1e-9) and rho > rho0:
+            eps = laws.impact_strain_rate((rho - rho0) / tr, k * a)
+            mi = laws.mason_number(sw.viscosity, eps, a, sw.unit_moment)
+            brk = brk or (mi > 0 and k > laws.largest_stable_size(mi, (sw.ext_a, sw.ext_b), sw.cohesion))
+        if not brk:
+            continue
+        dead = np.flatnonzero(status[b] == DEAD)
+        if dead.size == 0:
+            continue
+        j = int(dead[0])
+        k1, k2 = laws.chain_break_pieces(k)
+        half = (sw.contact - 2.0 * a) + 0.01 * a
+        d1 = -(k2 * a + half)
+        d2 = k1 * a + half
+        for kk in range(dim):
+            c = pos[b, i, kk]
+            pos[b, j, kk] = c + d2 * md[kk]
+            pos[b, i, kk] = c + d1 * md[kk]
+            vel[b, j, kk] = vel[b, i, kk]
+        seg[b, j] = seg[b, i]
+        status[b, j] = 0
+        decided[b, j] = 0
+        st["progress"][b, j] = st["progress"][b, i]
+        for name in ("x_est", "P_est", "x_lag", "P_lag", "zbuf", "okbuf", "ubuf"):
+            st[name][b, j] = st[name][b, i]
+        setk(i, k1)
+        setk(j, k2)
+        clamp(i, sw.k_radius[k1])
+        clamp(j, sw.k_radius[k2])
+        st["sw_events"][b, i] = EVENT_BROKEN
+        st["sw_events"][b, j] = EVENT_BROKEN
+        st["sw_breaks"][b] += 1
+    return steps
+
+
+def sum_sq(x) -> float:
+    """Σ x_k² in index order (as the kernels sum)."""
+    s = 0.0
+    for xk in x:
+        s += xk * xk
+    return s
 
 
 refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.nav.dynamics"))
