@@ -46,6 +46,8 @@ def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = Non
     g = np.array([h["gradient"] for h in hist[1:]])            # plateau per cycle [T/m]
     gmax = scn.scanner.max_gradient
     est_err = np.array([np.linalg.norm(h["est"] - h["pos"], axis=-1) for h in hist])
+    if "units" in hist[0]:   # swarm: the live bodies only (a merged slot's filter is no longer fed)
+        est_err = np.where(np.array([h["units"] > 0 for h in hist]), est_err, np.nan)
     summary = {
         "scenario": scn.name, "policy": policy, "seed": seed,
         "success": bool(info["success"]), "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
@@ -59,10 +61,17 @@ def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = Non
             "fraction_saturated": float(np.mean(np.any(np.abs(g) >= gmax * (1 - 1e-9), axis=1))) if len(g) else 0.0,
             "limit_T_per_m": gmax,
         },
-        "tracking_error_m": {"rms": float(np.sqrt(np.mean(est_err**2))), "final": float(est_err[-1].max())},
+        "tracking_error_m": ({"rms": float(np.sqrt(np.mean(est_err**2))), "final": float(est_err[-1].max())}
+                             if "units" not in hist[0] else
+                             {"rms": float(np.sqrt(np.nanmean(est_err**2))), "final": float(np.nanmax(est_err[-1]))}),
         "scanner": scn.scanner.model_dump(), "body": scn.bodies[0].model_dump(), "n_bodies": nb,
         "feasibility": scn.feasibility(), "plan": scn.motion_plan()["reasons"],
     }
+    if "delivered_fraction" in info:   # swarm tasks: bodies merge and break (mrinav.nav.swarm)
+        summary["swarm"] = {"delivered_fraction": info["delivered_fraction"], "lost_fraction": info["lost_fraction"],
+                            "merges": info["merges"], "breaks": info["breaks"],
+                            "final_units": [int(u) for u in info["units"]],
+                            "success_fraction": scn.swarm.success_fraction}
     return summary, hist, target
 
 

@@ -78,6 +78,9 @@ class NavigationRenderer:
                                     label="estimate" if i == 0 else None)[0])
             self.dot.append(ax.plot([], [], "o", color="tab:blue", ms=4)[0])
             self.ell.append(ax.plot([], [], color="tab:orange", lw=0.8)[0])
+        # swarm tasks: body markers sized and coloured by magnetic volume, merges and breaks marked
+        self.merge_marks = ax.plot([], [], "+", color="k", ms=7, mew=1.5, label="merge")[0]
+        self.break_marks = ax.plot([], [], "x", color="tab:red", ms=7, mew=1.5, label="break")[0]
         self.arrow = ax.annotate("", xy=(0.0, 0.0), xytext=(0.0, 0.0),
                                  arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.5))
         self.title = ax.set_title("", fontsize=9)
@@ -91,8 +94,7 @@ class NavigationRenderer:
         if not history:
             return
         sc = self.scenario
-        pos = np.array([h["pos"] for h in history]) * 1e3   # [T, nb, dim]
-        est = np.array([h["est"] for h in history]) * 1e3
+        pos, est = _paths(history)                           # [T, nb, dim] mm
         t = np.linspace(0, 2 * np.pi, 40)
         circle = 2 * np.array([np.cos(t), np.sin(t)])
         for i in range(pos.shape[1]):
@@ -102,14 +104,48 @@ class NavigationRenderer:
             w, v = np.linalg.eigh(history[-1]["cov"][i][:2, :2] * 1e6)
             ell = (v @ (np.sqrt(np.maximum(w, 0))[:, None] * circle)).T
             self.ell[i].set_data(est[-1, i, 0] + ell[:, 0], est[-1, i, 1] + ell[:, 1])
+        swarm = "units" in history[-1]
+        if swarm:
+            self._update_swarm(history, pos)
         g = history[-1]["gradient"]
         gmax = sc.scanner.max_gradient
         span = np.ptp(sc.tree.nodes[:, 0]) * 1e3
-        c = pos[-1, 0, :2]
+        c = np.nanmean(pos[-1, :, :2], axis=0) if swarm else pos[-1, 0, :2]
         self.arrow.xy = (c[0] + 0.15 * span * g[0] / gmax, c[1] + 0.15 * span * g[1] / gmax)
         self.arrow.set_position((c[0], c[1]))
         self.title.set_text(f"{sc.name}  t = {history[-1]['t']:.2f} s  G = "
-                            + ", ".join(f"{x * 1e3:.0f}" for x in g) + " mT/m")
+                            + ", ".join(f"{x * 1e3:.0f}" for x in g) + " mT/m"
+                            + (f"  bodies {int((history[-1]['units'] > 0).sum())}, +merge ×break" if swarm else ""))
+
+    def _update_swarm(self, history: list[dict], pos: np.ndarray) -> None:
+        """Body markers: area ∝ magnetic volume, colour by the body's share of the dose
+        (viridis, 1 unit → 0, all → 1); dead slots hidden; merges (+) and breaks (×) where
+        they happened."""
+        from matplotlib import cm
+
+        h = history[-1]
+        n_units = max(int(history[0]["units"].sum()), 1)
+        for i in range(pos.shape[1]):
+            k = int(h["units"][i])
+            if k == 0:
+                self.dot[i].set_data([], [])
+                self.ell[i].set_data([], [])
+                continue
+            self.dot[i].set_markersize(4.0 * np.sqrt(k))
+            self.dot[i].set_color(cm.viridis((k - 1) / max(n_units - 1, 1)))
+        merges, breaks = [], []
+        for hh in history:
+            ev = hh.get("events")
+            if ev is None:
+                continue
+            for i in np.flatnonzero(ev == 1):
+                merges.append(hh["pos"][i, :2] * 1e3)
+            for i in np.flatnonzero(ev == 2):
+                breaks.append(hh["pos"][i, :2] * 1e3)
+        m = np.array(merges).reshape(-1, 2)
+        b = np.array(breaks).reshape(-1, 2)
+        self.merge_marks.set_data(m[:, 0], m[:, 1])
+        self.break_marks.set_data(b[:, 0], b[:, 1])
 
     def frame(self, history: list[dict], target: int):
         """Update and draw; the [H, W, 3] uint8 image (``rgb_array``) or None (``human``)."""
@@ -138,6 +174,17 @@ class NavigationRenderer:
         self.fig = None
 
 
+def _paths(history: list[dict]):
+    """True and estimated paths [T, nb, dim] in mm; a swarm's slots are NaN while dead
+    (merged into another body), so that each body's path ends where it merged."""
+    pos = np.array([h["pos"] for h in history]) * 1e3
+    est = np.array([h["est"] for h in history]) * 1e3
+    if history and "units" in history[0]:
+        dead = np.array([h["units"] == 0 for h in history])[..., None]
+        pos, est = np.where(dead, np.nan, pos), np.where(dead, np.nan, est)
+    return pos, est
+
+
 def draw_navigation(scenario, history: list[dict], target: int) -> np.ndarray:
     """One rgb_array frame [H, W, 3] uint8 of the episode so far (a new figure each call;
     the environments keep one :class:`NavigationRenderer` instead)."""
@@ -152,16 +199,23 @@ def episode_figure(scenario, history: list[dict], target: int):
     ax = fig.add_axes([0.06, 0.12, 0.5, 0.8])
     tree = scenario.tree
     draw_tree(ax, tree, target, tree.route(target))
-    pos = np.array([h["pos"] for h in history]) * 1e3
-    est = np.array([h["est"] for h in history]) * 1e3
+    pos, est = _paths(history)
     for i in range(pos.shape[1]):
         ax.plot(pos[:, i, 0], pos[:, i, 1], color="tab:blue", lw=1.2, label="true path" if i == 0 else None)
         ax.plot(est[:, i, 0], est[:, i, 1], color="tab:orange", lw=0.9, ls="--",
                 label="Kalman estimate" if i == 0 else None)
     ax.plot(pos[0, :, 0], pos[0, :, 1], "o", color="tab:blue", ms=5, mfc="white", label="start")
-    ax.plot(pos[-1, :, 0], pos[-1, :, 1], "X", color="tab:blue", ms=7, label=f"end (t = {history[-1]['t']:.2f} s)")
+    if "units" in history[-1]:
+        _swarm_marks(ax, history, pos)
+    else:
+        ax.plot(pos[-1, :, 0], pos[-1, :, 1], "X", color="tab:blue", ms=7,
+                label=f"end (t = {history[-1]['t']:.2f} s)")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"{scenario.name}: target segment {target} (green)", fontsize=9)
+    title = f"{scenario.name}: target segment {target} (green)"
+    if "units" in history[-1]:
+        title += (f"; {sum(int((h['events'] == 1).sum()) for h in history if 'events' in h)} merge events, "
+                  f"{sum(int((h['events'] == 2).sum()) for h in history if 'events' in h) // 2} breaks")
+    ax.set_title(title, fontsize=9)
     ax2 = fig.add_axes([0.64, 0.12, 0.33, 0.8])
     t = np.array([h["t"] for h in history])
     g = np.array([h["gradient"] for h in history]) * 1e3
@@ -173,3 +227,30 @@ def episode_figure(scenario, history: list[dict], target: int):
     ax2.set_ylabel("gradient plateau [mT/m]")
     ax2.legend(fontsize=8)
     return fig
+
+
+def _swarm_marks(ax, history: list[dict], pos: np.ndarray) -> None:
+    """Swarm episode: end markers sized (area ∝ magnetic volume) and coloured by the body's
+    share of the dose, merges (+) and breaks (×) where they happened, and a colour bar."""
+    from matplotlib import cm
+    from matplotlib.colors import Normalize
+
+    n_units = max(int(history[0]["units"].sum()), 1)
+    units = history[-1]["units"]
+    live = units > 0
+    k = units[live]
+    sc = ax.scatter(pos[-1, live, 0], pos[-1, live, 1], s=25.0 * k, c=k / n_units, cmap="viridis",
+                    norm=Normalize(0.0, 1.0), edgecolors="k", linewidths=0.5, zorder=5,
+                    label=f"bodies at t = {history[-1]['t']:.2f} s (area ∝ magnetic volume)")
+    merges = [h["pos"][i, :2] * 1e3 for h in history if "events" in h for i in np.flatnonzero(h["events"] == 1)]
+    breaks = [h["pos"][i, :2] * 1e3 for h in history if "events" in h for i in np.flatnonzero(h["events"] == 2)]
+    if merges:
+        m = np.array(merges)
+        ax.plot(m[:, 0], m[:, 1], "+", color="k", ms=8, mew=1.5, label="merge", zorder=6)
+    if breaks:
+        b = np.array(breaks)
+        ax.plot(b[:, 0], b[:, 1], "x", color="tab:red", ms=8, mew=1.5, label="break", zorder=6)
+    cax = ax.inset_axes([0.04, 0.08, 0.36, 0.035])
+    cb = ax.figure.colorbar(sc, cax=cax, orientation="horizontal")
+    cb.set_label("body's share of the dose", fontsize=7)
+    cb.ax.tick_params(labelsize=6)
