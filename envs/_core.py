@@ -751,6 +751,12 @@ def swarm_reset_observe(mask, params, sw, state, ss):
 # ---------------------------------------------------------------------------------------
 
 
+#: ``id → params`` of the :class:`CoreParams` built for swarm scenarios
+#: (:func:`mrinav.envs.navigate.core_params`): a core built from them without ``swarm`` would
+#: run the bodies without their pair forces (those move to the swarm's pair drift), so it is refused.
+SWARM_PARAMS: dict = {}
+
+
 class NavigateCore:
     """State arrays of ``num_envs`` navigation environments and their step/reset calls.
 
@@ -765,6 +771,9 @@ class NavigateCore:
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
                  parallel: bool = False, ladder=None, swarm=None):
+        if swarm is None and id(params) in SWARM_PARAMS and SWARM_PARAMS[id(params)] is params:
+            raise ValueError("NavigateCore: these params are of a swarm scenario (bodies merge and break); pass "
+                             "swarm=mrinav.envs.navigate.swarm_core_params(scenario)")
         self.p = params
         #: the scenario's :class:`~mrinav.envs.ladder.LadderOptions` (rung-only behaviour, in
         #: NumPy after the compiled calls) or None

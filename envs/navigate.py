@@ -42,7 +42,7 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     r0, l0 = float(tree.radii[tree.root]), float(tree.lengths[tree.root])
     bodies = body_params(scn.bodies, scn.fluid)
     trk = scn.tracking
-    return CoreParams(
+    params = CoreParams(
         dim=int(d), n_bodies=len(scn.bodies), latency=int(trk.latency_cycles), privileged=bool(privileged),
         scanner=scn.scanner.params(), cycle=scn.scanner.cycle(scn.substeps), tree=ta, bodies=bodies,
         phys=pl["phys"], wtab=wall_table(bodies.hydrodynamic_radius, ta.radii),
@@ -54,6 +54,11 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         start=Start(axial=float(scn.start_axial), spacing=float(scn.start_spacing), spread=float(scn.start_spread)),
         scales=Scales(root_radius=r0, root_length=l0, reference_speed=float(flow.mean_speeds[tree.root]),
                       arrival_fraction=float(scn.arrival_fraction)))
+    if scn.swarm is not None:
+        from ._core import SWARM_PARAMS
+
+        SWARM_PARAMS[id(params)] = params
+    return params
 
 
 def swarm_core_params(scn: Scenario):
@@ -139,8 +144,8 @@ def check_reset_options(options: dict | None, params: CoreParams, where: str, al
     if options.get("body") is not None:
         if not allow_body:
             raise ValueError(f"{where}: options['body'] is not supported here (the vector env autoresets "
-                             "inside step, where a per-episode body cannot be swapped back); build the "
-                             "environment with body=... instead")
+                             "inside step, where a per-episode body cannot be swapped back; a swarm task's "
+                             "bodies are its units); build the environment with body=... instead")
         from mrinav.config import ConfigError
         from mrinav.nav.body import body as make_body
 
@@ -276,7 +281,7 @@ class NavigateEnv(gym.Env):
 
     | argument | default | meaning |
     |---|---|---|
-    | ``scenario`` | ``"phantom"`` | preset: ``phantom`` (2-D, feasible at 40 mT/m), ``phantom_swarm`` (3 bodies), ``tree3d`` (3-D with gravity, feasible at 400 mT/m), ``artery_clinical`` (infeasible), ``arteriole_bead`` (infeasible), ``bifurcation_heat``, ``tree_lookahead`` (ladder rungs); or a built :class:`~mrinav.envs.scenarios.Scenario` (the overrides below then apply to it; one that cannot is a ``ConfigError`` naming it) |
+    | ``scenario`` | ``"phantom"`` | preset: ``phantom`` (2-D, feasible at 40 mT/m), ``phantom_swarm`` (3 bodies), ``tree3d`` (3-D with gravity, feasible at 400 mT/m), ``artery_clinical`` (infeasible), ``arteriole_bead`` (infeasible), ``bifurcation_heat``, ``tree_lookahead`` (ladder rungs), ``swarm_injection`` (8 agglomerates that merge and break; see ``## Swarm tasks``); or a built :class:`~mrinav.envs.scenarios.Scenario` (the overrides below then apply to it; one that cannot is a ``ConfigError`` naming it) |
     | ``scanner`` | per scenario | ``clinical``, ``enhanced``, ``insert`` or a dict of :class:`mrinav.nav.scanner.Scanner` fields |
     | ``body`` | per scenario | a :data:`mrinav.nav.body.BODIES` name or a dict of :class:`mrinav.nav.body.Body` fields |
     | ``n_bodies`` | per scenario | agglomerates (dipole interactions between close pairs) |
@@ -302,6 +307,17 @@ class NavigateEnv(gym.Env):
     built with the same arguments). For sampling-based planners: ``s = env.get_state()``,
     roll forward, ``env.set_state(s)``. Wrappers' own counters (``TimeLimit``) are not part
     of it: call these on ``env.unwrapped``.
+
+    ## Swarm tasks
+
+    With ``scenario.swarm`` set (``swarm_injection``) bodies merge and break
+    (:mod:`mrinav.nav.swarm`): ``n_bodies`` fixed slots, a merged slot dead (its per-body
+    observation columns zero); the observation appends, per slot, ``visible`` (0/1) and
+    ``magnetic_fraction`` (its share of the dose); rewards weight every body by that share
+    (terminal part +10 × the fraction arriving, −10 × the fraction lost); ``info`` adds
+    ``delivered_fraction``, ``lost_fraction``, ``units``, ``merges``, ``breaks``, and
+    ``success`` is ``delivered_fraction ≥ SwarmOptions.success_fraction`` (0.5). The
+    ``body`` reset option is refused. docs/environments.md has the details.
 
     ## Version History
 

@@ -14,7 +14,8 @@ def register(sub) -> None:
                     "final_segment, target_segment, gradient statistics, feasibility).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default="phantom",
-                   help="phantom, phantom_swarm, tree3d, artery_clinical, arteriole_bead")
+                   help="phantom, phantom_swarm, tree3d, artery_clinical, arteriole_bead, bifurcation_heat, "
+                        "tree_lookahead, swarm_injection")
     p.add_argument("--policy", default="push", choices=["zero", "push"], help="baseline policy")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
