@@ -237,6 +237,9 @@ def main(argv=None) -> dict:
     res = {"merge": {"dem": dm, "navigation": nm, "time_error": te, "distance_error": de,
                      "within_10_percent": bool(abs(te) <= 0.1 and abs(de) <= 0.1)},
            "breakup": rows, "breakup_all_agree": all(r["agree"] for r in rows)}
+    for run in (dm, nm):   # keep ≤ 300 points of each history in the JSON
+        step = max(1, len(run["t_s"]) // 300)
+        run["t_s"], run["d_m"] = run["t_s"][::step] + run["t_s"][-1:], run["d_m"][::step] + run["d_m"][-1:]
     Path(args.json).write_text(json.dumps(res, indent=1))
     figure(res, Path(args.fig))
     print(f"wrote {args.json}, {args.fig}")
