@@ -136,6 +136,9 @@ class NavigateVectorEnv(VectorEnv):
         info = {"reward_progress": parts[:, 0], "reward_terminal": parts[:, 1], "reward_effort": parts[:, 2],
                 "success": np.all(c.decided == 1, axis=1), "segment": c.seg.copy(),
                 "sim_time_s": c.time.copy()}
+        if c.swarm_state is not None:   # swarm tasks: success by the delivered fraction of the dose
+            info.update(success=c.swarm_state.delivered >= self.scenario.swarm.success_fraction - 1e-12,
+                        delivered_fraction=c.swarm_state.delivered.copy())
         info.update({f"_{k}": self._all for k in list(info)})
         return c.obs.copy(), reward, terminated, truncated, info
 

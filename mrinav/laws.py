@@ -744,13 +744,6 @@ def impact_strain_rate(normal_speed, half_length):
     return normal_speed / half_length
 
 
-def chain_contact_distance(units_i, units_j, unit_radius):
-    """Centre distance at which two straight chains of ``units_i`` and ``units_j`` equal
-    spheres of radius ``unit_radius``, collinear along B0, touch head to tail [m]:
-    ``(n_i + n_j) a`` (each chain's half-length is ``n a``)."""
-    return (units_i + units_j) * unit_radius
-
-
 #: The pieces a chain breaks into: at its middle bond (measured: n = 8 → 4 + 4 in
 #: extension, n = 96 → 48 + 48 in shear; docs/aggregation.md §3), i.e. ⌊n/2⌋ and ⌈n/2⌉.
 CHAIN_BREAK_FRACTION = 0.5

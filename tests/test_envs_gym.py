@@ -367,9 +367,13 @@ def test_gymnasium_check_env_wrapped_and_options():
 
 def test_reward_thresholds_registered():
     assert gym.spec("mrinav/Navigate-v0").reward_threshold == REWARD_THRESHOLD == 8.0
+    from mrinav._registration import TASK_THRESHOLDS
+
     for name in TASK_STEPS:
         spec = gym.spec(task_id(name))
-        assert spec.reward_threshold == REWARD_THRESHOLD and spec.max_episode_steps == TASK_STEPS[name]
+        assert spec.reward_threshold == TASK_THRESHOLDS.get(name, REWARD_THRESHOLD)
+        assert spec.max_episode_steps == TASK_STEPS[name]
+    assert set(TASK_THRESHOLDS) <= set(TASK_STEPS)
 
 
 def test_snapshot_sheet_is_a_grid(tmp_path):
