@@ -146,7 +146,10 @@ class NavigateVectorEnv(VectorEnv):
         c, d = self.core, self.params.dim
         return {"t": float(c.time[i]), "pos": c.pos[i].copy(), "est": c.x_est[i, :, :d].copy(),
                 "cov": c.P_est[i, :, :d, :d].copy(), "action": c.last_action[i].copy(),
-                "gradient": c.peak[i].copy(), "segment": c.seg[i].copy()}
+                "gradient": c.peak[i].copy(), "segment": c.seg[i].copy(),
+                **({} if c.swarm_state is None else {"units": c.swarm_state.units[i].copy(),
+                                                     "events": c.swarm_state.events[i].copy(),
+                                                     "status": c.status[i].copy()})}
 
     def history(self, i: int) -> list[dict]:
         """The current episode's snapshots of sub-environment ``i`` (with a render mode)."""
