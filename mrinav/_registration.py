@@ -12,7 +12,8 @@
 - ``mrinav/Aggregate-v0``: :class:`mrinav.envs.aggregate.AggregateEnv` (no ``reward_threshold``:
   its return grows with the episode length and the scene, and no "solved" level is defined).
 
-Every navigation id has ``reward_threshold`` = :data:`REWARD_THRESHOLD` (8.0): a policy
+Every navigation id but those in :data:`TASK_THRESHOLDS` (the swarm tasks, 5.0) has
+``reward_threshold`` = :data:`REWARD_THRESHOLD` (8.0): a policy
 "solves" a task when its mean episode return (default reward weights) reaches it. A
 single-body success returns ≈ 10–11 (10 for the arrival, ≈ 1 of route progress, minus
 effort) and a failure ≈ −9.5, so 8.0 means about nine episodes in ten reach the target
