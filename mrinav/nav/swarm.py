@@ -18,12 +18,16 @@ chain of units along B0; a body of ``k`` units is that chain, with
   :func:`mrinav.dem.hydrodynamics.rigid_mobility`): one table row per ``k`` (``1 … N``),
   with its wall-factor table (:func:`mrinav.nav.dynamics.wall_table`). The chain of 5 of this
   reduction reproduces the rigid DEM chain's drift to 0.4 % (docs/environments.md);
-- everything else — gradient force, weight, dipole pairs (point dipoles ``k m_u`` at the body
-  centres), drag with wall factor, Faxén and finite Re, walls, junctions — is the existing
-  body step (:func:`mrinav.nav.dynamics.advance_kernel`), called per environment with that
-  environment's body rows.
+- everything else — gradient force, weight, drag with wall factor, Faxén and finite Re,
+  walls, junctions — is the existing body step (:func:`mrinav.nav.dynamics.advance_kernel`),
+  called per environment with that environment's body rows, without pair forces
+  (``Phys.dipole_cutoff`` = 0);
+- the dipole pairs (point dipoles ``k m_u`` at the body centres, the existing pair law) act
+  through :func:`pair_drift` after the body step (operator splitting), with adaptive steps
+  that resolve the approach to contact (the head-to-tail contact force of two units is
+  ~10⁴ × their gradient force).
 
-**Merge** (after each cycle, bodies that have not arrived or failed): two bodies merge when
+**Merge** (during the pair drift; bodies that have not arrived or failed): two bodies merge when
 their chains touch head to tail — as capsules along B0 (axis half-length ``(k − 1) a_u``,
 radius ``a_u``) their distance is within ``2 a_u (1 + merge_gap)`` and their axes are within
 ``coaxial · a_u`` of each other across B0 (end spheres' line of centres within 30° of B0 for
@@ -34,7 +38,7 @@ the segment of the larger body, route progress and Kalman estimate unit-weighted
 estimate's covariance the larger of the two, per entry). The lower slot keeps it; the other
 slot is marked dead (``status`` :data:`DEAD`).
 
-**Break** (after merging; bodies of ≥ 2 units): the local shear rate at the body centre,
+**Break** (after the pair drift, once per cycle; bodies of ≥ 2 units): the local shear rate at the body centre,
 ``laws.poiseuille_pipe_shear_rate(ξ, v̄ · pulse, D)`` (ξ = distance from the axis / R),
 projected on B0 (``γ̇ |m̂·ê_r|``: the measured geometry has the field along the velocity
 gradient; with the field along the flow chains do not break), gives the unit Mason number
@@ -46,8 +50,8 @@ radial approach speed ``v_n`` loads its chain as an extensional flow of rate
 ``laws.impact_strain_rate(v_n, k a_u)`` and breaks when ``k`` exceeds
 ``largest_stable_size(Mn, extension_law, 1 + Λ/ζ(3))``. A broken chain splits at its middle
 bond (``laws.chain_break_pieces``: ⌊k/2⌋ and ⌈k/2⌉, measured), the pieces placed along B0 at
-their centres in the old chain, their ends just beyond the contact tolerance, with the parent's velocity, segment, progress
-and Kalman state; the second piece takes the first dead slot. A unit (k = 1) does not break
+their centres in the old chain, their ends just beyond the contact tolerance, with the
+parent's velocity, segment, progress and Kalman state; the second piece takes the first dead slot. A unit (k = 1) does not break
 in this model.
 
 :func:`swarm_events` is the compiled kernel, :func:`swarm_events_ref` its NumPy reference
