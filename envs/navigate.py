@@ -24,7 +24,16 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     """The constant kernel records of a scenario (:class:`mrinav.envs._core.CoreParams`)."""
     tree, flow = scn.tree, scn.flow
     ta = vessels.tree_arrays(tree, flow)
-    pl = scn.motion_plan()
+    if scn.swarm is None:
+        pl = scn.motion_plan()
+    else:   # terms and dipole cutoff for every body size the swarm can form (chains of 1 … N units)
+        from mrinav.nav.dynamics import motion_plan
+        from mrinav.nav.swarm import chain_bodies
+
+        pl = motion_plan(chain_bodies(scn.bodies[0], len(scn.bodies)), tree, flow, scn.scanner, scn.fluid,
+                         substeps=sum(scn.substeps), inertial=scn.inertial)
+        # the pair forces move to the swarm's adaptive pair drift (mrinav.nav.swarm.pair_drift)
+        pl = {**pl, "phys": pl["phys"]._replace(dipole_cutoff=0.0)}
     d = tree.dim
     mdir = np.zeros(d)
     mdir[-1] = 1.0  # B0 along the last axis (the bore axis z in 3-D; in 2-D the in-plane y axis)
@@ -33,7 +42,7 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     r0, l0 = float(tree.radii[tree.root]), float(tree.lengths[tree.root])
     bodies = body_params(scn.bodies, scn.fluid)
     trk = scn.tracking
-    return CoreParams(
+    params = CoreParams(
         dim=int(d), n_bodies=len(scn.bodies), latency=int(trk.latency_cycles), privileged=bool(privileged),
         scanner=scn.scanner.params(), cycle=scn.scanner.cycle(scn.substeps), tree=ta, bodies=bodies,
         phys=pl["phys"], wtab=wall_table(bodies.hydrodynamic_radius, ta.radii),
@@ -45,6 +54,25 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
         start=Start(axial=float(scn.start_axial), spacing=float(scn.start_spacing), spread=float(scn.start_spread)),
         scales=Scales(root_radius=r0, root_length=l0, reference_speed=float(flow.mean_speeds[tree.root]),
                       arrival_fraction=float(scn.arrival_fraction)))
+    if scn.swarm is not None:
+        from ._core import SWARM_PARAMS
+
+        SWARM_PARAMS[id(params)] = params
+    return params
+
+
+def swarm_core_params(scn: Scenario):
+    """The :class:`~mrinav.nav.swarm.SwarmParams` of a scenario with ``swarm`` options, or None."""
+    if scn.swarm is None:
+        return None
+    from mrinav.nav.dynamics import motion_plan
+    from mrinav.nav.swarm import chain_bodies, swarm_params
+
+    bodies = chain_bodies(scn.bodies[0], len(scn.bodies))
+    pl = motion_plan(bodies, scn.tree, scn.flow, scn.scanner, scn.fluid, substeps=sum(scn.substeps),
+                     inertial=scn.inertial)
+    return swarm_params(scn.swarm, scn.bodies[0], len(scn.bodies), scn.tree.radii, scn.fluid.viscosity, scn.fluid,
+                        bodies=bodies, dipole_cutoff=pl["phys"].dipole_cutoff)
 
 
 def _target_index(scn: Scenario) -> tuple[bool, int]:
@@ -116,8 +144,8 @@ def check_reset_options(options: dict | None, params: CoreParams, where: str, al
     if options.get("body") is not None:
         if not allow_body:
             raise ValueError(f"{where}: options['body'] is not supported here (the vector env autoresets "
-                             "inside step, where a per-episode body cannot be swapped back); build the "
-                             "environment with body=... instead")
+                             "inside step, where a per-episode body cannot be swapped back; a swarm task's "
+                             "bodies are its units); build the environment with body=... instead")
         from mrinav.config import ConfigError
         from mrinav.nav.body import body as make_body
 
@@ -161,6 +189,8 @@ def apply_reset_options(core: NavigateCore, mask: np.ndarray, opts: dict) -> Non
                 x = x + (opts["start_offset"][i, j] * free) * e
             core.pos[m, i] = x
     _observe_batch(m, p, core.state)
+    if core.swarm is not None:
+        core.observe(m)
     if core.ladder is not None:
         write_extras(core)
 
@@ -251,7 +281,7 @@ class NavigateEnv(gym.Env):
 
     | argument | default | meaning |
     |---|---|---|
-    | ``scenario`` | ``"phantom"`` | preset: ``phantom`` (2-D, feasible at 40 mT/m), ``phantom_swarm`` (3 bodies), ``tree3d`` (3-D with gravity, feasible at 400 mT/m), ``artery_clinical`` (infeasible), ``arteriole_bead`` (infeasible), ``bifurcation_heat``, ``tree_lookahead`` (ladder rungs); or a built :class:`~mrinav.envs.scenarios.Scenario` (the overrides below then apply to it; one that cannot is a ``ConfigError`` naming it) |
+    | ``scenario`` | ``"phantom"`` | preset: ``phantom`` (2-D, feasible at 40 mT/m), ``phantom_swarm`` (3 bodies), ``tree3d`` (3-D with gravity, feasible at 400 mT/m), ``artery_clinical`` (infeasible), ``arteriole_bead`` (infeasible), ``bifurcation_heat``, ``tree_lookahead`` (ladder rungs), ``swarm_injection`` (8 agglomerates that merge and break; see ``## Swarm tasks``); or a built :class:`~mrinav.envs.scenarios.Scenario` (the overrides below then apply to it; one that cannot is a ``ConfigError`` naming it) |
     | ``scanner`` | per scenario | ``clinical``, ``enhanced``, ``insert`` or a dict of :class:`mrinav.nav.scanner.Scanner` fields |
     | ``body`` | per scenario | a :data:`mrinav.nav.body.BODIES` name or a dict of :class:`mrinav.nav.body.Body` fields |
     | ``n_bodies`` | per scenario | agglomerates (dipole interactions between close pairs) |
@@ -278,6 +308,17 @@ class NavigateEnv(gym.Env):
     roll forward, ``env.set_state(s)``. Wrappers' own counters (``TimeLimit``) are not part
     of it: call these on ``env.unwrapped``.
 
+    ## Swarm tasks
+
+    With ``scenario.swarm`` set (``swarm_injection``) bodies merge and break
+    (:mod:`mrinav.nav.swarm`): ``n_bodies`` fixed slots, a merged slot dead (its per-body
+    observation columns zero); the observation appends, per slot, ``visible`` (0/1) and
+    ``magnetic_fraction`` (its share of the dose); rewards weight every body by that share
+    (terminal part +10 × the fraction arriving, −10 × the fraction lost); ``info`` adds
+    ``delivered_fraction``, ``lost_fraction``, ``units``, ``merges``, ``breaks``, and
+    ``success`` is ``delivered_fraction ≥ SwarmOptions.success_fraction`` (0.5). The
+    ``body`` reset option is refused. docs/environments.md has the details.
+
     ## Version History
 
     * v0: initial version.
@@ -298,13 +339,14 @@ class NavigateEnv(gym.Env):
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
         self.params = core_params(self.scenario, self.privileged)
         rnd, ti = _target_index(self.scenario)
-        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder)
+        self.swarm = swarm_core_params(self.scenario)
+        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder, swarm=self.swarm)
         self._base = (self.params, self.core)
         self._body_cores: dict = {}       # per-episode body (reset option) → (params, core)
         self._episode_body = None
         d = self.params.dim
         self.action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder)
+        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self._history: list[dict] = []
         self._seeded = False
@@ -312,7 +354,7 @@ class NavigateEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        opts = check_reset_options(options, self.params, "Navigate-v0.reset")
+        opts = check_reset_options(options, self.params, "Navigate-v0.reset", allow_body=self.swarm is None)
         super().reset(seed=seed)
         self._use_body(opts.get("body"))
         c = self.core
@@ -369,7 +411,7 @@ class NavigateEnv(gym.Env):
     def set_state(self, state: dict) -> None:
         """Restore a :meth:`get_state` copy, writing into the core's arrays in place."""
         self._use_body(state["body"])
-        for name, arr in self.core.state._asdict().items():
+        for name, arr in self.core.state_arrays().items():
             arr[...] = state["core"][name]
         self.np_random.bit_generator.state = copy.deepcopy(state["np_random"])
         self._seeded = bool(state["seeded"])
@@ -383,6 +425,11 @@ class NavigateEnv(gym.Env):
         if parts is not None:
             info.update(reward_progress=float(parts[0]), reward_terminal=float(parts[1]),
                         reward_effort=float(parts[2]))
+        if self.swarm is not None:
+            ss = c.swarm_state
+            info.update(success=bool(ss.delivered[0] >= self.scenario.swarm.success_fraction - 1e-12),
+                        delivered_fraction=float(ss.delivered[0]), lost_fraction=float(ss.lost[0]),
+                        units=ss.units[0].copy(), merges=int(ss.merges[0]), breaks=int(ss.breaks[0]))
         if self.privileged:
             info["true_position"] = c.pos[0].copy()
         return info
@@ -392,7 +439,10 @@ class NavigateEnv(gym.Env):
         d = self.params.dim
         return {"t": float(c.time[0]), "pos": c.pos[0].copy(), "est": c.x_est[0, :, :d].copy(),
                 "cov": c.P_est[0, :, :d, :d].copy(), "action": c.last_action[0].copy(),
-                "gradient": c.peak[0].copy(), "segment": c.seg[0].copy()}
+                "gradient": c.peak[0].copy(), "segment": c.seg[0].copy(),
+                **({} if c.swarm_state is None else {"units": c.swarm_state.units[0].copy(),
+                                                     "events": c.swarm_state.events[0].copy(),
+                                                     "status": c.status[0].copy()})}
 
     @property
     def history(self) -> list[dict]:

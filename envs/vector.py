@@ -29,7 +29,8 @@ from gymnasium.vector.utils import batch_space
 
 from ._checks import finite_actions
 from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, obs_size
-from .navigate import _target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights
+from .navigate import (_target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights,
+                       swarm_core_params)
 from .scenarios import Scenario, resolve_scenario
 
 
@@ -59,11 +60,12 @@ class NavigateVectorEnv(VectorEnv):
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
         self.params = core_params(self.scenario, self.privileged)
         rnd, ti = _target_index(self.scenario)
-        self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel, ladder=self.scenario.ladder)
+        self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel, ladder=self.scenario.ladder,
+                                 swarm=swarm_core_params(self.scenario))
         d = self.params.dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder)
+        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
         self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
@@ -134,6 +136,9 @@ class NavigateVectorEnv(VectorEnv):
         info = {"reward_progress": parts[:, 0], "reward_terminal": parts[:, 1], "reward_effort": parts[:, 2],
                 "success": np.all(c.decided == 1, axis=1), "segment": c.seg.copy(),
                 "sim_time_s": c.time.copy()}
+        if c.swarm_state is not None:   # swarm tasks: success by the delivered fraction of the dose
+            info.update(success=c.swarm_state.delivered >= self.scenario.swarm.success_fraction - 1e-12,
+                        delivered_fraction=c.swarm_state.delivered.copy())
         info.update({f"_{k}": self._all for k in list(info)})
         return c.obs.copy(), reward, terminated, truncated, info
 
@@ -141,7 +146,10 @@ class NavigateVectorEnv(VectorEnv):
         c, d = self.core, self.params.dim
         return {"t": float(c.time[i]), "pos": c.pos[i].copy(), "est": c.x_est[i, :, :d].copy(),
                 "cov": c.P_est[i, :, :d, :d].copy(), "action": c.last_action[i].copy(),
-                "gradient": c.peak[i].copy(), "segment": c.seg[i].copy()}
+                "gradient": c.peak[i].copy(), "segment": c.seg[i].copy(),
+                **({} if c.swarm_state is None else {"units": c.swarm_state.units[i].copy(),
+                                                     "events": c.swarm_state.events[i].copy(),
+                                                     "status": c.status[i].copy()})}
 
     def history(self, i: int) -> list[dict]:
         """The current episode's snapshots of sub-environment ``i`` (with a render mode)."""
@@ -169,7 +177,7 @@ class NavigateVectorEnv(VectorEnv):
 
     def set_state(self, state: dict) -> None:
         """Restore a :meth:`get_state` copy (the core's arrays written in place)."""
-        for name, arr in self.core.state._asdict().items():
+        for name, arr in self.core.state_arrays().items():
             arr[...] = state["core"][name]
         self.steps[...] = state["steps"]
         self.prev_done[...] = state["prev_done"]
