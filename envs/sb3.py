@@ -59,7 +59,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ._checks import finite_actions
 from ._core import OBS_BOUND, NavigateCore, obs_size
-from .navigate import _target_index, core_params, key_from
+from .navigate import _target_index, core_params, key_from, swarm_core_params
 from .scenarios import Scenario, resolve_scenario
 
 class NavigateSubEnv:
@@ -274,6 +274,10 @@ class NavigateSB3VecEnv(VecEnv):
         self._domain_rng = np.random.default_rng(domain_seed)
         if world is not None and domain is not None:
             raise ValueError("give world (one fixed world) or domain (randomised worlds), not both")
+        self._swarm = swarm_core_params(self.scenario)
+        if self._swarm is not None and (domain is not None or (world is not None and not world.nominal)):
+            raise ValueError(f"scenario {self.scenario.name!r}: mismatch worlds and domain randomisation are not "
+                             "available for swarm scenarios (their pair forces are built for the nominal bodies)")
         self._worlds = [world if world is not None else Perturbation() for _ in range(g)]
         self._cores: list[NavigateCore] = []
         for k, sl in enumerate(self._slices):
@@ -281,9 +285,10 @@ class NavigateSB3VecEnv(VecEnv):
             if domain is not None:
                 self._worlds[k] = domain.sample(self._domain_rng)
                 p = self._world_params(self._worlds[k])
-            self._cores.append(NavigateCore(p, sl.stop - sl.start, self._rnd, self._ti, ladder=self.scenario.ladder))
+            self._cores.append(NavigateCore(p, sl.stop - sl.start, self._rnd, self._ti, ladder=self.scenario.ladder,
+                                            swarm=self._swarm))
         self._views = [NavigateSubEnv(self, i) for i in range(n)]
-        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (obs_size(d, self.params.n_bodies, privileged, self.scenario.ladder),), dtype=np.float32)
+        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (obs_size(d, self.params.n_bodies, privileged, self.scenario.ladder, self.scenario.swarm),), dtype=np.float32)
         super().__init__(n, obs_space, spaces.Box(-1.0, 1.0, (d,), dtype=np.float32))
         self.max_episode_steps = (self.scenario.max_episode_steps if max_episode_steps == "scenario"
                                   else max_episode_steps)

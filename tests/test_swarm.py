@@ -261,3 +261,25 @@ def test_chain_bodies_from_rpy():
         assert math.isclose(b.magnetic_volume, k * unit.magnetic_volume, rel_tol=1e-12)
         if k > 1:
             assert b.drag_along_field < 1.0 < b.drag_across_field   # a chain moves more easily along B0
+
+
+def test_sb3_adapter_runs_the_swarm_task_like_the_vector_env():
+    """The SB3 VecEnv adapter passes the swarm options to its cores: its sub-environments
+    step as the vector env's; mismatch worlds are refused for swarm scenarios."""
+    from mrinav.envs.mismatch import Perturbation
+    from mrinav.envs.sb3 import NavigateSB3VecEnv
+    from mrinav.envs.vector import NavigateVectorEnv
+
+    a = np.random.default_rng(11).uniform(-1, 1, (12, 2, 2))
+    sb = NavigateSB3VecEnv(2, scenario="swarm_injection")
+    sb.seed(5)
+    o_sb = sb.reset()
+    v = NavigateVectorEnv(2, scenario="swarm_injection")
+    o_v, _ = v.reset(seed=5)
+    assert o_sb.shape == o_v.shape and np.array_equal(o_sb, o_v)
+    for x in a:
+        o_sb, r_sb, *_ = sb.step(x)
+        o_v, r_v, *_ = v.step(x)
+        assert np.array_equal(o_sb, o_v) and np.array_equal(r_sb, np.asarray(r_v, dtype=r_sb.dtype))
+    with pytest.raises(ValueError, match="swarm"):
+        NavigateSB3VecEnv(2, scenario="swarm_injection", world=Perturbation(radius=1.2))
