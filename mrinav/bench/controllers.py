@@ -823,6 +823,15 @@ def robustness_table(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _series_style(j: int, n: int) -> dict:
+    """Colour and marker of series ``j`` of ``n``: distinct colours for up to 20 series
+    (tab10, then tab20), a second marker shape beyond 10."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+    return {"color": cmap(j % cmap.N), "fmt": "o" if j < 10 else "s"}
+
+
 def plot_success(report: dict, path) -> None:
     """Success rate with Wilson 95 % intervals per rung and controller."""
     from mrinav.viz.plotting import atomic_savefig, new_figure
@@ -843,7 +852,8 @@ def plot_success(report: dict, path) -> None:
             lo.append(r["success_rate"] - r["success_ci"][0])
             hi.append(r["success_ci"][1] - r["success_rate"])
         priv = any(r["privileged"] for r in report["results"] if r["controller"] == c)
-        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, label=short_name(c) + (" †" if priv else ""))
+        ax.errorbar(xs, ys, yerr=[lo, hi], capsize=3, label=short_name(c) + (" †" if priv else ""),
+                    **_series_style(j, len(ctrls)))
     ax.set_xticks(range(len(scn)))
     ax.set_xticklabels([f"{s['name']}\n(travel/R {s['feasibility_ratio']:.2g})" for s in report["scenarios"]],
                        fontsize=8)
@@ -900,7 +910,8 @@ def plot_robustness(report: dict, path) -> None:
                 lo.append(r["success_rate"] - r["success_ci"][0])
                 hi.append(r["success_ci"][1] - r["success_rate"])
             priv = any(r["privileged"] for r in rows if r["controller"] == c)
-            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=3, capsize=2, label=short_name(c) + (" †" if priv else ""))
+            ax.errorbar(xs, ys, yerr=[lo, hi], ms=3, capsize=2, label=short_name(c) + (" †" if priv else ""),
+                        **_series_style(j, len(ctrls)))
         ax.set_xticks(range(len(conds)))
         ax.set_xticklabels(conds, fontsize=8)
         ax.set_ylim(-0.05, 1.05)
