@@ -99,8 +99,8 @@ class CommandLimits:
         a = np.where(np.isfinite(a), a, 0.0)
         if self.max_change is not None and previous is not None:
             p = np.asarray(previous, dtype=np.float64).reshape(-1)
-            a = np.clip(a, p - self.max_change, p + self.max_change)
-        out = np.clip(a, -self.amplitude, self.amplitude).astype(np.float32)
+            a = np.minimum(np.maximum(a, p - self.max_change), p + self.max_change)    # np.clip, cheaper
+        out = np.minimum(np.maximum(a, -self.amplitude), self.amplitude).astype(np.float32)
         over = np.abs(out.astype(np.float64)) > self.amplitude     # float32 rounding up
         out[over] = np.nextafter(out[over], np.float32(0.0))
         return out

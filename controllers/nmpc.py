@@ -77,6 +77,9 @@ from mrinav.nav.scanner import gradient_pulses_ref, pulse_integral_ref
 
 from .model import build_route_model, ca, route_slots, select_slot
 
+#: The phases φ [rad] the cardiac-phase estimate searches (:meth:`NMPC.phase`).
+_PHASE_GRID = np.linspace(0.0, 2.0 * math.pi, 256, endpoint=False)
+
 
 #: Stand-in for an infinite bound in the QP.
 BIG = 1e20
@@ -430,7 +433,7 @@ class NMPC:
         """Gauss-Newton SQP steps from ``w0``: returns ``(w, info)``."""
         s, q = self.settings, self._q
         self._p[:] = par
-        w = np.clip(w0, self.lbx_now, self.ubx_now)
+        w = np.minimum(np.maximum(w0, self.lbx_now), self.ubx_now)     # np.clip, without its overhead
         ok, k = True, 0
         lm = s.levenberg
         for k in range(1, iters + 1):
@@ -458,7 +461,7 @@ class NMPC:
                     and (dw >= q["lbx"] - 1e-8).all() and (dw <= q["ubx"] + 1e-8).all()):
                 ok = False
                 break
-            w = np.clip(w + dw, self.lbx_now, self.ubx_now)
+            w = np.minimum(np.maximum(w + dw, self.lbx_now), self.ubx_now)
             if np.abs(dw[:-1]).max() < s.rti_tol:
                 break
         return w, {"success": ok, "iter_count": k, "return_status": "rti" if ok else "qp_failed"}
@@ -684,7 +687,7 @@ class NMPC:
         """Per axis, 0 (cool) … 1 (heating average at the RMS limit): linear from
         ``start`` (default ``hot_from``) × G_rms² on."""
         h0 = self.settings.hot_from if start is None else float(start)
-        return np.clip((self.rms / self.grms2 - h0) / max(1.0 - h0, 1e-9), 0.0, 1.0)
+        return np.minimum(np.maximum((self.rms / self.grms2 - h0) / max(1.0 - h0, 1e-9), 0.0), 1.0)
 
     def pulse_model(self) -> tuple[float, float]:
         """(amplitude A, time offset φ/(2π f) [s]) of the model's pulsatile factor
@@ -715,7 +718,7 @@ class NMPC:
         t = np.array([d[0] for d in data])
         r = np.array([d[1] for d in data]) - 1.0
         w = 2.0 * math.pi * self.frequency
-        grid = np.linspace(0.0, 2.0 * math.pi, 256, endpoint=False)
+        grid = _PHASE_GRID
         cost = ((r[None, :] - self.amplitude * np.sin(w * t[None, :] + grid[:, None])) ** 2).sum(axis=1)
         ph = float(grid[int(np.argmin(cost))])
         self._phase_cache = (len(data), ph)
@@ -826,7 +829,7 @@ class NMPC:
         k_w = min(1.0, sp[4] / sp[3])
         budget = self.rms + (self.grms2 - self.rms) / k_w - 4.0 * 2.0**-24 * self.grms2 / k_w
         cap = np.minimum(m.scanner.u_max, np.sqrt(np.maximum(budget, 0.0) / sp[5]) / sp[0] * (1.0 - 1e-9))
-        a = np.clip(np.where(np.isfinite(a), a, 0.0), -cap, cap)
+        a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -cap), cap)
         # record what the scanner will play (its limiter, known in advance)
         peak, ramp, e_new = gradient_pulses_ref(a[None], self.scanner_params, self.rms[None])
         self.rms = e_new[0]
