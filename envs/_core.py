@@ -51,7 +51,7 @@ import numpy as np
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import BodyParams, Phys, _pulse_factor, advance_cycle_ref, advance_kernel
 from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm_events_ref, swarm_reset)
-from mrinav.jit import Bound, njit, njit_kernel, pjit_nav, refresh_cache
+from mrinav.jit import Bound, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
 from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref
 from .ladder import extras as ladder_extras, reset_ladder, write_extras
 from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
@@ -339,41 +339,52 @@ def _observe_batch(mask, params, state):
             obs[b, j] = min(OBS_BOUND, max(-OBS_BOUND, obs[b, j]))
 
 
+@njit_kernel_inline
+def _body_progress(params, state, b, i, ti, w):
+    """One undecided body ``i`` of environment ``b`` (target index ``ti``): its route progress
+    and outcome, added into the reward parts with weight ``w``. Returns the decision made
+    now: 1 arrived, −1 lost (off the route, or stopped outside the target), 0 none."""
+    starts, dirs, lens = params.tree.starts, params.tree.dirs, params.tree.lens
+    route = params.route
+    pos, progress, decided, parts = state.pos, state.progress, state.decided, state.parts
+    dim = pos.shape[2]
+    sg = state.seg[b, i]
+    if route.on_route[ti, sg]:
+        s = 0.0
+        for k in range(dim):
+            s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+        newp = route.route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
+        parts[b, 0] += (newp - progress[b, i]) * w
+        progress[b, i] = newp
+    if sg == route.leaves[ti]:
+        s = 0.0
+        for k in range(dim):
+            s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
+        if s >= params.scales.arrival_fraction * lens[sg] or state.status[b, i] != 0:
+            decided[b, i] = 1
+            parts[b, 1] += TERMINAL_REWARD * w
+            return 1
+    elif not route.on_route[ti, sg] or (state.status[b, i] != 0):
+        decided[b, i] = -1
+        parts[b, 1] -= TERMINAL_REWARD * w
+        return -1
+    return 0
+
+
 @njit_kernel
 def _progress_batch(params, state):
     """Route progress, per-body outcomes, reward parts and termination of every environment."""
-    starts, dirs, lens = params.tree.starts, params.tree.dirs, params.tree.lens
-    route = params.route
-    leaves, on_route, route_cum, route_len = route.leaves, route.on_route, route.route_cum, route.route_len
-    arrival = params.scales.arrival_fraction
-    pos, seg, status, target_idx = state.pos, state.seg, state.status, state.target_idx
-    progress, decided, parts, terminated = state.progress, state.decided, state.parts, state.terminated
+    route_len = params.route.route_len
+    pos, target_idx = state.pos, state.target_idx
+    decided, parts, terminated = state.decided, state.parts, state.terminated
     nb_inv = 1.0 / pos.shape[1]
     for b in range(pos.shape[0]):
-        nb, dim = pos.shape[1], pos.shape[2]
+        nb = pos.shape[1]
         ti = target_idx[b]
-        target = leaves[ti]
         for i in range(nb):
             if decided[b, i] != 0:
                 continue
-            sg = seg[b, i]
-            if on_route[ti, sg]:
-                s = 0.0
-                for k in range(dim):
-                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-                newp = route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
-                parts[b, 0] += (newp - progress[b, i]) * nb_inv
-                progress[b, i] = newp
-            if sg == target:
-                s = 0.0
-                for k in range(dim):
-                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-                if s >= arrival * lens[sg] or status[b, i] != 0:
-                    decided[b, i] = 1
-                    parts[b, 1] += TERMINAL_REWARD * nb_inv
-            elif not on_route[ti, sg] or (status[b, i] != 0):
-                decided[b, i] = -1
-                parts[b, 1] -= TERMINAL_REWARD * nb_inv
+            _body_progress(params, state, b, i, ti, nb_inv)
         parts[b, 0] /= route_len[target_idx[b]]
         done = True
         for i in range(nb):
@@ -670,40 +681,21 @@ def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g,
 def _swarm_progress(params, sw, state, ss):
     """:func:`_progress_batch` with bodies weighted by their units (dead slots skipped);
     ``ss.delivered`` / ``ss.lost`` accumulate the decided fractions of the dose."""
-    starts, dirs, lens = params.tree.starts, params.tree.dirs, params.tree.lens
-    route = params.route
-    leaves, on_route, route_cum, route_len = route.leaves, route.on_route, route.route_cum, route.route_len
-    arrival = params.scales.arrival_fraction
-    pos, seg, status, target_idx = state.pos, state.seg, state.status, state.target_idx
-    progress, decided, parts, terminated = state.progress, state.decided, state.parts, state.terminated
+    route_len = params.route.route_len
+    pos, status, target_idx = state.pos, state.status, state.target_idx
+    decided, parts, terminated = state.decided, state.parts, state.terminated
     inv = 1.0 / sw.n_units
     for b in range(pos.shape[0]):
-        nb, dim = pos.shape[1], pos.shape[2]
+        nb = pos.shape[1]
         ti = target_idx[b]
-        target = leaves[ti]
         for i in range(nb):
             if status[b, i] == DEAD or decided[b, i] != 0:
                 continue
             w = ss.units[b, i] * inv
-            sg = seg[b, i]
-            if on_route[ti, sg]:
-                s = 0.0
-                for k in range(dim):
-                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-                newp = route_cum[ti, sg] + min(max(s, 0.0), lens[sg])
-                parts[b, 0] += (newp - progress[b, i]) * w
-                progress[b, i] = newp
-            if sg == target:
-                s = 0.0
-                for k in range(dim):
-                    s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-                if s >= arrival * lens[sg] or status[b, i] != 0:
-                    decided[b, i] = 1
-                    parts[b, 1] += TERMINAL_REWARD * w
-                    ss.delivered[b] += w
-            elif not on_route[ti, sg] or (status[b, i] != 0):
-                decided[b, i] = -1
-                parts[b, 1] -= TERMINAL_REWARD * w
+            outcome = _body_progress(params, state, b, i, ti, w)
+            if outcome == 1:
+                ss.delivered[b] += w
+            elif outcome == -1:
                 ss.lost[b] += w
         parts[b, 0] /= route_len[target_idx[b]]
         done = True
