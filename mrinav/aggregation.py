@@ -797,14 +797,3 @@ def run_aggregation_task(spec: dict, seed: int | None, task_dir) -> dict:
     r = _jsonable(r, _CLOCK_KEYS)
     r.update(notes)
     return r
-
-
-def _register_sweep_kind() -> None:
-    from mrinav.sweep.registry import register_task_kind
-
-    register_task_kind("aggregation", run_aggregation_task, validate_aggregation_task, uses_seed=True,
-                       version=1, description="aggregation studies of the simulator: size, thermal, "
-                       "breakup, breakup_threshold (mrinav.aggregation)")
-
-
-_register_sweep_kind()

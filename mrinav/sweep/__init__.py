@@ -1,7 +1,7 @@
 """The sweep engine: grids of tasks of one kind, locally or on a Dask cluster (``mrinav sweep``).
 
 - :mod:`mrinav.sweep.registry`: task kinds (``register_task_kind(name, run_fn, validate_fn)``);
-- :mod:`mrinav.sweep.kinds`: the shipped kinds ``simulate``, ``steerability``, ``navigate``, ``train``
+- :mod:`mrinav.sweep.kinds`: the shipped kinds ``simulate``, ``steerability``, ``navigate``, ``train``, ``aggregation``
   (``bench_controllers``: :mod:`mrinav.bench.controllers`);
 - :mod:`mrinav.sweep.spec`: sweep files (kind, base, grid, zip) and their expansion;
 - :mod:`mrinav.sweep.engine`: :func:`run_tasks` / :func:`run_sweep` (validation, hashing,

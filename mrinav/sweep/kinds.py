@@ -334,6 +334,25 @@ def run_train(spec: dict, seed: int | None, task_dir) -> dict:
     return summary
 
 
+# ---------------------------------------------------------------------------------------
+# aggregation (the studies of mrinav.aggregation; imported when a task is validated or run)
+# ---------------------------------------------------------------------------------------
+
+
+def validate_aggregation(spec: dict) -> dict:
+    """:func:`mrinav.aggregation.validate_aggregation_task`."""
+    from mrinav.aggregation import validate_aggregation_task
+
+    return validate_aggregation_task(spec)
+
+
+def run_aggregation(spec: dict, seed: int | None, task_dir) -> dict:
+    """:func:`mrinav.aggregation.run_aggregation_task`."""
+    from mrinav.aggregation import run_aggregation_task
+
+    return run_aggregation_task(spec, seed, task_dir)
+
+
 register_task_kind("simulate", run_simulate, validate_simulate, uses_seed=True,
                    description="one aggregation run (mrinav simulate): scene + overrides")
 register_task_kind("steerability", run_steerability, validate_steerability, uses_seed=False,
@@ -342,3 +361,6 @@ register_task_kind("navigate", run_navigate, validate_navigate, uses_seed=True,
                    description="one Navigate-v0 episode (mrinav navigate): scenario, policy, seed")
 register_task_kind("train", run_train, validate_train, uses_seed=False,
                    description="one RL training run (mrinav train): algo, task, seed, hyperparameters")
+register_task_kind("aggregation", run_aggregation, validate_aggregation, uses_seed=True,
+                   description="aggregation studies of the simulator: size, thermal, breakup, "
+                   "breakup_threshold (mrinav.aggregation)")

@@ -57,7 +57,7 @@ __all__ = ["TaskKind", "register_task_kind", "get_kind", "kind_names", "KIND_MOD
 #: ``simulate``, ``steerability``, ``navigate`` and ``train`` (:mod:`mrinav.sweep.kinds`),
 #: ``bench_controllers`` (the controller benchmark's episodes, :mod:`mrinav.bench.controllers`),
 #: ``aggregation`` (the size and break-up studies, :mod:`mrinav.aggregation`).
-KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.bench.controllers", "mrinav.aggregation"]
+KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.bench.controllers"]
 
 RunFn = Callable[[dict, "int | None", Any], dict]
 ValidateFn = Callable[[dict], dict]
