@@ -14,22 +14,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial fraction k/n."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of k/n (the benchmark's, with z = 1.96 as these figures used)."""
+    from mrinav.bench.controllers import wilson_interval
+
+    return wilson_interval(k, n, z=1.96)
 
 
 def load_rows(sweep_dir: Path) -> list[dict]:
