@@ -31,6 +31,7 @@ Controllers:
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -130,7 +131,7 @@ class AggregateKnowledge:
         return float(laws.magnetic_time(self.viscosity, self.radius, max(m, 1e-300)))
 
 
-class AggregationController:
+class AggregationController(abc.ABC):
     """Base of the size-task controllers (:class:`mrinav.controllers.base.ControllerProtocol`).
 
     ``cls(scenario, **settings)``; ``reset(seed)``; ``act(observation) -> float32 [n_actions]``
@@ -158,8 +159,9 @@ class AggregationController:
     def on_reset(self, seed: int | None) -> None:
         """Clear the episode state."""
 
+    @abc.abstractmethod
     def command(self, observation: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """The command [n_actions] in [−1, 1] for this observation (each controller's own)."""
 
     def reset(self, seed: int | None = None) -> None:
         self.stats = {"solver_failures": 0}
