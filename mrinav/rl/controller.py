@@ -3,9 +3,10 @@ and ``mrinav bench controllers --controllers rl:PATH``.
 
 ``PATH`` is a policy zip (with its ``.json`` record beside it), a ``mrinav train`` output
 directory (its ``best_policy.zip``, else ``policy.zip``) or the name of a shipped policy
-(:func:`mrinav.rl.policy.shipped_policies`, e.g. ``rl:ppo_tree_lookahead``); an existing
-path wins over a shipped name. The file is loaded once per process (SB3 zips are pickles:
-only paths the user gives are loaded).
+(:func:`mrinav.rl.policy.shipped_policies`, e.g. ``rl:ppo_tree_lookahead``). A bare name is
+only ever a shipped policy (a file of that name in the working folder is not looked at; name
+it as a path, ``rl:./NAME.zip``). The file is loaded once per process (SB3 zips are pickles:
+only the package's own files and paths the user gives are loaded).
 
 The controller is built from the scenario (as every controller) and checks that the policy
 was trained for it: a policy of another task raises

@@ -79,23 +79,39 @@ def shipped_policies() -> dict[str, Path]:
 
 
 def resolve_path(spec: str | Path) -> Path:
-    """The zip of ``spec``: a zip file, a ``mrinav train`` output directory (its
-    ``best_policy.zip``, else ``policy.zip``), or the name of a shipped policy."""
-    p = Path(spec).expanduser()
+    """The zip of ``spec``: the name of a shipped policy, a zip file, or a ``mrinav train``
+    output directory (its ``best_policy.zip``, else ``policy.zip``).
+
+    A bare name (no folder part, no ``.zip``) is a shipped policy's name and resolves only to
+    the package's own file, never to a file of that name in the working folder; a file of the
+    user's is named as a path (``rl:./NAME.zip``, ``rl:runs/ppo``)."""
+    s = str(spec)
+    shipped = shipped_policies()
+    if s in shipped:
+        return shipped[s]
+    p = Path(s).expanduser()
+    if _is_bare_name(s):
+        raise ConfigError(f"rl:{s}: no shipped policy of that name (shipped policies: "
+                          f"{', '.join(shipped) or 'none'}); give a file or run directory as a path, "
+                          f"e.g. rl:./{s}.zip")
     if p.is_dir():
         for name in ("best_policy.zip", "policy.zip"):
             if (p / name).exists():
                 return p / name
         raise ConfigError(f"rl:{spec}: the directory has no best_policy.zip or policy.zip")
-    if p.exists():
+    if p.is_file():
         return p
-    if p.suffix != ".zip" and p.with_suffix(".zip").exists():
+    if p.suffix != ".zip" and p.with_suffix(".zip").is_file():
         return p.with_suffix(".zip")
-    shipped = shipped_policies()
-    if str(spec) in shipped:
-        return shipped[str(spec)]
     raise ConfigError(f"rl:{spec}: no such policy file or directory (shipped policies: "
                       f"{', '.join(shipped) or 'none'})")
+
+
+def _is_bare_name(s: str) -> bool:
+    """``s`` names a shipped policy rather than a path: no folder separator, no ``~``, no
+    ``.zip`` suffix and not ``.``/``..``."""
+    return bool(s) and "/" not in s and "\\" not in s and not s.startswith("~") and s not in (".", "..") \
+        and not s.endswith(".zip")
 
 
 class Policy:
@@ -112,21 +128,31 @@ class Policy:
         if not mp.exists():
             raise ConfigError(f"rl:{path}: {mp.name} (observation normalisation and provenance) is missing "
                               f"next to {self.path.name}")
-        self.meta = json.loads(mp.read_text())
-        if self.meta.get("format") != FORMAT:
+        try:
+            self.meta = json.loads(mp.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ConfigError(f"rl:{path}: {mp.name} is not a readable JSON record ({_one_line(err)})") from None
+        if not isinstance(self.meta, dict) or self.meta.get("format") != FORMAT:
             raise ConfigError(f"{mp}: format {self.meta.get('format')!r}: expected {FORMAT!r}")
         if torch_threads is not None:
             torch.set_num_threads(int(torch_threads))
-        self.algo = self.meta["algo"]
+        self.algo = self.meta.get("algo")
         cls = _algo_class(self.algo)
         # schedules are replaced (not unpickled): a loaded policy only predicts
         custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
-        self.model = cls.load(self.path, device="cpu", custom_objects=custom)
-        self.norm = self.meta.get("obs_normalization")
-        self.obs_size = int(self.meta["obs_size"])
-        self.action_dim = int(self.meta["action_dim"])
-        self.scenario = self.meta["scenario"]
-        self.task = self.meta["task"]
+        try:
+            self.model = cls.load(self.path, device="cpu", custom_objects=custom)
+        except Exception as err:   # a corrupt or foreign zip: zipfile, pickle, torch or SB3 errors
+            raise ConfigError(f"rl:{path}: {self.path.name} is not a loadable {self.algo} policy "
+                              f"({type(err).__name__}: {_one_line(err)})") from None
+        try:
+            self.norm = self.meta.get("obs_normalization")
+            self.obs_size = int(self.meta["obs_size"])
+            self.action_dim = int(self.meta["action_dim"])
+            self.scenario = self.meta["scenario"]
+            self.task = self.meta["task"]
+        except (KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"rl:{path}: {mp.name}: missing or bad field {err}") from None
 
     def act(self, obs) -> np.ndarray:
         """Deterministic action(s) for ``obs`` ([obs_size] or [B, obs_size]), float32."""
@@ -134,6 +160,11 @@ class Policy:
         return np.asarray(a, dtype=np.float32)
 
     __call__ = act
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def _algo_class(algo: str):
