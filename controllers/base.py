@@ -50,6 +50,7 @@ from typing import Any, Callable, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from mrinav.nav import vessels
+from mrinav.nav.scanner import command_amplitude, pulse_impulse, trapezoid_ramp
 from mrinav.config import ConfigError, Record, load
 
 
@@ -83,7 +84,7 @@ class CommandLimits:
     @classmethod
     def from_scanner(cls, scanner, dim: int, max_change: float | None = None) -> "CommandLimits":
         tp = scanner.propulsion_time
-        amp = min(1.0, 0.5 * scanner.slew_rate * tp / scanner.max_gradient)
+        amp = command_amplitude(scanner.max_gradient, scanner.slew_rate, tp)
         return cls(dim=int(dim), amplitude=float(amp), max_gradient=float(scanner.max_gradient),
                    slew_rate=float(scanner.slew_rate), propulsion_time=float(tp), max_change=max_change)
 
@@ -186,8 +187,7 @@ class PriorKnowledge:
         s = self.scanner
         g = s.max_gradient * self.limits.amplitude
         tp = s.propulsion_time
-        tr = min(g / s.slew_rate, 0.5 * tp)
-        return float(g * (tp - tr))
+        return float(pulse_impulse(g, trapezoid_ramp(g, s.slew_rate, tp), tp))
 
     def displacement_per_command(self) -> float:
         """Nominal lateral displacement of one cycle at full command [m] (μ ∫G dt)."""

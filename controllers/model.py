@@ -64,7 +64,9 @@ from mrinav import laws
 
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import body_params
-from mrinav.nav.scanner import ScannerParams, gradient_pulses_ref, pulse_integral_ref
+from mrinav.nav.scanner import (ScannerParams, command_amplitude, gradient_pulses_ref, heat_budget, heat_of_load,
+                                heat_update, heat_weight, pulse_integral_ref, pulse_mean_square, ramp_time,
+                                rectangular_mean_square)
 from mrinav.symbolic import casadi_module
 
 ca = casadi_module()
@@ -167,11 +169,13 @@ class CycleModel:
 
 
 def build_scanner_model(scanner_params: ScannerParams, dim: int) -> ScannerModel:
-    """:class:`ScannerModel` from :meth:`mrinav.nav.scanner.Scanner.params`."""
-    gmax, slew, grms, tau, tr, duty = (float(v) for v in scanner_params)
-    sp = ScannerParams(gmax, slew, grms, tau, tr, duty)
+    """:class:`ScannerModel` from :meth:`mrinav.nav.scanner.Scanner.params`: the scanner's
+    own laws (:func:`mrinav.nav.scanner.limit_pulse` and its parts) on casadi symbols."""
+    sp = ScannerParams(*(float(getattr(scanner_params, f)) for f in ScannerParams._fields))
+    gmax, tr, duty = sp.max_gradient, sp.repetition_time, sp.duty_cycle
     tp = duty * tr
-    k = min(1.0, tr / tau)
+    k = float(heat_weight(tr, sp.thermal_time_constant))
+    u_max = float(command_amplitude(gmax, sp.slew_rate, tp))
     a = ca.SX.sym("a", dim)
     e = ca.SX.sym("e", dim)
     u = ca.SX.sym("u", dim)
@@ -180,20 +184,17 @@ def build_scanner_model(scanner_params: ScannerParams, dim: int) -> ScannerModel
     # the played u through the same limiter is u itself when feasible: its update
     _, _, e_u = gradient_pulses_ref(u, sp, e)
     gu = u * gmax
-    ms_bound = gu * gu * duty
-    budget = e + (grms * grms - e) / k
-    # heating update of a feasible u (limiter inactive): the limiter's formula without its clips
-    t_r = ca.fabs(gu) / slew
-    e_next = e + (gu * gu * (tp - 4.0 * t_r / 3.0) / tr - e) * k
+    # heating update of a feasible u (limiter inactive): the limiter's laws without its clips
+    e_next = heat_update(e, pulse_mean_square(gu, ramp_time(gu, sp.slew_rate), tp, tr), k)
+    margin = heat_budget(e, sp.rms_gradient, k) - rectangular_mean_square(gu, duty)
     rms_next = ca.Function("rms_next", [e, u], [e_next], ["e", "u"], ["e_next"])
-    rms_margin = ca.Function("rms_margin", [e, u], [budget - ms_bound], ["e", "u"], ["margin"])
+    rms_margin = ca.Function("rms_margin", [e, u], [margin], ["e", "u"], ["margin"])
     # the clip-free update must equal the limiter's on feasible inputs (checked once here)
+    grms2 = float(heat_of_load(1.0, sp.rms_gradient))
     chk = ca.Function("chk", [e, u], [_sx(e_u) - e_next])
-    if float(ca.norm_inf(chk(np.full(dim, 0.1 * grms**2), np.full(dim, 0.5 * min(1.0, 0.5 * slew * tp / gmax))))) \
-            > 1e-12 * grms**2:
+    if float(ca.norm_inf(chk(np.full(dim, 0.1 * grms2), np.full(dim, 0.5 * u_max)))) > 1e-12 * grms2:
         raise RuntimeError("scanner model: heating update differs from mrinav.nav.scanner.gradient_pulses_ref")
-    return ScannerModel(dim=dim, gmax=gmax, u_max=min(1.0, 0.5 * slew * tp / gmax), k=k, plan=plan,
-                        rms_next=rms_next, rms_margin=rms_margin)
+    return ScannerModel(dim=dim, gmax=gmax, u_max=u_max, k=k, plan=plan, rms_next=rms_next, rms_margin=rms_margin)
 
 
 def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: float = 0.0,
@@ -209,13 +210,15 @@ def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: 
     """
     tree = scenario.tree
     dim = tree.dim
-    phys = np.asarray(scenario.motion_plan()["phys"], dtype=float)
-    eta, rho, puls, freq = (float(v) for v in phys[:4])
+    ph = scenario.motion_plan()["phys"]
+    eta, rho, puls, freq = float(ph.viscosity), float(ph.fluid_density), float(ph.pulsatility), float(ph.frequency)
     if pulsatility is not None:
         puls = pulsatility if isinstance(pulsatility, ca.SX) else float(pulsatility)
-    inertial, finite_re, wall, faxen, pipe = phys[4] > 0.5, phys[5] > 0.5, phys[6] > 0.5, float(phys[7]), phys[8] > 0.5
+    inertial, finite_re, wall, faxen, pipe = (bool(ph.inertial), bool(ph.finite_re), bool(ph.wall), float(ph.faxen),
+                                              bool(ph.pipe))
     bp = body_params([scenario.bodies[body_index]], scenario.fluid)
-    a_h, moment, buoy, m_eff, k_par, k_perp = (float(col[0]) for col in bp)
+    a_h, moment, buoy = float(bp.hydrodynamic_radius[0]), float(bp.moment[0]), float(bp.buoyant_mass[0])
+    m_eff, k_par, k_perp = float(bp.effective_mass[0]), float(bp.drag_along_field[0]), float(bp.drag_across_field[0])
     gvec = np.asarray(scenario.gravity, dtype=float)
     mdir = np.zeros(dim)
     mdir[-1] = 1.0
@@ -318,7 +321,7 @@ def _cycle_substeps(substep, consts, pos, vel, u, t0, geo_fn, after=None):
         if after is not None:
             pos, vel = after(old, pos, vel, dt)
     peak = u * consts["gmax"]
-    ramp = ca.fabs(peak) / consts["slew"]
+    ramp = ramp_time(peak, consts["slew"])
     dt = tp / n_p
     for j in range(n_p):
         g = _sx(pulse_integral_ref(peak, ramp, tp, (j + 1) * dt) - pulse_integral_ref(peak, ramp, tp, j * dt)) / dt
@@ -552,9 +555,9 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
         scn = dataclasses.replace(scenario, substeps=tuple(substeps or scenario.substeps),
                                   inertial=scenario.inertial if inertial is None else bool(inertial))
     dim = scn.tree.dim
-    phys = np.asarray(scn.motion_plan()["phys"], dtype=float)
-    a_default = float(phys[2]) if pulsatility is None else float(pulsatility)
-    x = ca.SX.sym("x", (2 * dim if (phys[4] > 0.5) else dim) + n_slots)
+    ph = scn.motion_plan()["phys"]
+    a_default = float(ph.pulsatility) if pulsatility is None else float(pulsatility)
+    x = ca.SX.sym("x", (2 * dim if bool(ph.inertial) else dim) + n_slots)
     p = ca.SX.sym("p", 2 + n_slots * route_slot_size(dim))
     substep, k = _body_substep(scn, body_index, clamp, speed_eps, p[1])
     inert = k["inertial"]

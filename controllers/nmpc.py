@@ -73,7 +73,8 @@ import numpy as np
 
 from mrinav import laws
 from mrinav.envs._core import obs_fields
-from mrinav.nav.scanner import gradient_pulses_ref, pulse_integral_ref
+from mrinav.nav.scanner import (gradient_pulses_ref, heat_budget, heat_cap, heat_caps, heat_never_binds, heat_of_load,
+                                heat_weight, pulse_integral_ref)
 
 from .model import build_route_model, ca, route_slots, select_slot
 
@@ -258,10 +259,10 @@ class NMPC:
         self.l0 = float(ta.lens[self.root])
         self.v0 = float(ta.vmean[self.root])
         self.scanner_params = scenario.scanner.params()
-        self.grms2 = float(scenario.scanner.rms_gradient) ** 2
-        phys = np.asarray(scenario.motion_plan()["phys"], dtype=float)
-        self._eta, self._faxen, self._pipe = float(phys[0]), float(phys[7]), bool(phys[8] > 0.5)
-        self.amplitude, self.frequency = float(phys[2]), float(phys[3])    # the nominal flow's waveform
+        self.grms2 = float(heat_of_load(1.0, self.scanner_params.rms_gradient))    # G_rms² [T²/m²]
+        ph = scenario.motion_plan()["phys"]
+        self._eta, self._faxen, self._pipe = float(ph.viscosity), float(ph.faxen), bool(ph.pipe)
+        self.amplitude, self.frequency = float(ph.pulsatility), float(ph.frequency)    # the nominal flow's waveform
         # control stages -> control index (free leading cycles, then blocks)
         idx = [k if k < s.n_free else s.n_free + (k - s.n_free) // s.block for k in range(s.horizon)]
         self.u_index = np.array(idx)
@@ -741,32 +742,25 @@ class NMPC:
     def heat_caps(self) -> np.ndarray:
         """Per control block and axis, the largest |u| the coil-heating budget allows at
         every stage of the block when every earlier stage plays its cap (the worst case:
-        the limiter under full command, :func:`mrinav.nav.scanner.gradient_pulses_ref`'s
-        formulas), from the current heating average. [nb, dim]"""
+        the limiter under full command, :func:`mrinav.nav.scanner.heat_caps`), from the
+        current heating average. [nb, dim]"""
         s, m = self.settings, self.model
-        gmax, slew, grms, tau, tr, duty = self.scanner_params
-        k = min(1.0, tr / tau)
-        tp = duty * tr
+        sp = self.scanner_params
         umax = m.scanner.u_max
-        # float32 heat readings: the budget e + (G_rms² − e)/k amplifies their rounding by 1/k
-        safety = 4.0 * 2.0**-24 * self.grms2 / k
-        e = self.rms.astype(float).copy()
-        g_full = umax * gmax
-        ms_full = g_full**2 * (tp - 4.0 * (g_full / slew) / 3.0) / tr
-        e_last = ms_full + (e - ms_full) * (1.0 - k) ** (s.horizon - 1)
-        e_hi = np.maximum(e, e_last)
-        if np.all(e_hi + (self.grms2 - e_hi) / k - safety >= g_full**2 * duty):
+        safety = self._heat_safety()
+        if heat_never_binds(self.rms, sp, s.horizon, umax, safety):
             return np.full((self.nu_blocks, self.dim), umax)      # never binds within the horizon
-        caps = np.empty((s.horizon, self.dim))
-        for j in range(s.horizon):
-            budget = e + (self.grms2 - e) / k - safety
-            g = np.minimum(g_full, np.sqrt(np.maximum(budget, 0.0) / duty))
-            caps[j] = g / gmax
-            e = e + (g * g * (tp - 4.0 * (g / slew) / 3.0) / tr - e) * k
+        caps = heat_caps(self.rms, sp, s.horizon, umax, safety) / sp.max_gradient
         out = np.empty((self.nu_blocks, self.dim))
         for b in range(self.nu_blocks):
             out[b] = caps[self.u_index == b].min(axis=0)
         return out
+
+    def _heat_safety(self) -> float:
+        """Margin [T²/m²] taken off the heat budget: the observation's float32 heat readings,
+        whose rounding the budget ``e + (G_rms² − e)/k`` amplifies by ``1/k``."""
+        sp = self.scanner_params
+        return 4.0 * 2.0**-24 * self.grms2 / heat_weight(sp.repetition_time, sp.thermal_time_constant)
 
     def act(self, obs) -> np.ndarray:
         """The action [dim] in [−1, 1] for the current cycle (float64)."""
@@ -775,7 +769,7 @@ class NMPC:
         o = np.asarray(obs, dtype=float)
         if "heat_budget" in f:           # the scanner's gradient monitor (carried-over heat)
             hb = o[f["heat_budget"]]
-            e_obs = (1.0 - hb) * self.grms2
+            e_obs = heat_of_load(1.0 - hb, self.scanner_params.rms_gradient)
             same = np.abs(self.rms - e_obs) <= 1e-6 * self.grms2        # own record, float32 reading
             self.rms = np.where(same, self.rms, np.where(hb <= 0.0, np.maximum(self.rms, self.grms2), e_obs))
         parsed = self.observe(o)
@@ -826,9 +820,9 @@ class NMPC:
         # within the scanner's limits: saturation, slew (u_max) and the coil-heating cap of
         # this cycle (the limiter's own G² D ≤ budget), so the scanner plays it unchanged
         sp = self.scanner_params
-        k_w = min(1.0, sp[4] / sp[3])
-        budget = self.rms + (self.grms2 - self.rms) / k_w - 4.0 * 2.0**-24 * self.grms2 / k_w
-        cap = np.minimum(m.scanner.u_max, np.sqrt(np.maximum(budget, 0.0) / sp[5]) / sp[0] * (1.0 - 1e-9))
+        k_w = heat_weight(sp.repetition_time, sp.thermal_time_constant)
+        budget = heat_budget(self.rms, sp.rms_gradient, k_w) - self._heat_safety()
+        cap = np.minimum(m.scanner.u_max, heat_cap(budget, sp.duty_cycle) / sp.max_gradient * (1.0 - 1e-9))
         a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -cap), cap)
         # record what the scanner will play (its limiter, known in advance)
         peak, ramp, e_new = gradient_pulses_ref(a[None], self.scanner_params, self.rms[None])

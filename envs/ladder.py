@@ -34,11 +34,11 @@ rung allows, not what an observation-only controller can do.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from mrinav.nav.scanner import heat_cooled, heat_of_load, heat_remaining
 from mrinav.nav.tracking import hash_uniform_ref
 
 #: Hash channel base of the per-axis initial heat draw (reset draws use 10+i, 500+i, 999).
@@ -110,8 +110,7 @@ def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
         core.time[m] = u / float(core.p.phys.frequency)
     if not opt.heat_state:
         return
-    grms2 = float(core.p.scanner.rms_gradient) ** 2
-    tau = float(core.p.scanner.thermal_time_constant)
+    sp = core.p.scanner
     first = core.episode[m] == 0
     cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
     out = np.zeros((int(m.sum()), core.p.dim))
@@ -119,9 +118,9 @@ def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
         lo, hi = opt.heat_initial
         for j in range(core.p.dim):
             u = hash_uniform_ref(core.keys[m], cnt, np.uint64(HEAT_CHANNEL + j))
-            out[:, j] = grms2 * (lo + (hi - lo) * u)
+            out[:, j] = heat_of_load(lo + (hi - lo) * u, sp.rms_gradient)
     if opt.inter_bolus_s is not None:
-        carry = rms_before[m] * math.exp(-opt.inter_bolus_s / tau)
+        carry = heat_cooled(rms_before[m], opt.inter_bolus_s, sp.thermal_time_constant)
         out = np.where(first[:, None], out, carry)
     core.rms[m] = out
 
@@ -133,8 +132,7 @@ def extras(p, opt, x_est, rms, target_idx) -> np.ndarray:
     d, nb = p.dim, p.n_bodies
     cols = []
     if opt.heat_obs:
-        grms2 = float(p.scanner.rms_gradient) ** 2
-        cols.append(np.clip(1.0 - rms / grms2, 0.0, 1.0))
+        cols.append(heat_remaining(rms, p.scanner.rms_gradient))
     if opt.route_obs:
         tr = p.tree
         starts, dirs, lens, radii, div_n, div_c = tr.starts, tr.dirs, tr.lens, tr.radii, tr.div_n, tr.div_c

@@ -27,6 +27,7 @@ from mrinav.bench.controllers import EVAL_SEED_BASE, wilson_interval
 from mrinav.controllers import make_controller
 from mrinav.envs.navigate import NavigateEnv
 from mrinav.envs.scenarios import make_scenario
+from mrinav.nav.scanner import is_derated
 
 
 def run_trains(rung: str, controller: str, trains: int, boluses: int, settings: dict | None = None,
@@ -34,8 +35,7 @@ def run_trains(rung: str, controller: str, trains: int, boluses: int, settings: 
     scn = make_scenario(rung)
     ctrl = make_controller(controller, scn, **(settings or {}))
     env = NavigateEnv(scn, privileged=ctrl.privileged)
-    sc = scn.scanner
-    g_slew = 0.5 * sc.slew_rate * sc.propulsion_time
+    sp = scn.scanner.params()
     base = EVAL_SEED_BASE + seed if seed >= 0 else -seed       # seed < 0: tuning seeds -seed + i
     wins = n = derated = cycles = 0
     wall, cpu, gabs = [], [], []
@@ -51,8 +51,7 @@ def run_trains(rung: str, controller: str, trains: int, boluses: int, settings: 
                 wall.append(time.perf_counter() - t)
                 obs, _, term, _, info = env.step(a)
                 peak = np.asarray(info["gradient_T_per_m"], dtype=float)
-                want = np.minimum(np.abs(np.asarray(a, dtype=float)) * sc.max_gradient, g_slew)
-                derated += int(np.any(np.abs(peak) < want * (1.0 - 1e-9) - 1e-12))
+                derated += int(is_derated(np.asarray(a, dtype=float), peak, sp))
                 cycles += 1
                 gabs.append(np.abs(peak))
                 if term:

@@ -26,6 +26,7 @@ from pydantic import Field
 
 from mrinav import laws
 from mrinav.config import ConfigError, Quantity, Record, load
+from mrinav.nav.scanner import pulse_impulse, sustained_gradient, trapezoid_ramp
 from mrinav.constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, Fluid, Material
 
 PI = math.pi
@@ -167,11 +168,11 @@ def feasibility(b: Body, tree, flow, scanner, route: list[int], fluid: Fluid = B
 
     Returns a JSON-ready dict with per-junction numbers and ``feasible`` (all ratios > 1).
     """
-    d, tr = scanner.duty_cycle, scanner.repetition_time
-    g_sus = min(scanner.max_gradient, scanner.rms_gradient / math.sqrt(d))
-    tp = d * tr
-    t_r = min(g_sus / scanner.slew_rate, tp / 2)
-    g_eff = g_sus * (tp - t_r) / tp
+    sp = scanner.params()
+    d = sp.duty_cycle
+    g_sus = float(sustained_gradient(sp.max_gradient, sp.rms_gradient, d))
+    tp = d * sp.repetition_time
+    g_eff = float(pulse_impulse(g_sus, trapezoid_ramp(g_sus, sp.slew_rate, tp), tp)) / tp
     f_m = laws.gradient_force(b.magnetic_volume, b.saturation_magnetization, g_eff)
     rows = []
     for s in route[:-1]:

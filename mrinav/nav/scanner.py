@@ -19,6 +19,16 @@ order, by
 The force on a saturated body is ``M_s V_m G(t)`` (docs/physics.md §4); the mean gradient over
 the propulsion phase is ``G (T_p − t_r)/T_p``.
 
+This module is the only place that shapes a pulse, derates it for coil heat and updates the
+coil's thermal state. Each formula is one small function (:func:`heat_weight`,
+:func:`heat_budget`, :func:`heat_cap`, :func:`slew_peak`, :func:`ramp_time`,
+:func:`pulse_mean_square`, :func:`heat_update`, :func:`heat_cooled`, …) written so that the
+same definition serves NumPy arrays, numba kernels (:func:`mrinav.jit.jit_law`) and casadi
+symbols, as :mod:`mrinav.laws` does for the physics; :func:`limit_pulse` composes them into
+the limiter. The environment's kernel (:func:`gradient_pulses`), its NumPy twin
+(:func:`gradient_pulses_ref`), the NMPC's model and heat budget, the baselines and the
+benchmark call these functions.
+
 Presets (:data:`SCANNERS`) and their sources are documented on each. All values SI.
 
 The kernels take the scanner as named records (:class:`ScannerParams` for the waveform
@@ -36,7 +46,7 @@ import numpy as np
 from pydantic import Field
 
 from mrinav.config import Quantity, Record
-from mrinav.jit import njit, njit_kernel
+from mrinav.jit import jit_law, njit, njit_kernel
 
 class ScannerParams(NamedTuple):
     """The waveform kernel's scanner parameters (:meth:`Scanner.params`; SI, floats)."""
@@ -140,13 +150,193 @@ def scanner(name_or_record: str | Scanner | dict | None = None, **overrides) -> 
 
 
 # ---------------------------------------------------------------------------------------
+# The scanner's laws: pulse shape, coil-heat budget and thermal state
+# ---------------------------------------------------------------------------------------
+#
+# Each formula of the pulse and of the coil heat is one small function below, written with
+# arithmetic, ``abs`` and ``np.sqrt``/``np.maximum``/``np.minimum`` only (no branch on a
+# value), as :mod:`mrinav.laws` is: the same function serves NumPy arrays (the reference),
+# scalars inside numba kernels (compiled by :func:`mrinav.jit.jit_law`) and casadi symbols
+# (the NMPC's model, :mod:`mrinav.controllers.model`). Every other module — the
+# environment's kernels, the NMPC, the baselines, the benchmark — calls these; none writes
+# the arithmetic itself (a test greps the tree for it).
+
+
+def heat_weight(repetition_time, thermal_time_constant):
+    """Weight of one cycle in the coil's heat average, ``k = min(1, TR/τ)`` [-]."""
+    return np.minimum(1.0, repetition_time / thermal_time_constant)
+
+
+def heat_budget(heat, rms_gradient, weight):
+    """Largest mean square a cycle may add, ``e + (G_rms² − e)/k`` [T²/m²], for the heat
+    average ``e`` [T²/m²]: with it the average stays ≤ ``G_rms²``."""
+    return heat + (rms_gradient * rms_gradient - heat) / weight
+
+
+def heat_cap(budget, duty_cycle):
+    """Largest plateau ``|G|`` [T/m] within ``budget`` [T²/m²]: the rectangular-pulse bound
+    ``G² D ≤ budget`` (conservative: the trapezoid's mean square is smaller)."""
+    return np.sqrt(np.maximum(budget, 0.0) / duty_cycle)
+
+
+def rectangular_mean_square(gradient, duty_cycle):
+    """The rectangular bound ``G² D`` of a cycle's mean square [T²/m²] (the heat cap's)."""
+    return gradient * gradient * duty_cycle
+
+
+def slew_peak(slew_rate, propulsion_time):
+    """Peak of the slew-limited triangle, ``S T_p / 2`` [T/m]: the largest plateau a
+    propulsion phase of ``T_p`` can reach from 0 and back."""
+    return 0.5 * slew_rate * propulsion_time
+
+
+def command_amplitude(max_gradient, slew_rate, propulsion_time):
+    """Largest playable command ``|a| = min(1, S T_p / (2 G_max))`` [-] (saturation and the
+    slew-limited triangle)."""
+    return np.minimum(1.0, slew_peak(slew_rate, propulsion_time) / max_gradient)
+
+
+def ramp_time(gradient, slew_rate):
+    """Ramp time ``t_r = |G|/S`` [s] of a plateau ``G`` [T/m] at slew rate ``S``."""
+    return abs(gradient) / slew_rate
+
+
+def trapezoid_ramp(gradient, slew_rate, propulsion_time):
+    """Ramp time of a plateau ``|G|`` capped at ``T_p/2`` (a triangle) [s]."""
+    return np.minimum(ramp_time(gradient, slew_rate), 0.5 * propulsion_time)
+
+
+def pulse_square_integral(peak, ramp, propulsion_time):
+    """``∫ G² dt`` of one trapezoid (plateau ``peak``, ramps ``ramp``) over the propulsion
+    phase, ``G² (T_p − 4 t_r/3)`` [T²·s/m²]."""
+    return peak * peak * (propulsion_time - 4.0 * ramp / 3.0)
+
+
+def pulse_mean_square(peak, ramp, propulsion_time, repetition_time):
+    """The trapezoid's mean square over the cycle, ``G² (T_p − 4 t_r/3) / TR`` [T²/m²]."""
+    return pulse_square_integral(peak, ramp, propulsion_time) / repetition_time
+
+
+def pulse_impulse(peak, ramp, propulsion_time):
+    """``∫ G dt`` of one whole trapezoid, ``G (T_p − t_r)`` [T·s/m]."""
+    return peak * (propulsion_time - ramp)
+
+
+def sustained_gradient(max_gradient, rms_gradient, duty_cycle):
+    """Largest plateau the coil sustains cycle after cycle, ``min(G_max, G_rms/√D)`` [T/m]
+    (the rectangular bound at the heat limit)."""
+    return np.minimum(max_gradient, rms_gradient / np.sqrt(duty_cycle))
+
+
+def heat_update(heat, mean_square, weight):
+    """The heat average after a cycle of ``mean_square`` [T²/m²]: ``e + (ms − e) k``."""
+    return heat + (mean_square - heat) * weight
+
+
+def heat_after(heat, mean_square, weight, cycles):
+    """The heat average after ``cycles`` cycles of the same ``mean_square`` [T²/m²] (closed
+    form of :func:`heat_update` repeated): ``ms + (e − ms)(1 − k)ⁿ``."""
+    return mean_square + (heat - mean_square) * (1.0 - weight) ** cycles
+
+
+def heat_cooled(heat, seconds, thermal_time_constant):
+    """The heat average after ``seconds`` without propulsion, ``e·exp(−t/τ)`` [T²/m²]
+    (``seconds`` and ``τ`` scalars)."""
+    return heat * math.exp(-seconds / thermal_time_constant)
+
+
+def heat_of_load(load, rms_gradient):
+    """The heat average at ``load`` × ``G_rms²`` [T²/m²] (load 1: at the limit)."""
+    return rms_gradient * rms_gradient * load
+
+
+def heat_remaining(heat, rms_gradient):
+    """Remaining heating budget ``1 − e/G_rms²`` clipped to [0, 1] [-] (what a scanner's
+    gradient monitor reports)."""
+    return np.minimum(np.maximum(1.0 - heat / (rms_gradient * rms_gradient), 0.0), 1.0)
+
+
+def limit_pulse(action, heat, params):
+    """One axis' limiter: the played plateau, its ramp and the heat average after the cycle.
+
+    The command ``a`` (``action`` [-]) is clipped to [−1, 1] (``G = a G_max``), capped by
+    the heat budget (:func:`heat_cap` of :func:`heat_budget`) and by the slew-limited
+    triangle (:func:`slew_peak`); the heat average ``heat`` [T²/m²] is then updated with
+    the trapezoid's true mean square (:func:`pulse_mean_square`). ``params``:
+    :class:`ScannerParams`. Elementwise (scalars, arrays, casadi symbols).
+    Returns ``(peak [T/m], ramp [s], heat_next [T²/m²])``.
+    """
+    tr, duty = params.repetition_time, params.duty_cycle
+    tp = duty * tr
+    k = heat_weight(tr, params.thermal_time_constant)
+    g = np.minimum(1.0, np.maximum(-1.0, action)) * params.max_gradient
+    gcap = heat_cap(heat_budget(heat, params.rms_gradient, k), duty)
+    g = np.minimum(gcap, np.maximum(-gcap, g))
+    gtri = slew_peak(params.slew_rate, tp)
+    g = np.minimum(gtri, np.maximum(-gtri, g))
+    t_r = ramp_time(g, params.slew_rate)
+    return g, t_r, heat_update(heat, pulse_mean_square(g, t_r, tp, tr), k)
+
+
+def heat_caps(heat, params, horizon: int, amplitude, safety=0.0):
+    """Per stage of a horizon and axis, the largest plateau ``|G|`` [T/m] the heat budget
+    allows when every earlier stage plays its own cap (the worst case: the limiter under a
+    full command ``amplitude`` [-]), from the heat average ``heat`` [dim] [T²/m²];
+    ``safety`` [T²/m²] is taken off each budget. NumPy. Returns [horizon, dim]."""
+    tr, duty, slew = params.repetition_time, params.duty_cycle, params.slew_rate
+    tp = duty * tr
+    k = float(heat_weight(tr, params.thermal_time_constant))
+    g_full = amplitude * params.max_gradient
+    e = np.array(heat, dtype=float)
+    caps = np.empty((int(horizon), e.shape[0]))
+    for j in range(int(horizon)):
+        g = np.minimum(g_full, heat_cap(heat_budget(e, params.rms_gradient, k) - safety, duty))
+        caps[j] = g
+        e = heat_update(e, pulse_mean_square(g, ramp_time(g, slew), tp, tr), k)
+    return caps
+
+
+def heat_never_binds(heat, params, horizon: int, amplitude, safety=0.0) -> bool:
+    """Whether a full command ``amplitude`` [-] on every axis stays within the heat budget
+    for ``horizon`` cycles from the heat average ``heat`` [dim] [T²/m²] (budget less
+    ``safety``), judged at the larger of the first and the last stage's heat (the average
+    moves monotonically toward the full command's mean square)."""
+    tr, duty, slew = params.repetition_time, params.duty_cycle, params.slew_rate
+    tp = duty * tr
+    k = float(heat_weight(tr, params.thermal_time_constant))
+    g_full = amplitude * params.max_gradient
+    ms_full = pulse_mean_square(g_full, ramp_time(g_full, slew), tp, tr)
+    e = np.asarray(heat, dtype=float)
+    e_hi = np.maximum(e, heat_after(e, ms_full, k, horizon - 1))
+    return bool(np.all(heat_budget(e_hi, params.rms_gradient, k) - safety >= rectangular_mean_square(g_full, duty)))
+
+
+def is_derated(action, peak, params) -> bool:
+    """Whether the scanner played less than the slew-limited command ``action`` [dim] asked
+    for (coil-heat derating), from the played plateau ``peak`` [dim] [T/m]."""
+    tp = params.duty_cycle * params.repetition_time
+    wanted = np.minimum(np.abs(np.clip(action, -1.0, 1.0)) * params.max_gradient,
+                        slew_peak(params.slew_rate, tp))
+    return bool(np.any(np.abs(peak) < wanted * (1.0 - 1e-9) - 1e-12))
+
+
+def cycle_square_integral(peak, params) -> float:
+    """``Σ_axes ∫ G² dt`` of one cycle's trapezoids of plateaus ``peak`` [dim] [T²·s/m²]."""
+    tp = params.duty_cycle * params.repetition_time
+    return float(np.sum(pulse_square_integral(peak, ramp_time(peak, params.slew_rate), tp)))
+
+
+# ---------------------------------------------------------------------------------------
 # The gradient waveform of one cycle: kernel (numba) and NumPy reference
 # ---------------------------------------------------------------------------------------
+
+_limit_pulse = jit_law(limit_pulse)
 
 
 @njit_kernel
 def gradient_pulses(action, params, rms_state, peak, ramp):
-    """Limit one cycle's command and update the coil-heating average (in place).
+    """Limit one cycle's command and update the coil-heating average (in place):
+    :func:`limit_pulse` per axis.
 
     Parameters
     ----------
@@ -159,24 +349,11 @@ def gradient_pulses(action, params, rms_state, peak, ramp):
     peak, ramp : float arrays [dim] (out)
         Plateau (or triangle peak) gradient [T/m] and ramp time [s] per axis.
     """
-    gmax, slew, grms, tau = params.max_gradient, params.slew_rate, params.rms_gradient, params.thermal_time_constant
-    tr, duty = params.repetition_time, params.duty_cycle
-    tp = duty * tr
-    k = min(1.0, tr / tau)
     for i in range(action.shape[0]):
-        a = min(1.0, max(-1.0, action[i]))
-        g = a * gmax
-        e = rms_state[i]
-        budget = e + (grms * grms - e) / k          # largest mean square this cycle may add
-        gcap = math.sqrt(max(0.0, budget) / duty)    # rectangular-pulse bound
-        g = min(gcap, max(-gcap, g))
-        gtri = 0.5 * slew * tp                       # triangle peak if the phase is short
-        g = min(gtri, max(-gtri, g))
-        t_r = abs(g) / slew
+        g, t_r, e = _limit_pulse(action[i], rms_state[i], params)
         peak[i] = g
         ramp[i] = t_r
-        ms = g * g * (tp - 4.0 * t_r / 3.0) / tr
-        rms_state[i] = e + (ms - e) * k
+        rms_state[i] = e
 
 
 @njit
@@ -194,23 +371,13 @@ def pulse_integral(peak, ramp, tp, t):
 
 
 def gradient_pulses_ref(actions, params, rms_state):
-    """NumPy reference of :func:`gradient_pulses` for a batch.
+    """NumPy reference of :func:`gradient_pulses` for a batch (:func:`limit_pulse` on arrays;
+    also evaluated on casadi symbols by the NMPC's model).
 
     actions [B, dim], rms_state [B, dim] (not modified); ``params``: :class:`ScannerParams`.
     Returns (peak, ramp, new_rms).
     """
-    gmax, slew, grms, tau = params.max_gradient, params.slew_rate, params.rms_gradient, params.thermal_time_constant
-    tr, duty = params.repetition_time, params.duty_cycle
-    tp = duty * tr
-    k = min(1.0, tr / tau)
-    g = np.clip(actions, -1.0, 1.0) * gmax
-    budget = rms_state + (grms**2 - rms_state) / k
-    gcap = np.sqrt(np.maximum(budget, 0.0) / duty)
-    g = np.clip(g, -gcap, gcap)
-    g = np.clip(g, -0.5 * slew * tp, 0.5 * slew * tp)
-    ramp = np.abs(g) / slew
-    ms = g**2 * (tp - 4.0 * ramp / 3.0) / tr
-    return g, ramp, rms_state + (ms - rms_state) * k
+    return limit_pulse(actions, rms_state, params)
 
 
 def pulse_integral_ref(peak, ramp, tp, t):
