@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._checks import finite_actions
+from ._checks import check_actions, check_no_options
 from .aggregate_core import (STIMULI, STIMULI_CODES, AggregateTracking, Clusters, FieldGuard, Tracker,
                              action_size, field_command_kernel)
 
@@ -302,6 +302,7 @@ class AggregateEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         from mrinav.dem import State
 
+        check_no_options(options, self._label.replace(".step", ".reset"))
         super().reset(seed=seed)
         base = self.prepared.positions
         if self.placement == "seeded":
@@ -326,8 +327,8 @@ class AggregateEnv(gym.Env):
     def step(self, action):
         from mrinav.dem.guard import StepRefused
 
-        a = finite_actions(action, self._label).astype(np.float32)
-        self._last = np.maximum(np.minimum(a, 1.0, out=a), -1.0, out=a)
+        a = check_actions(action, self.action_space.shape, self._label)
+        self._last = np.clip(a, -1.0, 1.0).astype(np.float32)   # clipped in float64: no float32 overflow
         b0, grad = self._command(self._last)
         refusal = None
         k = 1

@@ -13,7 +13,7 @@ from mrinav.nav import vessels
 from mrinav.nav.dynamics import body_params, wall_table
 from mrinav.nav.tracking import KFModel, MeasurementNoise, Prior, isotropic_params, kf_model
 
-from ._checks import finite_actions
+from ._checks import check_actions
 from ._core import (EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, CoreParams, NavigateCore, Scales, Start,
                     _observe_batch, obs_size, route_tables)
 from .ladder import write_extras
@@ -373,7 +373,7 @@ class NavigateEnv(gym.Env):
 
     def step(self, action):
         c = self.core
-        c.step(finite_actions(action, "Navigate-v0.step").reshape(1, -1))
+        c.step(check_actions(action, self.action_space.shape, "Navigate-v0.step").reshape(1, -1))
         parts = c.parts[0] if self._w is None else c.parts[0] * self._w
         reward = float(parts.sum())
         self._history.append(self._snapshot())

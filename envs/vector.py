@@ -27,7 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._checks import finite_actions
+from ._checks import check_actions
 from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, obs_size
 from .navigate import (_target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights,
                        swarm_core_params)
@@ -110,7 +110,7 @@ class NavigateVectorEnv(VectorEnv):
         c = self.core
         if self.prev_done.any():   # the step discarded by the autoreset must not heat the next bolus's coil
             rms_done = c.rms[self.prev_done].copy()
-        c.step(finite_actions(actions, "Navigate-v0 (vector).step", batched=True))
+        c.step(check_actions(actions, self.action_space.shape, "Navigate-v0 (vector).step", batched=True))
         self.steps += 1
         parts = c.parts.copy() if self._w is None else c.parts * self._w
         reward = parts.sum(axis=1)
