@@ -8,20 +8,25 @@ unknown key, the closest known key.
 
 Quantities are SI. In TOML files a number may also be written as a string with an explicit
 unit, e.g. ``gradient = "45 mT/m"`` or ``radius = "200 nm"``; see :func:`parse_quantity`.
+Units are read by pint, and a unit of the wrong dimension (``radius = "100 nT"``) is refused
+with a message naming the field's unit, the one its docstring names (``[m]``).
 """
 
 from __future__ import annotations
 
 import difflib
-import math
+import functools
 import re
 import tomllib
+import typing
 from pathlib import Path
-from typing import Annotated, Any, Mapping, TypeVar
+from typing import Annotated, Any, ClassVar, Mapping, TypeVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
-__all__ = ["Record", "ConfigError", "load", "load_toml", "parse_quantity", "Quantity"]
+__all__ = ["Record", "ConfigError", "load", "load_toml", "parse_quantity", "Quantity", "QUANTITY", "doc_unit",
+           "quantity_units"]
 
 
 class ConfigError(ValueError):
@@ -32,57 +37,168 @@ class ConfigError(ValueError):
 # Units
 # ---------------------------------------------------------------------------------------
 
-_PREFIX = {"": 1.0, "k": 1e3, "c": 1e-2, "m": 1e-3, "u": 1e-6, "µ": 1e-6, "μ": 1e-6, "n": 1e-9,
-           "p": 1e-12, "G": 1e9, "M": 1e6}
-# base unit -> (SI factor, dimension tag)
-_BASE = {
-    "m": (1.0, "m"), "s": (1.0, "s"), "T": (1.0, "T"), "Pa": (1.0, "Pa"), "g": (1e-3, "kg"),
-    "A": (1.0, "A"), "J": (1.0, "J"), "N": (1.0, "N"), "Hz": (1.0, "1/s"), "K": (1.0, "K"),
-}
-_SPECIAL = {
-    "T/m": (1.0, "T/m"), "mT/m": (1e-3, "T/m"), "T/m/s": (1.0, "T/m/s"), "T/(m s)": (1.0, "T/m/s"),
-    "m/s": (1.0, "m/s"), "cm/s": (1e-2, "m/s"), "mm/s": (1e-3, "m/s"), "um/s": (1e-6, "m/s"),
-    "µm/s": (1e-6, "m/s"), "Pa s": (1.0, "Pa s"), "Pa·s": (1.0, "Pa s"), "mPa s": (1e-3, "Pa s"),
-    "mPa·s": (1e-3, "Pa s"), "cP": (1e-3, "Pa s"), "A/m": (1.0, "A/m"), "kA/m": (1e3, "A/m"),
-    "kg/m3": (1.0, "kg/m3"), "kg/m^3": (1.0, "kg/m3"), "g/cm3": (1e3, "kg/m3"),
-    "g/cm^3": (1e3, "kg/m3"), "emu/g": (1.0, "A m2/kg"), "deg": (math.pi / 180.0, "rad"),
-    "rad": (1.0, "rad"), "%": (1e-2, "1"), "min": (60.0, "s"), "h": (3600.0, "s"),
-    "1/s": (1.0, "1/s"), "s^-1": (1.0, "1/s"),
-}
 _NUM_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
+_DOC_UNIT = re.compile(r"\[([^\[\]]+)\]")
+_SUPERSCRIPTS = str.maketrans({"²": "**2", "³": "**3", "⁻": "**-", "¹": "1"})
 
 
-def _unit_factor(unit: str) -> float:
-    if unit in _SPECIAL:
-        return _SPECIAL[unit][0]
-    if unit in _BASE:
-        return _BASE[unit][0]
-    for p, f in _PREFIX.items():
-        if p and unit.startswith(p) and unit[len(p):] in _BASE:
-            return f * _BASE[unit[len(p):]][0]
-    raise ValueError(f"unknown unit {unit!r}")
+class _QuantityMarker:
+    """Marks an annotation as a quantity: a :class:`Record` converts ``"<number> <unit>"``
+    strings given for it to the unit its field docstring names (``[m]``, ``[T/m]`` …),
+    refusing a unit of another dimension."""
+
+    def __repr__(self) -> str:
+        return "QUANTITY"
 
 
-def parse_quantity(value: Any) -> Any:
-    """Convert ``"45 mT/m"``-style strings to SI floats; numbers pass through unchanged.
+#: Put in an ``Annotated[...]`` to make the field a quantity (see :data:`Quantity`).
+QUANTITY = _QuantityMarker()
 
-    Supported: SI base units with prefixes (``nm``, ``µm``, ``mm``, ``ms``, ``mT``, ``GPa``,
-    ``kHz`` …) and ``T/m``, ``mT/m``, ``T/m/s``, ``m/s``, ``cm/s``, ``mm/s``, ``Pa s``,
-    ``mPa s``, ``cP``, ``A/m``, ``kA/m``, ``kg/m3``, ``g/cm3``, ``deg``, ``%``, ``min``,
-    ``h``, ``1/s`` (rates). A unit is only converted, never checked against the field's dimension, so write
-    the unit the field's docstring names.
+
+@functools.lru_cache(maxsize=1)
+def _ureg():
+    """The unit registry (pint), built on first use (importing pint costs ~0.3 s)."""
+    import pint
+
+    ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+    ureg.define("emu = 1e-3 * ampere * meter ** 2")   # CGS magnetic moment (emu/g = A m²/kg)
+    return ureg
+
+
+def _pint_expr(unit: str) -> str:
+    """A unit as written in mrinav (``kg/m3``, ``mPa·s``, ``m²/s³``, ``T/(m s)``, ``%``, ``-``)
+    in pint's syntax."""
+    u = unit.strip().replace("·", " ").replace("^", "**").translate(_SUPERSCRIPTS)
+    u = re.sub(r"(?<=[A-Za-zµμ])(\d+)", r"**\1", u)   # m3 → m**3
+    u = u.replace("%", "percent")
+    return "dimensionless" if u in ("", "-", "1") else u
+
+
+@functools.lru_cache(maxsize=512)
+def _units(unit: str):
+    """pint units of ``unit`` (ValueError naming it if pint does not know it)."""
+    try:
+        return _ureg().parse_units(_pint_expr(unit))
+    except Exception:   # pint raises UndefinedUnitError, DefinitionSyntaxError, AssertionError …
+        raise ValueError(f"unknown unit {unit!r}") from None
+
+
+#: Names of the dimensions mrinav's fields have (for messages), by a unit of each.
+_DIMENSION_NAMES = {
+    "m": "length", "s": "time", "kg": "mass", "K": "temperature", "A": "current", "T": "magnetic flux density",
+    "T/m": "field gradient", "T/m/s": "gradient slew rate", "Pa": "pressure", "Pa s": "viscosity",
+    "kg/m**3": "density", "A/m": "magnetisation", "J": "energy", "N": "force", "1/s": "rate or frequency",
+    "m/s": "speed", "m/s**2": "acceleration", "m**2": "area", "m**3": "volume", "m**2/s**3": "m²/s³",
+    "A m**2/kg": "specific magnetisation", "-": "pure number",
+}
+
+
+@functools.lru_cache(maxsize=256)
+def _dimension_text(units) -> str:
+    dim = units.dimensionality
+    for ref, name in _DIMENSION_NAMES.items():
+        if _units(ref).dimensionality == dim:
+            return name
+    return str(dim)
+
+
+def _expected(target: str) -> str:
+    """``"a length: m"``, ``"a pure number (no unit, or %)"``."""
+    if _pint_expr(target) == "dimensionless":
+        return "a pure number (no unit, or %)"
+    name = _dimension_text(_units(target))
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}: {target}"
+
+
+@functools.lru_cache(maxsize=1024)
+def _affine(unit: str, target: str) -> tuple[float, float]:
+    """``(factor, offset)`` that convert a number in ``unit`` to ``target``: ``x·factor +
+    offset`` (offset 0 but for offset scales such as °C). ValueError if the two differ in
+    dimension, naming the expected unit. Factors that are a short decimal up to rounding
+    (``g/cm3`` → 999.9999999999999) snap to it (1000.0)."""
+    src, dst = _units(unit), _units(target)
+    if src.dimensionality != dst.dimensionality:
+        raise ValueError(f"{unit} is a unit of {_dimension_text(src)}; expected {_expected(target)}")
+    Q = _ureg().Quantity
+    offset = float(Q(0.0, src).to(dst).magnitude)
+    f = float(Q(1.0, src).to(dst).magnitude) - offset
+    r = float(f"{f:.15g}")
+    if r != f and len(f"{r:.15g}".lstrip("-").replace(".", "").strip("0")) <= 6 and abs(r - f) <= 1e-14 * abs(f):
+        f = r
+    return f, offset
+
+
+def parse_quantity(value: Any, unit: str | None = None) -> Any:
+    """Convert ``"45 mT/m"``-style strings to floats; numbers pass through unchanged.
+
+    Units are read by pint (any unit it knows, with prefixes: ``nm``, ``µm``, ``um``, ``ms``,
+    ``mT``, ``GPa``, ``kHz``, ``T/m``, ``mT/m``, ``T/m/s``, ``T/(m s)``, ``cm/s``, ``Pa s``,
+    ``mPa·s``, ``cP``, ``kA/m``, ``kg/m3``, ``g/cm^3``, ``emu/g``, ``deg``, ``%``, ``min``,
+    ``h``, ``1/s``, ``s^-1`` …). With ``unit`` (the field's unit, e.g. ``"m"``) the value is
+    converted to it and a unit of another dimension raises ``ValueError`` naming the
+    expected one; without it the value is converted to SI base units (kg, m, s, A, K, rad).
+    A bare number is taken as already in ``unit`` (SI).
     """
     if isinstance(value, str):
         m = _NUM_UNIT.match(value)
         if not m:
             raise ValueError(f"cannot read {value!r} as a number with a unit")
-        number, unit = float(m.group(1)), m.group(2)
-        return number * (_unit_factor(unit) if unit else 1.0)
+        number, u = float(m.group(1)), m.group(2)
+        if not u:
+            return number
+        if unit is None:
+            unit = str(_ureg().Quantity(1.0, _units(u)).to_base_units().units)
+        factor, offset = _affine(u, unit)
+        return number * factor + offset if offset else number * factor
     return value
 
 
-#: A float field that also accepts ``"<number> <unit>"`` strings (converted to SI).
-Quantity = Annotated[float, BeforeValidator(parse_quantity)]
+def doc_unit(description: str | None) -> str | None:
+    """The unit a field docstring names: its first ``[...]`` that is a unit (``[m]``,
+    ``[T/m]``, ``[kg/m³]``, ``[-]`` for a pure number); None if there is none."""
+    for m in _DOC_UNIT.finditer(description or ""):
+        text = m.group(1).strip()
+        if text in ("-", "1"):
+            return "-"
+        if re.fullmatch(r"[A-Za-zµμΩ°%·/*^()\s²³⁻¹0-9.-]+", text) and not re.search(r"\d\s*,|,", text):
+            try:
+                _units(text)
+            except ValueError:
+                continue
+            return text
+    return None
+
+
+def _is_quantity(ann: Any) -> bool:
+    if any(m is QUANTITY for m in getattr(ann, "__metadata__", ())):
+        return True
+    return any(_is_quantity(a) for a in typing.get_args(ann))
+
+
+#: A float field that also accepts ``"<number> <unit>"`` strings, converted to the unit its
+#: docstring names (a unit of another dimension is refused, naming the expected one).
+Quantity = Annotated[float, BeforeValidator(parse_quantity), QUANTITY]
+# (the SI value: every field unit is a coherent SI unit, so the base-unit conversion of
+# :func:`parse_quantity` is the field's unit; tests/test_config.py checks this)
+
+
+def _check_dimension(value: Any, unit: str, field: str) -> None:
+    """Refuse a unit string in ``value`` (a string, or nested lists of them) whose dimension
+    is not that of ``unit``; strings that are no number (``"auto"``) are left for the field's
+    own validator, which converts the rest to SI."""
+    if isinstance(value, str):
+        if not _NUM_UNIT.match(value):
+            return
+        try:
+            parse_quantity(value, unit)
+        except ValueError as err:
+            msg = str(err)
+            if msg.startswith("unknown unit"):
+                msg += f" (expected {_expected(unit)})"
+            raise PydanticCustomError("quantity_unit", "{msg}", {"field": field, "msg": msg}) from None
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            _check_dimension(v, unit, field)
 
 
 # ---------------------------------------------------------------------------------------
@@ -96,6 +212,29 @@ class Record(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True,
                               use_attribute_docstrings=True, arbitrary_types_allowed=False)
 
+    #: Quantity fields of this record → the unit their docstring names (filled at class creation).
+    __quantity_fields__: ClassVar[dict[str, str | None]] = {}
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        cls.__quantity_fields__ = {
+            name: None for name, f in cls.model_fields.items()
+            if _is_quantity(f.rebuild_annotation())}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _quantity_dimensions(cls, data: Any) -> Any:
+        """Unit strings of quantity fields must have the dimension of the field's unit (the
+        fields' own validators then convert them to SI)."""
+        q = cls.__quantity_fields__
+        if q and isinstance(data, dict):
+            for name in q:
+                v = data.get(name)
+                if isinstance(v, (str, list, tuple)):
+                    _check_dimension(v, _field_unit(cls, name), name)
+        return data
+
     def with_(self, **changes: Any):
         """A validated copy with ``changes`` applied (nested dicts merge)."""
         data = _deep_merge(self.model_dump(), changes)
@@ -103,6 +242,22 @@ class Record(BaseModel):
 
 
 R = TypeVar("R", bound=Record)
+
+
+def _field_unit(cls: type[Record], name: str) -> str:
+    unit = cls.__quantity_fields__.get(name)
+    if unit is None:
+        unit = doc_unit(cls.model_fields[name].description)
+        if unit is None:
+            raise TypeError(f"{cls.__name__}.{name}: a quantity field whose docstring names no unit "
+                            "([m], [-] …)")
+        cls.__quantity_fields__[name] = unit
+    return unit
+
+
+def quantity_units(cls: type[Record]) -> dict[str, str]:
+    """Quantity fields of ``cls`` → their unit (as the docstring writes it)."""
+    return {name: _field_unit(cls, name) for name in cls.__quantity_fields__}
 
 
 def _deep_merge(base: dict, extra: Mapping) -> dict:
@@ -188,6 +343,11 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], prefix
         allowed = e["msg"].replace("Input should be", "allowed:")
     if kind == "missing":
         return f"{path}: required field missing"
+    if kind == "quantity_unit":
+        ctx = e.get("ctx") or {}
+        path = ".".join(p for p in (path, str(ctx.get("field", ""))) if p)
+        value = (value or {}).get(ctx.get("field")) if isinstance(value, dict) else value
+        return f"{path} = {value!r}: {ctx.get('msg', e['msg'])}"
     return f"{path} = {value!r}: {allowed}"
 
 

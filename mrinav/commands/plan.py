@@ -36,7 +36,7 @@ def run(args) -> int:
     tol = None
     if args.tolerance is not None:
         try:
-            tol = float(parse_quantity(args.tolerance))
+            tol = float(parse_quantity(args.tolerance, "-"))
         except ValueError as err:
             raise ConfigError(f"--tolerance {args.tolerance!r}: {err} (e.g. 2% or 0.02)") from None
         if not (0.0 < tol <= 1.0):

@@ -72,7 +72,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BeforeValidator, Field, field_validator
 
-from mrinav.config import ConfigError, Quantity, Record, load, load_toml, parse_quantity
+from mrinav.config import QUANTITY, ConfigError, Quantity, Record, load, load_toml, parse_quantity
 from mrinav.constants import FLUIDS, G_ACC, MATERIALS, T_BODY, VDW_MIN_GAP, Material
 
 __all__ = [
@@ -96,10 +96,10 @@ def _auto_none_or_quantity(v: Any) -> Any:
 
 
 #: ``"auto"`` or a quantity (number or unit string).
-AutoQuantity = Annotated[Union[Literal["auto"], float], BeforeValidator(_auto_or_quantity)]
+AutoQuantity = Annotated[Union[Literal["auto"], float], BeforeValidator(_auto_or_quantity), QUANTITY]
 #: ``"auto"``, ``"none"`` or a quantity.
 AutoNoneQuantity = Annotated[Union[Literal["auto", "none"], float],
-                             BeforeValidator(_auto_none_or_quantity)]
+                             BeforeValidator(_auto_none_or_quantity), QUANTITY]
 Switch = Literal["auto", "on", "off"]
 
 
@@ -114,7 +114,7 @@ def _vector(v: Any) -> Any:
     raise ValueError("needs a list of 2 or 3 numbers")
 
 
-Vector = Annotated[tuple[float, float, float], BeforeValidator(_vector)]
+Vector = Annotated[tuple[float, float, float], BeforeValidator(_vector), QUANTITY]
 
 
 def _matrix(v: Any) -> Any:
@@ -324,11 +324,11 @@ class ForcesSpec(Record):
     """Moment law: ``saturated`` |m| = M_s V_m along the field; ``linear`` Eq. 12 in the
     external field, capped; ``mutual`` Eqs. 10–12 coupled, capped; ``auto``: the plan."""
     dipole_cutoff: AutoNoneQuantity = "auto"
-    """Centre-distance cutoff of the dipole sum in sphere diameters; ``none``: all pairs;
+    """Centre-distance cutoff of the dipole sum in sphere diameters [-]; ``none``: all pairs;
     ``auto``: all pairs for N ≤ 2000, else the smallest of 4, 6, 8, 12 diameters whose
     estimated error is below ``tolerance``."""
     vdw_cutoff: AutoNoneQuantity = "auto"
-    """Surface-gap cutoff of the van der Waals sum in sphere diameters; ``auto``: where the
+    """Surface-gap cutoff of the van der Waals sum in sphere diameters [-]; ``auto``: where the
     force falls below ``tolerance`` of its contact value; ``none``: no cutoff."""
     hamaker_scale: float = Field(1.0, ge=0.0, le=1e3)
     """Multiplier on the material's Hamaker constant [-]."""
@@ -343,7 +343,7 @@ class ForcesSpec(Record):
     friction: float | None = Field(None, ge=0.0, le=10.0)
     """Coulomb coefficient μ (|F_t| ≤ μ|F_n|); None: no dry friction (the paper)."""
     contact_stiffness_scale: AutoQuantity = "auto"
-    """Multiplier s on the Hertz constant (1 = real Hertz); ``auto``: the plan softens the
+    """Multiplier s [-] on the Hertz constant (1 = real Hertz); ``auto``: the plan softens the
     contacts until the overlap under the largest dipole force reaches ``max_overlap``
     (never stiffer than real Hertz)."""
     max_overlap: float = Field(0.02, gt=0.0, le=0.2)
@@ -437,7 +437,7 @@ class OutputSpec(Record):
     bond_tolerance: float = Field(0.05, ge=0.0, le=1.0)
     """Relative bond tolerance of the cluster analysis [-]."""
     checkpoint_every: Quantity = Field(10.0, gt=0.0, le=1e6)
-    """Wall-clock seconds between checkpoints (at frame boundaries)."""
+    """Wall-clock seconds [s] between checkpoints (at frame boundaries)."""
 
 
 class Scene(Record):
