@@ -11,6 +11,8 @@ A digest is the SHA-256 of the float64/int64/bool bytes of a result:
   term sets × moment laws × flows, on a compressed, moving state (contacts, walls, slip);
 - ``step|...``: seeded runs of every integrator (both backends where they run);
 - ``multistep|...``: the compiled loop (:class:`mrinav.dem.multistep.MultiStep`);
+- ``plan|...``: :func:`mrinav.dem.plan.make_plan` of scenes built to trigger each decision
+  (its JSON record, or the refusal's message);
 - ``simulate|...``: ``mrinav simulate`` of a small preset (trajectory arrays and the plan).
 """
 
@@ -236,6 +238,59 @@ def multistep_digests() -> dict:
     return out
 
 
+_BASE = {"dim": 2, "t_end": "10 us", "particles": {"count": 20, "radius": "200 nm"},
+         "placement": {"size": ["10 um", "10 um", 0]}, "field": {"B0": ["3 T", 0, 0]}}
+_G = [[0, "0.1 T/m", 0], ["0.1 T/m", 0, 0], [0, 0, 0]]
+PLAN_VARIANTS = {
+    "base": {}, "mutual": {"field": {"B0": ["20 mT", 0, 0]}},
+    "linear": {"field": {"B0": ["20 mT", 0, 0]}, "particles": {"material": {"relative_permeability": 1.001}}},
+    "gradient": {"field": {"B0": ["3 T", 0, 0], "gradient": _G}}, "no-field": {"field": {"B0": [0, 0, 0]}},
+    "single": {"particles": {"count": 1}}, "walls": {"walls": {"kind": "channel", "width": "12 um"}},
+    "heavy": {"particles": {"count": 2, "radius": "5 um"}, "field": {"B0": ["1 mT", 0, 0]}},
+    "no-hamaker": {"forces": {"hamaker_scale": 0.0}},
+    "brownian": {"particles": {"radius": "10 nm"}, "field": {"B0": ["5 mT", 0, 0]}},
+    "large": {"particles": {"count": 4, "radius": "20 um"}},
+    "cutoff": {"forces": {"dipole_cutoff": 6}},
+    "big": {"dim": 3, "particles": {"count": 2500, "radius": "200 nm"}, "placement": {"size": ["20 um", "20 um", "20 um"]}},
+    "overlap": {"forces": {"max_overlap": 0.03}}, "hertz": {"forces": {"contact_stiffness_scale": 1.0}},
+    "forced": {"forces": {"vdw": "off", "gravity": "on"}, "integrator": {"dt": "1 ns"}},
+    "drag-off": {"forces": {"drag": "off"}}, "budget": {"integrator": {"max_steps": 10}},
+    "frictionless": {"forces": {"friction": 0.0}}, "friction": {"forces": {"friction": 0.3}},
+    "all-on": {"forces": {t: "on" for t in ALL + ("brownian",)}},
+    "newton-euler": {"integrator": {"kind": "newton_euler"}},
+    "flow": {"walls": {"kind": "channel", "width": "12 um"},
+             "flow": {"kind": "poiseuille", "mean_speed": "1 mm/s", "pulsatile_amplitude": 0.2,
+                      "pulsatile_frequency": "1 Hz"}},
+    "soft-refused": {"forces": {"contact_stiffness_scale": 1e-9}},
+}
+
+
+def plan_digests() -> dict:
+    from mrinav.config import ConfigError, _deep_merge
+    from mrinav.dem.plan import make_plan
+    from mrinav.dem.scene import load_scene
+
+    def one(scene, **kw):
+        try:
+            return json.dumps(make_plan(scene, **kw).to_dict(), sort_keys=True)
+        except (ConfigError, ValueError) as err:
+            return f"{type(err).__name__}: {err}"
+
+    out = {}
+    for name, over in PLAN_VARIANTS.items():
+        try:
+            sc = load_scene(_deep_merge(_BASE, over))
+        except (ConfigError, ValueError) as err:
+            out[f"plan|{name}"] = _hash(f"{type(err).__name__}: {err}")
+            continue
+        out[f"plan|{name}"] = _hash(one(sc))
+        out[f"plan|{name}|tolerance=0.05"] = _hash(one(sc, tolerance=0.05))
+    for s in SCENES:
+        out[f"plan|{s}"] = _hash(one(load_scene(s)))
+        out[f"plan|{s}|tolerance=0.05"] = _hash(one(load_scene(s), tolerance=0.05))
+    return out
+
+
 def simulate_digests() -> dict:
     import subprocess
 
@@ -254,6 +309,7 @@ def simulate_digests() -> dict:
 
 def compute_all() -> dict:
     out = {}
+    out.update(plan_digests())
     out.update(force_digests())
     out.update(step_digests())
     out.update(multistep_digests())

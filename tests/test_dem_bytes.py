@@ -12,7 +12,7 @@ import dem_digest as dd
 _RECORDED = json.loads(dd.GOLDEN.read_text())
 
 
-@pytest.mark.parametrize("part", ["force_digests", "step_digests", "multistep_digests", "simulate_digests"])
+@pytest.mark.parametrize("part", ["plan_digests", "force_digests", "step_digests", "multistep_digests", "simulate_digests"])
 def test_dem_digests_unchanged(part):
     got = getattr(dd, part)()
     assert got, part
