@@ -77,6 +77,7 @@ import numpy as np
 from mrinav import laws
 from mrinav.jit import jit
 
+import mrinav.dem.terms as _terms
 from mrinav.dem.model import Particles, Physics
 
 EXPLICIT = ("newton_euler",)
@@ -123,20 +124,20 @@ class StepRefused(ValueError):
 
 def scales(particles: Particles, physics: Physics) -> dict:
     """Force, speed, stiffness and overlap scales used by the rules (see module docstring)."""
-    terms = physics.terms
+    on = _terms.switches(physics.terms)
     a = particles.radius
     msat = particles.saturation_moment
     gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
     f = np.zeros_like(a)
-    if "dipole" in terms:
+    if on.dipole:
         f = f + 6.0 * laws.MU0_OVER_4PI * np.max(msat) ** 2 / (2.0 * np.min(a)) ** 4
-    if "field" in terms:
+    if on.field:
         f = f + np.linalg.norm(physics.gradient) * msat
-    if "vdw" in terms:
+    if on.vdw:
         ham = physics.hamaker_scale * particles.hamaker
         f = f + np.abs(laws.vdw_sphere_force(2 * a + physics.vdw_min_gap, a, a, ham,
                                              physics.vdw_min_gap))
-    if "gravity" in terms:
+    if on.gravity:
         f = f + np.abs(laws.buoyant_weight((4.0 / 3.0) * np.pi * a**3, particles.density, physics.fluid_density,
                                            np.linalg.norm(physics.gravity)))
     fl = physics.flow
@@ -179,7 +180,7 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
         return _rigid_rules(particles, physics)
     s = scales(particles, physics)
     a = particles.radius
-    contacts = bool({"contact_normal", "contact_tangential", "wall"} & physics.terms)
+    contacts = not _terms.TOUCH_TERMS.isdisjoint(physics.terms)
     out = {}
     gam = s["drag"]
     gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
@@ -193,7 +194,7 @@ def stable_step(particles: Particles, physics: Physics, method: str) -> dict:
                                     physics.contact_stiffness_scale * particles.youngs_modulus,
                                     particles.poisson_ratio)
             out["rayleigh"] = float(0.2 * np.min(tr))
-        if "drag" in physics.terms:
+        if _terms.DRAG in physics.terms:
             out["inertial"] = float(min(np.min(particles.mass / gam), np.min(particles.inertia / gam_r)))
     elif method in DRAG_EXACT:
         if contacts:
@@ -238,7 +239,7 @@ def _drag_exact_contact_rules(particles: Particles, physics: Physics, s: dict, g
     k = s["stiffness"]
     kappa = physics.tangential_stiffness
     modes = [("normal", 2.0 / gam, m / gam, 1.0, physics.normal_damping)]
-    if kappa > 0 and ({"contact_tangential", "wall"} & physics.terms):
+    if kappa > 0 and (_terms.names(needs=("contact_history",)) & physics.terms):
         mu_slip = 2.0 / gam + 2.0 * a * a / gam_r
         modes.append(("tangential", kappa * mu_slip, mu_slip / (2.0 / m + 2.0 * a * a / inertia),
                       kappa, physics.tangential_damping))
@@ -264,10 +265,10 @@ def _rigid_rules(particles: Particles, physics: Physics) -> dict:
     alignment of a body's shape (if ``dipole``) and, if contacts are on, the overdamped
     contact rules for contacts between bodies (their scales as for single spheres)."""
     a = particles.radius
-    ext = physics.with_terms(physics.terms & {"field", "gravity", "drag"})
+    ext = physics.with_terms(physics.terms & _terms.names(kinds=("one_body", "fluid")))
     s_ext = scales(particles, ext)
     out = {"rigid_drift": float(np.min(0.1 * a / s_ext["speed"]))}
-    if "dipole" in physics.terms:
+    if _terms.switches(physics.terms).dipole:
         msat = particles.saturation_moment
         kappa = 6.0 * laws.MU0_OVER_4PI * msat * msat / (2.0 * a) ** 3
         # rotational drag of a touching pair about its centre: two spheres at lever arm a plus
@@ -275,7 +276,7 @@ def _rigid_rules(particles: Particles, physics: Physics) -> dict:
         zeta = 2.0 * (laws.stokes_drag(1.0, a, physics.viscosity) * a * a
                       + laws.rotational_drag(1.0, a, physics.viscosity))
         out["rigid_alignment"] = float(np.min(0.1 * zeta / np.maximum(kappa, 1e-300)))
-    if {"contact_normal", "contact_tangential", "wall"} & physics.terms:
+    if not _terms.TOUCH_TERMS.isdisjoint(physics.terms):
         over = stable_step(particles, physics, "overdamped")
         out["contact_relaxation"] = over["contact_relaxation"]
         out["contact_entry"] = over["contact_entry"]
@@ -345,8 +346,8 @@ def check_state(state, result=None, max_overlap: float = 0.5, dt: float | None =
 COINCIDENT_TOL = 1e-6
 
 #: The force terms that divide by a centre distance (coincident spheres are refused when one
-#: of them is on).
-PAIR_TERMS = frozenset({"dipole", "vdw", "contact_normal", "contact_tangential"})
+#: of them is on): the registry's pair and contact terms.
+PAIR_TERMS = _terms.PAIR_TERMS
 
 #: Sorting axis of the coincidence test, (1, √2, √3)/√6.
 _AXIS = (0.4082482904638631, 0.5773502691896258, 0.7071067811865476)

@@ -31,6 +31,7 @@ from mrinav import laws
 from mrinav.constants import K_B
 
 from mrinav.dem.model import ContactHistory, ForceResult, Particles, Physics, State
+from mrinav.dem.terms import BROWNIAN, CONTACT_TERMS, DRAG, MOBILITY_TERMS, SMOOTH_TERMS, TOUCH_TERMS, switches
 from mrinav.dem.rigid import RigidOverdamped
 from mrinav.dem.stepping import Integrator, advance_history, planar
 
@@ -47,9 +48,9 @@ class NewtonEuler(Integrator):
         res = self.forces(state, particles, physics)
         self.last = res
         f, t = res.force, res.torque
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             f, t = f.copy(), t.copy()
-            fb, tb = _brownian_forces(particles, physics, dt, rng, state.n)
+            fb, tb = brownian_forces(particles, physics, dt, rng, state.n)
             f += fb
             t += tb
         v = state.velocities + f / particles.mass[:, None] * dt
@@ -69,12 +70,12 @@ class Overdamped(Integrator):
     def step(self, state: State, particles: Particles, physics: Physics, dt: float,
              rng: np.random.Generator | None = None) -> State:
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
-        terms = physics.terms - {"drag", "brownian"}
+        terms = physics.terms - MOBILITY_TERMS
         res = self.forces(state, particles, physics, damping=False, terms=terms)
         self.last = res
         n = state.n
         noise_v = noise_w = np.zeros((0, 3))
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             if rng is None:
                 raise ValueError("brownian term: an rng (numpy Generator) is required")
             amp = np.sqrt(2.0 * K_B * physics.temperature / dt)
@@ -144,13 +145,13 @@ class DragExact(Integrator):
     def step(self, state: State, particles: Particles, physics: Physics, dt: float,
              rng: np.random.Generator | None = None) -> State:
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
-        if "drag" not in physics.terms:
+        if DRAG not in physics.terms:
             raise ValueError("drag_exact: the Stokes drag (term 'drag') is what this integrator "
                              "solves exactly; add it or use newton_euler")
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             raise ValueError("drag_exact: Brownian motion is not implemented for this integrator; "
                              "use overdamped or newton_euler")
-        res = self.forces(state, particles, physics, terms=physics.terms - {"drag"})
+        res = self.forces(state, particles, physics, terms=physics.terms - {DRAG})
         self.last = res
         n = state.n
         if self.backend == "numba":
@@ -203,8 +204,8 @@ class OverdampedInertial(Integrator):
 
     name = "overdamped_inertial"
     inertial = False
-    #: terms whose drift is corrected (smooth on the scale of a radius)
-    SMOOTH = frozenset({"field", "dipole", "gravity"})
+    #: terms whose drift is corrected (smooth on the scale of a radius: the registry's)
+    SMOOTH = SMOOTH_TERMS
 
     def __init__(self, backend: str = "numba"):
         super().__init__(backend)
@@ -225,12 +226,12 @@ class OverdampedInertial(Integrator):
     def step(self, state: State, particles: Particles, physics: Physics, dt: float,
              rng: np.random.Generator | None = None) -> State:
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             raise ValueError("overdamped_inertial: Brownian motion is not implemented for this "
                              "integrator; use overdamped")
         n = state.n
         smooth = physics.terms & self.SMOOTH
-        stiff = physics.terms - self.SMOOTH - {"drag", "brownian"}
+        stiff = physics.terms - self.SMOOTH - MOBILITY_TERMS
         zeros = np.zeros((n, 3))
         f_s = t_s = zeros
         moments = state.moments
@@ -346,7 +347,7 @@ class OverdampedImplicit(Integrator):
         else:
             zeta = zeta0
         wz = None
-        if physics.walls.kind != "none" and "wall" in contact_terms:
+        if physics.walls.kind != "none" and switches(contact_terms).wall:
             prev = state.contacts.wall_zeta
             wz = (prev if prev is not None else np.zeros((n, 3))).copy()
             from mrinav.dem.geometry import cross, wall_geometry
@@ -366,9 +367,10 @@ class OverdampedImplicit(Integrator):
         a = particles.radius
         rows, cols, vals = [], [], []
         pairs = res.contacts.pairs
-        tang = "contact_tangential" in contact_terms
+        on = switches(contact_terms)
+        tang = on.contact_tangential
         kappa = physics.tangential_stiffness if tang else 0.0
-        if pairs.shape[0] and ({"contact_normal", "contact_tangential"} & contact_terms):
+        if pairs.shape[0] and not CONTACT_TERMS.isdisjoint(contact_terms):
             i, j = pairs[:, 0], pairs[:, 1]
             r = trial.positions[i] - trial.positions[j]
             d = np.linalg.norm(r, axis=1)
@@ -378,7 +380,7 @@ class OverdampedImplicit(Integrator):
                                           particles.youngs_modulus[j], particles.poisson_ratio[j])
             k_n = physics.contact_stiffness_scale * lw.hertz_stiffness(e_star, lw.effective_radius(a[i], a[j]))
             k = lw.hertz_contact_stiffness(k_n, xi)
-            kn = k if "contact_normal" in contact_terms else 0.0 * k
+            kn = k if on.contact_normal else 0.0 * k
             nn = nv[:, :, None] * nv[:, None, :]
             kmat = kn[:, None, None] * nn + (kappa * k)[:, None, None] * (np.eye(3)[None] - nn)
             x = _skew_blocks(nv)
@@ -390,7 +392,7 @@ class OverdampedImplicit(Integrator):
             rows.append(np.repeat(idx, 12, axis=1).ravel())
             cols.append(np.tile(idx, (1, 12)).ravel())
             vals.append(g.ravel())
-        if "wall" in contact_terms and physics.walls.kind != "none":
+        if on.wall and physics.walls.kind != "none":
             from mrinav.dem.geometry import wall_geometry
             ov, wn = wall_geometry(trial.positions, a, physics.walls)
             w = np.nonzero(ov > 0)[0]
@@ -425,7 +427,7 @@ class OverdampedImplicit(Integrator):
         ``implicit_newton``) rather than accepting an unconverged state.
         """
         noise = None
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             if rng is None:
                 raise ValueError("brownian term: an rng (numpy Generator) is required")
             noise = rng.standard_normal((2, state.n, 3))
@@ -457,8 +459,8 @@ class OverdampedImplicit(Integrator):
         from scipy.sparse.linalg import spsolve
         n = state.n
         a = particles.radius
-        contact_terms = frozenset(physics.terms & {"contact_normal", "contact_tangential", "wall"})
-        other = physics.terms - contact_terms - {"drag", "brownian"}
+        contact_terms = frozenset(physics.terms & TOUCH_TERMS)
+        other = physics.terms - contact_terms - MOBILITY_TERMS
         gam = physics.lambda_f * laws.stokes_drag(1.0, a, physics.viscosity)
         gam_r = physics.lambda_m * laws.rotational_drag(1.0, a, physics.viscosity)
         mob = np.concatenate([np.repeat(1.0 / gam, 3), np.repeat(1.0 / gam_r, 3)])
@@ -537,7 +539,9 @@ class OverdampedImplicit(Integrator):
         return new, converged
 
 
-def _brownian_forces(particles, physics, dt, rng, n):
+def brownian_forces(particles, physics, dt, rng, n):
+    """Langevin random force and torque [N, 3] of one step ``dt`` [s] (the ``brownian`` term):
+    ``√(2γ k_B T/dt) N(0, 1)`` and ``√(2γ_r k_B T/dt) N(0, 1)``, two draws from ``rng``."""
     if rng is None:
         raise ValueError("brownian term: an rng (numpy Generator) is required")
     kt = K_B * physics.temperature

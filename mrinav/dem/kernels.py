@@ -36,7 +36,8 @@ from mrinav import laws
 from mrinav.jit import jit
 from mrinav.dem.geometry import match_history
 from mrinav.dem.magnetics import solve_mutual, susceptibility
-from mrinav.dem.model import POTENTIAL_TERMS, TERMS, ContactHistory, ForceResult, Particles, Physics, State
+from mrinav.dem.model import ContactHistory, ForceResult, Particles, Physics, State
+from mrinav.dem.terms import MAGNETIC_TERMS, PAIR_TERMS, POTENTIAL_TERMS, REGISTRY, TERMS, switches
 from mrinav.dem.neighbors import NeighborList
 from mrinav.dem.kernels_magnetic import (external_moments, dipole_field_kernel, reduce_buffers, reduce_into_first)
 from mrinav.dem.kernels_pairs import (pair_kernel, pair_kernel_uniform, pair_kernel_blocked)
@@ -163,9 +164,10 @@ def list_cutoff(particles: Particles, physics: Physics, amax: float | None = Non
     if amax is None:
         amax = float(np.max(particles.radius)) if particles.n else 0.0
     rc = 2.0 * amax
-    if "dipole" in physics.terms:
+    on = switches(physics.terms)
+    if on.dipole:
         rc = max(rc, physics.dipole_cutoff)
-    if "vdw" in physics.terms:
+    if on.vdw:
         rc = max(rc, physics.vdw_cutoff + 2.0 * amax)
     return rc
 
@@ -176,7 +178,7 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
     pos = np.ascontiguousarray(positions, dtype=np.float64)
     n = pos.shape[0]
     out = np.empty((n, 3))
-    if physics.magnetization == "mutual" and "dipole" in physics.terms:
+    if physics.magnetization == "mutual" and switches(physics.terms).dipole:
         nl = neighbors or NeighborList()
         nl.update(pos, list_cutoff(particles, physics))
         rc2 = physics.dipole_cutoff ** 2
@@ -222,7 +224,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     n = pos.shape[0]
     terms = physics.terms
     nl = neighbors if neighbors is not None else NeighborList()
-    magnetic = bool({"field", "dipole"} & terms)
+    magnetic = not MAGNETIC_TERMS.isdisjoint(terms)
     own_moments = moments is None
     moments_equal = None        # whether all moments are equal (None: not known yet)
     if moments is None:
@@ -251,9 +253,10 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
                 total.torque += r.torque
                 if energies:
                     total.energies.update(r.energies)
-                if name in ("contact_normal", "contact_tangential"):
+                kind = REGISTRY[name].kind
+                if kind == "contact":
                     total.contacts, total.slip = r.contacts, r.slip
-                if name == "wall":
+                if kind == "wall":
                     total.contacts.wall_zeta, total.wall_slip = r.contacts.wall_zeta, r.wall_slip
                 total.max_overlap = max(total.max_overlap, r.max_overlap)
         if total is None:
@@ -270,10 +273,11 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     a = particles.radius
     en = {}
 
+    on = switches(terms)
     # pair terms (skipped entirely when no pair term is on)
-    pair_terms = bool({"dipole", "vdw", "contact_normal", "contact_tangential"} & terms)
-    do_dip = "dipole" in terms
-    do_vdw = "vdw" in terms
+    pair_terms = not PAIR_TERMS.isdisjoint(terms)
+    do_dip = on.dipole
+    do_vdw = on.vdw
     ncont = np.zeros(n, dtype=np.int64)
     rc_dip2 = physics.dipole_cutoff ** 2 if math.isfinite(physics.dipole_cutoff) else np.inf
     ebuf = np.zeros((1, 2))
@@ -331,8 +335,8 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
     zeta_new = zeta_prev.copy()
     slip = np.zeros((k, 3))
     max_overlap = 0.0
-    do_n = "contact_normal" in terms
-    do_t = "contact_tangential" in terms
+    do_n = on.contact_normal
+    do_t = on.contact_tangential
     friction = -1.0 if physics.friction is None else float(physics.friction)
     zn = physics.normal_damping if damping else 0.0
     zt = physics.tangential_damping if damping else 0.0
@@ -356,7 +360,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
 
     # walls
     wall_zeta = wall_slip = None
-    if "wall" in terms:
+    if on.wall:
         if physics.walls.kind != "none":
             wall_zeta = np.zeros((n, 3))
             wall_slip = np.zeros((n, 3))
@@ -377,13 +381,13 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
             en["wall"] = 0.0
 
     # one-body terms
-    do_field = "field" in terms
+    do_field = on.field
     if (FAST_PATHS and do_field and own_moments and not energies
             and physics.magnetization != "mutual" and physics.uniform_field):
         # moments computed here along a uniform B0: (m·∇)B = 0 and m × B0 = 0 (to round-off)
         do_field = False
-    do_drag = "drag" in terms
-    do_grav = "gravity" in terms
+    do_drag = on.drag
+    do_grav = on.gravity
     if do_field or do_drag or do_grav:
         e_f = np.zeros(n)
         e_g = np.zeros(n)

@@ -40,6 +40,7 @@ import numpy as np
 from mrinav import laws
 
 from mrinav.dem.model import Particles, Physics
+from mrinav.dem.terms import switches
 
 
 class MagnetizationError(RuntimeError):
@@ -161,6 +162,6 @@ def compute_moments(positions, particles: Particles, physics: Physics, warm=None
     if field_fn is None:
         def field_fn(m):
             return dipole_fields_ref(positions, m, physics.dipole_cutoff)
-    if "dipole" not in physics.terms:
+    if not switches(physics.terms).dipole:
         return external_moments(positions, particles, physics.replace(magnetization="linear"))
     return solve_mutual(positions, particles, physics, field_fn, warm=warm)

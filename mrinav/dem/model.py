@@ -5,7 +5,8 @@ same arrays with ``z = 0`` (integrators keep ``z = 0`` and the spin along ``z`` 
 
 API (the scene layer codes against this)
 ----------------------------------------
-- :data:`TERMS` — names of the force terms, used everywhere (plan, config, energies).
+- :data:`TERMS` — names of the force terms (the registry :mod:`mrinav.dem.terms`: each
+  term's kind, needs, kernel, reference twin and plan rule).
 - :class:`Particles` — per-particle constants, :meth:`Particles.from_material`.
 - :class:`Flow`, :class:`Walls`, :class:`Physics` — frozen parameter records, validated on
   construction (``ValueError`` naming the field and the allowed range);
@@ -27,12 +28,9 @@ import numpy as np
 from mrinav import laws
 from mrinav.constants import K_B, VDW_MIN_GAP, Material  # noqa: F401  (K_B re-exported)
 
-#: Force terms, in evaluation order. A :class:`Physics` computes only ``physics.terms``.
-TERMS = ("field", "dipole", "contact_normal", "contact_tangential", "wall", "drag",
-         "gravity", "vdw", "brownian")
-
-#: Terms that have a potential energy (reported by ``compute_forces(..., energies=True)``).
-POTENTIAL_TERMS = ("field", "dipole", "contact_normal", "wall", "gravity", "vdw")
+# Force terms, in evaluation order (the registry's, mrinav.dem.terms); a Physics computes
+# only ``physics.terms``. POTENTIAL_TERMS: those that report an energy.
+from mrinav.dem.terms import POTENTIAL_TERMS, TERMS  # noqa: E402,F401  (re-exported)
 
 MAGNETIZATIONS = ("saturated", "linear", "mutual")
 

@@ -39,7 +39,10 @@ import numpy as np
 from mrinav import laws
 from mrinav.config import ConfigError
 from mrinav.constants import K_B, MU0, sphere_volume
-from mrinav.dem.scene import Scene, check_scene, fluid_values, load_scene
+from mrinav.dem.model import TERMS, Flow, Physics, Walls
+from mrinav.dem.scene import (Scene, build_particles, check_scene, fluid_values, initial_positions,
+                              load_scene, rng_streams, sample_radii)
+from mrinav.dem.terms import BROWNIAN_MAX_COUPLING, REGISTRY, PlanContext, switches, time_terms
 
 __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
            "OVERDAMPED_MAX_STOKES", "EXACT_DIPOLE_MAX_N", "load_accuracy_table",
@@ -51,9 +54,9 @@ __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
 #: 0.08 a, non-finite within 100-1000 steps at 0.38 a and above, even at 1/10 of the step.
 MAX_SOFT_OVERLAP = 0.2
 
-#: The term whose time scale each entry of ``scales["dynamic_times_s"]`` is.
-_TIME_TERMS = {"dipole_approach": "dipole", "shear": "drag", "gradient_drift": "field",
-               "sedimentation": "gravity"}
+#: The term whose time scale each entry of ``scales["dynamic_times_s"]`` is (the registry's
+#: ``time_scale`` of each term).
+_TIME_TERMS = time_terms()
 
 #: The overdamped integrator is chosen below this Stokes number (its error is O(St)).
 OVERDAMPED_MAX_STOKES = 0.1
@@ -80,9 +83,6 @@ ACCURACY_MATCH_RULES = {
     "stokes_number": f"Stokes number of the dipole approach within a factor "
                      f"{STOKES_MATCH_FACTOR:g} of the benchmark's (the inertial error is O(St))",
 }
-#: Brownian motion is dropped when the dipolar coupling exceeds this and the diffusion
-#: length over the run is below 10 % of the radius.
-BROWNIAN_MAX_COUPLING = 100.0
 
 
 def worst_error(row: dict) -> float:
@@ -146,8 +146,6 @@ class Plan:
 
     def to_dict(self) -> dict:
         """JSON-ready record (``summary.json["plan"]``)."""
-        from mrinav.dem.model import TERMS
-
         ph = self.physics
         return {
             "terms": [t for t in TERMS if t in ph.terms],
@@ -446,10 +444,24 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         If the scene is inconsistent with what it asks for (e.g. drag off with the
         overdamped integrator) or needs more than ``integrator.max_steps`` steps.
     """
-    from mrinav.dem.model import TERMS, Flow, Physics, Walls
-    from mrinav.dem.scene import build_particles, initial_positions, rng_streams, sample_radii
-
     scene = check_scene(scene) if isinstance(scene, Scene) else load_scene(scene)
+    particles, positions = _particles_and_positions(scene, particles, positions)
+    sc = scales(scene, particles, positions)
+    dec: list[Decision] = []
+    magnetization = _decide_magnetization(scene, particles, sc, dec)
+    on = _decide_terms(scene, particles, sc, magnetization, dec)
+    cutoff, vdw_cut = _decide_cutoffs(scene, particles, sc, on, dec)
+    integrator, choice = _decide_integrator(scene, sc, on, magnetization, tolerance, accuracy_table, dec)
+    s = _decide_softening(scene, sc, on, choice, dec)
+    physics = _physics(scene, sc, magnetization, cutoff, vdw_cut, s, on)
+    dt, n_steps = _decide_step(scene, particles, positions, physics, integrator, choice, dt_override, dec)
+    _notes(scene, sc, magnetization, on, dec)
+    return Plan(physics=physics, integrator=integrator, dt=dt, n_steps=n_steps,
+                decisions=tuple(dec), scales=_jsonable(sc))
+
+
+def _particles_and_positions(scene: Scene, particles, positions):
+    """The scene's particles and initial positions (seeded) where not given."""
     if particles is None or positions is None:
         streams = rng_streams(scene)
         radii = sample_radii(scene, streams["radii"])
@@ -457,33 +469,21 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
             particles = build_particles(scene, radii)
         if positions is None:
             positions = initial_positions(scene, particles.radius, streams["placement"])
-    sc = scales(scene, particles, positions)
+    return particles, positions
+
+
+def _magnetic(sc: dict, particles) -> bool:
+    """A field acts on magnetisable spheres."""
+    return (sc["B_ext_max_T"] > 0) and float(np.max(particles.saturation_moment)) > 0
+
+
+def _decide_magnetization(scene: Scene, particles, sc: dict, dec: list) -> str:
+    """The moment law (saturated / linear / mutual induction), with its reason."""
     fs = scene.forces
     tol = fs.tolerance
     n = particles.n
-    dec: list[Decision] = []
-    on: set[str] = set()
-
-    def term(name: str, auto_on: bool, reason_on: str, reason_off: str) -> None:
-        sw = _switch(scene, name)
-        if sw == "on":
-            on.add(name)
-            dec.append(Decision(f"term:{name}", True, f"on (scene forces.{name} = 'on'); {reason_on}"))
-        elif sw == "off":
-            dec.append(Decision(f"term:{name}", False, f"off (scene forces.{name} = 'off')"))
-        elif auto_on:
-            on.add(name)
-            dec.append(Decision(f"term:{name}", True, reason_on))
-        else:
-            dec.append(Decision(f"term:{name}", False, reason_off))
-
     b0 = sc["B0_T"]
-    g = np.array(scene.field.gradient, dtype=float)
-    has_grad = bool(np.any(g != 0.0))
-    magnetic = (sc["B_ext_max_T"] > 0) and float(np.max(particles.saturation_moment)) > 0
-    f_dd = sc["dipole_contact_force_N"]
-
-    # -- moment law --------------------------------------------------------------------
+    magnetic = _magnetic(sc, particles)
     bsat = sc["saturation_field_T"]
     b_low = sc["B_ext_min_T"] - sc["neighbour_field_reduction_T"]
     k_fac = sc["susceptibility_factor"]
@@ -514,60 +514,42 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                             f"saturation field {bsat:.3g} T and a neighbour at contact adds up to "
                             f"K/2 = {k_fac / 2:.2g} of the applied field (Eqs. 10-12, GMRES)"))
 
-    # -- force terms -------------------------------------------------------------------
-    moment_along_field = magnetization in ("saturated", "linear")
-    term("field", magnetic and (has_grad or not moment_along_field),
-         (f"field force ∇(m·B) = {sc['gradient_force_N']:.3g} N" if has_grad else
-          "field torque m × B0 (moments follow the local field, not only B0)"),
-         ("no field: B0 = 0 and G = 0" if not magnetic else
-          "no gradient, so ∇(m·B) = 0, and the moments lie along B0, so m × B0 = 0 "
-          "(the moments still follow B0)"))
-    term("dipole", magnetic and n >= 2,
-         f"head-to-tail force at contact F_dd = {f_dd:.3g} N (Eqs. 10-11)",
-         "single particle" if n < 2 else "no field: moments are zero")
-    term("contact_normal", n >= 2,
-         "Hertz contact with damping (Eq. 17) between touching spheres", "single particle")
-    frictionless = fs.friction is not None and fs.friction == 0.0
-    term("contact_tangential", n >= 2 and not frictionless,
-         "tangential spring-damper with contact history (Eqs. 15, 16, 18)"
-         + (", no Coulomb limit (contacts never slide)" if fs.friction is None
-            else f", Coulomb cap μ = {fs.friction:g}"),
-         "single particle" if n < 2 else
-         "frictionless contacts: Coulomb coefficient μ = 0 caps |F_t| ≤ μ|F_n| at 0 "
-         "(dry friction neglected, as the paper)")
-    term("wall", scene.walls.kind != "none",
-         (f"{scene.walls.kind} walls, width {scene.walls.width:.3g} m" if scene.walls.width else ""),
-         "no walls term: unbounded")
-    term("drag", True, f"Stokes drag and torque in the local flow (Eqs. 19-22), γ = 6πηa = "
-         f"{sc['drag_coefficient_Ns_per_m']:.3g} N·s/m", "")
-    f_ref = max(f_dd, sc["gradient_force_N"], sc["vdw_contact_force_N"], 1e-300)
-    g_ratio = sc["buoyant_weight_N"] / f_ref
-    sed = (sc["buoyant_weight_N"] / sc["drag_coefficient_Ns_per_m"] * scene.t_end
-           / sc["radius_median_m"])
-    term("gravity", sc["buoyant_weight_N"] > 0 and (g_ratio >= tol or sed >= 0.1),
-         f"F_g/F_max = {g_ratio:.2g}, sedimentation over t_end = {sed:.2g} a",
-         f"F_g/F_max = {g_ratio:.2g} < tolerance {tol:g} and sedimentation over t_end = {sed:.2g} a"
-         if sc["buoyant_weight_N"] > 0 else "neutrally buoyant (or zero gravity)")
-    v_ratio = sc["vdw_contact_force_N"] / max(f_dd, sc["gradient_force_N"], 1e-300)
-    term("vdw", sc["vdw_contact_force_N"] > 0 and n >= 2 and (v_ratio >= tol or f_dd == 0),
-         f"F_vdw(δ = {fs.vdw_min_gap:.2g} m)/F_dd = {v_ratio:.2g} (Eqs. 24-25)",
-         "single particle" if n < 2 else
-         ("Hamaker constant 0" if sc["vdw_contact_force_N"] == 0 else
-          f"F_vdw(δ)/F_dd = {v_ratio:.2g} < tolerance {tol:g}"))
-    brown_needed = (sc["dipolar_coupling"] < BROWNIAN_MAX_COUPLING
-                    or sc["diffusion_length_m"] >= 0.1 * sc["radius_median_m"])
-    term("brownian", scene.forces.temperature > 0 and brown_needed,
-         f"dipolar coupling λ = {sc['dipolar_coupling']:.3g}, diffusion length over t_end "
-         f"{sc['diffusion_length_m'] / sc['radius_median_m']:.2g} a",
-         f"Brownian off: dipolar coupling λ = {sc['dipolar_coupling']:.3g} ≥ "
-         f"{BROWNIAN_MAX_COUPLING:g}, m|B0|/kT = {sc['zeeman_ratio']:.3g}, diffusion length over "
-         f"t_end {sc['diffusion_length_m'] / sc['radius_median_m']:.2g} a < 0.1 a"
-         if scene.forces.temperature > 0 else "temperature 0 K")
+    return magnetization
 
-    # -- cutoffs -----------------------------------------------------------------------
+
+def _decide_terms(scene: Scene, particles, sc: dict, magnetization: str, dec: list):
+    """The terms that run (a :class:`mrinav.dem.terms.TermSwitches`): each registered term's
+    scene switch, or its plan rule when the switch is ``auto``, with the reason."""
+    g = np.array(scene.field.gradient, dtype=float)
+    ctx = PlanContext(scene=scene, scales=sc, n=particles.n, tolerance=scene.forces.tolerance,
+                      magnetization=magnetization, magnetic=_magnetic(sc, particles),
+                      has_gradient=bool(np.any(g != 0.0)))
+    on = set()
+    for name, term in REGISTRY.items():
+        sw = _switch(scene, name)
+        if sw == "off":
+            dec.append(Decision(f"term:{name}", False, f"off (scene forces.{name} = 'off')"))
+            continue
+        auto_on, reason_on, reason_off = term.plan(ctx)
+        if sw == "on":
+            on.add(name)
+            dec.append(Decision(f"term:{name}", True, f"on (scene forces.{name} = 'on'); {reason_on}"))
+        elif auto_on:
+            on.add(name)
+            dec.append(Decision(f"term:{name}", True, reason_on))
+        else:
+            dec.append(Decision(f"term:{name}", False, reason_off))
+    return switches(on)
+
+
+def _decide_cutoffs(scene: Scene, particles, sc: dict, on, dec: list) -> tuple:
+    """``(dipole cutoff, vdW surface-gap cutoff)`` [m] (inf = none), with their errors."""
+    fs = scene.forces
+    tol = fs.tolerance
+    n = particles.n
     dmax = 2.0 * sc["radius_max_m"]
     cutoff = math.inf
-    if "dipole" in on:
+    if on.dipole:
         if fs.dipole_cutoff == "none" or (fs.dipole_cutoff == "auto" and n <= EXACT_DIPOLE_MAX_N):
             why = ("scene forces.dipole_cutoff = 'none'" if fs.dipole_cutoff == "none" else
                    f"N = {n} ≤ {EXACT_DIPOLE_MAX_N}")
@@ -589,7 +571,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                                 f"{err['random']:.2g} F_dd (random, fraction {sc['fraction']:.2g}), "
                                 f"{err['chain']:.2g} F_dd (straight-chain tail)"))
     vdw_cut = math.inf
-    if "vdw" in on:
+    if on.vdw:
         if fs.vdw_cutoff == "none":
             dec.append(Decision("vdw_cutoff", None, "no cutoff (scene forces.vdw_cutoff = 'none')"))
         else:
@@ -612,10 +594,18 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                                 f"vdW surface-gap cutoff {k:g} d = {vdw_cut:.3g} m ({src}); pair force "
                                 f"there {rel:.2g} of contact"))
 
-    # -- integrator --------------------------------------------------------------------
+    return cutoff, vdw_cut
+
+
+def _decide_integrator(scene: Scene, sc: dict, on, magnetization: str, tolerance, accuracy_table,
+                       dec: list) -> tuple:
+    """``(integrator, measured choice or None)``: the scene's, the measured one within the
+    tolerance, or the one the Stokes number of the terms that are on calls for."""
+    time_terms = _TIME_TERMS
+    on_names = {t for t in TERMS if getattr(on, t)}
     # the Stokes number against the time scales of the terms that are on (a scale of a term
     # switched off, e.g. the dipole approach with forces.dipole = 'off', sets no pace)
-    times = {k: v for k, v in sc["dynamic_times_s"].items() if _TIME_TERMS[k] in on}
+    times = {k: v for k, v in sc["dynamic_times_s"].items() if time_terms[k] in on_names}
     if times:
         fastest = min(times, key=times.get)
         st = sc["inertial_time_s"] / times[fastest]
@@ -630,7 +620,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
             dec.append(Decision("tolerance", tol_acc, f"tolerance {tol_acc:.3g} not used: the scene "
                                 f"fixes integrator.kind = {scene.integrator.kind!r}"))
         else:
-            choice, why = _accuracy_choice(scene, sc, on, magnetization, float(tol_acc),
+            choice, why = _accuracy_choice(scene, sc, on_names, magnetization, float(tol_acc),
                                            accuracy_table)
             dec.append(Decision("tolerance", tol_acc, why))
     if scene.integrator.kind != "auto":
@@ -653,27 +643,33 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         dec.append(Decision("integrator", "newton_euler",
                             f"inertia on (Newton-Euler, Eqs. 6-7): Stokes number {st:.2g} ≥ "
                             f"{OVERDAMPED_MAX_STOKES:g}"))
-    if integrator in ("drag_exact", "overdamped_inertial") and "brownian" in on:
+    if integrator in ("drag_exact", "overdamped_inertial") and on.brownian:
         raise ConfigError(f"forces.brownian = 'on': integrator.kind = {integrator!r} has no Brownian "
                           "motion (set forces.brownian = 'off' or use overdamped)")
     if integrator in ("overdamped", "rigid_overdamped", "drag_exact", "overdamped_inertial") \
-            and "drag" not in on:
+            and not on.drag:
         raise ConfigError(f"forces.drag = 'off': the {integrator} integrator needs the drag "
                           "(set integrator.kind = 'newton_euler')")
-    if integrator == "rigid_overdamped" and "brownian" in on:
+    if integrator == "rigid_overdamped" and on.brownian:
         raise ConfigError("forces.brownian = 'on': integrator.kind = 'rigid_overdamped' has no Brownian "
                           "motion (set forces.brownian = 'off')")
 
-    # -- contact softening -------------------------------------------------------------
+    return integrator, choice
+
+
+def _decide_softening(scene: Scene, sc: dict, on, choice, dec: list) -> float:
+    """The contact-stiffness scale s (1 = real Hertz), with the equilibrium overlap it gives."""
+    fs = scene.forces
+    f_dd = sc["dipole_contact_force_N"]
     a = sc["radius_median_m"]
     k_n = sc["hertz_constant_N_per_m1.5"]
-    f_load = max(f_dd + (sc["vdw_contact_force_N"] if "vdw" in on else 0.0),
+    f_load = max(f_dd + (sc["vdw_contact_force_N"] if on.vdw else 0.0),
                  sc["gradient_force_N"], sc["buoyant_weight_N"])
     gam = sc["drag_coefficient_Ns_per_m"]
     if fs.contact_stiffness_scale != "auto":
         s = float(fs.contact_stiffness_scale)
         src = "scene forces.contact_stiffness_scale"
-    elif f_load <= 0 or "contact_normal" not in on:
+    elif f_load <= 0 or not on.contact_normal:
         s = 1.0
         src = "no sustained contact load"
     elif choice is not None and choice["contact_stiffness_scale"] >= 1.0:
@@ -688,7 +684,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         xi_t = fs.max_overlap * a
         s = min(1.0, f_load / (k_n * xi_t**1.5))
         src = f"overlap under the contact load {f_load:.3g} N set to {fs.max_overlap:g} a"
-    if "contact_normal" in on and f_load > 0:
+    if on.contact_normal and f_load > 0:
         xi_real = (f_load / k_n) ** (2.0 / 3.0)
         xi_soft = (f_load / (s * k_n)) ** (2.0 / 3.0)
         kt_real = float(laws.hertz_contact_stiffness(k_n, xi_real))
@@ -710,7 +706,13 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         reason = f"×{s:.3g} ({src})"
     dec.append(Decision("contact_stiffness_scale", s, reason))
 
-    # -- physics -----------------------------------------------------------------------
+    return s
+
+
+def _physics(scene: Scene, sc: dict, magnetization: str, cutoff: float, vdw_cut: float, s: float, on):
+    """The :class:`mrinav.dem.model.Physics` of the decisions."""
+    fs = scene.forces
+    names = {t for t in TERMS if getattr(on, t)}
     eta, rho_f = sc["viscosity_Pa_s"], sc["fluid_density_kg_m3"]
     w = scene.walls
     width = w.width if w.width is not None else math.inf
@@ -727,9 +729,14 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         friction=fs.friction, magnetization=magnetization, dipole_cutoff=cutoff,
         contact_stiffness_scale=s, temperature=fs.temperature,
         lambda_f=fs.shielding_force, lambda_m=fs.shielding_torque,
-        terms=frozenset(t for t in TERMS if t in on))
+        terms=frozenset(t for t in TERMS if t in names))
 
-    # -- step --------------------------------------------------------------------------
+    return physics
+
+
+def _decide_step(scene: Scene, particles, positions, physics, integrator: str, choice, dt_override,
+                 dec: list) -> tuple:
+    """``(dt [s], number of steps to t_end)``."""
     if dt_override is not None:
         dt = float(dt_override)
         dec.append(Decision("dt", dt, "given by the caller"))
@@ -750,7 +757,13 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                           f"{dt:.3g} s, above integrator.max_steps = {scene.integrator.max_steps} "
                           f"(shorten t_end, soften contacts or raise max_steps)")
 
-    # -- notes -------------------------------------------------------------------------
+    return dt, n_steps
+
+
+def _notes(scene: Scene, sc: dict, magnetization: str, on, dec: list) -> None:
+    """Notes on the approximations that stay (pulsatile profile, saturated torques, walls)."""
+    w = scene.walls
+    eta, rho_f = sc["viscosity_Pa_s"], sc["fluid_density_kg_m3"]
     if scene.flow.pulsatile_amplitude > 0 and scene.flow.pulsatile_frequency > 0 and w.width:
         alpha = float(laws.womersley_number(w.width / 2.0, 2 * math.pi * scene.flow.pulsatile_frequency,
                                             rho_f, eta))
@@ -758,7 +771,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
                             f"quasi-steady pulsatile profile: Womersley α = {alpha:.2g}"
                             + (" < 1, quasi-steady is accurate" if alpha < 1 else
                                " ≥ 1: the quasi-steady profile is an approximation")))
-    if magnetization == "saturated" and "contact_tangential" in on and "dipole" in on:
+    if magnetization == "saturated" and on.contact_tangential and on.dipole:
         dec.append(Decision("note", "saturated torques",
                             "saturated moments are placed along B0 (an approximation of the "
                             "local field's direction), so their dipole body torques m × B_dip "
@@ -770,8 +783,7 @@ def make_plan(scene: Scene | Any, particles=None, positions: np.ndarray | None =
         dec.append(Decision("note", "wall hydrodynamics",
                             f"wall drag correction not applied: λ = d/l = {lam:.2g}"
                             + (" (negligible, < 0.05)" if lam < 0.05 else " (not negligible)")))
-    return Plan(physics=physics, integrator=integrator, dt=dt, n_steps=n_steps,
-                decisions=tuple(dec), scales=_jsonable(sc))
+
 
 
 def _auto_step(scene: Scene, particles, positions, physics, integrator: str,

@@ -48,6 +48,7 @@ import numpy as np
 from mrinav.dem.hydrodynamics import HYDRODYNAMICS, mobility_matrix, rigid_velocity
 from mrinav.dem.model import Particles, Physics, State
 from mrinav.dem.stepping import Integrator, advance_history
+from mrinav.dem.terms import BROWNIAN, MOBILITY_TERMS
 
 def _rotate(r: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     """Rotate vectors r [n, 3] by the angle |w| dt about w (Rodrigues)."""
@@ -117,11 +118,11 @@ class RigidOverdamped(Integrator):
     def step(self, state: State, particles: Particles, physics: Physics, dt: float,
              rng: np.random.Generator | None = None) -> State:
         """Advance ``state`` by ``dt`` [s]; returns a new :class:`State`."""
-        if "brownian" in physics.terms:
+        if BROWNIAN in physics.terms:
             raise ValueError("physics.terms: 'brownian' is not supported by rigid_overdamped")
         if self._groups is None:
             self._setup(state, particles, physics)
-        res = self.forces(state, particles, physics, damping=False, terms=physics.terms - {"drag", "brownian"})
+        res = self.forces(state, particles, physics, damping=False, terms=physics.terms - MOBILITY_TERMS)
         self.last = res
         x = state.positions.copy()
         v = np.zeros_like(x)

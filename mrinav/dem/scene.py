@@ -74,6 +74,7 @@ from pydantic import BeforeValidator, Field, field_validator
 
 from mrinav.config import QUANTITY, ConfigError, Quantity, Record, load, load_toml, parse_quantity
 from mrinav.constants import FLUIDS, G_ACC, MATERIALS, T_BODY, VDW_MIN_GAP, Material
+from mrinav.dem.terms import TERMS
 
 __all__ = [
     "Scene", "ParticlesSpec", "MaterialSpec", "PlacementSpec", "FluidSpec", "WallsSpec",
@@ -291,9 +292,9 @@ class FieldSpec(Record):
         return v
 
 
-#: Scene switch field for each force term (same names as :data:`mrinav.dem.model.TERMS`).
-TERM_SWITCHES = ("field", "dipole", "contact_normal", "contact_tangential", "wall", "drag",
-                 "gravity", "vdw", "brownian")
+#: Scene switch field for each force term: the registry's names (:data:`mrinav.dem.terms.TERMS`;
+#: :class:`ForcesSpec` declares one switch per term, ``tests/test_dem_terms.py`` checks).
+TERM_SWITCHES = TERMS
 
 
 class ForcesSpec(Record):

@@ -45,6 +45,7 @@ from mrinav.config import ConfigError
 from mrinav.io import atomic_path, atomic_write_json
 from mrinav.dem.scene import (Scene, build_particles, check_scene, initial_positions, load_scene,
                     rng_streams, sample_radii)
+from mrinav.dem.terms import DRAG
 
 __all__ = ["simulate", "prepare", "Prepared", "SimulationStopped", "scene_digest",
            "CHECKPOINT", "MAX_HALVINGS"]
@@ -120,7 +121,7 @@ def _record_frame(rec: _Record, state, particles, physics, integrator_name: str,
         full = particles.n <= FULL_FORCE_HISTORY_MAX_N
         for term in sorted(physics.terms):
             f = res.per_term[term][0]
-            if overdamped and term == "drag":
+            if overdamped and term == DRAG:
                 # the overdamped velocity makes the drag balance all other forces
                 f = -(res.force - f)
             forces[term] = f.copy() if full else np.linalg.norm(f, axis=1)
