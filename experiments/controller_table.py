@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from mrinav.bench.controllers import markdown_table
+from mrinav.bench.controllers_report import markdown_table
 
 START, END = "<!-- controller-table:start -->", "<!-- controller-table:end -->"
 

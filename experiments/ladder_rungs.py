@@ -34,7 +34,7 @@ from mrinav.envs.ladder import LookaheadOracle
 
 def wilson(k: int, n: int) -> tuple[float, float]:
     """95 % Wilson score interval of k/n (the benchmark's, with z = 1.96 as these figures used)."""
-    from mrinav.bench.controllers import wilson_interval
+    from mrinav.stats import wilson_interval
 
     return wilson_interval(k, n, z=1.96)
 

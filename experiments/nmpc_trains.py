@@ -23,7 +23,8 @@ import time
 import numpy as np
 
 import mrinav.controllers.nmpc  # noqa: F401  (registers nmpc, oracle, nmpc_ipopt)
-from mrinav.bench.controllers import EVAL_SEED_BASE, wilson_interval
+from mrinav.bench.rollout import EVAL_SEED_BASE
+from mrinav.stats import wilson_interval
 from mrinav.controllers import make_controller
 from mrinav.envs.navigate import NavigateEnv
 from mrinav.envs.scenarios import make_scenario

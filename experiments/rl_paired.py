@@ -11,16 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from math import comb
 from pathlib import Path
 
-
-def mcnemar_exact(b: int, c: int) -> float:
-    n = b + c
-    if n == 0:
-        return 1.0
-    k = min(b, c)
-    return min(1.0, 2.0 * sum(comb(n, i) for i in range(k + 1)) / 2.0 ** n)
+from mrinav.stats import sign_test
 
 
 def outcomes(report: dict, controller: str) -> dict:
@@ -61,7 +54,7 @@ def main() -> None:
                 ra.append(sum(a) / n)
                 rb.append(sum(b) / n)
             print(f"| {args.a} | {bname} | {cond} | {n} | {sum(a) / n:.2f} | {sum(b) / n:.2f} | {both} | {oa} | {ob} | "
-                  f"{n - both - oa - ob} | {mcnemar_exact(oa, ob):.3g} |")
+                  f"{n - both - oa - ob} | {sign_test(oa, ob):.3g} |")
         if ra:
             print(f"| {args.a} | {bname} | mean of the {len(ra)} perturbed | | {sum(ra) / len(ra):.3f} | "
                   f"{sum(rb) / len(rb):.3f} | | | | | |")

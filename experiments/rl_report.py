@@ -24,7 +24,9 @@ from pathlib import Path
 import numpy as np
 
 import mrinav  # noqa: F401
-from mrinav.bench.controllers import BOLUS_TRAIN, EVAL_SEED_BASE, boluses_for, short_name, wilson_interval
+from mrinav.bench.controllers_report import short_name
+from mrinav.bench.rollout import BOLUS_TRAIN, EVAL_SEED_BASE, boluses_for
+from mrinav.stats import wilson_interval
 
 
 def lookahead_oracle(scenario: str, episodes: int, condition: str = "nominal") -> dict:

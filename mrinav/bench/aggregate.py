@@ -71,7 +71,7 @@ def run_episode(scenario, controller: str, seed: int, settings: dict | None = No
 
 def summarise(episodes: list[dict]) -> dict:
     """One row from a controller's episodes (keys as the controller benchmark's where meaningful)."""
-    from mrinav.bench.controllers import wilson_interval
+    from mrinav.stats import wilson_interval
 
     n = len(episodes)
     k = sum(e["success"] for e in episodes)
@@ -118,7 +118,7 @@ def paired(by_controller: dict[str, list[dict]], model: str = MODEL) -> list[dic
 def benchmark(controllers=None, episodes: int = 20, seed: int = 0, scenario: str = "size",
               keep_episodes: bool = False) -> dict:
     """Run every controller over the same seeds; returns the report (JSON-ready)."""
-    from mrinav.bench.controllers import evaluation_seeds
+    from mrinav.bench.rollout import evaluation_seeds
     from mrinav.controllers.aggregation import AGGREGATION_CONTROLLERS, aggregate_scenario
 
     names = list(controllers or AGGREGATION_CONTROLLERS)

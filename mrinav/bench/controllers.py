@@ -1,16 +1,10 @@
 """``mrinav bench controllers``: every controller on every scenario rung over paired seeds.
 
-**Episode.** :func:`run_episode` is a pure function of ``(scenario name + overrides,
-controller name + settings, seed)`` returning a JSON-ready result dict, so a sweep engine
-can map it over a process pool or Dask. It builds the environment and the controller (cached
-per process; the controller's ``reset`` must clear all episode state, which the
-determinism test checks), resets both with the seed and loops::
-
-    a = controller.act(observation)        # the observation array only: no info, no reward
-    observation, reward, terminated, truncated, info = env.step(a)
-
-The *runner* reads ``info`` and the simulator's true state for the metrics; the controller
-never sees them.
+The episode itself (the rollout loop, its seeds, metrics, bolus trains and mismatch
+conditions) is :mod:`mrinav.bench.rollout`; the statistics are :mod:`mrinav.stats`; the
+tables and figures :mod:`mrinav.bench.controllers_report`; the command line
+:mod:`mrinav.commands.bench_controllers`. This module is the benchmark: the sweep task kind
+of its episodes, the grid, the per-cell aggregates and the report.
 
 **Through the sweep engine.** :func:`benchmark` runs the episodes as tasks of the sweep
 kind ``bench_controllers`` (:func:`run_episode_task`, validated by
@@ -24,43 +18,22 @@ the decision times excepted (tests/test_sweep.py, tests/test_bench_controllers.p
 task folders go to a temporary folder, or to ``--sweep-dir DIR`` where a rerun reuses them.
 The same kind runs from sweep files (``kind = "bench_controllers"``, docs/sweeps.md).
 
-**Seeds.** Evaluation seeds are ``10_000 + S, …, 10_000 + S + N − 1`` (``--seed S``, ``S ≥ 0``),
-the same for every controller on a rung (paired comparison). Seeds below 10 000 are for
-tuning and training; the baselines' designs use no seeds at all (model-based, from the
-scanner, the nominal body and the tracker's model).
-
-**Metrics** (per episode; aggregated per rung × controller in :func:`aggregate`):
-
-| key | meaning | unit |
-|---|---|---|
-| ``success`` | every body reached ``arrival_fraction`` of the target leaf (``info["success"]``) | - |
-| ``outcome`` | ``target``, ``wrong_branch`` (terminated without success) or ``timeout`` | - |
-| ``time_to_target_s`` | simulated time at arrival (successes only) | s |
-| ``gradient_rms_T_per_m`` | time-RMS of the played gradient waveform over the episode (trapezoids during propulsion, zero while imaging), Euclidean norm over the axes | T/m |
-| ``derated_fraction`` | fraction of cycles in which the scanner played less than the (saturated, slew-limited) command on some axis — the coil-heating (RMS) derating; from ``info["gradient_T_per_m"]`` (plateau) against the command | - |
-| ``tracking_error_rms_m`` | RMS over cycles and bodies of the distance between the Kalman estimate and the true position (simulator state) | m |
-| ``decision_ms_*`` | wall time of each whole ``act`` call (Python included), median / 99th percentile | ms |
-| ``solver_failures`` | ``controller.stats["solver_failures"]`` at the episode end (0 for the baselines) | - |
-| ``limit_violations`` | commands outside the scanner's playable set (saturation, slew; checked by the runner from the scanner record) | - |
-
-``success_ci`` is the Wilson score 95 % interval of the success rate.
-
-**Bolus trains.** On rungs whose coil heat carries over between episodes
-(``bifurcation_heat``: ``LadderOptions.inter_bolus_s`` set) a seed is a *train*
-(:func:`run_train`): the seeded reset, then ``boluses − 1`` further boluses by ``reset()``
-without a seed (the coil's heat carried over; the controller is reset with ``None``).
-``--boluses auto`` (the default) plays :data:`BOLUS_TRAIN` boluses on such rungs and single
-episodes elsewhere; every bolus is a row of ``episodes`` (``seed`` = the train's seed,
-``bolus`` = its index) and the cell's success counts boluses (the Wilson interval treats
-them as independent, which boluses of one train are not quite: see ``trains``).
+**Cells** (:func:`aggregate`, per rung × condition × controller): the episode metrics of
+:mod:`mrinav.bench.rollout` pooled; ``success_ci`` is the Wilson score 95 % interval of the
+success rate (:func:`mrinav.stats.wilson_interval`), ``time_to_target_s_ci`` a seeded
+percentile-bootstrap 95 % interval of the median time to target (:func:`mrinav.stats.bootstrap_ci`;
+None below two distinct values); on rungs with bolus trains the cell's
+success counts boluses (the Wilson interval treats them as independent, which boluses of one
+train are not quite: see ``trains``).
 
 **Mismatch conditions** (``--conditions``, :data:`mrinav.envs.mismatch.CONDITIONS`). The
 world differs from the one the controllers were built or trained for: body radius or
 magnetic volume ±20 %, every mean flow ±20 %, tracking noise ×2, one more cycle of latency.
-Controllers are built from the nominal scenario, the episodes run on the perturbed world
-(:func:`mrinav.envs.mismatch.world_env`: nominal tracker and observation units), on the same
-seeds as the nominal cell (paired). ``nominal`` is always run; the robustness table gives
-every controller's success per condition with the paired change against nominal.
+Controllers are built from the nominal scenario, the episodes run on the perturbed world,
+on the same seeds as the nominal cell (paired). ``nominal`` is always run; the robustness
+rows (:func:`robustness`) give every controller's success per condition with the paired
+change against nominal and the exact sign-test p-value of that change
+(:func:`mrinav.stats.sign_test`).
 
 **Controllers that do not apply.** A controller whose factory raises
 :class:`mrinav.controllers.base.NotApplicable` for a rung (an ``rl:`` policy trained for
@@ -69,12 +42,8 @@ another task) is skipped on that rung (``report["skipped"]``).
 
 from __future__ import annotations
 
-import argparse
-import functools
-import json
 import math
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any, Iterable
@@ -83,186 +52,16 @@ import numpy as np
 from pydantic import Field
 
 from mrinav.config import Record
+from mrinav.stats import Z95, bootstrap_ci, sign_test, wilson_interval
 
-#: First evaluation seed (``--seed S`` adds S); tuning/training seeds stay below it.
-EVAL_SEED_BASE = 10_000
+from .controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness, plot_success,
+                                 robustness_table, short_name)
+from .rollout import (BOLUS_TRAIN, EVAL_SEED_BASE, _controller, _env, _key, _play, _scenario, boluses_for,
+                      evaluation_seeds, heat_carries_over, run_episode, run_train)
+
 #: Default rungs: the existing presets (new rungs are added by name in
 #: :data:`mrinav.envs.scenarios.SCENARIOS`).
 DEFAULT_SCENARIOS = ("phantom", "tree3d", "artery_clinical", "arteriole_bead")
-#: z of the two-sided 95 % normal quantile.
-Z95 = 1.959963984540054
-#: Boluses per train on rungs with coil heat carried over (``--boluses auto``), as
-#: experiments/ladder_rungs.py ``--boluses 16``.
-BOLUS_TRAIN = 16
-
-
-# ---------------------------------------------------------------------------------------
-# Statistics
-# ---------------------------------------------------------------------------------------
-
-
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (default 95 %). ``n = 0`` → (0, 1)."""
-    if n <= 0:
-        return 0.0, 1.0
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes = {successes}: allowed [0, {n}]")
-    p = successes / n
-    z2 = z * z
-    den = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def evaluation_seeds(episodes: int, seed: int = 0) -> list[int]:
-    """The evaluation seeds ``EVAL_SEED_BASE + seed + i`` for ``i < episodes``."""
-    return [EVAL_SEED_BASE + int(seed) + i for i in range(int(episodes))]
-
-
-# ---------------------------------------------------------------------------------------
-# One episode
-# ---------------------------------------------------------------------------------------
-
-
-def _key(obj) -> str:
-    return json.dumps(obj or {}, sort_keys=True, default=str)
-
-
-@functools.lru_cache(maxsize=64)
-def _scenario(name: str, overrides_json: str):
-    from mrinav.config import ConfigError
-    from mrinav.envs.scenarios import SCENARIOS, make_scenario
-
-    if name not in SCENARIOS:
-        raise ConfigError(f"scenario = {name!r}: allowed {', '.join(SCENARIOS)}")
-    return make_scenario(name, **json.loads(overrides_json))
-
-
-@functools.lru_cache(maxsize=64)
-def _env(name: str, overrides_json: str, privileged: bool, condition: str = "nominal"):
-    from mrinav.envs.mismatch import condition as get_condition, world_env
-
-    return world_env(_scenario(name, overrides_json), get_condition(condition), privileged=privileged)
-
-
-def heat_carries_over(scenario: str, overrides: dict | None = None) -> bool:
-    """Whether the rung carries coil heat from one episode to the next (a bolus train)."""
-    lad = _scenario(scenario, _key(overrides)).ladder
-    return lad is not None and getattr(lad, "inter_bolus_s", None) is not None
-
-
-def boluses_for(scenario: str, boluses: int | str = "auto", overrides: dict | None = None) -> int:
-    """Boluses per seed on ``scenario``: ``auto`` → :data:`BOLUS_TRAIN` on heat-carrying rungs, else 1."""
-    if boluses == "auto":
-        return BOLUS_TRAIN if heat_carries_over(scenario, overrides) else 1
-    return int(boluses)
-
-
-@functools.lru_cache(maxsize=64)
-def _controller(name: str, settings_json: str, scenario: str, overrides_json: str):
-    from mrinav.controllers import make_controller
-
-    return make_controller(name, _scenario(scenario, overrides_json), **json.loads(settings_json))
-
-
-def run_episode(scenario: str, controller: str, seed: int, *, scenario_overrides: dict | None = None,
-                controller_settings: dict | None = None, max_steps: int | None = None,
-                decision_times: bool = False, condition: str = "nominal") -> dict:
-    """One episode of ``controller`` on ``scenario`` from ``seed``: a JSON-ready result dict.
-
-    Keys: ``scenario``, ``scenario_overrides``, ``condition``, ``controller``,
-    ``controller_settings``, ``seed``, ``bolus`` (0), ``success``, ``outcome``, ``steps``,
-    ``sim_time_s``, ``time_to_target_s`` (None unless success), ``return``,
-    ``gradient_rms_T_per_m``, ``derated_cycles``, ``derated_fraction``,
-    ``tracking_error_rms_m``, ``decision_ms_median``, ``decision_ms_p99``,
-    ``decision_ms_max``, ``solver_failures``, ``limit_violations`` and, with
-    ``decision_times``, ``decision_ms`` (every ``act`` call). ``condition``: a mismatch
-    condition (the controller is built from the nominal scenario). See the module docstring.
-    """
-    return run_train(scenario, controller, seed, 1, scenario_overrides=scenario_overrides,
-                     controller_settings=controller_settings, max_steps=max_steps, decision_times=decision_times,
-                     condition=condition)[0]
-
-
-def run_train(scenario: str, controller: str, seed: int, boluses: int, *, scenario_overrides: dict | None = None,
-              controller_settings: dict | None = None, max_steps: int | None = None,
-              decision_times: bool = False, condition: str = "nominal") -> list[dict]:
-    """A train of ``boluses`` episodes from one seeded reset (heat carried over on rungs that
-    carry it): one :func:`run_episode` result per bolus (``bolus`` = its index)."""
-    ov, st = _key(scenario_overrides), _key(controller_settings)
-    ctrl = _controller(controller, st, scenario, ov)
-    env = _env(scenario, ov, bool(ctrl.privileged), condition)
-    out = []
-    for j in range(int(boluses)):
-        played = _play(env, ctrl, _scenario(scenario, ov), int(seed) if j == 0 else None, controller, max_steps,
-                       decision_times)
-        out.append({"scenario": scenario, "scenario_overrides": dict(scenario_overrides or {}), "condition": condition,
-                    "controller": controller, "controller_settings": dict(controller_settings or {}),
-                    "seed": int(seed), "bolus": j, "privileged": bool(ctrl.privileged), **played})
-    return out
-
-
-def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | None, decision_times: bool) -> dict:
-    """Play one episode (``seed`` None: the next bolus of the running train)."""
-    from mrinav.controllers.base import CommandLimits
-
-    core = env.core
-    d, nb = env.params.dim, env.params.n_bodies
-    sc = scn.scanner
-    limits = CommandLimits.from_scanner(sc, d)     # the runner's own check, not the controller's
-    gmax, tp, tr = sc.max_gradient, sc.propulsion_time, sc.repetition_time
-    g_slew = 0.5 * sc.slew_rate * tp
-    limit = int(max_steps or scn.max_episode_steps)
-
-    obs, info = env.reset(seed=seed)
-    ctrl.reset(seed)
-    core = env.core
-    err2 = [float(np.sum((core.x_est[0, :, :d] - core.pos[0]) ** 2))]
-    times, ms_sum, derated, violations = [], 0.0, 0, 0
-    total = 0.0
-    prev = np.zeros(d)
-    terminated = truncated = False
-    steps = 0
-    while not (terminated or truncated):
-        view = obs.copy()
-        view.flags.writeable = False
-        t0 = time.perf_counter()
-        a = ctrl.act(view)
-        times.append((time.perf_counter() - t0) * 1e3)
-        a = np.asarray(a)
-        if a.shape != (d,):
-            raise ValueError(f"controller {controller!r} returned shape {a.shape}, expected ({d},)")
-        if not limits.contains(a, prev):
-            violations += 1
-        prev = a.astype(np.float64)
-        obs, r, terminated, _, info = env.step(a)
-        total += r
-        steps += 1
-        truncated = steps >= limit
-        peak = np.asarray(info["gradient_T_per_m"], dtype=float)
-        wanted = np.minimum(np.abs(np.clip(prev, -1.0, 1.0)) * gmax, g_slew)
-        if np.any(np.abs(peak) < wanted * (1.0 - 1e-9) - 1e-12):
-            derated += 1
-        ramp = np.abs(peak) / sc.slew_rate
-        ms_sum += float(np.sum(peak**2 * (tp - 4.0 * ramp / 3.0))) / tr   # mean square of this cycle
-        err2.append(float(np.sum((core.x_est[0, :, :d] - core.pos[0]) ** 2)))
-    success = bool(info["success"])
-    outcome = "target" if success else ("wrong_branch" if terminated else "timeout")
-    t = np.asarray(times)
-    out = {
-        "success": success, "outcome": outcome, "steps": steps, "sim_time_s": float(info["sim_time_s"]),
-        "time_to_target_s": float(info["sim_time_s"]) if success else None, "return": total,
-        "gradient_rms_T_per_m": math.sqrt(ms_sum / max(steps, 1)),
-        "derated_cycles": derated, "derated_fraction": derated / max(steps, 1),
-        "tracking_error_rms_m": math.sqrt(sum(err2) / (len(err2) * nb)),
-        "decision_ms_median": float(np.median(t)), "decision_ms_p99": float(np.percentile(t, 99)),
-        "decision_ms_max": float(t.max()), "solver_failures": int(ctrl.stats.get("solver_failures", 0)),
-        "limit_violations": violations,
-    }
-    if decision_times:
-        out["decision_ms"] = t.tolist()
-    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -471,6 +270,7 @@ def aggregate(episodes: list[dict], decision_ms: Iterable[float] | None = None) 
         "episodes": n, "successes": k, "success_rate": k / n if n else 0.0, "success_ci": [lo, hi],
         "time_to_target_s": statistics.median(ttt) if ttt else None,
         "time_to_target_s_mean": statistics.fmean(ttt) if ttt else None,
+        "time_to_target_s_ci": bootstrap_ci(ttt, np.median),
         "gradient_rms_T_per_m": statistics.fmean(e["gradient_rms_T_per_m"] for e in episodes),
         "derated_fraction": sum(e["derated_cycles"] for e in episodes) / max(steps, 1),
         "tracking_error_rms_m": math.sqrt(statistics.fmean(e["tracking_error_rms_m"] ** 2 for e in episodes)),
@@ -703,7 +503,8 @@ def _condition_text(name: str) -> str:
 
 def robustness(report: dict) -> list[dict]:
     """Per rung × controller × condition: success and the paired comparison with nominal on
-    the same seeds (``gained``: failures at nominal that succeed here, ``lost``: the reverse)."""
+    the same seeds (``gained``: failures at nominal that succeed here, ``lost``: the reverse;
+    ``p_value``: the exact two-sided sign test of gained against lost, :func:`mrinav.stats.sign_test`)."""
     eps: dict = {}
     for e in report["episodes"]:
         eps[(e["scenario"], e["condition"], e["controller"], e["seed"], e.get("bolus", 0))] = e["success"]
@@ -718,7 +519,8 @@ def robustness(report: dict) -> list[dict]:
         rows.append({"scenario": s, "condition": k, "controller": c, "privileged": r["privileged"],
                      "episodes": r["episodes"], "successes": r["successes"], "success_rate": r["success_rate"],
                      "success_ci": r["success_ci"], "paired": len(common), "gained": gained, "lost": lost,
-                     "change": (r["successes"] - sum(base[q] for q in common)) if common else None})
+                     "change": (r["successes"] - sum(base[q] for q in common)) if common else None,
+                     "p_value": sign_test(gained, lost) if common else None})
     return rows
 
 
@@ -729,320 +531,11 @@ def _default_controllers(names: list[str]) -> list[str]:
     return [n for n in names if not is_privileged(n)] + [n for n in names if is_privileged(n)]
 
 
-# ---------------------------------------------------------------------------------------
-# Table and plots
-# ---------------------------------------------------------------------------------------
 
 
-def _fmt(v, scale=1.0, digits=3):
-    return "–" if v is None else f"{v * scale:.{digits}g}"
-
-
-def markdown_table(report: dict) -> str:
-    """The results as a Markdown table (privileged rows marked †)."""
-    feas = {s["name"]: s for s in report["scenarios"]}
-    lines = ["| scenario (travel/R) | controller | success | rate [95 % CI] | time to target s (median) | "
-             "gradient RMS mT/m | derated % | tracking error RMS mm | decision ms median / p99 | solver failures |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    trains = False
-    for r in report["results"]:
-        if r.get("condition", "nominal") != "nominal":
-            continue
-        f = feas.get(r["scenario"], {})
-        name = short_name(r["controller"]) + (" †" if r.get("privileged") else "")
-        lo, hi = r["success_ci"]
-        nb = int(f.get("boluses", 1) or 1)
-        trains |= nb > 1
-        label = f"{r['scenario']} ({_fmt(f.get('feasibility_ratio'))}" + (f"; {r['trains']} trains × {nb})" if nb > 1 else ")")
-        lines.append(
-            f"| {label} | {name} | {r['successes']}/{r['episodes']} | "
-            f"{r['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {_fmt(r['time_to_target_s'])} | "
-            f"{_fmt(r['gradient_rms_T_per_m'], 1e3)} | {100 * r['derated_fraction']:.1f} | "
-            f"{_fmt(r['tracking_error_rms_m'], 1e3)} | {r['decision_ms_median']:.3f} / {r['decision_ms_p99']:.3f} | "
-            f"{r['solver_failures']} |")
-    lines.append("")
-    lines.append("† fed the privileged observation (true position): a reference, not a controller. "
-                 "travel/R: lateral travel over the parent's transit relative to the lumen radius "
-                 "(docs/physics.md §4); < 1: the rung cannot be won from every start."
-                 + (" trains × K: each seed a train of K boluses from one seeded reset, coil heat carried over; "
-                    "success counts boluses." if trains else ""))
-    skipped = report.get("skipped") or []
-    if skipped:
-        lines.append("")
-        lines.append("Not run (the controller does not apply to the rung): "
-                     + "; ".join(f"{k['controller']} on {k['scenario']}" for k in skipped) + ".")
-    return "\n".join(lines) + "\n"
-
-
-def short_name(controller: str) -> str:
-    """A table label: ``rl:`` paths shortened to their file or directory name."""
-    if controller.startswith("rl:"):
-        from pathlib import PurePath
-
-        p = PurePath(controller[3:])
-        if p.stem == "best_policy" and p.parent.name:
-            return "rl:" + p.parent.name
-        if p.stem == "policy" and p.parent.name:
-            return "rl:" + p.parent.name + "/final"
-        return "rl:" + p.stem
-    return controller
-
-
-def robustness_table(report: dict) -> str:
-    """Success per rung × controller (rows) and mismatch condition (columns): rate and, for
-    the perturbed conditions, the paired change in successes against nominal on the same
-    seeds (``−lost/+gained``)."""
-    rows = report.get("robustness") or []
-    if not rows:
-        return ""
-    conds = report["protocol"]["conditions"]
-    head = "| scenario | controller | " + " | ".join(conds) + " |"
-    lines = [head, "|---|---|" + "---|" * len(conds)]
-    keys = list(dict.fromkeys((r["scenario"], r["controller"]) for r in rows))
-    cell = {(r["scenario"], r["controller"], r["condition"]): r for r in rows}
-    for s, c in keys:
-        out = []
-        for k in conds:
-            r = cell.get((s, c, k))
-            if r is None:
-                out.append("–")
-                continue
-            txt = f"{r['success_rate']:.2f}"
-            if k != "nominal" and r["paired"]:
-                txt += f" (−{r['lost']}/+{r['gained']})"
-            out.append(txt)
-        priv = " †" if any(r["privileged"] for r in rows if r["controller"] == c) else ""
-        lines.append(f"| {s} | {short_name(c)}{priv} | " + " | ".join(out) + " |")
-    per = "; ".join(f"{s} {next(r['episodes'] for r in rows if r['scenario'] == s)}"
-                    for s in dict.fromkeys(r["scenario"] for r in rows))
-    lines.append("")
-    lines.append(f"Success rate per condition (episodes per cell: {per}; the same seeds in every column); "
-                 "(−lost/+gained): episodes won at nominal and lost under the condition / lost at nominal and won. "
-                 "Conditions: " + "; ".join(f"{k}: {report['protocol']['condition_text'][k]}" for k in conds if k != "nominal")
-                 + ". Controllers built from the nominal scenario (policies trained on it).")
-    return "\n".join(lines) + "\n"
-
-
-def _series_style(j: int, n: int) -> dict:
-    """Colour and marker of series ``j`` of ``n``: distinct colours for up to 20 series
-    (tab10, then tab20), a second marker shape beyond 10."""
-    import matplotlib
-
-    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
-    return {"color": cmap(j % cmap.N), "fmt": "o" if j < 10 else "s"}
-
-
-def plot_success(report: dict, path) -> None:
-    """Success rate with Wilson 95 % intervals per rung and controller."""
-    from mrinav.viz.plotting import atomic_savefig, new_figure
-
-    scn = [s["name"] for s in report["scenarios"]]
-    ctrls = list(dict.fromkeys(r["controller"] for r in report["results"]))
-    fig, ax = new_figure(figsize=(1.6 + 1.5 * len(scn), 4.0))
-    width = 0.8 / max(len(ctrls), 1)
-    for j, c in enumerate(ctrls):
-        xs, ys, lo, hi = [], [], [], []
-        for i, s in enumerate(scn):
-            r = next((r for r in report["results"] if r["scenario"] == s and r["controller"] == c
-                      and r.get("condition", "nominal") == "nominal"), None)
-            if r is None:
-                continue
-            xs.append(i - 0.4 + width * (j + 0.5))
-            ys.append(r["success_rate"])
-            lo.append(r["success_rate"] - r["success_ci"][0])
-            hi.append(r["success_ci"][1] - r["success_rate"])
-        priv = any(r["privileged"] for r in report["results"] if r["controller"] == c)
-        ax.errorbar(xs, ys, yerr=[lo, hi], capsize=3, label=short_name(c) + (" †" if priv else ""),
-                    **_series_style(j, len(ctrls)))
-    ax.set_xticks(range(len(scn)))
-    ax.set_xticklabels([f"{s['name']}\n(travel/R {s['feasibility_ratio']:.2g})" for s in report["scenarios"]],
-                       fontsize=8)
-    ax.set_ylim(-0.05, 1.05)
-    ax.set_ylabel("success rate (Wilson 95 % CI)")
-    n = report["protocol"]["episodes"]
-    ax.set_title(f"Navigate-v0 controllers, {n} paired episodes per cell", fontsize=10)
-    ax.axhline(0.5, color="0.8", lw=0.8, zorder=0)
-    ax.legend(fontsize=7, ncol=min(len(ctrls), 4), loc="lower left")
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-
-
-def plot_decision_times(times: dict, path) -> None:
-    """Distribution of the ``act`` wall time per controller (all rungs pooled), log scale."""
-    from mrinav.viz.plotting import atomic_savefig, new_figure
-
-    ctrls = list(dict.fromkeys(c for _, c in times))
-    data = [np.maximum(np.concatenate([np.asarray(v) for (s, c), v in times.items() if c == name] or [[np.nan]]),
-                       1e-4) for name in ctrls]
-    fig, ax = new_figure(figsize=(1.5 + 1.1 * len(ctrls), 3.8))
-    ax.boxplot(data, whis=(1, 99), showfliers=False)
-    ax.set_xticks(range(1, len(ctrls) + 1))
-    ax.set_xticklabels([short_name(c) for c in ctrls], fontsize=8)
-    ax.set_yscale("log")
-    ax.set_ylabel("act() wall time per cycle [ms]")
-    ax.set_title("decision time (box: quartiles, whiskers: 1st–99th percentile)", fontsize=9)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-
-
-def plot_robustness(report: dict, path) -> None:
-    """Success (Wilson 95 %) per mismatch condition, one panel per rung, one series per controller."""
-    from matplotlib.figure import Figure
-
-    from mrinav.viz.plotting import atomic_savefig
-
-    rows = report.get("robustness") or []
-    scn = list(dict.fromkeys(r["scenario"] for r in rows))
-    conds = report["protocol"]["conditions"]
-    fig = Figure(figsize=(1.5 + 0.75 * len(conds), 3.2 * len(scn)))
-    axes = fig.subplots(len(scn), 1, squeeze=False)[:, 0]
-    for ax, s in zip(axes, scn):
-        ctrls = list(dict.fromkeys(r["controller"] for r in rows if r["scenario"] == s))
-        width = 0.8 / max(len(ctrls), 1)
-        for j, c in enumerate(ctrls):
-            xs, ys, lo, hi = [], [], [], []
-            for i, k in enumerate(conds):
-                r = next((r for r in rows if (r["scenario"], r["controller"], r["condition"]) == (s, c, k)), None)
-                if r is None:
-                    continue
-                xs.append(i - 0.4 + width * (j + 0.5))
-                ys.append(r["success_rate"])
-                lo.append(r["success_rate"] - r["success_ci"][0])
-                hi.append(r["success_ci"][1] - r["success_rate"])
-            priv = any(r["privileged"] for r in rows if r["controller"] == c)
-            ax.errorbar(xs, ys, yerr=[lo, hi], ms=3, capsize=2, label=short_name(c) + (" †" if priv else ""),
-                        **_series_style(j, len(ctrls)))
-        ax.set_xticks(range(len(conds)))
-        ax.set_xticklabels(conds, fontsize=8)
-        ax.set_ylim(-0.05, 1.05)
-        ax.set_ylabel("success (Wilson 95 %)")
-        ax.set_title(f"{s}: mismatch conditions, paired seeds", fontsize=9)
-        ax.legend(fontsize=7, ncol=min(len(ctrls), 5), loc="lower left")
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-
-
-def output_paths(json_path) -> dict:
-    """The files written next to the JSON: ``{"json", "markdown", "success_plot", "decision_plot",
-    "robustness_plot"}`` (the last only with mismatch conditions)."""
-    p = Path(json_path)
-    stem = p.with_suffix("")
-    return {"json": p, "markdown": stem.with_suffix(".md"), "success_plot": Path(f"{stem}_success.png"),
-            "decision_plot": Path(f"{stem}_decision_ms.png"), "robustness_plot": Path(f"{stem}_robustness.png")}
-
-
-# ---------------------------------------------------------------------------------------
-# CLI
-# ---------------------------------------------------------------------------------------
-
-
-def _names(values) -> list[str]:
-    out = []
-    for v in values or []:
-        out += [x.strip() for x in str(v).split(",") if x.strip()]
-    return out
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", required=True, help="output JSON file (a .md table and two .png plots go next to it)")
-    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS),
-                   help="scenario rungs (space- or comma-separated)")
-    p.add_argument("--controllers", nargs="+", default=None,
-                   help="controllers (space- or comma-separated; default: every registered one); rl:PATH a policy "
-                        "trained by `mrinav train` (a zip, a run directory or a shipped name; SB3 zips are pickles: "
-                        "give only files you trust), rl:shipped every shipped policy")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per rung and controller")
-    p.add_argument("--seed", type=int, default=0, help=f"S: evaluation seeds are {EVAL_SEED_BASE} + S + i")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
-                   help="run the episodes on the sweep engine's local process pool of N processes "
-                        "(without --jobs, --workers or --scheduler: serially, in this process)")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run the episodes on a local Dask cluster of N single-threaded worker processes "
-                        "(the sweep extra)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the episodes on the Dask cluster at ADDRESS (tcp://HOST:PORT)")
-    p.add_argument("--chunk", type=int, default=None, metavar="K",
-                   help="seeds per task (one task: one controller on one rung under one condition for K seeds; "
-                        "default: a quarter of --episodes)")
-    p.add_argument("--sweep-dir", default=None, metavar="DIR",
-                   help="keep the engine's task folders in DIR (a rerun reuses finished tasks; on a cluster of "
-                        "several hosts a folder every worker can write); default: a temporary folder")
-    p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: each scenario's)")
-    p.add_argument("--settings", default=None, metavar="JSON",
-                   help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
-    p.add_argument("--conditions", nargs="+", default=["nominal"],
-                   help="mismatch conditions (space- or comma-separated, or 'all'): nominal, radius+20, radius-20, "
-                        "magvol+20, magvol-20, flow+20, flow-20, noise_x2, latency+1; nominal is always run")
-    p.add_argument("--boluses", default="auto",
-                   help="boluses per seed: 'auto' (trains of %d on rungs that carry coil heat over, else 1) or K"
-                        % BOLUS_TRAIN)
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run(args) -> int:
-    from mrinav.config import ConfigError
-    from mrinav.io import atomic_write_json, atomic_write_text
-
-    scenarios = _names(args.scenarios)
-    controllers = _names(args.controllers) if args.controllers else None
-    settings = None
-    if args.settings:
-        try:
-            settings = json.loads(args.settings)
-        except json.JSONDecodeError as err:
-            raise ConfigError(f"--settings: not valid JSON: {err}") from None
-        if not isinstance(settings, dict) or not all(isinstance(v, dict) for v in settings.values()):
-            raise ConfigError('--settings: allowed a JSON object {"controller": {"field": value}}')
-    for name in ("jobs", "workers", "chunk"):
-        val = getattr(args, name)
-        if val is not None and not 1 <= val <= 4096:
-            raise ConfigError(f"--{name} = {val}: allowed an integer in [1, 4096]")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise ConfigError(f"--max-steps = {args.max_steps}: allowed ≥ 1")
-    conditions = _names(args.conditions)
-    if "all" in conditions:
-        from mrinav.envs.mismatch import CONDITIONS
-        conditions = list(CONDITIONS)
-    boluses = args.boluses
-    if boluses != "auto":
-        try:
-            boluses = int(boluses)
-        except ValueError:
-            raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
-    def log(msg: str) -> None:      # the engine's few lines: finished tasks reused, Dask address, worker deaths
-        print(msg, file=sys.stderr, flush=True)
-
-    try:
-        report, times = benchmark(scenarios, controllers, args.episodes, args.seed, workers=args.workers,
-                                  jobs=args.jobs, scheduler=args.scheduler, chunk=args.chunk,
-                                  sweep_dir=args.sweep_dir, max_steps=args.max_steps,
-                                  progress=not args.no_progress, controller_settings=settings,
-                                  conditions=conditions, boluses=boluses, log=log)
-    except BenchTaskError as err:
-        tb = (err.rows[0].get("error") or {}).get("traceback")
-        if tb:
-            print(tb.rstrip(), file=sys.stderr)
-        print(f"mrinav bench controllers: {err}", file=sys.stderr)
-        return 1
-    paths = output_paths(args.json)
-    if "robustness" not in report:
-        paths.pop("robustness_plot")
-    atomic_write_json(paths["json"], report)
-    table = markdown_table(report)
-    rob = robustness_table(report)
-    if rob:
-        table += "\n" + rob
-    atomic_write_text(paths["markdown"], table)
-    if not args.no_plots:
-        plot_success(report, paths["success_plot"])
-        plot_decision_times(times, paths["decision_plot"])
-        if "robustness_plot" in paths:
-            plot_robustness(report, paths["robustness_plot"])
-    print(table)
-    sw = report["sweep"]
-    print(f"{len(report['episodes'])} episodes in {report['wall_s']:.1f} s ({sw['tasks']} tasks of ≤ {sw['chunk']} seeds, "
-          f"{sw['runner']}" + (f", {sw['skipped']} reused from {sw['dir']}" if sw["skipped"] else "") + "); wrote "
-          + ", ".join(str(p) for k, p in paths.items() if not (args.no_plots and k.endswith("plot"))))
-    return 0
+__all__ = ["KIND", "KIND_VERSION", "EVAL_SEED_BASE", "BOLUS_TRAIN", "DEFAULT_SCENARIOS", "Z95", "EpisodeTask",
+           "BenchTaskError", "benchmark", "aggregate", "robustness", "scenario_summary", "validate", "default_chunk",
+           "episode_specs", "expand_controllers", "validate_episode_task", "run_episode_task", "run_episode",
+           "run_train", "evaluation_seeds", "boluses_for", "heat_carries_over", "wilson_interval", "markdown_table",
+           "robustness_table", "short_name", "plot_success", "plot_decision_times", "plot_robustness",
+           "output_paths"]

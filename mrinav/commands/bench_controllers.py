@@ -1,16 +1,17 @@
-"""``mrinav bench controllers``: the controller benchmark's parser (:mod:`mrinav.bench.controllers`).
+"""``mrinav bench controllers``: the controller benchmark's command line (:mod:`mrinav.bench.controllers`).
 
 Hooked into ``mrinav bench`` by :func:`register_into` (called from :mod:`mrinav.commands.bench`
-with the ``bench`` subparsers).
+with the ``bench`` subparsers); :func:`add_arguments` builds the parser, :func:`run` runs
+:func:`mrinav.bench.controllers.benchmark` and writes the JSON, the Markdown tables and the
+plots (:mod:`mrinav.bench.controllers_report`).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
+import json
+import sys
 
-#: The module that runs the benchmark (moves with the bench package; rewritten at merge).
-MODULE = "mrinav.bench.controllers"
 HELP = "controllers: success with Wilson 95%% CIs, gradient, tracking error, decision time per scenario rung"
 
 
@@ -21,10 +22,125 @@ def register_into(bench_subparsers) -> argparse.ArgumentParser:
         description="Run every controller on every scenario rung over the same evaluation seeds "
                     "(10000 + S + i) and write JSON, a Markdown table and two plots. " + HELP,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    bp.set_defaults(func=_run)
-    importlib.import_module(MODULE).add_arguments(bp)
+    bp.set_defaults(func=run)
+    add_arguments(bp)
     return bp
 
 
-def _run(args) -> int:
-    return importlib.import_module(MODULE).run(args)
+def _names(values) -> list[str]:
+    out = []
+    for v in values or []:
+        out += [x.strip() for x in str(v).split(",") if x.strip()]
+    return out
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``mrinav bench controllers``."""
+    from mrinav.bench.controllers import BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE
+
+    p.add_argument("--json", required=True, help="output JSON file (a .md table and two .png plots go next to it)")
+    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS),
+                   help="scenario rungs (space- or comma-separated)")
+    p.add_argument("--controllers", nargs="+", default=None,
+                   help="controllers (space- or comma-separated; default: every registered one); rl:PATH a policy "
+                        "trained by `mrinav train` (a zip, a run directory or a shipped name; SB3 zips are pickles: "
+                        "give only files you trust), rl:shipped every shipped policy")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per rung and controller")
+    p.add_argument("--seed", type=int, default=0, help=f"S: evaluation seeds are {EVAL_SEED_BASE} + S + i")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                   help="run the episodes on the sweep engine's local process pool of N processes "
+                        "(without --jobs, --workers or --scheduler: serially, in this process)")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the episodes on a local Dask cluster of N single-threaded worker processes "
+                        "(the sweep extra)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the episodes on the Dask cluster at ADDRESS (tcp://HOST:PORT)")
+    p.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="seeds per task (one task: one controller on one rung under one condition for K seeds; "
+                        "default: a quarter of --episodes)")
+    p.add_argument("--sweep-dir", default=None, metavar="DIR",
+                   help="keep the engine's task folders in DIR (a rerun reuses finished tasks; on a cluster of "
+                        "several hosts a folder every worker can write); default: a temporary folder")
+    p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: each scenario's)")
+    p.add_argument("--settings", default=None, metavar="JSON",
+                   help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
+    p.add_argument("--conditions", nargs="+", default=["nominal"],
+                   help="mismatch conditions (space- or comma-separated, or 'all'): nominal, radius+20, radius-20, "
+                        "magvol+20, magvol-20, flow+20, flow-20, noise_x2, latency+1; nominal is always run")
+    p.add_argument("--boluses", default="auto",
+                   help="boluses per seed: 'auto' (trains of %d on rungs that carry coil heat over, else 1) or K"
+                        % BOLUS_TRAIN)
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from mrinav.bench.controllers import BenchTaskError, benchmark
+    from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
+                                                 plot_success, robustness_table)
+    from mrinav.config import ConfigError
+    from mrinav.io import atomic_write_json, atomic_write_text
+
+    scenarios = _names(args.scenarios)
+    controllers = _names(args.controllers) if args.controllers else None
+    settings = None
+    if args.settings:
+        try:
+            settings = json.loads(args.settings)
+        except json.JSONDecodeError as err:
+            raise ConfigError(f"--settings: not valid JSON: {err}") from None
+        if not isinstance(settings, dict) or not all(isinstance(v, dict) for v in settings.values()):
+            raise ConfigError('--settings: allowed a JSON object {"controller": {"field": value}}')
+    for name in ("jobs", "workers", "chunk"):
+        val = getattr(args, name)
+        if val is not None and not 1 <= val <= 4096:
+            raise ConfigError(f"--{name} = {val}: allowed an integer in [1, 4096]")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ConfigError(f"--max-steps = {args.max_steps}: allowed ≥ 1")
+    conditions = _names(args.conditions)
+    if "all" in conditions:
+        from mrinav.envs.mismatch import CONDITIONS
+        conditions = list(CONDITIONS)
+    boluses = args.boluses
+    if boluses != "auto":
+        try:
+            boluses = int(boluses)
+        except ValueError:
+            raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
+    def log(msg: str) -> None:      # the engine's few lines: finished tasks reused, Dask address, worker deaths
+        print(msg, file=sys.stderr, flush=True)
+
+    try:
+        report, times = benchmark(scenarios, controllers, args.episodes, args.seed, workers=args.workers,
+                                  jobs=args.jobs, scheduler=args.scheduler, chunk=args.chunk,
+                                  sweep_dir=args.sweep_dir, max_steps=args.max_steps,
+                                  progress=not args.no_progress, controller_settings=settings,
+                                  conditions=conditions, boluses=boluses, log=log)
+    except BenchTaskError as err:
+        tb = (err.rows[0].get("error") or {}).get("traceback")
+        if tb:
+            print(tb.rstrip(), file=sys.stderr)
+        print(f"mrinav bench controllers: {err}", file=sys.stderr)
+        return 1
+    paths = output_paths(args.json)
+    if "robustness" not in report:
+        paths.pop("robustness_plot")
+    atomic_write_json(paths["json"], report)
+    table = markdown_table(report)
+    rob = robustness_table(report)
+    if rob:
+        table += "\n" + rob
+    atomic_write_text(paths["markdown"], table)
+    if not args.no_plots:
+        plot_success(report, paths["success_plot"])
+        plot_decision_times(times, paths["decision_plot"])
+        if "robustness_plot" in paths:
+            plot_robustness(report, paths["robustness_plot"])
+    print(table)
+    sw = report["sweep"]
+    print(f"{len(report['episodes'])} episodes in {report['wall_s']:.1f} s ({sw['tasks']} tasks of ≤ {sw['chunk']} seeds, "
+          f"{sw['runner']}" + (f", {sw['skipped']} reused from {sw['dir']}" if sw["skipped"] else "") + "); wrote "
+          + ", ".join(str(p) for k, p in paths.items() if not (args.no_plots and k.endswith("plot"))))
+    return 0
+

@@ -24,6 +24,7 @@ from typing import Callable
 import numpy as np
 
 from mrinav.config import ConfigError
+from mrinav.stats import wilson_interval
 
 #: Seeds of the evaluation callback during training (best-policy selection).
 VALIDATION_SEED_BASE = 9_000
@@ -56,7 +57,6 @@ def evaluate(act: Callable[[np.ndarray], np.ndarray], scenario, seeds, boluses: 
     ``act(obs [B, n]) -> actions [B, dim]``; returns ``{"episodes": [...], "successes",
     "n", "success_rate", "success_ci", "mean_return", "mean_length"}`` (``episodes``:
     seed, bolus, success, return, length)."""
-    from mrinav.bench.controllers import wilson_interval
     from mrinav.envs.sb3 import NavigateSB3VecEnv
 
     seeds = [int(s) for s in seeds]
