@@ -203,7 +203,7 @@ def hydrodynamic_radius(positions, radii, method: str = "kirkwood") -> float:
 
     ``method="kirkwood"`` (default) is the formula below. ``method="rpy"`` solves the rigid
     body's motion with Rotne–Prager–Yamakawa interactions between all its spheres
-    (:func:`mrinav.dem.hydrodynamics.rigid_mobility`; pure NumPy, O(N³)) and returns
+    (:func:`mrinav.hydrodynamics.rigid_mobility`; pure NumPy, O(N³)) and returns
     ``3 / (6πη tr μ)`` — the radius of the sphere with the body's orientation-averaged
     translational mobility. Kirkwood's formula is the same average taken *before* solving
     (pre-averaged interactions), which overestimates the mobility of compact bodies: for
@@ -226,7 +226,7 @@ def hydrodynamic_radius(positions, radii, method: str = "kirkwood") -> float:
     if method not in HYDRODYNAMIC_METHODS:
         raise ValueError(f"method = {method!r}: allowed one of {', '.join(HYDRODYNAMIC_METHODS)}")
     if method == "rpy":
-        from mrinav.dem.hydrodynamics import rigid_mobility
+        from mrinav.hydrodynamics import rigid_mobility
         mu = rigid_mobility(p, a, 1.0)
         return float(3.0 / (6.0 * math.pi * np.trace(mu)))
     s = float((1.0 / a).sum())

@@ -2,9 +2,11 @@
 
 Sphere mobility matrices (free-draining or Rotne–Prager–Yamakawa, :mod:`mrinav.laws`),
 the rigid-body velocity of a bonded set of spheres under given forces and torques, and the
-rigid-body mobility tensor. Used by the rigid-agglomerate integrator
+rigid-body mobility tensor. Below the aggregation engine
+in the layers (it needs only :mod:`mrinav.laws`), so that the rigid-agglomerate integrator
 (:mod:`mrinav.dem.rigid`), the agglomerate analysis (:func:`mrinav.analysis.hydrodynamic_radius`)
-and the navigated body's drag factors (:func:`mrinav.nav.bridge.body_from_agglomerate`).
+and the navigated body's drag factors (:func:`mrinav.nav.bridge.body_from_agglomerate`) all
+import it from here. ``mrinav.dem.hydrodynamics`` re-exports it.
 The equations are those in :mod:`mrinav.dem.rigid`'s docstring.
 """
 

@@ -1,5 +1,5 @@
-"""The package's import graph: no circle, every module imports alone, no production import
-of the force reference twin.
+"""The package's import graph: the layer order, no circle, every module imports alone, no
+production import of the force reference twin.
 
 The graph counts every import of a package module, at module level *and* inside functions
 (a function-local import only postpones a circle, it does not remove it). ``envs/`` and
@@ -97,6 +97,76 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def _graph() -> dict[str, set[str]]:
     return {m: imports_of(m, p) for m, p in MODULES.items()}
+
+
+#: The layers of the package, lowest first (docs/architecture.md): a module may import its own
+#: layer and the layers below it, never one above (function-local imports included). A
+#: module belongs to the layer of the longest prefix listed (the root package ``mrinav``
+#: itself matches only itself, so a new top-level module must be placed here).
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("foundation", ("mrinav", "mrinav._registration", "mrinav.constants", "mrinav.config", "mrinav.laws",
+                    "mrinav.symbolic", "mrinav.jit", "mrinav.io", "mrinav.stats", "mrinav.hydrodynamics",
+                    "mrinav.viz")),
+    ("analysis", ("mrinav.analysis",)),
+    ("dem", ("mrinav.dem",)),
+    ("studies", ("mrinav.aggregation", "mrinav.steerability")),
+    ("nav", ("mrinav.nav",)),
+    ("envs", ("mrinav.envs",)),
+    ("controllers", ("mrinav.controllers",)),
+    ("rl", ("mrinav.rl",)),
+    ("sweep", ("mrinav.sweep",)),
+    ("bench", ("mrinav.bench",)),
+    ("commands", ("mrinav.commands", "mrinav.cli")),
+)
+
+
+def layer_of(module: str, layers=LAYERS) -> int:
+    """Index in ``layers`` of the longest listed prefix of ``module`` (KeyError if none)."""
+    best, rank = -1, None
+    for i, (_, prefixes) in enumerate(layers):
+        for p in prefixes:
+            if (module == p or ("." in p and module.startswith(p + "."))) and len(p) > best:
+                best, rank = len(p), i
+    if rank is None:
+        raise KeyError(module)
+    return rank
+
+
+def upward_imports(graph: dict[str, set[str]], layers=LAYERS) -> list[str]:
+    """Every import of a module from a higher layer, as ``"a (layer) -> b (layer)"``."""
+    out = []
+    for m, targets in sorted(graph.items()):
+        lm = layer_of(m, layers)
+        for t in sorted(targets):
+            lt = layer_of(t, layers)
+            if lt > lm:
+                out.append(f"{m} ({layers[lm][0]}) -> {t} ({layers[lt][0]})")
+    return out
+
+
+def test_the_layer_check_can_fail():
+    layers = (("low", ("p", "p.a")), ("high", ("p.b", "p.a.top")))
+    assert layer_of("p.a.x", layers) == 0 and layer_of("p.a.top.y", layers) == 1 and layer_of("p", layers) == 0
+    with pytest.raises(KeyError):
+        layer_of("p.c", layers)
+    assert upward_imports({"p.a.x": {"p.b.y"}, "p.b.y": {"p.a.x"}}, layers) == ["p.a.x (low) -> p.b.y (high)"]
+    assert upward_imports({"p.a.top": {"p.a.x"}, "p.b": {"p.a.top.y"}}, layers) == []
+
+
+def test_every_module_has_a_layer():
+    missing = []
+    for m in MODULES:
+        try:
+            layer_of(m)
+        except KeyError:
+            missing.append(m)
+    assert not missing, missing
+
+
+def test_lower_layers_never_import_upper_ones():
+    """The layer order of :data:`LAYERS`, imports at module level and inside functions alike."""
+    up = upward_imports(_graph())
+    assert not up, "imports up the layers:\n" + "\n".join(up)
 
 
 def test_the_cycle_finder_can_fail():

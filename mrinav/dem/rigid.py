@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mrinav.dem.hydrodynamics import HYDRODYNAMICS, mobility_matrix, rigid_velocity
+from mrinav.hydrodynamics import HYDRODYNAMICS, mobility_matrix, rigid_velocity
 from mrinav.dem.model import Particles, Physics, State
 from mrinav.dem.stepping import Integrator, advance_history
 from mrinav.dem.terms import BROWNIAN, MOBILITY_TERMS

@@ -2,7 +2,7 @@
 
 :func:`body_from_agglomerate` reduces one agglomerate's spheres (positions, radii, magnetic
 volumes) to a :class:`mrinav.nav.body.Body` — hydrodynamic radius by Kirkwood–Riseman or by
-the rigid-body Rotne–Prager–Yamakawa mobility (:mod:`mrinav.dem.hydrodynamics`), drag
+the rigid-body Rotne–Prager–Yamakawa mobility (:mod:`mrinav.hydrodynamics`), drag
 factors along and across B0 for elongated bodies; :func:`bodies_from_run` does it for the
 largest agglomerates of a ``mrinav simulate`` run directory.
 """
@@ -64,7 +64,7 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     a_h = props.hydrodynamic_radius
     k_par = k_perp = 1.0
     if anisotropic:
-        from mrinav.dem.hydrodynamics import rigid_mobility
+        from mrinav.hydrodynamics import rigid_mobility
 
         bh = np.asarray(field_direction, dtype=float).reshape(-1)
         if bh.shape != (3,) or not np.isfinite(bh).all() or np.linalg.norm(bh) == 0:

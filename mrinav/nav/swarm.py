@@ -15,7 +15,7 @@ chain of units along B0; a body of ``k`` units is that chain, with
 - hydrodynamic radius and drag factors along / across B0 from the rigid-body
   Rotne–Prager–Yamakawa mobility of the chain's ``k`` spheres
   (:func:`mrinav.nav.bridge.body_from_agglomerate` with ``field_direction`` = B0, i.e.
-  :func:`mrinav.dem.hydrodynamics.rigid_mobility`): one table row per ``k`` (``1 … N``),
+  :func:`mrinav.hydrodynamics.rigid_mobility`): one table row per ``k`` (``1 … N``),
   with its wall-factor table (:func:`mrinav.nav.dynamics.wall_table`). The chain of 5 of this
   reduction reproduces the rigid DEM chain's drift to 0.4 % (docs/environments.md);
 - everything else — gradient force, weight, drag with wall factor, Faxén and finite Re,
