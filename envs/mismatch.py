@@ -3,7 +3,10 @@
 A :class:`Perturbation` scales the physical world of a scenario — the body's hydrodynamic
 radius, its magnetic volume, every mean flow speed, the tracking noise — and adds imaging
 latency. :func:`world_params` builds the core's constant arrays of such a world **with the
-tracker and the observation units of the nominal scenario**: the Kalman filter keeps the
+tracker and the observation units of the nominal scenario** (the environments take it as
+the constructor argument ``world=``: ``NavigateEnv(scenario, world=pert)``,
+``NavigateSB3VecEnv(..., world=pert)``; :func:`mrinav.envs.navigate.core_params` builds the
+records): the Kalman filter keeps the
 nominal mobility, process and measurement noise (it was designed for the nominal body and
 imaging chain), the observation is normalised by the nominal root radius, length and speed,
 and controllers are built from the nominal scenario. What changes is what the simulator
@@ -67,6 +70,10 @@ class Perturbation:
     def nominal(self) -> bool:
         return self == Perturbation()
 
+    def apply(self, scenario):
+        """The scenario of the perturbed world (:func:`perturbed_scenario`)."""
+        return perturbed_scenario(scenario, self)
+
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -122,30 +129,22 @@ def perturbed_scenario(scenario, pert: Perturbation):
 
 def world_params(scenario, pert: Perturbation, privileged: bool = False, nominal=None):
     """:class:`~mrinav.envs._core.CoreParams` of the perturbed world with the nominal
-    tracker and observation units (``nominal``: the nominal scenario's params, if built)."""
+    tracker and observation units: ``core_params(scenario, privileged, world=pert)``
+    (``nominal``: the nominal scenario's params, returned as they are for a nominal ``pert``)."""
     from .navigate import core_params
 
-    nom = nominal if nominal is not None else core_params(scenario, privileged)
-    if pert.nominal:
-        return nom
-    w = core_params(perturbed_scenario(scenario, pert), privileged)
-    return nom._replace(tree=w.tree, bodies=w.bodies, phys=w.phys, wtab=w.wtab, noise=w.noise,
-                        latency=w.latency)
+    if pert.nominal and nominal is not None:
+        return nominal
+    return core_params(scenario, privileged, world=pert)
 
 
 def world_env(scenario, pert: Perturbation, privileged: bool = False, **kwargs):
-    """A :class:`~mrinav.envs.navigate.NavigateEnv` of ``scenario`` (its spaces, its
-    ``scenario`` attribute: the nominal one) stepping the perturbed world."""
-    from ._core import NavigateCore
-    from .navigate import NavigateEnv, _target_index
+    """``NavigateEnv(scenario, privileged=privileged, world=pert, **kwargs)``: a
+    :class:`~mrinav.envs.navigate.NavigateEnv` of ``scenario`` (its spaces, its ``scenario``
+    attribute: the nominal one) stepping the perturbed world."""
+    from .navigate import NavigateEnv
 
-    env = NavigateEnv(scenario, privileged=privileged, **kwargs)
-    if not pert.nominal:
-        env.params = world_params(scenario, pert, privileged, nominal=env.params)
-        rnd, ti = _target_index(scenario)
-        env.core = NavigateCore(env.params, 1, rnd, ti, ladder=scenario.ladder)
-    env.world = pert
-    return env
+    return NavigateEnv(scenario, privileged=privileged, world=pert, **kwargs)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,12 +20,23 @@ from .ladder import write_extras
 from .scenarios import Scenario, apply_overrides, resolve_scenario
 
 
-def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
-    """The constant kernel records of a scenario (:class:`mrinav.envs._core.CoreParams`)."""
+def core_params(scn: Scenario, privileged: bool = False, world=None) -> CoreParams:
+    """The constant kernel records of a scenario (:class:`mrinav.envs._core.CoreParams`).
+
+    ``world``: a :class:`mrinav.envs.mismatch.Perturbation` (None: nominal). The simulated
+    world — the flow in the tree, the bodies, their motion plan and wall factors, the
+    tracking noise and latency — is then that of ``world.apply(scn)``; the tracker (Kalman
+    model and prior), the observation units and everything else stay those of ``scn``, the
+    world the controllers were built for.
+    """
+    real = scn if world is None or world.nominal else world.apply(scn)
+    if real is not scn and scn.swarm is not None:
+        raise ValueError(f"scenario {scn.name!r}: mismatch worlds are not available for swarm scenarios "
+                         "(their pair forces are built for the nominal bodies)")
     tree, flow = scn.tree, scn.flow
-    ta = vessels.tree_arrays(tree, flow)
+    ta = vessels.tree_arrays(tree, real.flow)
     if scn.swarm is None:
-        pl = scn.motion_plan()
+        pl = real.motion_plan()
     else:   # terms and dipole cutoff for every body size the swarm can form (chains of 1 … N units)
         from mrinav.nav.dynamics import motion_plan
         from mrinav.nav.swarm import chain_bodies
@@ -40,15 +51,15 @@ def core_params(scn: Scenario, privileged: bool = False) -> CoreParams:
     kf = kf_model(d, scn.scanner.repetition_time, scn.mobility(), scn.tracking.process_noise,
                   scn.tracking.noise_std)
     r0, l0 = float(tree.radii[tree.root]), float(tree.lengths[tree.root])
-    bodies = body_params(scn.bodies, scn.fluid)
-    trk = scn.tracking
+    bodies = body_params(real.bodies, scn.fluid)
+    trk, real_trk = scn.tracking, real.tracking
     params = CoreParams(
-        dim=int(d), n_bodies=len(scn.bodies), latency=int(trk.latency_cycles), privileged=bool(privileged),
+        dim=int(d), n_bodies=len(scn.bodies), latency=int(real_trk.latency_cycles), privileged=bool(privileged),
         scanner=scn.scanner.params(), cycle=scn.scanner.cycle(scn.substeps), tree=ta, bodies=bodies,
         phys=pl["phys"], wtab=wall_table(bodies.hydrodynamic_radius, ta.radii),
         gvec=np.asarray(scn.gravity, dtype=float), mdir=mdir,
         kf=KFModel(**{k: np.ascontiguousarray(kf[k]) for k in "FBHQR"}), kf_iso=isotropic_params(kf),
-        noise=MeasurementNoise(std=float(trk.noise_std), dropout=float(trk.dropout_probability)),
+        noise=MeasurementNoise(std=float(real_trk.noise_std), dropout=float(real_trk.dropout_probability)),
         prior=Prior(position_std=float(trk.initial_position_std), velocity_std=float(trk.initial_velocity_std)),
         route=route_tables(tree),
         start=Start(axial=float(scn.start_axial), spacing=float(scn.start_spacing), spread=float(scn.start_spread)),
@@ -295,6 +306,7 @@ class NavigateEnv(gym.Env):
     | ``terminal_reward`` | 10.0 | arrival bonus / wrong-branch penalty per body |
     | ``effort_weight`` | 0.01 | weight of the effort penalty mean(a²) |
     | ``privileged`` | False | append the true position to the observation (ablations only) |
+    | ``world`` | None | a :class:`mrinav.envs.mismatch.Perturbation`: step a perturbed physical world (body radius, magnetic volume, flow, tracking noise, latency) with the nominal tracker and observation units (not for swarm scenarios) |
     | ``render_mode`` | None | ``"rgb_array"`` (one off-screen figure updated per frame) or ``"human"`` (a matplotlib window updated in place, drawn by ``reset`` and ``step``) |
 
     ``env.unwrapped.scenario.feasibility()`` gives the steerability numbers of the preset.
@@ -328,16 +340,18 @@ class NavigateEnv(gym.Env):
 
     def __init__(self, scenario: str | Scenario = "phantom", *, privileged: bool = False,
                  render_mode: str | None = None, progress_weight: float = 1.0,
-                 terminal_reward: float = TERMINAL_REWARD, effort_weight: float = EFFORT_WEIGHT, **overrides: Any):
+                 terminal_reward: float = TERMINAL_REWARD, effort_weight: float = EFFORT_WEIGHT, world=None,
+                 **overrides: Any):
         self.scenario = resolve_scenario(scenario, overrides)
         self.privileged = bool(privileged)
+        self.world = world
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}: allowed None, 'rgb_array' or 'human'")
         self.render_mode = render_mode
         self.reward_weights = {"progress_weight": float(progress_weight), "terminal_reward": float(terminal_reward),
                                "effort_weight": float(effort_weight)}
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
-        self.params = core_params(self.scenario, self.privileged)
+        self.params = core_params(self.scenario, self.privileged, world)
         rnd, ti = _target_index(self.scenario)
         self.swarm = swarm_core_params(self.scenario)
         self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder, swarm=self.swarm)
@@ -391,7 +405,7 @@ class NavigateEnv(gym.Env):
             key = body.model_dump_json() if hasattr(body, "model_dump_json") else repr(body)
             if key not in self._body_cores:
                 scn = apply_overrides(self.scenario, body=body)
-                params = core_params(scn, self.privileged)
+                params = core_params(scn, self.privileged, self.world)
                 rnd, ti = _target_index(scn)
                 if len(self._body_cores) >= 4:
                     self._body_cores.pop(next(iter(self._body_cores)))

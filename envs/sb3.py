@@ -317,9 +317,7 @@ class NavigateSB3VecEnv(VecEnv):
         return self._cores[k], i - self._slices[k].start
 
     def _world_params(self, pert):
-        from .mismatch import world_params
-
-        return world_params(self.scenario, pert, self.privileged, nominal=self.params)
+        return self.params if pert.nominal else core_params(self.scenario, self.privileged, world=pert)
 
     def _gather(self, name: str) -> np.ndarray:
         arrs = [getattr(c, name) for c in self._cores]

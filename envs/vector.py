@@ -42,8 +42,9 @@ class NavigateVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None | str = "scenario", scenario: str | Scenario = "phantom",
                  *, privileged: bool = False, render_mode: str | None = None, parallel: bool = False,
                  render_envs=None, progress_weight: float = 1.0, terminal_reward: float = TERMINAL_REWARD,
-                 effort_weight: float = EFFORT_WEIGHT, **overrides: Any):
+                 effort_weight: float = EFFORT_WEIGHT, world=None, **overrides: Any):
         self.scenario = resolve_scenario(scenario, overrides)
+        self.world = world
         self.num_envs = int(num_envs)
         # "scenario": the scenario's own limit (as gym.make's TimeLimit and `mrinav navigate`)
         self.max_episode_steps = (self.scenario.max_episode_steps if max_episode_steps == "scenario"
@@ -58,7 +59,7 @@ class NavigateVectorEnv(VectorEnv):
         self.reward_weights = {"progress_weight": float(progress_weight), "terminal_reward": float(terminal_reward),
                                "effort_weight": float(effort_weight)}
         self._w = reward_weights(progress_weight, terminal_reward, effort_weight)
-        self.params = core_params(self.scenario, self.privileged)
+        self.params = core_params(self.scenario, self.privileged, world)
         rnd, ti = _target_index(self.scenario)
         self.core = NavigateCore(self.params, self.num_envs, rnd, ti, parallel=parallel, ladder=self.scenario.ladder,
                                  swarm=swarm_core_params(self.scenario))
