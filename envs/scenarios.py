@@ -17,6 +17,7 @@ from mrinav.nav import vessels
 from mrinav.nav.body import BODIES, Body, body as make_body, default_gravity, relative_speed
 from mrinav.nav.dynamics import motion_plan
 from mrinav.nav.body import feasibility as body_feasibility
+from mrinav._registration import TASK_STEPS
 from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, Fluid
 from mrinav.nav.scanner import Scanner, scanner as make_scanner
@@ -152,12 +153,13 @@ def phantom(**o) -> Scenario:
     return _build("phantom", "2-D Y phantom, 2 mm tube at 1 cm/s, 300 um agglomerate, clinical 40 mT/m",
                   tree, 0.01, "agglomerate_300um", "clinical", {"noise_std": 50e-6, "latency_cycles": 1,
                                                                   "dropout_probability": 0.05},
-                  target=2, start_axial=1e-3, max_steps=400, overrides=o)
+                  target=2, start_axial=1e-3, max_steps=TASK_STEPS["phantom"], overrides=o)
 
 
 def phantom_swarm(**o) -> Scenario:
     """The phantom with three agglomerates interacting by dipole forces (feasible)."""
     o.setdefault("n_bodies", 3)
+    o.setdefault("max_episode_steps", TASK_STEPS["phantom_swarm"])
     s = phantom(**o)
     s.name, s.description = "phantom_swarm", s.description + ", 3 agglomerates (dipole pairs)"
     return s
@@ -174,7 +176,7 @@ def tree3d(**o) -> Scenario:
     return _build("tree3d", "3-D Murray tree depth 2, 2 mm root at 5 mm/s, gravity, 300 um agglomerate, "
                   "400 mT/m insert", tree, 0.005, "agglomerate_300um", "insert",
                   {"noise_std": 50e-6, "latency_cycles": 1, "dropout_probability": 0.05},
-                  target=int(tree.leaves[-1]), start_axial=1e-3, max_steps=800, overrides=o)
+                  target=int(tree.leaves[-1]), start_axial=1e-3, max_steps=TASK_STEPS["tree3d"], overrides=o)
 
 
 def artery_clinical(**o) -> Scenario:
@@ -187,7 +189,8 @@ def artery_clinical(**o) -> Scenario:
     return _build("artery_clinical", "artery 4 mm at 45 cm/s, 300 um agglomerate, clinical 40 mT/m",
                   tree, 0.45, "agglomerate_300um", "clinical",
                   {"noise_std": 200e-6, "latency_cycles": 1, "dropout_probability": 0.05},
-                  target=int(tree.leaves[-1]), start_axial=5e-3, max_steps=200, substeps=(2, 3), overrides=o)
+                  target=int(tree.leaves[-1]), start_axial=5e-3, max_steps=TASK_STEPS["artery_clinical"], substeps=(2, 3),
+                  overrides=o)
 
 
 def arteriole_bead(**o) -> Scenario:
@@ -196,7 +199,8 @@ def arteriole_bead(**o) -> Scenario:
     return _build("arteriole_bead", "arteriole 50 um at 5 cm/s, single 200 nm bead, 400 mT/m insert",
                   tree, 0.05, "bead_200nm", "insert",
                   {"noise_std": 5e-6, "latency_cycles": 1, "dropout_probability": 0.05},
-                  target=int(tree.leaves[-1]), start_axial=0.1e-3, max_steps=100, substeps=(4, 4), overrides=o)
+                  target=int(tree.leaves[-1]), start_axial=0.1e-3, max_steps=TASK_STEPS["arteriole_bead"], substeps=(4, 4),
+                  overrides=o)
 
 
 SCENARIOS = {"phantom": phantom, "phantom_swarm": phantom_swarm, "tree3d": tree3d,
@@ -287,7 +291,8 @@ def bifurcation_heat(**o) -> Scenario:
                      "sustained RMS 10 mT/m and tau 30 s: assumptions of the bifurcation_heat rung (unsourced)")
     s = _ladder_build("bifurcation_heat", "pulsatile 2 mm Y at 8 cm/s, clinical 40 mT/m with a binding "
                       "coil-heating limit (G_rms 10 mT/m, tau 30 s), heat carried over between boluses", tree, o,
-                      {"scanner": sc, "target": 2, "pulsatility": _LADDER_PULSATILITY, "max_episode_steps": 120})
+                      {"scanner": sc, "target": 2, "pulsatility": _LADDER_PULSATILITY,
+                       "max_episode_steps": TASK_STEPS["bifurcation_heat"]})
     s.ladder = LadderOptions(heat_initial=(0.5, 1.0), inter_bolus_s=0.0, heat_obs=True, random_cardiac_phase=True,
                              source=_LADDER_SOURCES + "; heat: procedure in progress (U[0.5, 1] x G_rms^2), "
                              "boluses back to back (assumptions)")
@@ -317,7 +322,8 @@ def tree_lookahead(**o) -> Scenario:
     tree = vessels.murray_tree(3, 1e-3, 30e-3, dim=2, angle=None, length_per_radius=20.0, name="ladder_murray_d3")
     s = _ladder_build("tree_lookahead", "depth-3 Murray tree, 2 mm root at 8 cm/s, pulsatile, random target, "
                       "latency 2, clinical 40 mT/m", tree, o,
-                      {"target": "random", "pulsatility": _LADDER_PULSATILITY, "max_episode_steps": 150})
+                      {"target": "random", "pulsatility": _LADDER_PULSATILITY,
+                       "max_episode_steps": TASK_STEPS["tree_lookahead"]})
     s.ladder = LadderOptions(heat_obs=True, route_obs=True, random_cardiac_phase=True, source=_LADDER_SOURCES)
     return s
 
@@ -370,7 +376,7 @@ def swarm_injection(**o) -> Scenario:
     s = _build("swarm_injection", "2-D Y phantom, 2 mm tube at 1 cm/s, bolus of 8 x 100 um agglomerates that "
                "merge and break, clinical 40 mT/m", tree, 0.01, "agglomerate_100um", "clinical",
                {"noise_std": 50e-6, "latency_cycles": 1, "dropout_probability": 0.05},
-               target=2, start_axial=1e-3, max_steps=400, overrides=o)
+               target=2, start_axial=1e-3, max_steps=TASK_STEPS["swarm_injection"], overrides=o)
     if not s.tree.cross_section == "pipe":
         raise ConfigError("swarm_injection: the shear law needs round tubes (cross_section 'pipe')")
     s.swarm = SwarmOptions(source="chain break-up: laws.CHAIN_BREAKUP_SHEAR / CHAIN_BREAKUP_EXTENSION "

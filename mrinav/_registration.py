@@ -8,7 +8,7 @@
   uses. ``gym.make(..., max_episode_steps=N)`` adds an outer limit N.
 - ``mrinav/Navigate-<scenario>-v0``, one per preset of :data:`mrinav.envs.scenarios.SCENARIOS`
   (the task ladder): the preset fixed, ``max_episode_steps`` its own limit (in the spec,
-  :data:`TASK_STEPS`; a test checks it against the presets).
+  from :data:`TASK_STEPS`, the table the presets read their limits from).
 - ``mrinav/Aggregate-v0``: :class:`mrinav.envs.aggregate.AggregateEnv` (no ``reward_threshold``:
   its return grows with the episode length and the scene, and no "solved" level is defined).
 - ``mrinav/Aggregate-size-v0``: the size-regulation preset, :func:`mrinav.envs.aggregate.make_size_env`
@@ -27,8 +27,10 @@ With other weights (``terminal_reward=`` …) the threshold does not apply.
 
 from __future__ import annotations
 
-#: Per-task ids: scenario → its ``max_episode_steps`` (kept equal to the presets' own
-#: limits by tests/test_ladder.py; listed here so that registering imports no physics).
+#: The task table: scenario preset → its ``max_episode_steps``, one ``mrinav/Navigate-<scenario>-v0``
+#: id each. The one place the limits are written: the presets of
+#: :data:`mrinav.envs.scenarios.SCENARIOS` read their default limit from here, and registering
+#: reads it without importing any physics (tests/test_ladder.py checks both tables name the same presets).
 TASK_STEPS = {"phantom": 400, "phantom_swarm": 400, "tree3d": 800, "artery_clinical": 200, "arteriole_bead": 100,
               "bifurcation_heat": 120, "tree_lookahead": 150, "swarm_injection": 400}
 
