@@ -3,7 +3,8 @@
 Each subcommand lives in :mod:`mrinav.commands` as a module with ``register(subparsers)``;
 it adds its parser and sets ``func(args) -> int``. Configuration errors
 (:class:`mrinav.config.ConfigError`) print one line and exit with status 2, before any
-output file is written.
+output file is written; so do errors of the file system (``OSError``: a full disk, a
+folder without permission), with its message and the file.
 """
 
 from __future__ import annotations
@@ -37,8 +38,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except ConfigError as err:
-        print(f"mrinav {args.command}: error: {err}", file=sys.stderr)
+        print(f"mrinav {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except OSError as err:   # the file system refused (disk full, permissions …): one line too
+        where = f": {err.filename}" if getattr(err, "filename", None) else ""
+        print(f"mrinav {args.command}: error: {err.strerror or type(err).__name__}{where}", file=sys.stderr)
+        return 2
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,7 +5,6 @@ inside the minimum gap (docs/physics.md §2, §6)."""
 from __future__ import annotations
 
 import math
-import pickle
 
 import numpy as np
 import pytest
@@ -244,14 +243,21 @@ def test_checkpoint_with_coincident_spheres_is_refused_before_writing(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         simulate(scene, out, frame_callback=stop, progress=False, write_pictures=False)
     ck = out / CHECKPOINT
-    payload = pickle.loads(ck.read_bytes())
-    payload["state"]["positions"][4] = payload["state"]["positions"][1]
-    ck.write_bytes(pickle.dumps(payload))
+    with np.load(ck) as z:
+        arrays = {k: z[k] for k in z.files}
+    pos = arrays["state__positions"]
+    pos[4] = pos[1]
+
+    def rewrite():
+        with open(ck, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    rewrite()
     before = sorted(p.name for p in out.iterdir())
-    with pytest.raises(ConfigError, match=r"^--resume: .*checkpoint\.pkl: spheres 1 and 4 are coincident"):
+    with pytest.raises(ConfigError, match=r"^--resume: .*checkpoint\.npz: spheres 1 and 4 are coincident"):
         simulate(scene, out, resume=True, progress=False, write_pictures=False)
-    payload["state"]["positions"][4, 0] = np.nan
-    ck.write_bytes(pickle.dumps(payload))
+    pos[4, 0] = np.nan
+    rewrite()
     with pytest.raises(ConfigError, match=r"^--resume: .*: sphere 4 has non-finite positions"):
         simulate(scene, out, resume=True, progress=False, write_pictures=False)
     assert sorted(p.name for p in out.iterdir()) == before

@@ -25,6 +25,8 @@ def register(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default="mrinav-demo", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its files are removed first; other files stay)")
     p.set_defaults(func=run)
 
 
@@ -34,10 +36,14 @@ def run(args) -> int:
     from mrinav.envs.navigate_run import run_episode
     from mrinav.steerability import SteerabilityConfig, summary_lines, write_outputs
 
+    from mrinav.io import claim_run_dir
+
     out = Path(args.out)
     progress = False if args.no_progress else None
     scene = load_scene("chains-80")  # validate every input before writing anything
+    run_dir = claim_run_dir(out, "demo", overwrite=args.overwrite)
     t0 = time.perf_counter()
+    run_dir.start()
 
     print("== 1. Steerability (paper §III, Fig. 2)")
     for model in ("paper", "corrected"):
@@ -77,5 +83,6 @@ def run(args) -> int:
           f"{1e6 * tr['nmpc_latency_compensated_rms']:.0f} um; heating budget min "
           + ", ".join(f"{b:.2f}" for b in e["heating_budget_min"])
           + f"; {time.perf_counter() - t4:.1f} s")
+    run_dir.finish()
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0

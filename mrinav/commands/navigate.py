@@ -18,6 +18,8 @@ def register(sub) -> None:
                         "tree_lookahead, swarm_injection")
     p.add_argument("--policy", default="push", choices=["zero", "push"], help="baseline policy")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its files are removed first; other files stay)")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--scanner", default=None, help="override the scanner preset (clinical, enhanced, insert)")
     g = p.add_mutually_exclusive_group()
@@ -33,16 +35,29 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from mrinav.config import ConfigError
     from mrinav.envs.navigate_run import run_episode
+    from mrinav.envs.scenarios import make_scenario
+    from mrinav.io import claim_run_dir
 
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError(f"--seed {args.seed}: allowed an integer in [0, 2^63)")
+    if args.max_steps is not None and not 1 <= args.max_steps <= 10**7:
+        raise ConfigError(f"--max-steps {args.max_steps}: allowed an integer in [1, 1e7]")
+    if not 1 <= args.frames <= 10_000:
+        raise ConfigError(f"--frames {args.frames}: allowed an integer in [1, 10000]")
     body = args.body
     if args.body_from is not None:
         from mrinav.nav.bridge import bodies_from_run
         body = bodies_from_run(args.body_from)[0]
         print(f"body: {body.name}, a_h = {body.hydrodynamic_radius:.3g} m, drag factors along / across B0 "
               f"{body.drag_along_field:.3f} / {body.drag_across_field:.3f}")
+    make_scenario(args.scenario, scanner=args.scanner, body=body)   # validates before anything is written
+    run_dir = claim_run_dir(args.out, "navigate", overwrite=args.overwrite)
+    run_dir.start()
     summary = run_episode(args.scenario, args.policy, args.out, seed=args.seed, scanner=args.scanner,
                           max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress, body=body)
+    run_dir.finish()
     print(f"{args.scenario} / {args.policy}: success={summary['success']} steps={summary['steps']} "
           f"t={summary['sim_time_s']:.2f} s final_segment={summary['final_segment']} "
           f"target_segment={summary['target_segment']} feasible={summary['feasibility']['feasible']} "

@@ -14,8 +14,11 @@ def register(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("scene", metavar="SCENE_OR_NAME", help="scene TOML file or scenario name")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from DIR/checkpoint.pkl if present")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true",
+                   help="continue from DIR/checkpoint.npz if present")
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its files are removed first; other files stay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-pictures", action="store_true",
                    help="skip PNGs and the GIF (trajectory, XYZ and summary only)")
@@ -30,7 +33,8 @@ def run(args) -> int:
     import sys
 
     from mrinav.dem.scene import load_scene
-    from mrinav.dem.simulate import SimulationStopped, simulate
+    from mrinav.dem.simulate import CHECKPOINT, SimulationStopped, simulate
+    from mrinav.io import claim_run_dir
 
     over = {}
     if args.seed is not None:
@@ -38,23 +42,25 @@ def run(args) -> int:
     if args.t_end is not None:
         over["t_end"] = args.t_end
     scene = load_scene(args.scene, **over)   # ConfigError -> exit 2 before any output
+    run_dir = claim_run_dir(args.out, "simulate", overwrite=args.overwrite, resume=args.resume)
     try:
         s = simulate(scene, args.out, resume=args.resume,
                      progress=False if args.no_progress else None, backend=args.backend,
-                     write_pictures=False if args.no_pictures else None)
+                     write_pictures=False if args.no_pictures else None, prepare_out=run_dir.start)
     except SimulationStopped as err:
         print(f"mrinav simulate: stopped: {err}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
         from pathlib import Path
 
-        ck = Path(args.out) / "checkpoint.pkl"
+        ck = Path(args.out) / CHECKPOINT
         hint = (f"checkpoint {ck} written; continue with --resume" if ck.exists()
                 else "no frame completed since the start or the last checkpoint")
         print(f"mrinav simulate: interrupted; {hint}", file=sys.stderr)
         return 130
+    run_dir.finish()
     if args.resume:
-        print(f"resumed from {args.out}/checkpoint.pkl" if s["resumed"] else
+        print(f"resumed from {args.out}/{CHECKPOINT}" if s["resumed"] else
               f"no checkpoint in {args.out}: ran from t = 0", file=sys.stderr)
     print(f"{s['scene']}: N = {s['n_particles']}, dim = {s['dim']}, t_end = {s['t_end_s']:.4g} s, "
           f"{s['n_steps']} steps ({s['integrator']}, dt = {s['dt_s']:.3g} s) in {s['wall_s']:.2f} s "

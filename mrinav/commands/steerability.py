@@ -15,6 +15,8 @@ def register(sub) -> None:
                     "steerability.json into --out.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its files are removed first; other files stay)")
     p.add_argument("--model", choices=["paper", "corrected"], default=None,
                    help="'paper': Eqs. 2-3 as printed; 'corrected': Kehlenbeck-Di Felice wall "
                         "factor with Re dependence and finite-Re drag (default: corrected, or "
@@ -47,9 +49,14 @@ def config_from_args(args):
 def run(args) -> int:
     from mrinav.steerability import summary_lines, write_outputs
 
+    from mrinav.io import claim_run_dir
+
     cfg = config_from_args(args)  # validates before anything is written
+    run_dir = claim_run_dir(args.out, "steerability", overwrite=args.overwrite)
     t0 = time.perf_counter()
+    run_dir.start()
     result = write_outputs(cfg, args.out)
+    run_dir.finish()
     for line in summary_lines(result):
         print(line)
     print(f"wrote {len(result['figures'])} figures and steerability.json to {args.out} "

@@ -26,6 +26,9 @@ def register(sub) -> None:
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on the Dask cluster at ADDRESS (tcp://HOST:PORT); DIR must be shared")
     p.add_argument("--retry-errors", action="store_true", help="run again the tasks recorded as errors")
+    p.add_argument("--overwrite", action="store_true",
+                   help="--out holds another sweep or run: remove its files first (the same sweep is resumed "
+                        "without this)")
     p.add_argument("--dry-run", action="store_true", help="validate and list the tasks; run nothing")
     p.add_argument("--list-kinds", action="store_true", help="list the registered task kinds and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -73,7 +76,7 @@ def run(args) -> int:
     elif args.jobs is not None:
         kw["jobs"] = args.jobs
     try:
-        res = run_sweep(args.spec, args.out, retry_errors=args.retry_errors,
+        res = run_sweep(args.spec, args.out, retry_errors=args.retry_errors, overwrite=args.overwrite,
                         progress=False if args.no_progress else None, **kw)
     except KeyboardInterrupt:
         print(f"mrinav sweep: interrupted; finished tasks are kept in {args.out}/tasks: run the same "

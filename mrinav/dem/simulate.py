@@ -17,8 +17,10 @@ uninterrupted one.
 
 Checkpoints: at frame boundaries, at most every ``output.checkpoint_every`` wall seconds,
 and when the run is interrupted (KeyboardInterrupt), the driver writes
-``DIR/checkpoint.pkl`` (atomically) with the state, the random-generator state and the
-frames so far. ``resume=True`` continues from it; it is deleted when the run completes.
+``DIR/checkpoint.npz`` (atomically) with the state, the random-generator state and the
+frames so far: plain arrays and a JSON record (version, scene digest), no pickle.
+``resume=True`` checks the version and the scene digest, then continues from it; it is
+deleted when the run completes.
 
 Step policy: each frame segment is stepped with ``n`` equal steps of ``Δt_frame / n``. If
 the guard refuses a state in the segment (non-finite values, exploding overlaps) the
@@ -32,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import pickle
 import sys
 import time
 from dataclasses import dataclass, field
@@ -50,8 +51,10 @@ from mrinav.dem.terms import DRAG
 __all__ = ["simulate", "prepare", "Prepared", "SimulationStopped", "scene_digest",
            "CHECKPOINT", "MAX_HALVINGS"]
 
-CHECKPOINT = "checkpoint.pkl"
-CHECKPOINT_VERSION = 1
+CHECKPOINT = "checkpoint.npz"
+#: The pickled checkpoint of earlier versions: never loaded (``--resume`` refuses it).
+LEGACY_CHECKPOINT = "checkpoint.pkl"
+CHECKPOINT_VERSION = 2
 MAX_HALVINGS = 10
 #: Above this N the force history stores per-term magnitude statistics only.
 FULL_FORCE_HISTORY_MAX_N = 1000
@@ -149,9 +152,61 @@ def _checkpoint_payload(digest, k, state, rng, rec, n_seg, halvings, wall_s, dt_
 
 
 def _write_checkpoint(path: Path, payload: dict) -> None:
+    """``payload`` as an ``.npz`` of plain arrays plus a JSON ``meta`` entry (no pickle: a
+    checkpoint is read with ``allow_pickle=False``, its version and scene digest first)."""
+    rec: _Record = payload["record"]
+    meta = {k: payload[k] for k in ("version", "scene_digest", "frame", "rng_state", "n_seg", "halvings", "wall_s",
+                                    "dt_plan")}
+    meta["times"] = [float(x) for x in rec.times]
+    meta["steps"] = [int(x) for x in rec.steps]
+    meta["energies"] = {t: [float(x) for x in v] for t, v in rec.energies.items()}
+    meta["force_terms"] = sorted(rec.forces)
+    arrays = {f"state__{k}": np.asarray(v) for k, v in payload["state"].items()}
+    for name in ("positions", "velocities", "omegas", "moments"):
+        arrays[f"rec__{name}"] = np.array(getattr(rec, name), dtype=np.float64)
+    for t in meta["force_terms"]:
+        arrays[f"force__{t}"] = np.array(rec.forces[t], dtype=np.float64)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+
+
+def _read_checkpoint(path: Path, digest: str) -> dict:
+    """The payload of checkpoint ``path``, refused (:class:`ConfigError`) if it is not a
+    checkpoint of this version and scene. Reads no pickle."""
+    hint = "; remove it or run without --resume"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "meta" not in z.files:
+                raise ValueError("no meta entry")
+            meta = json.loads(str(z["meta"][()]))
+            if not isinstance(meta, dict):
+                raise ValueError("meta is not a JSON object")
+            if meta.get("version") != CHECKPOINT_VERSION or meta.get("scene_digest") != digest:
+                raise ConfigError(f"--resume: {path} belongs to a different scene or version{hint}")
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+    except ConfigError:
+        raise
+    except Exception as err:   # not a zip, truncated, or a pickle-bearing entry
+        raise ConfigError(f"--resume: {path}: not a readable checkpoint ({type(err).__name__}: "
+                          f"{' '.join(str(err).split())[:160]}){hint}") from None
+    try:
+        rec = _Record(times=list(meta["times"]), steps=list(meta["steps"]),
+                      energies={t: list(v) for t, v in meta["energies"].items()})
+        for name in ("positions", "velocities", "omegas", "moments"):
+            setattr(rec, name, list(arrays[f"rec__{name}"]))
+        rec.forces = {t: list(arrays[f"force__{t}"]) for t in meta["force_terms"]}
+        payload = {k: meta[k] for k in ("version", "scene_digest", "frame", "rng_state", "n_seg", "halvings",
+                                        "wall_s", "dt_plan")}
+        payload["state"] = {k.removeprefix("state__"): v for k, v in arrays.items() if k.startswith("state__")}
+        payload["record"] = rec
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise ConfigError(f"--resume: {path}: incomplete checkpoint (missing {err}){hint}") from None
+    if len(rec.times) != int(payload["frame"]) + 1 or any(len(getattr(rec, n)) != len(rec.times)
+                                                           for n in ("positions", "velocities", "omegas", "moments",
+                                                                     "steps")):
+        raise ConfigError(f"--resume: {path}: its frames do not match its frame counter{hint}")
+    return payload
 
 
 def _checkpoint_state(payload: dict, particles, path: Path):
@@ -195,7 +250,8 @@ def _progress(enabled: bool | None, total: int, desc: str):
 def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
              progress: bool | None = None, backend: str = "numba",
              frame_callback: Callable[[int, Any], None] | None = None,
-             write_pictures: bool | None = None, dt_override: float | None = None) -> dict:
+             write_pictures: bool | None = None, dt_override: float | None = None,
+             prepare_out: Callable[[Path], Any] | None = None) -> dict:
     """Run a scene and write its outputs into ``out_dir``.
 
     Parameters
@@ -204,8 +260,9 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
     out_dir : path
         Output folder (created).
     resume : bool
-        Continue from ``out_dir/checkpoint.pkl`` if it exists (it must belong to the same
-        scene); otherwise start from the beginning.
+        Continue from ``out_dir/checkpoint.npz`` if it exists (it must belong to the same
+        scene and checkpoint version, checked before its arrays are read; no pickle);
+        otherwise start from the beginning.
     progress : bool or None
         Show a tqdm progress bar; None: only on a terminal.
     backend : {"numba", "numpy"}
@@ -216,6 +273,10 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
         Override ``output.plots`` / ``output.animation`` (None: as the scene says).
     dt_override : float or None
         Step [s] instead of the plan's.
+    prepare_out : callable(path) or None
+        Called instead of creating ``out_dir``, once every input (and the checkpoint) has
+        been validated and right before the first file is written (``mrinav simulate``
+        claims its run folder there, :func:`mrinav.io.claim_run_dir`).
 
     Returns
     -------
@@ -241,13 +302,17 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
     digest = scene_digest(scene)
     ck_path = out / CHECKPOINT
     payload = None
+    if resume and not ck_path.exists() and (out / LEGACY_CHECKPOINT).exists():
+        raise ConfigError(f"--resume: {out / LEGACY_CHECKPOINT} is a pickled checkpoint of an earlier mrinav "
+                          "(not loaded: unpickling runs code); remove it or run without --resume")
     if resume and ck_path.exists():
-        with open(ck_path, "rb") as fh:
-            payload = pickle.load(fh)
-        if payload.get("version") != CHECKPOINT_VERSION or payload.get("scene_digest") != digest:
-            raise ConfigError(f"--resume: {ck_path} belongs to a different scene or version; "
-                              "remove it or run without --resume")
+        payload = _read_checkpoint(ck_path, digest)
         resumed = _checkpoint_state(payload, particles, ck_path)
+        try:
+            type(prep.rng.bit_generator)().state = payload["rng_state"]
+        except (TypeError, ValueError, KeyError) as err:
+            raise ConfigError(f"--resume: {ck_path}: bad generator state ({err}); remove it or run without "
+                              "--resume") from None
     # the step policy: a user step above the guard's limit is refused or adapted up front
     dt = plan.dt
     try:
@@ -262,7 +327,10 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
             f"the step guard allows dt = {dt:.3g} s, so t_end = {scene.t_end:g} s needs "
             f"{n_seg0 * (frames - 1)} steps, above integrator.max_steps = "
             f"{scene.integrator.max_steps}")
-    out.mkdir(parents=True, exist_ok=True)
+    if prepare_out is None:
+        out.mkdir(parents=True, exist_ok=True)
+    else:
+        prepare_out(out)
     rng = prep.rng
     if payload is not None:
         state = resumed

@@ -588,7 +588,7 @@ def run_tasks(kind: str, specs: Iterable[Mapping], out_dir: str | Path, *,
               workers: int | None = None, scheduler: str | None = None, client: Any = None,
               retry_errors: bool = False, progress: bool | None = None, table: str | None = "results",
               base_dir: str | Path | None = None, log: Callable[[str], None] | None = _log_stderr,
-              metadata: Mapping | None = None) -> Results:
+              metadata: Mapping | None = None, overwrite: bool = False) -> Results:
     """Run tasks of ``kind`` (one per specification) into ``out_dir``; returns their rows.
 
     Parameters
@@ -624,6 +624,10 @@ def run_tasks(kind: str, specs: Iterable[Mapping], out_dir: str | Path, *,
         Receives one-line messages (default: standard error).
     metadata : dict, optional
         Written to ``out_dir/<table>.meta.json`` with the task list (the sweep's name, spec).
+    overwrite : bool
+        ``out_dir`` may hold another sweep (or another command's run): its files are removed
+        before the first task starts. Otherwise such a folder is refused; the same sweep's
+        folder is resumed.
 
     Returns
     -------
@@ -633,8 +637,9 @@ def run_tasks(kind: str, specs: Iterable[Mapping], out_dir: str | Path, *,
     Raises
     ------
     ConfigError
-        An invalid specification or runner option, before any task starts or any file is
-        written.
+        An invalid specification or runner option, an output path that is a file, or an
+        output folder holding another sweep or run (without ``overwrite``), before any task
+        starts or any file is written.
     """
     log = log or (lambda msg: None)
     chosen = [name for name, on in (("serial", serial), ("jobs", jobs is not None), ("workers", workers is not None),
@@ -647,11 +652,15 @@ def run_tasks(kind: str, specs: Iterable[Mapping], out_dir: str | Path, *,
     k = get_kind(kind)
     tasks = prepare_tasks(kind, list(specs), params, base_dir)   # raises before anything is written
     out = Path(out_dir)
+    foreign = _foreign_run(out, k.name, tasks, table, metadata)
+    if foreign is not None and not overwrite:
+        raise ConfigError(f"--out {out_dir}: the folder holds {foreign}; pass --overwrite to replace it, or "
+                          "choose another folder")
     runner = ("serial" if serial else "dask" if (workers or scheduler or client) else "pool")
     rows: dict[str, dict] = {}
     todo, redo = [], []
     for t in tasks:   # read only: nothing is written before the runner is ready
-        row = _read_row(out / TASKS / t.task_id / RESULT)
+        row = None if foreign is not None else _read_row(out / TASKS / t.task_id / RESULT)
         if row is not None and (row.get("status") == "ok" or not retry_errors):
             rows[t.task_id] = row
         else:
@@ -662,11 +671,70 @@ def run_tasks(kind: str, specs: Iterable[Mapping], out_dir: str | Path, *,
     if runner == "dask" and todo:   # connect (or start the local cluster) before writing anything
         dask_client, owned = _connect_dask(workers, scheduler, client, log)
     try:
+        if foreign is not None:
+            _remove_sweep(out, table)
         return _run(k, tasks, rows, todo, redo, out, runner, jobs, dask_client, progress, table, log, metadata)
     finally:
         for obj in owned:   # the client and local cluster started here
             with contextlib.suppress(Exception):
                 obj.close()
+
+
+def _foreign_run(out: Path, kind: str, tasks: list, table: str | None, metadata: Mapping | None) -> str | None:
+    """What ``out`` holds that is not this sweep: ``"another sweep ('name', kind …)"``, a
+    command's run (:func:`mrinav.io.holds_run`), or None (empty, absent, or this sweep: the
+    same task ids, or the same sweep specification)."""
+    from mrinav.io import check_out_path, holds_run
+
+    check_out_path(out)
+    if not out.is_dir() or table is None:   # without tables there is no sweep record to replace
+        return None
+    meta_path = out / f"{table or 'results'}.meta.json"
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError):
+            return f"an unreadable sweep record ({meta_path.name})"
+        ids = {t.get("task_id") for t in meta.get("tasks", []) if isinstance(t, dict)}
+        name = (meta.get("metadata") or {}).get("name")
+        new_name = (metadata or {}).get("name")
+        new_ids = {t.task_id for t in tasks}
+        old_meta, new_meta = meta.get("metadata") or {}, metadata or {}
+        same = bool(ids & new_ids) or ids == new_ids or meta.get("sweep_id") == sweep_identity(kind, tasks)
+        if name is not None and new_name is not None:   # sweep files: the same name, and the same file or spec
+            same = name == new_name and (same or old_meta.get("spec") == new_meta.get("spec")
+                                         or (old_meta.get("source") is not None
+                                             and old_meta.get("source") == new_meta.get("source")))
+        same = same and meta.get("kind") == kind
+        if same:
+            return None
+        return f"another sweep ({repr(name) + ', ' if name else ''}kind {meta.get('kind')}, {len(ids)} tasks)"
+    held = holds_run(out)
+    if held is not None:
+        return held
+    if (out / TASKS).is_dir() and any((out / TASKS).iterdir()):
+        return "the tasks of another sweep (no sweep record)"
+    return None
+
+
+def sweep_identity(kind: str, tasks: Sequence[Task]) -> str:
+    """A hash of the kind and the tasks' resolved specifications, without the mrinav
+    version: the same sweep under another version has the same identity."""
+    text = json.dumps([kind, sorted(json.dumps(t.spec, sort_keys=True, default=_default) for t in tasks)])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _remove_sweep(out: Path, table: str | None) -> None:
+    """Remove a previous sweep's (or run's) files from ``out``: its tasks, tables and record."""
+    from mrinav.io import holds_run, remove_run
+
+    shutil.rmtree(out / TASKS, ignore_errors=True)
+    stem = table or "results"
+    for f in out.glob(f"{stem}.*"):
+        if f.is_file():
+            f.unlink(missing_ok=True)
+    if holds_run(out) is not None:
+        remove_run(out)
 
 
 def _run(k, tasks, rows, todo, redo, out, runner, jobs, dask_client, progress, table, log, metadata) -> Results:
@@ -676,7 +744,8 @@ def _run(k, tasks, rows, todo, redo, out, runner, jobs, dask_client, progress, t
         shutil.rmtree(out / TASKS / t.task_id, ignore_errors=True)
     if table:
         atomic_write_json(out / f"{table}.meta.json", {
-            "kind": k.name, "n_tasks": len(tasks), "metadata": dict(metadata or {}),
+            "kind": k.name, "n_tasks": len(tasks), "sweep_id": sweep_identity(k.name, tasks),
+            "metadata": dict(metadata or {}),
             "tasks": [{"task_id": t.task_id, "params": t.params} for t in tasks]})
     res = Results()
     res.n_skipped = len(rows)
