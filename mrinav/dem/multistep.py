@@ -23,6 +23,13 @@ pair loop is over all pairs, O(N²)). The per-step check of coincident spheres
 finite after every step (coincident spheres give non-finite forces): the step is then
 refused with rule ``non-finite``.
 
+The kernel takes named records (numba passes a NamedTuple of arrays and scalars as one
+argument): the control record :data:`CONTROL` (a one-row structured array the kernel
+writes), the state :class:`Dynamic`, the spheres :class:`Spheres`, what it computes
+:class:`Switches` (the terms by name, :class:`mrinav.dem.terms.TermSwitches`), the
+parameters :class:`Params`, the field :class:`Field`, the noise and the work arrays
+:class:`Scratch`.
+
 Brownian random numbers are drawn by the caller, in Python, from its ``numpy.random.Generator``,
 as ``standard_normal((n_steps, 2, N, 3))`` — the same numbers, in the same order, that the
 Python integrators draw step by step (two ``(N, 3)`` draws per step), so both paths give the
@@ -33,12 +40,13 @@ from __future__ import annotations
 
 import math
 import types
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from mrinav.constants import K_B
-from mrinav.jit import OPTIONS, jit, refresh_cache
+from mrinav.jit import OPTIONS, Bound, jit, refresh_cache
 from mrinav.dem.kernels import _merge_history, FAST_PATHS, WALL_CODES, flow_code
 from mrinav.dem.kernels_magnetic import external_moments
 from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform
@@ -46,7 +54,9 @@ from mrinav.dem.kernels_contacts import (collect_contacts, offsets, rows_equal, 
                                          scatter_contacts, wall_kernel)
 from mrinav.dem.compiled_laws import stokes as law_stokes, rot_drag as law_rot_drag
 from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
+from mrinav.dem.magnetics import susceptibility
 from mrinav.dem.model import ContactHistory, Particles, Physics, State
+from mrinav.dem.terms import BROWNIAN, DRAG, MOBILITY_TERMS, TermSwitches, switches
 
 def _no_nrt(kernel):
     """A build of ``kernel`` (a :class:`mrinav.jit.Dual` or a jit dispatcher) with the same
@@ -93,16 +103,137 @@ METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
 #: Largest scene the loop takes (its pair loop is over all pairs).
 MAX_PARTICLES = 512
 
-# flags (bool array) and float parameters (float array) of the kernel, by index
-F_DIP, F_VDW, F_NORMAL, F_TANG, F_WALL, F_FIELD, F_DRAG, F_GRAV, F_BROWN, F_DIM2, F_FAST, F_SAT = range(12)
-(P_VISC, P_LAMF, P_LAMM, P_RHOF, P_RCDIP2, P_VDWCUT, P_VDWGAP, P_HAMSCALE, P_KSCALE, P_ZN, P_KAPPA,
- P_ZT, P_FRICTION, P_HALF, P_VBAR, P_WIDTH, P_KT) = range(17)
-
 #: Kernel status codes.
 OK, NON_FINITE, CAPACITY = 0, 1, 2
-# control arrays of the kernel, by index
-I_STEPS, I_METHOD, I_FLOW, I_WALL, I_K, I_STATUS, I_TAKEN = range(7)
-C_T, C_DT, C_OVERLAP = range(3)
+
+#: The call's control record (one row; the kernel reads and writes it): ``steps`` to take,
+#: ``k`` the contacts in the history (in and out), ``status`` (:data:`OK`,
+#: :data:`NON_FINITE`, :data:`CAPACITY`), ``taken`` steps, ``t`` [s] (in and out), ``dt``
+#: [s], ``overlap`` the last step's largest overlap ξ/a [-].
+CONTROL = np.dtype([("steps", np.int64), ("k", np.int64), ("status", np.int64), ("taken", np.int64),
+                    ("t", np.float64), ("dt", np.float64), ("overlap", np.float64)])
+
+
+class Switches(NamedTuple):
+    """What the loop computes: the terms (:class:`mrinav.dem.terms.TermSwitches`, the force
+    terms of the method: the drag and the noise are the mobility of the overdamped step) and
+    the options."""
+
+    terms: TermSwitches
+    brownian: bool          #: Brownian motion (noise drawn by the caller)
+    dim2: bool              #: 2-D scene (z = 0, spin along z)
+    fast: bool              #: the driver's fast paths (:data:`mrinav.dem.kernels.FAST_PATHS`)
+    saturated: bool         #: saturated moments (else linear)
+
+
+class Params(NamedTuple):
+    """Scalar parameters of the physics (SI) and the integer codes of the method and geometry."""
+
+    method: int             #: :data:`METHODS` code
+    flow_code: int          #: :func:`mrinav.dem.kernels.flow_code`
+    wall_code: int          #: :data:`mrinav.dem.kernels.WALL_CODES`
+    viscosity: float        #: Pa·s
+    lambda_f: float         #: drag shielding factor [-]
+    lambda_m: float         #: torque shielding factor [-]
+    fluid_density: float    #: kg/m³
+    dipole_cutoff2: float   #: squared dipole cutoff [m²] (inf: all pairs)
+    vdw_cutoff: float       #: vdW surface-gap cutoff [m]
+    vdw_min_gap: float      #: m
+    hamaker_scale: float    #: [-]
+    stiffness_scale: float  #: contact stiffness scale s [-]
+    normal_damping: float   #: ζ_n [-]
+    tangential_stiffness: float  #: k_t / (dF_n/dξ) [-]
+    tangential_damping: float    #: ζ_t [-]
+    friction: float         #: Coulomb μ (-1: none)
+    half_width: float       #: half the wall width [m]
+    mean_speed: float       #: v̄ [m/s]
+    flow_width: float       #: flow width [m] (1 when unbounded)
+    kT: float               #: k_B T [J]
+
+
+class Spheres(NamedTuple):
+    """Per-sphere constants [N] (SI): the kernels' particle arguments."""
+
+    radius: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    density: np.ndarray
+    hamaker: np.ndarray
+    saturation_moment: np.ndarray
+    susceptibility: np.ndarray
+    youngs_modulus: np.ndarray
+    poisson_ratio: np.ndarray
+
+
+class Dynamic(NamedTuple):
+    """The state the loop advances in place: positions, velocities, spins [N, 3] (SI), the
+    moments [N, 3] A·m², the contact history (sorted ``pairs`` [Kmax, 2] int64 with ``zeta``
+    [Kmax, 3] m, the first ``k`` rows of the control record valid) and ``wall_zeta`` [N, 3] m."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    om: np.ndarray
+    mom: np.ndarray
+    pairs: np.ndarray
+    zeta: np.ndarray
+    wall_zeta: np.ndarray
+
+
+class Field(NamedTuple):
+    """The external field ``B0`` [3] T, its gradient [3, 3] T/m and the gravity [3] m/s²."""
+
+    b0: np.ndarray
+    grad: np.ndarray
+    gravity: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """Work arrays of the loop (it allocates nothing)."""
+
+    start: np.ndarray       #: neighbour-list starts (unused: all pairs)
+    index: np.ndarray       #: neighbour-list index (unused: all pairs)
+    bounds: np.ndarray      #: the one chunk [0, N]
+    ebuf: np.ndarray        #: pair energies [1, 2]
+    ncont: np.ndarray       #: contacts per sphere [N]
+    offs: np.ndarray        #: contact offsets [N + 1]
+    force: np.ndarray       #: [N, 3] N
+    torque: np.ndarray      #: [N, 3] N·m
+    fbuf: np.ndarray        #: ``force`` as [1, N, 3]
+    tbuf: np.ndarray        #: ``torque`` as [1, N, 3]
+    e_field: np.ndarray     #: [N] J
+    e_grav: np.ndarray      #: [N] J
+    x: np.ndarray           #: new positions [N, 3]
+    v: np.ndarray           #: new velocities [N, 3]
+    w: np.ndarray           #: new spins [N, 3]
+    noise_v: np.ndarray     #: scaled draws [N, 3]
+    noise_w: np.ndarray     #: scaled draws [N, 3]
+    m0: np.ndarray          #: the common moment [3]
+    no_noise: np.ndarray    #: [0, 3]
+    pairs_b: np.ndarray     #: the other history buffer [Kmax, 2]
+    zeta_p: np.ndarray      #: ζ of the previous step per contact [Kmax, 3]
+    zeta_b: np.ndarray      #: the other ζ buffer [Kmax, 3]
+    slip: np.ndarray        #: [Kmax, 3] m/s
+    fc: np.ndarray          #: contact forces [Kmax, 3]
+    tci: np.ndarray         #: contact torques on i [Kmax, 3]
+    tcj: np.ndarray         #: contact torques on j [Kmax, 3]
+    e_c: np.ndarray         #: contact energies [Kmax]
+    rel: np.ndarray         #: contact overlaps ξ/a [Kmax]
+    wz_new: np.ndarray      #: wall ζ [N, 3]
+    wslip: np.ndarray       #: wall slip [N, 3]
+    e_w: np.ndarray         #: wall energies [N]
+    relw: np.ndarray        #: wall overlaps ξ/a [N]
+
+    @classmethod
+    def allocate(cls, n: int, kmax: int) -> "Scratch":
+        km = max(kmax, 1)
+        force, torque = np.zeros((n, 3)), np.zeros((n, 3))
+        z3 = lambda rows: np.zeros((rows, 3))      # noqa: E731
+        return cls(np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros((1, 2)),
+                   np.zeros(n, np.int64), np.zeros(n + 1, np.int64), force, torque,
+                   force.reshape(1, n, 3), torque.reshape(1, n, 3), np.zeros(n), np.zeros(n),
+                   z3(n), z3(n), z3(n), z3(n), z3(n), np.zeros(3), z3(0),
+                   np.zeros((km, 2), np.int64), z3(km), z3(km), z3(km), z3(km), z3(km), z3(km),
+                   np.zeros(km), np.zeros(km), z3(n), z3(n), np.zeros(n), np.zeros(n))
 
 
 @(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
@@ -114,52 +245,62 @@ def _finite(a):
     return True
 
 
-def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, mass, inertia,
-          density, hamaker, msat, chi, young, poisson, b0, grad, gvec, flags, par, noise,
-          start, index, bounds, ebuf, ncont, offs, force, torque, fbuf, tbuf, e_f, e_g, x, v, w, nv, nw,
-          m0, empty_noise, pairs_b, zeta_p, zeta_b, slip, fc, tci, tcj, e_c, rel, wz_new, wslip, e_w, relw):
-    """Take ``ictl[I_STEPS]`` steps of ``ctl[C_DT]`` [s] from time ``ctl[C_T]`` and the state
-    ``pos, vel, om`` [N, 3] (SI; updated in place, with the moments ``mom`` [N, 3] A·m²).
+def _loop(control, st, sp, sw, par, fld, noise, scr):
+    """Take ``control[0].steps`` steps of ``control[0].dt`` [s] from time ``control[0].t``
+    and the state ``st`` (a :class:`Dynamic`, updated in place) of the spheres ``sp``
+    (:class:`Spheres`) under the field ``fld`` (:class:`Field`), computing the terms of
+    ``sw`` (:class:`Switches`) with the parameters ``par`` (:class:`Params`).
 
-    ``hist_pairs`` [Kmax, 2] int64 and ``hist_zeta`` [Kmax, 3] m hold the contact history
-    (sorted pairs; the first ``ictl[I_K]`` rows), ``wall_zeta`` [N, 3] m the wall history;
-    ``noise`` [≥ steps, 2, N, 3] standard normal draws (Brownian term; else any shape).
-    ``ictl`` = (steps, method, flow code, wall code, K, status, steps taken), ``ctl`` = (t,
-    dt, the last step's largest overlap ξ/a); the kernel writes K, status, steps taken, t
-    and the overlap. Status :data:`OK`, :data:`NON_FINITE` (the state after a step was not
-    finite: the state is the last finite one) or :data:`CAPACITY` (more than Kmax contacts).
-    Everything in place; nothing is returned.
+    ``noise`` [≥ steps, 2, N, 3]: standard normal draws (Brownian term; else any shape);
+    ``scr``: :class:`Scratch`. The kernel writes the control record's ``k``, ``status``,
+    ``taken``, ``t`` and ``overlap`` (:data:`CONTROL`). Status :data:`OK`,
+    :data:`NON_FINITE` (the state after a step was not finite: the state is the last finite
+    one) or :data:`CAPACITY` (more contacts than the history holds). Nothing is returned.
     """
+    ctl = control[0]
+    pos, vel, om, mom = st.pos, st.vel, st.om, st.mom
+    hist_pairs, hist_zeta, wall_zeta = st.pairs, st.zeta, st.wall_zeta
+    rad, mass, inertia, density = sp.radius, sp.mass, sp.inertia, sp.density
+    hamaker, msat, chi, young, poisson = (sp.hamaker, sp.saturation_moment, sp.susceptibility,
+                                          sp.youngs_modulus, sp.poisson_ratio)
+    b0, grad, gvec = fld.b0, fld.grad, fld.gravity
+    start, index, bounds, ebuf, ncont, offs = scr.start, scr.index, scr.bounds, scr.ebuf, scr.ncont, scr.offs
+    force, torque, fbuf, tbuf, e_f, e_g = scr.force, scr.torque, scr.fbuf, scr.tbuf, scr.e_field, scr.e_grav
+    x, v, w, nv, nw, m0, empty_noise = scr.x, scr.v, scr.w, scr.noise_v, scr.noise_w, scr.m0, scr.no_noise
+    pairs_b, zeta_p, zeta_b, slip = scr.pairs_b, scr.zeta_p, scr.zeta_b, scr.slip
+    fc, tci, tcj, e_c, rel = scr.fc, scr.tci, scr.tcj, scr.e_c, scr.rel
+    wz_new, wslip, e_w, relw = scr.wz_new, scr.wslip, scr.e_w, scr.relw
     n = pos.shape[0]
-    n_steps = ictl[I_STEPS]
-    method = ictl[I_METHOD]
-    flow_code = ictl[I_FLOW]
-    wall_code = ictl[I_WALL]
-    dt = ctl[C_DT]
-    do_dip = flags[F_DIP]
-    do_vdw = flags[F_VDW]
-    do_n = flags[F_NORMAL]
-    do_t = flags[F_TANG]
-    do_wall = flags[F_WALL] and wall_code != 0
-    do_field = flags[F_FIELD]
-    do_drag = flags[F_DRAG]
-    do_grav = flags[F_GRAV]
-    brown = flags[F_BROWN]
-    dim2 = flags[F_DIM2]
-    fast = flags[F_FAST]
-    saturated = flags[F_SAT]
+    n_steps = ctl.steps
+    method = par.method
+    flow_code = par.flow_code
+    wall_code = par.wall_code
+    dt = ctl.dt
+    on = sw.terms
+    do_dip = on.dipole
+    do_vdw = on.vdw
+    do_n = on.contact_normal
+    do_t = on.contact_tangential
+    do_wall = on.wall and wall_code != 0
+    do_field = on.field
+    do_drag = on.drag
+    do_grav = on.gravity
+    brown = sw.brownian
+    dim2 = sw.dim2
+    fast = sw.fast
+    saturated = sw.saturated
     uniform_field = True
     for a in range(3):
         for b in range(3):
             if grad[a, b] != 0.0:
                 uniform_field = False
     damping = method != 0                     # the overdamped step turns contact dampers off
-    zn = par[P_ZN] if damping else 0.0
-    zt = par[P_ZT] if damping else 0.0
+    zn = par.normal_damping if damping else 0.0
+    zt = par.tangential_damping if damping else 0.0
     # the driver skips the field term for moments along a uniform B0 (force and torque 0)
     if fast and do_field and uniform_field:
         do_field = False
-    magnetic = do_dip or flags[F_FIELD]
+    magnetic = do_dip or on.field
     half = 1.0 if saturated else 0.5
     pair_terms = do_dip or do_vdw or do_n or do_t
     kmax = hist_pairs.shape[0]
@@ -167,15 +308,15 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
     bounds[1] = n
     pairs = hist_pairs
     zeta = hist_zeta
-    k_old = ictl[I_K]
-    t = ctl[C_T]
+    k_old = ctl.k
+    t = ctl.t
     max_overlap = 0.0
     moments_equal = False
     if magnetic and uniform_field:
         # position-independent moments: once per call (the driver caches them likewise)
         _external_moments(pos, b0, grad, msat, chi, saturated, mom)
         moments_equal = n > 0 and _rows_equal(mom)
-    amp_od = math.sqrt(2.0 * par[P_KT] / dt)
+    amp_od = math.sqrt(2.0 * par.kT / dt)
     status = OK
     taken = 0
     swapped = False
@@ -195,12 +336,12 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
                 m0[0] = mom[0, 0]
                 m0[1] = mom[0, 1]
                 m0[2] = mom[0, 2]
-                _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par[P_RCDIP2],
+                _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par.dipole_cutoff2,
                                      False, fbuf, ebuf, ncont)
             else:
                 _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, do_dip,
-                             par[P_RCDIP2], do_vdw, par[P_VDWCUT], par[P_VDWGAP],
-                             par[P_HAMSCALE], False, fbuf, tbuf, ebuf, ncont, False)
+                             par.dipole_cutoff2, do_vdw, par.vdw_cutoff, par.vdw_min_gap,
+                             par.hamaker_scale, False, fbuf, tbuf, ebuf, ncont, False)
         # contacts
         k = _offsets(ncont, offs)
         if k > kmax:
@@ -225,7 +366,7 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
             tcjk = tcj[:k]
             relk = rel[:k]
             _contact_kernel(new_pairs, zp, pos, vel, om, rad, mass, young, poisson,
-                            par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], do_n, do_t,
+                            par.stiffness_scale, zn, par.tangential_stiffness, zt, par.friction, do_n, do_t,
                             fck, tcik, tcjk, zeta_new, sl, e_c[:k], relk)
             for q in range(k):
                 if relk[q] > max_overlap:
@@ -235,16 +376,16 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
         if do_wall:
             wz_new[:, :] = 0.0
             wslip[:, :] = 0.0
-            _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par[P_HALF],
-                         par[P_KSCALE], zn, par[P_KAPPA], zt, par[P_FRICTION], wall_zeta,
+            _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par.half_width,
+                         par.stiffness_scale, zn, par.tangential_stiffness, zt, par.friction, wall_zeta,
                          force, torque, wz_new, wslip, e_w, relw)
             for i in range(n):
                 if relw[i] > max_overlap:
                     max_overlap = relw[i]
         if do_field or do_drag or do_grav:
             _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag,
-                             do_grav, flow_code, par[P_VBAR], par[P_WIDTH], par[P_VISC],
-                             par[P_LAMF], par[P_LAMM], par[P_RHOF], gvec, force, torque,
+                             do_grav, flow_code, par.mean_speed, par.flow_width, par.viscosity,
+                             par.lambda_f, par.lambda_m, par.fluid_density, gvec, force, torque,
                              e_f, e_g, half)
         if dim2:
             for i in range(n):
@@ -258,32 +399,32 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
                     for c in range(3):
                         nv[i, c] = amp_od * noise[s, 0, i, c]
                         nw[i, c] = amp_od * noise[s, 1, i, c]
-                _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
-                                   par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
+                                   par.lambda_m, flow_code, par.mean_speed, par.flow_width, dt, dim2,
                                    nv, nw, x, v, w)
             else:
-                _overdamped_update(pos, force, torque, rad, par[P_VISC], par[P_LAMF],
-                                   par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH], dt, dim2,
+                _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
+                                   par.lambda_m, flow_code, par.mean_speed, par.flow_width, dt, dim2,
                                    empty_noise, empty_noise, x, v, w)
         elif method == 1:
-            _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par[P_VISC],
-                               par[P_LAMF], par[P_LAMM], flow_code, par[P_VBAR], par[P_WIDTH],
+            _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par.viscosity,
+                               par.lambda_f, par.lambda_m, flow_code, par.mean_speed, par.flow_width,
                                dt, dim2, x, v, w)
         else:
             for i in range(n):
                 sf = 0.0
-                st = 0.0
+                st_ = 0.0
                 if brown:
-                    gam = par[P_LAMF] * law_stokes(1.0, rad[i], par[P_VISC])
-                    gam_r = par[P_LAMM] * law_rot_drag(1.0, rad[i], par[P_VISC])
-                    sf = math.sqrt(2.0 * gam * par[P_KT] / dt)
-                    st = math.sqrt(2.0 * gam_r * par[P_KT] / dt)
+                    gam = par.lambda_f * law_stokes(1.0, rad[i], par.viscosity)
+                    gam_r = par.lambda_m * law_rot_drag(1.0, rad[i], par.viscosity)
+                    sf = math.sqrt(2.0 * gam * par.kT / dt)
+                    st_ = math.sqrt(2.0 * gam_r * par.kT / dt)
                 for c in range(3):
                     f = force[i, c]
                     tq = torque[i, c]
                     if brown:
                         f = f + sf * noise[s, 0, i, c]
-                        tq = tq + st * noise[s, 1, i, c]
+                        tq = tq + st_ * noise[s, 1, i, c]
                     v[i, c] = vel[i, c] + f / mass[i] * dt
                     w[i, c] = om[i, c] + tq / inertia[i] * dt
                     x[i, c] = pos[i, c] + v[i, c] * dt
@@ -323,11 +464,11 @@ def _loop(ictl, ctl, pos, vel, om, mom, hist_pairs, hist_zeta, wall_zeta, rad, m
                 hist_pairs[q, c] = pairs[q, c]
             for c in range(3):
                 hist_zeta[q, c] = zeta[q, c]
-    ictl[I_K] = k_old
-    ictl[I_STATUS] = status
-    ictl[I_TAKEN] = taken
-    ctl[C_T] = t
-    ctl[C_OVERLAP] = max_overlap
+    ctl.k = k_old
+    ctl.status = status
+    ctl.taken = taken
+    ctl.t = t
+    ctl.overlap = max_overlap
 
 
 #: The compiled loop: no NRT (it and its callees allocate nothing; the caller passes scratch).
@@ -340,16 +481,17 @@ def unsupported(method: str, particles: Particles, physics: Physics) -> str | No
         return f"integrator {method!r} (the compiled loop has {', '.join(METHODS)})"
     if particles.n > MAX_PARTICLES:
         return f"{particles.n} particles (the compiled loop's all-pairs loop takes at most {MAX_PARTICLES})"
-    if physics.magnetization == "mutual" and "dipole" in physics.terms:
+    on = switches(physics.terms)
+    if physics.magnetization == "mutual" and on.dipole:
         return "mutual induction (an iterative solve per step)"
     fl = physics.flow
     if fl.linear:
         return f"linear flow {fl.kind!r} (added in NumPy by the driver)"
     if fl.kind != "none" and fl.pulsatile_amplitude != 0.0:
         return "pulsatile flow"
-    if method == "drag_exact" and "brownian" in physics.terms:
+    if method == "drag_exact" and on.brownian:
         return "Brownian motion with drag_exact (refused by the integrator)"
-    if method == "drag_exact" and "drag" not in physics.terms:
+    if method == "drag_exact" and not on.drag:
         return "drag_exact without the drag term (refused by the integrator)"
     return None
 
@@ -367,93 +509,51 @@ class MultiStep:
         why = unsupported(method, particles, physics)
         if why is not None:
             raise ValueError(f"compiled loop: {why} is not implemented; use the Python integrators")
-        from mrinav.dem.magnetics import susceptibility
-
         self.method = method
         self.code = METHODS[method]
         self.particles = p = particles
         self.physics = ph = physics
-        terms = set(ph.terms)
-        if method == "overdamped":
-            force_terms = terms - {"drag", "brownian"}
-        elif method == "drag_exact":
-            force_terms = terms - {"drag"}
-        else:
-            force_terms = terms - {"brownian"}
-        self.brownian = "brownian" in terms
-        flags = np.zeros(12, dtype=np.bool_)
-        flags[F_DIP] = "dipole" in force_terms
-        flags[F_VDW] = "vdw" in force_terms
-        flags[F_NORMAL] = "contact_normal" in force_terms
-        flags[F_TANG] = "contact_tangential" in force_terms
-        flags[F_WALL] = "wall" in force_terms
-        flags[F_FIELD] = "field" in force_terms
-        flags[F_DRAG] = "drag" in force_terms
-        flags[F_GRAV] = "gravity" in force_terms
-        flags[F_BROWN] = self.brownian
-        flags[F_DIM2] = ph.dim == 2
-        flags[F_FAST] = FAST_PATHS
-        flags[F_SAT] = ph.magnetization == "saturated"
-        self.flags = flags
-        par = np.zeros(17)
-        par[P_VISC] = ph.viscosity
-        par[P_LAMF] = ph.lambda_f
-        par[P_LAMM] = ph.lambda_m
-        par[P_RHOF] = ph.fluid_density
-        par[P_RCDIP2] = ph.dipole_cutoff ** 2 if math.isfinite(ph.dipole_cutoff) else np.inf
-        par[P_VDWCUT] = ph.vdw_cutoff
-        par[P_VDWGAP] = ph.vdw_min_gap
-        par[P_HAMSCALE] = ph.hamaker_scale
-        par[P_KSCALE] = ph.contact_stiffness_scale
-        par[P_ZN] = ph.normal_damping
-        par[P_KAPPA] = ph.tangential_stiffness
-        par[P_ZT] = ph.tangential_damping
-        par[P_FRICTION] = -1.0 if ph.friction is None else float(ph.friction)
-        par[P_HALF] = 0.5 * ph.walls.width
-        par[P_VBAR] = ph.flow.mean_speed_at(0.0)
-        par[P_WIDTH] = ph.flow.width if math.isfinite(ph.flow.width) else 1.0
-        par[P_KT] = K_B * ph.temperature
-        self.par = par
+        # the forces of the method: the overdamped steps take the drag as their mobility
+        # and the noise as their random displacement; Newton-Euler adds the noise itself
+        absorbed = {"overdamped": MOBILITY_TERMS, "drag_exact": {DRAG}}.get(method, {BROWNIAN})
+        self.brownian = BROWNIAN in ph.terms
+        self.switches = Switches(terms=switches(ph.terms - absorbed), brownian=self.brownian,
+                                 dim2=ph.dim == 2, fast=bool(FAST_PATHS),
+                                 saturated=ph.magnetization == "saturated")
         self.flow_code = int(flow_code(ph))
         self.wall_code = int(WALL_CODES[ph.walls.kind])
-        self.gvec = np.ascontiguousarray(ph.gravity, dtype=np.float64)
+        self.params = Params(
+            method=self.code, flow_code=self.flow_code, wall_code=self.wall_code,
+            viscosity=float(ph.viscosity), lambda_f=float(ph.lambda_f), lambda_m=float(ph.lambda_m),
+            fluid_density=float(ph.fluid_density),
+            dipole_cutoff2=float(ph.dipole_cutoff ** 2 if math.isfinite(ph.dipole_cutoff) else np.inf),
+            vdw_cutoff=float(ph.vdw_cutoff), vdw_min_gap=float(ph.vdw_min_gap),
+            hamaker_scale=float(ph.hamaker_scale), stiffness_scale=float(ph.contact_stiffness_scale),
+            normal_damping=float(ph.normal_damping), tangential_stiffness=float(ph.tangential_stiffness),
+            tangential_damping=float(ph.tangential_damping),
+            friction=-1.0 if ph.friction is None else float(ph.friction),
+            half_width=float(0.5 * ph.walls.width), mean_speed=float(ph.flow.mean_speed_at(0.0)),
+            flow_width=float(ph.flow.width if math.isfinite(ph.flow.width) else 1.0),
+            kT=float(K_B * ph.temperature))
         c = np.ascontiguousarray
-        self._arrays = (c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
-                        c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
-                        c(p.youngs_modulus, float), c(p.poisson_ratio, float))
+        self.spheres = Spheres(c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
+                               c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
+                               c(p.youngs_modulus, float), c(p.poisson_ratio, float))
         n = p.n
         # persistent kernel arguments (the same objects on every call: mrinav.jit.Bound)
         self.kmax = n * (n - 1) // 2 if n <= 64 else 16 * n
-        self._pos, self._vel, self._om, self._mom = (np.zeros((n, 3)) for _ in range(4))
-        self._pairs = np.zeros((max(self.kmax, 1), 2), dtype=np.int64)
-        self._zeta = np.zeros((max(self.kmax, 1), 3))
-        self._wz = np.zeros((n, 3))
-        self._b0 = np.zeros(3)
-        self._grad = np.zeros((3, 3))
-        self._ictl = np.zeros(7, dtype=np.int64)
-        self._ictl[I_METHOD] = self.code
-        self._ictl[I_FLOW] = self.flow_code
-        self._ictl[I_WALL] = self.wall_code
-        self._ctl = np.zeros(3)
-        self.noise = np.zeros((0, 2, n, 3))
         km = max(self.kmax, 1)
-        force, torque = np.zeros((n, 3)), np.zeros((n, 3))
-        # scratch of the loop (it allocates nothing): start, index, bounds, ebuf, ncont, offs,
-        # force, torque and their [1, N, 3] views, e_f, e_g, x, v, w, nv, nw, m0, empty noise,
-        # pairs_b, zeta_p, zeta_b, slip, fc, tci, tcj, e_c, rel, wz_new, wslip, e_w, relw
-        self._scratch = (np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros((1, 2)),
-                         np.zeros(n, np.int64), np.zeros(n + 1, np.int64), force, torque,
-                         force.reshape(1, n, 3), torque.reshape(1, n, 3), np.zeros(n), np.zeros(n),
-                         *(np.zeros((n, 3)) for _ in range(5)), np.zeros(3), np.zeros((0, 3)),
-                         np.zeros((km, 2), np.int64), *(np.zeros((km, 3)) for _ in range(6)), np.zeros(km),
-                         np.zeros(km), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n))
+        self.dynamic = Dynamic(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)),
+                               np.zeros((km, 2), dtype=np.int64), np.zeros((km, 3)), np.zeros((n, 3)))
+        self.field = Field(np.zeros(3), np.zeros((3, 3)), np.ascontiguousarray(ph.gravity, dtype=np.float64))
+        self.control = np.zeros(1, dtype=CONTROL)
+        self.noise = np.zeros((0, 2, n, 3))
+        self._scratch = Scratch.allocate(n, self.kmax)
         self._bind()
 
     def _bind(self):
-        from mrinav.jit import Bound
-        self._call = Bound(advance_kernel, self._ictl, self._ctl, self._pos, self._vel, self._om, self._mom,
-                           self._pairs, self._zeta, self._wz, *self._arrays, self._b0, self._grad, self.gvec,
-                           self.flags, self.par, self.noise, *self._scratch)
+        self._call = Bound(advance_kernel, self.control, self.dynamic, self.spheres, self.switches, self.params,
+                           self.field, self.noise, self._scratch)
 
     def noise_shape(self, n_steps: int) -> tuple:
         """Shape of the standard-normal draws :meth:`advance` needs for ``n_steps`` steps."""
@@ -490,41 +590,43 @@ class MultiStep:
                     self.noise[:n_steps] = noise
             elif self.noise.shape[0] < n_steps:
                 raise ValueError("noise: Brownian motion is on; pass the draws or call draw_noise first")
-        self._b0[:] = ph.B0 if b0 is None else b0
-        self._grad[:] = ph.gradient if grad is None else grad
-        self._pos[:] = state.positions
-        self._vel[:] = state.velocities
-        self._om[:] = state.omegas
-        if state.moments is not None and np.shape(state.moments) == self._pos.shape:
-            self._mom[:] = state.moments
+        fld, dyn = self.field, self.dynamic
+        fld.b0[:] = ph.B0 if b0 is None else b0
+        fld.grad[:] = ph.gradient if grad is None else grad
+        dyn.pos[:] = state.positions
+        dyn.vel[:] = state.velocities
+        dyn.om[:] = state.omegas
+        if state.moments is not None and np.shape(state.moments) == dyn.pos.shape:
+            dyn.mom[:] = state.moments
         hist = state.contacts
         k = hist.pairs.shape[0]
         if k > self.kmax:
             raise ValueError(f"compiled loop: {k} contacts exceed its buffer of {self.kmax}")
-        self._pairs[:k] = hist.pairs
-        self._zeta[:k] = hist.zeta
-        if hist.wall_zeta is not None and np.shape(hist.wall_zeta) == self._wz.shape:
-            self._wz[:] = hist.wall_zeta
+        dyn.pairs[:k] = hist.pairs
+        dyn.zeta[:k] = hist.zeta
+        if hist.wall_zeta is not None and np.shape(hist.wall_zeta) == dyn.wall_zeta.shape:
+            dyn.wall_zeta[:] = hist.wall_zeta
         else:
-            self._wz[:] = 0.0
-        ic, c = self._ictl, self._ctl
-        ic[I_STEPS] = n_steps
-        ic[I_K] = k
-        c[C_T] = state.t
-        c[C_DT] = dt
+            dyn.wall_zeta[:] = 0.0
+        ctl = self.control[0]
+        ctl["steps"] = n_steps
+        ctl["k"] = k
+        ctl["t"] = state.t
+        ctl["dt"] = dt
         self._call()
-        if ic[I_STATUS] == CAPACITY:
+        if ctl["status"] == CAPACITY:
             raise ValueError(f"compiled loop: more contacts than its buffer of {self.kmax}")
-        k = int(ic[I_K])
-        walls = bool(self.flags[F_WALL]) and self.wall_code != 0
-        new = State(float(c[C_T]), self._pos.copy(), self._vel.copy(), self._om.copy(), self._mom.copy(),
-                    ContactHistory(self._pairs[:k].copy(), self._zeta[:k].copy(),
-                                   self._wz.copy() if walls else None))
-        return new, int(ic[I_STATUS]), float(c[C_OVERLAP]), int(ic[I_TAKEN])
+        k = int(ctl["k"])
+        walls = self.switches.terms.wall and self.wall_code != 0
+        new = State(float(ctl["t"]), dyn.pos.copy(), dyn.vel.copy(), dyn.om.copy(), dyn.mom.copy(),
+                    ContactHistory(dyn.pairs[:k].copy(), dyn.zeta[:k].copy(),
+                                   dyn.wall_zeta.copy() if walls else None))
+        return new, int(ctl["status"]), float(ctl["overlap"]), int(ctl["taken"])
 
 
 refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws", "mrinav.dem.kernels",
                           "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
                           "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
 
-__all__ = ["METHODS", "MAX_PARTICLES", "OK", "NON_FINITE", "advance_kernel", "unsupported", "MultiStep"]
+__all__ = ["METHODS", "MAX_PARTICLES", "OK", "NON_FINITE", "CAPACITY", "CONTROL", "Switches", "Params", "Spheres",
+           "Dynamic", "Field", "Scratch", "advance_kernel", "unsupported", "MultiStep"]
