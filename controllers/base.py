@@ -154,22 +154,32 @@ class PriorKnowledge:
     body: Any
     """The nominal body (:class:`mrinav.nav.body.Body`) of the first agglomerate."""
     mobility: float
-    """Nominal magnetophoretic mobility in the root [m/s per T/m] (the tracker's μ)."""
+    """Nominal magnetophoretic mobility in the root [m/s per T/m] (the tracker's μ, its
+    input matrix ``B``)."""
     target_leaf: int | None
     """The target leaf segment, or None when the scenario draws it at each reset."""
     route: tuple | None
     """Segments from the root to the target leaf (None with a random target)."""
     gravity: np.ndarray
     """Gravitational acceleration [m/s²] (the scanner's orientation is known)."""
-    fields: dict
-    """Observation layout (:func:`mrinav.envs._core.obs_fields`)."""
-    scales: tuple
-    """(R0 [m], L0 [m], v0 [m/s]): root radius, root length, root mean speed — the
-    observation's units."""
+    layout: Any
+    """The environment's observation layout (:class:`mrinav.envs.ObservationLayout`: field
+    names, slices, units, the scales R0, L0, v0)."""
     limits: CommandLimits
     """The playable command set."""
     kf: dict = field(repr=False, default_factory=dict)
     """The tracker's linear model ``F, B, H, Q, R`` (:func:`mrinav.nav.tracking.kf_model`)."""
+
+    @property
+    def fields(self) -> dict:
+        """``{name: [slice per body] or slice}`` of the observation (:meth:`ObservationLayout.slices`)."""
+        return self.layout.slices()
+
+    @property
+    def scales(self) -> tuple:
+        """(R0 [m], L0 [m], v0 [m/s]): root radius, root length, root mean speed — the
+        observation's units (:attr:`ObservationLayout.scales`)."""
+        return tuple(self.layout.scales)
 
     @property
     def cycle_time(self) -> float:
@@ -211,24 +221,22 @@ class PriorKnowledge:
 
     @classmethod
     def from_scenario(cls, scn, privileged: bool = False, max_change: float | None = None) -> "PriorKnowledge":
-        from mrinav.envs._core import obs_fields
-        from mrinav.nav.tracking import kf_model
+        """What a controller knows of ``scn``, taken from the environment's own records
+        (:func:`mrinav.envs.navigate.core_params`: the vessel map's arrays, the tracker's
+        model, the observation layout and its scales)."""
+        from mrinav.envs._core import observation_layout
+        from mrinav.envs.navigate import core_params
 
-        tree, flow = scn.tree, scn.flow
-        d = tree.dim
+        tree = scn.tree
+        p = core_params(scn, bool(privileged))
         target = None if scn.target == "random" else int(scn.target)
         route = tuple(int(s) for s in tree.route(target)) if target is not None else None
-        mob = scn.mobility()
-        return cls(dim=d, n_bodies=len(scn.bodies), privileged=bool(privileged), tree=tree,
-                   arrays=vessels.tree_arrays(tree, flow), scanner=scn.scanner, tracking=scn.tracking,
-                   body=scn.bodies[0], mobility=float(mob), target_leaf=target, route=route,
-                   gravity=np.asarray(scn.gravity, dtype=float).copy(),
-                   fields=obs_fields(d, len(scn.bodies), bool(privileged), getattr(scn, "ladder", None)),
-                   scales=(float(tree.radii[tree.root]), float(tree.lengths[tree.root]),
-                           float(flow.mean_speeds[tree.root])),
-                   limits=CommandLimits.from_scanner(scn.scanner, d, max_change),
-                   kf=kf_model(d, scn.scanner.repetition_time, mob, scn.tracking.process_noise,
-                               scn.tracking.noise_std))
+        return cls(dim=p.dim, n_bodies=p.n_bodies, privileged=bool(privileged), tree=tree, arrays=p.tree,
+                   scanner=scn.scanner, tracking=scn.tracking, body=scn.bodies[0],
+                   mobility=float(p.kf.B[0, 0]),
+                   target_leaf=target, route=route, gravity=np.asarray(p.gvec, dtype=float).copy(),
+                   layout=observation_layout(p, getattr(scn, "ladder", None), getattr(scn, "swarm", None)),
+                   limits=CommandLimits.from_scanner(scn.scanner, p.dim, max_change), kf=dict(p.kf._asdict()))
 
 
 @dataclass(frozen=True)
@@ -288,25 +296,27 @@ def route_child(children, dirs, segment: int, normal) -> int | None:
 
 
 def read_observation(obs, knowledge: PriorKnowledge) -> list[BodyView]:
-    """The observation as one :class:`BodyView` per body (SI units)."""
+    """The observation as one :class:`BodyView` per body (SI units, through the environment's
+    :class:`~mrinav.envs.ObservationLayout`)."""
     o = np.asarray(obs, dtype=np.float64)
-    f = knowledge.fields
-    r0, l0, v0 = knowledge.scales
+    lay = knowledge.layout
     out = []
     for i in range(knowledge.n_bodies):
-        def g(name, i=i):
-            return o[f[name][i]]
-        R = float(g("radius")[0]) * r0
+        def v(name, i=i):
+            return lay.value(o, name, i)
+
+        def si(name, i=i):
+            return lay.si(o, name, i)
         kw = {}
         if knowledge.privileged:
-            kw = dict(true_lateral_fraction=g("true_lateral").copy(), true_axial=float(g("true_axial")[0]),
-                      true_on_route=bool(g("true_on_route")[0] > 0.5))
-        out.append(BodyView(axial=float(g("axial")[0]), lateral=g("lateral") * R, velocity=g("velocity") * v0,
-                            position_std=g("position_std") * R, direction=g("direction").copy(), radius=R,
-                            mean_speed=float(g("mean_speed")[0]) * v0, length=float(g("length")[0]) * l0,
-                            on_route=bool(g("on_route")[0] > 0.5), divider_normal=g("divider_normal").copy(),
-                            divider_offset=float(g("divider_offset")[0]) * R,
-                            to_segment_end=float(g("to_segment_end")[0]) * l0, **kw))
+            kw = dict(true_lateral_fraction=v("true_lateral").copy(), true_axial=float(v("true_axial")[0]),
+                      true_on_route=bool(v("true_on_route")[0] > 0.5))
+        out.append(BodyView(axial=float(v("axial")[0]), lateral=si("lateral"), velocity=si("velocity"),
+                            position_std=si("position_std"), direction=v("direction").copy(),
+                            radius=float(si("radius")[0]), mean_speed=float(si("mean_speed")[0]),
+                            length=float(si("length")[0]), on_route=bool(v("on_route")[0] > 0.5),
+                            divider_normal=v("divider_normal").copy(), divider_offset=float(si("divider_offset")[0]),
+                            to_segment_end=float(si("to_segment_end")[0]), **kw))
     return out
 
 

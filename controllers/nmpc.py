@@ -52,7 +52,7 @@ solution shifted by one cycle. A failed or over-budget solve falls back to the s
 previous plan (or a push toward the target side) and is counted in :attr:`NMPC.stats`.
 Without a divider ahead (target leaf, or off the route) it returns zero without solving.
 
-Information used: the observation (:func:`mrinav.envs._core.obs_fields`: the estimate's
+Information used: the observation (:class:`mrinav.envs.ObservationLayout`: the estimate's
 position and velocity, its standard deviations, the segment descriptors, the route flag,
 the divider ahead and, where the rung has them, the divider after it and the heating
 budget), the vessel map (to place the estimate and to continue the route across
@@ -72,7 +72,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrinav import laws
-from mrinav.envs._core import obs_fields
+from mrinav.envs._core import observation_layout
+from mrinav.envs.navigate import core_params
 from mrinav.nav.scanner import (gradient_pulses_ref, heat_budget, heat_cap, heat_caps, heat_never_binds, heat_of_load,
                                 heat_weight, pulse_integral_ref)
 
@@ -251,13 +252,12 @@ class NMPC:
         self.tr = m.repetition_time
         self.tp = float(scenario.scanner.propulsion_time)
         self.budget = self.tr if s.time_budget is None else float(s.time_budget)
-        self.fields = obs_fields(self.dim, 1, s.oracle, scenario.ladder)
-        ta = self.ta = m.tree_arrays
-        tree = scenario.tree
-        self.root = int(tree.root)
-        self.r0 = float(ta.radii[self.root])
-        self.l0 = float(ta.lens[self.root])
-        self.v0 = float(ta.vmean[self.root])
+        #: the environment's observation layout (:class:`mrinav.envs.ObservationLayout`)
+        self.layout = observation_layout(core_params(scenario, s.oracle), scenario.ladder, scenario.swarm)
+        self.fields = self.layout.slices()
+        self.ta = m.tree_arrays
+        self.root = int(scenario.tree.root)
+        self.r0, self.l0, self.v0 = self.layout.scales
         self.scanner_params = scenario.scanner.params()
         self.grms2 = float(heat_of_load(1.0, self.scanner_params.rms_gradient))    # G_rms² [T²/m²]
         ph = scenario.motion_plan()["phys"]

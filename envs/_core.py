@@ -54,6 +54,7 @@ from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm
 from mrinav.jit import Bound, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
 from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref
 from .ladder import extras as ladder_extras, reset_ladder, write_extras
+from .layout import ObservationLayout
 from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
                                  measure_one, measure_ref, tracker_batch, tracker_batch_iso, tracker_step_ref)
 
@@ -67,37 +68,25 @@ OBS_BOUND = 100.0
 
 
 def obs_size(dim: int, n_bodies: int, privileged: bool, ladder=None, swarm=None) -> int:
-    """Length of the observation vector (see the environment docstring); ``ladder``: the
-    scenario's :class:`~mrinav.envs.ladder.LadderOptions` (its columns are appended);
-    ``swarm``: its :class:`~mrinav.nav.swarm.SwarmOptions` (2 columns per body slot appended:
-    visible, magnetic volume fraction)."""
-    per = 6 * dim + 8 + ((2 + dim) if privileged else 0)
-    return (n_bodies * per + dim + (ladder.obs_size(dim, n_bodies) if ladder is not None else 0)
-            + (2 * n_bodies if swarm is not None else 0))
+    """Length of the observation vector (:attr:`mrinav.envs.layout.ObservationLayout.size`);
+    ``ladder``: the scenario's :class:`~mrinav.envs.ladder.LadderOptions` (its columns are
+    appended); ``swarm``: its :class:`~mrinav.nav.swarm.SwarmOptions` (2 columns per body
+    slot appended: visible, magnetic volume fraction)."""
+    return ObservationLayout.build(dim, n_bodies, privileged, ladder, swarm).size
 
 
 def obs_fields(dim: int, n_bodies: int, privileged: bool, ladder=None, swarm=None) -> dict:
-    """Slices of the named observation fields: ``{name: [slice per body]}`` plus ``last_action``."""
-    names = [("axial", 1), ("lateral", dim), ("velocity", dim), ("position_std", dim), ("velocity_std", dim),
-             ("direction", dim), ("radius", 1), ("mean_speed", 1), ("length", 1), ("on_route", 1),
-             ("divider_normal", dim), ("divider_offset", 1), ("to_segment_end", 1), ("route_remaining", 1)]
-    if privileged:
-        names += [("true_axial", 1), ("true_lateral", dim), ("true_on_route", 1)]
-    per = sum(n for _, n in names)
-    out: dict = {name: [] for name, _ in names}
-    for i in range(n_bodies):
-        o = i * per
-        for name, n in names:
-            out[name].append(slice(o, o + n))
-            o += n
-    out["last_action"] = slice(n_bodies * per, n_bodies * per + dim)
-    if ladder is not None:
-        out.update(ladder.obs_fields(dim, n_bodies, n_bodies * per + dim))
-    if swarm is not None:
-        o = n_bodies * per + dim + (ladder.obs_size(dim, n_bodies) if ladder is not None else 0)
-        out["visible"] = [slice(o + 2 * i, o + 2 * i + 1) for i in range(n_bodies)]
-        out["magnetic_fraction"] = [slice(o + 2 * i + 1, o + 2 * i + 2) for i in range(n_bodies)]
-    return out
+    """Slices of the named observation fields: ``{name: [slice per body]}`` plus ``last_action``
+    (:meth:`mrinav.envs.layout.ObservationLayout.slices`)."""
+    return ObservationLayout.build(dim, n_bodies, privileged, ladder, swarm).slices()
+
+
+def observation_layout(params, ladder=None, swarm=None) -> ObservationLayout:
+    """The :class:`~mrinav.envs.layout.ObservationLayout` of a core's observations
+    (``params``: :class:`CoreParams`; scales R0, L0, v0 from ``params.scales``)."""
+    sc = params.scales
+    return ObservationLayout.build(params.dim, params.n_bodies, params.privileged, ladder, swarm,
+                                   (sc.root_radius, sc.root_length, sc.reference_speed))
 
 
 class Route(NamedTuple):

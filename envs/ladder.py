@@ -82,21 +82,6 @@ class LadderOptions:
     def obs_size(self, dim: int, n_bodies: int) -> int:
         return (dim if self.heat_obs else 0) + (n_bodies * (dim + 2) if self.route_obs else 0)
 
-    def obs_fields(self, dim: int, n_bodies: int, offset: int) -> dict:
-        out: dict = {}
-        o = offset
-        if self.heat_obs:
-            out["heat_budget"] = slice(o, o + dim)
-            o += dim
-        if self.route_obs:
-            out["next2_divider_normal"], out["next2_divider_offset"], out["next2_distance"] = [], [], []
-            for _ in range(n_bodies):
-                out["next2_divider_normal"].append(slice(o, o + dim))
-                out["next2_divider_offset"].append(slice(o + dim, o + dim + 1))
-                out["next2_distance"].append(slice(o + dim + 1, o + dim + 2))
-                o += dim + 2
-        return out
-
 
 def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
     """Set the heat state (and cardiac phase) of the environments in ``mask`` after a reset."""

@@ -15,7 +15,7 @@ from mrinav.nav.tracking import KFModel, MeasurementNoise, Prior, isotropic_para
 
 from ._checks import check_actions
 from ._core import (EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, CoreParams, NavigateCore, Scales, Start,
-                    _observe_batch, obs_size, route_tables)
+                    _observe_batch, observation_layout, route_tables)
 from .ladder import write_extras
 from .scenarios import Scenario, apply_overrides, resolve_scenario
 
@@ -245,7 +245,17 @@ class NavigateEnv(gym.Env):
     | next 3 | divider offset / R toward that side, distance to the segment end / L0, remaining route fraction | - |
     | privileged only: next 2 + dim | true s/L, true lateral offset / R, true segment on route | - |
 
-    followed by the last applied (clipped) command (``dim``).
+    followed by the last applied (clipped) command (``dim``). ``env.observation_layout``
+    (:class:`mrinav.envs.ObservationLayout`) names every field with its slices, unit and
+    whether it is privileged, including the fields a scenario appends (docs/environments.md).
+
+    ## Info
+
+    ``info`` carries ground truth for logging and evaluation (the true segment, the outcome,
+    the reward parts, with ``privileged`` the true positions); a controller may see only
+    ``target_segment``, ``sim_time_s`` and ``gradient_T_per_m``
+    (:data:`mrinav.envs.INFO_FIELDS` lists every key and whether a controller may see it;
+    :class:`mrinav.envs.wrappers.ObservableInfo` strips the rest).
 
     ## Rewards
 
@@ -360,7 +370,9 @@ class NavigateEnv(gym.Env):
         self._episode_body = None
         d = self.params.dim
         self.action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
+        #: names, slices and units of the observation's fields (:class:`mrinav.envs.ObservationLayout`)
+        self.observation_layout = observation_layout(self.params, self.scenario.ladder, self.scenario.swarm)
+        n = self.observation_layout.size
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self._history: list[dict] = []
         self._seeded = False

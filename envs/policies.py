@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._core import obs_fields
+from .layout import ObservationLayout
 
 
 def zero_policy(obs: np.ndarray, dim: int, n_bodies: int = 1, privileged: bool = False) -> np.ndarray:
@@ -23,8 +23,8 @@ def zero_policy(obs: np.ndarray, dim: int, n_bodies: int = 1, privileged: bool =
 
 def push_policy(obs: np.ndarray, dim: int, n_bodies: int = 1, privileged: bool = False) -> np.ndarray:
     """Full gradient toward the target side of the next flow divider [dim] float32."""
-    f = obs_fields(dim, n_bodies, privileged)
-    n = np.mean([obs[s] for s in f["divider_normal"]], axis=0)
+    f = ObservationLayout.build(dim, n_bodies, privileged)["divider_normal"]
+    n = np.mean([obs[s] for s in f.slices], axis=0)
     norm = float(np.linalg.norm(n))
     if norm < 1e-6:
         return np.zeros(dim, dtype=np.float32)

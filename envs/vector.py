@@ -28,7 +28,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._checks import check_actions
-from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, obs_size
+from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, observation_layout
 from .navigate import (_target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights,
                        swarm_core_params)
 from .scenarios import Scenario, resolve_scenario
@@ -66,7 +66,9 @@ class NavigateVectorEnv(VectorEnv):
         d = self.params.dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        n = obs_size(d, self.params.n_bodies, self.privileged, self.scenario.ladder, self.scenario.swarm)
+        #: names, slices and units of the observation's fields (:class:`mrinav.envs.ObservationLayout`)
+        self.observation_layout = observation_layout(self.params, self.scenario.ladder, self.scenario.swarm)
+        n = self.observation_layout.size
         self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)

@@ -33,9 +33,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import NormalizeObservation
 
-#: The ``info`` keys a real controller may see: the target it is asked to reach, the
-#: scanner's clock and the gradient the scanner actually played out (its own output).
-OBSERVABLE_INFO = ("target_segment", "sim_time_s", "gradient_T_per_m")
+#: The ``info`` keys a real controller may see (:data:`mrinav.envs.layout.INFO_FIELDS`): the
+#: target, the scanner's clock and the gradient the scanner played out (its own output).
+from .layout import OBSERVABLE_INFO
 
 
 class ObservableInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -53,9 +53,7 @@ class RlController(Controller):
         scn = self._scenario_name
         if pol.scenario != scn:
             raise NotApplicable(f"rl:{self.policy_path} was trained on {pol.task}; it does not act in {scn!r}")
-        from mrinav.envs._core import obs_size
-
-        n = obs_size(self.knowledge.dim, self.knowledge.n_bodies, self.knowledge.privileged, self._ladder)
+        n = self.knowledge.layout.size
         if pol.obs_size != n or pol.action_dim != self.knowledge.dim:
             raise NotApplicable(f"rl:{self.policy_path}: observation {pol.obs_size}, action {pol.action_dim}; "
                                 f"{scn!r} has {n}, {self.knowledge.dim}")
@@ -63,7 +61,6 @@ class RlController(Controller):
 
     def __init__(self, scenario, **settings):
         self._scenario_name = scenario.name
-        self._ladder = scenario.ladder
         super().__init__(scenario, **settings)
 
     def command(self, observation: np.ndarray) -> np.ndarray:
