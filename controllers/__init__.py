@@ -7,10 +7,10 @@ docs/controllers.md.
 """
 
 from .base import (LAZY_MODULES, PRIVILEGED_NAMES, BodyView, CommandLimits, Controller, ControllerProtocol,
-                   NoSettings, PriorKnowledge, controller_names, get_factory, is_privileged, make_controller,
-                   read_observation, register_controller, unregister_controller)
+                   NoSettings, PriorKnowledge, controller_names, controller_source, get_factory, is_privileged,
+                   make_controller, read_observation, register_controller, unregister_controller)
 
 __all__ = ["Controller", "ControllerProtocol", "CommandLimits", "PriorKnowledge", "BodyView", "NoSettings",
            "read_observation", "register_controller", "unregister_controller", "make_controller", "controller_names",
-           "get_factory",
+           "get_factory", "controller_source",
            "is_privileged", "LAZY_MODULES", "PRIVILEGED_NAMES"]

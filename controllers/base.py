@@ -36,7 +36,9 @@ limit for scanners that do not return to zero (off by default).
 imported; while that module does not exist they are listed as unavailable. Names of the
 form ``PREFIX:ARGUMENT`` resolve through a prefix: ``rl:PATH`` (a trained policy, see
 :mod:`mrinav.rl.controller`) imports the module of :data:`PREFIX_MODULES`, which registers a
-resolver ``ARGUMENT -> factory`` with :func:`register_prefix`.
+resolver ``ARGUMENT -> factory`` with :func:`register_prefix`; ``py:package.module:factory``
+imports a factory by its import path. Installed packages add names through the entry-point
+group ``mrinav.controllers`` (:mod:`mrinav.controllers.outside`).
 """
 
 from __future__ import annotations
@@ -443,8 +445,20 @@ def _prefix_factory(name: str) -> Factory:
                               f"install the rl extra: pip install 'mrinav[rl]')") from None
     if prefix not in _PREFIXES:
         raise ConfigError(f"controller = {name!r}: unknown prefix {prefix!r} (allowed "
-                          f"{', '.join(p + ':…' for p in PREFIX_MODULES)})")
+                          f"{', '.join(p + ':…' for p in dict.fromkeys([*PREFIX_MODULES, *_PREFIXES]))})")
     return _PREFIXES[prefix](arg)
+
+
+def _import_path_factory(path: str) -> Factory:
+    from .outside import import_factory
+
+    return import_factory(path)
+
+
+#: ``py:package.module:factory``: a factory by import path, resolved in every process.
+_PREFIXES["py"] = _import_path_factory
+#: Names loaded from entry points (listed with the entry points, after the shipped names).
+_ENTRY_POINT_NAMES: set[str] = set()
 
 
 def register_controller(name: str, factory: Factory, *, replace: bool = False) -> None:
@@ -476,15 +490,19 @@ def _load_lazy(name: str) -> None:
 
 
 def controller_names(include_unavailable: bool = False) -> list[str]:
-    """Registered names, plus the lazy ones whose module exists (or all, if asked)."""
+    """Registered names, plus the lazy ones whose module exists (or all, if asked), plus the
+    installed entry points of the group ``mrinav.controllers`` (:mod:`mrinav.controllers.outside`)."""
+    from .outside import entry_point_names
+
     _ensure_baselines()
     # a fixed order whatever was imported first: the baselines, the lazy names, then the rest
     names = [n for n in BASELINE_ORDER if n in _REGISTRY]
     names += [n for n in LAZY_MODULES if n in _REGISTRY and n not in names]
-    names += [n for n in _REGISTRY if n not in names]
+    names += [n for n in _REGISTRY if n not in names and n not in _ENTRY_POINT_NAMES]
     for n, mod in LAZY_MODULES.items():
         if n not in names and (include_unavailable or _module_exists(mod)):
             names.append(n)
+    names += [n for n in entry_point_names() if n not in names]
     return names
 
 
@@ -494,13 +512,28 @@ def get_factory(name: str) -> Factory:
     if ":" in name:
         return _prefix_factory(name)
     _load_lazy(name)
+    if name not in _REGISTRY and name not in LAZY_MODULES:
+        from .outside import load_entry_point
+
+        factory = load_entry_point(name)           # an installed package's controller
+        if factory is not None:
+            _REGISTRY[name] = factory
+            _ENTRY_POINT_NAMES.add(name)
     if name not in _REGISTRY:
         extra = ""
         if name in LAZY_MODULES:
             extra = f" ({name!r} is provided by {LAZY_MODULES[name]}, which is not installed)"
         raise ConfigError(f"controller = {name!r}: allowed {', '.join(controller_names())}, "
-                          f"rl:PATH{extra}")
+                          f"rl:PATH, py:package.module:factory{extra}")
     return _REGISTRY[name]
+
+
+def controller_source(name: str) -> dict:
+    """Where the controller ``name`` comes from, JSON-ready (import path or entry point,
+    distribution, version, module hash: :func:`mrinav.controllers.outside.source_of`)."""
+    from .outside import source_of
+
+    return source_of(name, get_factory(name))
 
 
 def make_controller(name: str, scenario, **settings: Any) -> Controller:
@@ -535,4 +568,4 @@ def _ensure_baselines() -> None:
 __all__ = ["Controller", "ControllerProtocol", "CommandLimits", "PriorKnowledge", "BodyView", "NoSettings",
            "read_observation", "scale_into_box", "register_controller", "unregister_controller", "make_controller", "controller_names",
            "get_factory", "is_privileged", "LAZY_MODULES", "PRIVILEGED_NAMES", "PREFIX_MODULES", "NotApplicable",
-           "register_prefix"]
+           "register_prefix", "controller_source"]

@@ -35,6 +35,13 @@ rows (:func:`robustness`) give every controller's success per condition with the
 change against nominal and the exact sign-test p-value of that change
 (:func:`mrinav.stats.sign_test`).
 
+**Controllers from outside mrinav** (:mod:`mrinav.controllers.outside`): a controller name
+``py:package.module:factory`` or an installed entry point of the group ``mrinav.controllers``
+is resolved by name in every process that builds it — the benchmark's own, each pool
+process and each Dask worker — so a user's controller runs on every runner as long as its
+package is importable there. ``controllers[name]["source"]`` records where each came from
+(:func:`controller_provenance`), ``provenance`` the versions of this run.
+
 **Controllers that do not apply.** A controller whose factory raises
 :class:`mrinav.controllers.base.NotApplicable` for a rung (an ``rl:`` policy trained for
 another task) is skipped on that rung (``report["skipped"]``).
@@ -82,7 +89,9 @@ class EpisodeTask(Record):
     """Scenario rung (a preset name of ``mrinav.envs.scenarios.SCENARIOS``) or its task id
     ``mrinav/Navigate-<scenario>-v0``."""
     controller: str
-    """Controller name (``mrinav.controllers.controller_names()``) or ``rl:PATH``."""
+    """Controller name (``mrinav.controllers.controller_names()``: shipped, registered or an
+    installed entry point of the group ``mrinav.controllers``), ``rl:PATH`` or
+    ``py:package.module:factory`` (resolved by import in the worker)."""
     seed: int | None = Field(None, ge=0, le=2**32 - 1)
     """One episode (or bolus train) seed; give ``seed`` or ``seeds``."""
     seeds: list[int] | None = Field(None, min_length=1, max_length=100_000)
@@ -407,6 +416,7 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                 continue
             applicable[(s, c)] = True
             entry = described.setdefault(c, {"privileged": desc["privileged"], "settings": desc["settings"],
+                                             "source": controller_provenance(c, desc.get("settings")),
                                              "design": {}})
             entry["design"][s] = desc["design"]
     nbol = {s: boluses_for(s, boluses, sovs.get(s)) for s in scenarios}
@@ -458,12 +468,14 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
         "results": cells,
         "scenarios": [{**scenario_summary(s, sovs.get(s)), "boluses": nbol[s]} for s in scenarios],
         "controllers": described,
+        "provenance": _provenance(),
         "protocol": {"seeds": seeds, "seed_rule": f"evaluation seeds {EVAL_SEED_BASE} + S + i, i < N (S = {seed}); "
                      f"tuning/training seeds < {EVAL_SEED_BASE}; paired: the same seeds for every controller "
                      f"and every condition", "episodes": episodes, "max_steps": max_steps, "workers": workers,
                      "jobs": jobs, "scheduler": scheduler, "chunk": chunk,
                      "boluses": {s: nbol[s] for s in scenarios}, "conditions": conditions,
-                     "condition_text": {k: _condition_text(k) for k in conditions}},
+                     "condition_text": {k: _condition_text(k) for k in conditions},
+                     "mrinav_version": _provenance()["mrinav"]},
         "skipped": skipped,
         "sweep": {"kind": KIND, "kind_version": KIND_VERSION,
                   "runner": "serial" if "serial" in runner else "pool" if "jobs" in runner else "dask",
@@ -475,6 +487,83 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
     if len(conditions) > 1:
         report["robustness"] = robustness(report)
     return report, times
+
+
+def settings_sha256(settings: dict | None) -> str:
+    """SHA-256 of a controller's validated settings as canonical JSON (sorted keys): two rows
+    with the same hash ran the same settings, defaults included."""
+    import hashlib
+    import json
+
+    text = json.dumps(settings or {}, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def controller_provenance(controller: str, settings: dict | None) -> dict:
+    """The report's ``controllers[name]["source"]``: where the controller comes from
+    (:func:`mrinav.controllers.controller_source`: ``kind`` import_path / entry_point /
+    mrinav / registered, the import path or entry point, distribution, version, module hash),
+    the ``settings_sha256`` of its validated settings and, for ``rl:`` policies, the
+    ``policy_sha256`` of the policy file and record."""
+    from mrinav.controllers import controller_source
+
+    out = dict(controller_source(controller))
+    out["settings_sha256"] = settings_sha256(settings)
+    digest = _policy_digest(controller)
+    if digest is not None:
+        out["kind"], out["policy"], out["policy_sha256"] = "rl_policy", controller[3:], digest
+    return out
+
+
+def _provenance() -> dict:
+    from mrinav.sweep.provenance import environment
+
+    return dict(environment())
+
+
+def _settings_fields(settings_cls) -> list[dict]:
+    """Fields of a settings record: name, type, default, allowed range and docstring."""
+    import annotated_types as at
+
+    rows = []
+    for fname, f in settings_cls.model_fields.items():
+        lo = hi = None
+        lo_open = hi_open = False
+        for m in f.metadata:
+            if isinstance(m, at.Ge):
+                lo = m.ge
+            elif isinstance(m, at.Gt):
+                lo, lo_open = m.gt, True
+            elif isinstance(m, at.Le):
+                hi = m.le
+            elif isinstance(m, at.Lt):
+                hi, hi_open = m.lt, True
+        rng = None
+        if lo is not None or hi is not None:
+            rng = (("(" if lo_open else "[") + ("-inf" if lo is None else f"{lo:g}") + ", "
+                   + ("inf" if hi is None else f"{hi:g}") + (")" if hi_open else "]"))
+        ann = f.annotation
+        rows.append({"name": fname, "type": getattr(ann, "__name__", None) or str(ann).replace("typing.", ""),
+                     "default": f.get_default(call_default_factory=True), "range": rng,
+                     "doc": (f.description or "").strip().split("\n")[0]})
+    return rows
+
+
+def controller_catalog(names: list[str] | None = None) -> list[dict]:
+    """Every controller name (default: :func:`mrinav.controllers.controller_names`) with
+    ``privileged``, ``source`` (:func:`mrinav.controllers.controller_source`, without building
+    it) and ``settings`` (:func:`_settings_fields` of the factory's ``Settings`` record; None
+    when the factory declares none)."""
+    from mrinav.controllers import controller_names, controller_source, get_factory, is_privileged
+
+    out = []
+    for n in (controller_names() if names is None else names):
+        f = get_factory(n)
+        settings_cls = getattr(f, "Settings", None)
+        fields = _settings_fields(settings_cls) if hasattr(settings_cls, "model_fields") else None
+        out.append({"name": n, "privileged": bool(is_privileged(n)), "source": controller_source(n),
+                    "settings": fields})
+    return out
 
 
 #: ``--controllers rl:shipped`` stands for every policy shipped with mrinav.
@@ -538,4 +627,4 @@ __all__ = ["KIND", "KIND_VERSION", "EVAL_SEED_BASE", "BOLUS_TRAIN", "DEFAULT_SCE
            "episode_specs", "expand_controllers", "validate_episode_task", "run_episode_task", "run_episode",
            "run_train", "evaluation_seeds", "boluses_for", "heat_carries_over", "wilson_interval", "markdown_table",
            "robustness_table", "short_name", "plot_success", "plot_decision_times", "plot_robustness",
-           "output_paths"]
+           "output_paths", "controller_catalog", "controller_provenance", "settings_sha256"]

@@ -38,11 +38,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``mrinav bench controllers``."""
     from mrinav.bench.controllers import BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE
 
-    p.add_argument("--json", required=True, help="output JSON file (a .md table and two .png plots go next to it)")
+    p.add_argument("--json", default=None,
+                   help="output JSON file (a .md table and two .png plots go next to it); required unless --list")
+    p.add_argument("--list", action="store_true",
+                   help="list the controllers (shipped, registered and installed entry points of the group "
+                        "mrinav.controllers): name, privileged flag, source, settings with defaults and ranges; "
+                        "then exit")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS),
                    help="scenario rungs (space- or comma-separated)")
     p.add_argument("--controllers", nargs="+", default=None,
-                   help="controllers (space- or comma-separated; default: every registered one); rl:PATH a policy "
+                   help="controllers (space- or comma-separated; default: every registered one and every installed "
+                        "entry point of the group mrinav.controllers); py:package.module:factory a factory by import "
+                        "path (importable in every worker: installed or on PYTHONPATH); rl:PATH a policy "
                         "trained by `mrinav train` (a zip, a run directory or a shipped name; SB3 zips are pickles: "
                         "give only files you trust), rl:shipped every shipped policy")
     p.add_argument("--episodes", type=int, default=50, help="episodes per rung and controller")
@@ -75,6 +82,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def list_text(catalog: list[dict]) -> str:
+    """``--list``: one block per controller (name, privileged flag, source; its settings)."""
+    lines = []
+    for c in catalog:
+        src = c["source"]
+        where = src.get("import_path") or src.get("entry_point") or src.get("factory") or "?"
+        ver = f" {src['distribution']} {src['version']}" if src.get("distribution") else ""
+        lines.append(f"{c['name']}{' (privileged: fed the true position)' if c['privileged'] else ''}"
+                     f"  [{src['kind']}: {where}{ver}]")
+        if c["settings"] is None:
+            lines.append("    settings: not declared (the factory has no Settings record)")
+        elif not c["settings"]:
+            lines.append("    settings: none declared (its Settings record has no fields)")
+        for f in c["settings"] or []:
+            rng = f"  range {f['range']}" if f["range"] else ""
+            doc = f"  {f['doc']}" if f["doc"] else ""
+            lines.append(f"    {f['name']} = {f['default']!r}{rng}{doc}")
+    lines.append("Also: rl:PATH (a trained policy), rl:shipped, py:package.module:factory (any factory by import path).")
+    return "\n".join(lines)
+
+
 def run(args) -> int:
     from mrinav.bench.controllers import BenchTaskError, benchmark
     from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
@@ -82,6 +110,14 @@ def run(args) -> int:
     from mrinav.config import ConfigError
     from mrinav.io import atomic_write_json, atomic_write_text
 
+    if getattr(args, "list", False):
+        from mrinav.bench.controllers import controller_catalog
+
+        names = _names(args.controllers) if args.controllers else None
+        print(list_text(controller_catalog(names)))
+        return 0
+    if not args.json:
+        raise ConfigError("--json: required (the output file), or --list")
     scenarios = _names(args.scenarios)
     controllers = _names(args.controllers) if args.controllers else None
     settings = None
