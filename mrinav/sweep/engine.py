@@ -20,7 +20,8 @@ Steps:
    ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method, one
    process per core) or ``dask`` (a local Dask cluster of ``workers`` processes, or the
    cluster at ``scheduler``, or a ``distributed.Client`` given by the caller). Every worker
-   is pinned to one numba / OpenMP / OpenBLAS / MKL / torch thread;
+   is pinned to one numba / OpenMP / OpenBLAS / MKL / torch thread, and a pool worker ends
+   with its parent, also when the parent is killed with SIGKILL (:func:`die_with_parent`);
 5. all rows are gathered into ``DIR/results.json`` (full nested rows), ``DIR/results.csv``
    and, with pyarrow installed, ``DIR/results.parquet`` (:mod:`mrinav.sweep.table`).
 
@@ -404,8 +405,43 @@ class _PinnedSpawnContext(multiprocessing.context.SpawnContext):
     Process = _PinnedProcess
 
 
-def _worker_init() -> None:
+def _worker_init(parent_pid: int | None = None) -> None:
+    die_with_parent(parent_pid)
     pin_threads()
+
+
+#: ``prctl`` option: the signal the kernel sends this process when its parent exits (Linux).
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """Make this (worker) process end when its parent does, even if the parent is killed
+    with SIGKILL and runs no clean-up: on Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (through
+    ctypes), elsewhere a daemon thread that polls the parent pid every 0.5 s. If the parent
+    has already gone (``os.getppid() != parent_pid``), exit now. Once the workers are gone the
+    multiprocessing resource tracker, which reads until its last writer closes, ends too."""
+    import signal
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)   # the parent died before the signal was armed
+    if not armed and parent_pid is not None:
+        import threading
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="mrinav-parent-watch", daemon=True).start()
 
 
 def default_jobs() -> int:
@@ -438,7 +474,8 @@ def _run_pool(tasks, kind, out, jobs, on_row, log):
     try:
         while pending or inflight:
             if ex is None:
-                ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+                ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                         initargs=(os.getpid(),))
             broken = False
             # a suspect (running when a worker died) runs alone, so a death names its task
             while pending and len(inflight) < jobs and not any(t.task_id in suspects for t in inflight.values()):
