@@ -53,6 +53,8 @@ import time
 
 import numpy as np
 
+from mrinav.nav.scanner import cycle_square_integral, is_derated
+
 #: First evaluation seed (``--seed S`` adds S); tuning/training seeds stay below it.
 EVAL_SEED_BASE = 10_000
 #: Boluses per train on rungs with coil heat carried over (``--boluses auto``), as
@@ -152,8 +154,8 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
     d, nb = env.params.dim, env.params.n_bodies
     sc = scn.scanner
     limits = CommandLimits.from_scanner(sc, d)     # the runner's own check, not the controller's
-    gmax, tp, tr = sc.max_gradient, sc.propulsion_time, sc.repetition_time
-    g_slew = 0.5 * sc.slew_rate * tp
+    sp = sc.params()
+    tr = sp.repetition_time
     limit = int(max_steps or scn.max_episode_steps)
 
     obs, info = env.reset(seed=seed)
@@ -182,11 +184,8 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
         steps += 1
         truncated = steps >= limit
         peak = np.asarray(info["gradient_T_per_m"], dtype=float)
-        wanted = np.minimum(np.abs(np.clip(prev, -1.0, 1.0)) * gmax, g_slew)
-        if np.any(np.abs(peak) < wanted * (1.0 - 1e-9) - 1e-12):
-            derated += 1
-        ramp = np.abs(peak) / sc.slew_rate
-        ms_sum += float(np.sum(peak**2 * (tp - 4.0 * ramp / 3.0))) / tr   # mean square of this cycle
+        derated += int(is_derated(prev, peak, sp))
+        ms_sum += cycle_square_integral(peak, sp) / tr     # mean square of this cycle
         err2.append(float(np.sum((core.x_est[0, :, :d] - core.pos[0]) ** 2)))
     success = bool(info["success"])
     outcome = "target" if success else ("wrong_branch" if terminated else "timeout")
