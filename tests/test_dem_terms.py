@@ -87,3 +87,15 @@ def test_each_term_alone_kernel_equals_twin(name):
     assert set(ref.energies) == set(fast.energies) == ({name} & set(terms.POTENTIAL_TERMS))
     for k, e in ref.energies.items():
         assert fast.energies[k] == pytest.approx(e, rel=1e-9, abs=1e-300)
+
+
+def test_the_compiled_loop_refuses_a_term_it_does_not_compute(monkeypatch):
+    from mrinav.dem import multistep
+    from mrinav.dem.simulate import prepare
+
+    pr = prepare("three-particles")
+    assert multistep.LOOP_TERMS <= set(terms.TERMS)
+    assert multistep.unsupported("overdamped", pr.particles, pr.plan.physics) is None
+    monkeypatch.setattr(multistep, "LOOP_TERMS", multistep.LOOP_TERMS - {"vdw"})
+    why = multistep.unsupported("overdamped", pr.particles, pr.plan.physics.with_terms({"vdw", "drag"}))
+    assert why is not None and "vdw" in why

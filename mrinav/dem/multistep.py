@@ -56,7 +56,7 @@ from mrinav.dem.compiled_laws import stokes as law_stokes, rot_drag as law_rot_d
 from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
 from mrinav.dem.magnetics import susceptibility
 from mrinav.dem.model import ContactHistory, Particles, Physics, State
-from mrinav.dem.terms import BROWNIAN, DRAG, MOBILITY_TERMS, TermSwitches, switches
+from mrinav.dem.terms import BROWNIAN, DRAG, MOBILITY_TERMS, TermSwitches, ordered, switches
 
 def _no_nrt(kernel):
     """A build of ``kernel`` (a :class:`mrinav.jit.Dual` or a jit dispatcher) with the same
@@ -102,6 +102,11 @@ _merge = _no_nrt(_merge_history)
 METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
 #: Largest scene the loop takes (its pair loop is over all pairs).
 MAX_PARTICLES = 512
+
+#: The terms the loop computes (a term added to the registry is refused by :func:`unsupported`
+#: until the loop reads its switch).
+LOOP_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential", "wall", "drag", "gravity",
+                        "vdw", "brownian"})
 
 #: Kernel status codes.
 OK, NON_FINITE, CAPACITY = 0, 1, 2
@@ -481,6 +486,9 @@ def unsupported(method: str, particles: Particles, physics: Physics) -> str | No
         return f"integrator {method!r} (the compiled loop has {', '.join(METHODS)})"
     if particles.n > MAX_PARTICLES:
         return f"{particles.n} particles (the compiled loop's all-pairs loop takes at most {MAX_PARTICLES})"
+    other = ordered(physics.terms - LOOP_TERMS)
+    if other:
+        return f"the term(s) {', '.join(other)} (the compiled loop has {', '.join(ordered(LOOP_TERMS))})"
     on = switches(physics.terms)
     if physics.magnetization == "mutual" and on.dipole:
         return "mutual induction (an iterative solve per step)"
@@ -628,5 +636,5 @@ refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws
                           "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
                           "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
 
-__all__ = ["METHODS", "MAX_PARTICLES", "OK", "NON_FINITE", "CAPACITY", "CONTROL", "Switches", "Params", "Spheres",
+__all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "OK", "NON_FINITE", "CAPACITY", "CONTROL", "Switches", "Params", "Spheres",
            "Dynamic", "Field", "Scratch", "advance_kernel", "unsupported", "MultiStep"]

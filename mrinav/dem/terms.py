@@ -40,7 +40,6 @@ scene switch, and compares the two forms term by term.
 
 from __future__ import annotations
 
-import math
 from collections import namedtuple
 from dataclasses import dataclass
 from functools import lru_cache
@@ -308,7 +307,7 @@ def plan_rule(name: str, ctx: PlanContext) -> tuple:
 
 
 def describe() -> list[str]:
-    """One line per registered term (``mrinav plan --terms`` and the docs)."""
+    """One line per registered term: name, kind, needs, energy, summary."""
     return [f"{t.name:<20s} {t.kind:<9s} needs {', '.join(sorted(t.needs)) or '-':<36s} "
             f"{'energy' if t.potential else '':<7s} {t.summary}" for t in REGISTRY.values()]
 
