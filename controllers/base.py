@@ -55,6 +55,8 @@ from mrinav.nav import vessels
 from mrinav.nav.scanner import command_amplitude, pulse_impulse, trapezoid_ramp
 from mrinav.config import ConfigError, Record, load
 
+from .outside import entry_point_names, import_factory, load_entry_point, source_of
+
 
 # ---------------------------------------------------------------------------------------
 # Limits
@@ -449,14 +451,8 @@ def _prefix_factory(name: str) -> Factory:
     return _PREFIXES[prefix](arg)
 
 
-def _import_path_factory(path: str) -> Factory:
-    from .outside import import_factory
-
-    return import_factory(path)
-
-
 #: ``py:package.module:factory``: a factory by import path, resolved in every process.
-_PREFIXES["py"] = _import_path_factory
+_PREFIXES["py"] = import_factory
 #: Names loaded from entry points (listed with the entry points, after the shipped names).
 _ENTRY_POINT_NAMES: set[str] = set()
 
@@ -492,8 +488,6 @@ def _load_lazy(name: str) -> None:
 def controller_names(include_unavailable: bool = False) -> list[str]:
     """Registered names, plus the lazy ones whose module exists (or all, if asked), plus the
     installed entry points of the group ``mrinav.controllers`` (:mod:`mrinav.controllers.outside`)."""
-    from .outside import entry_point_names
-
     _ensure_baselines()
     # a fixed order whatever was imported first: the baselines, the lazy names, then the rest
     names = [n for n in BASELINE_ORDER if n in _REGISTRY]
@@ -513,8 +507,6 @@ def get_factory(name: str) -> Factory:
         return _prefix_factory(name)
     _load_lazy(name)
     if name not in _REGISTRY and name not in LAZY_MODULES:
-        from .outside import load_entry_point
-
         factory = load_entry_point(name)           # an installed package's controller
         if factory is not None:
             _REGISTRY[name] = factory
@@ -531,8 +523,6 @@ def get_factory(name: str) -> Factory:
 def controller_source(name: str) -> dict:
     """Where the controller ``name`` comes from, JSON-ready (import path or entry point,
     distribution, version, module hash: :func:`mrinav.controllers.outside.source_of`)."""
-    from .outside import source_of
-
     return source_of(name, get_factory(name))
 
 

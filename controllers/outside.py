@@ -33,6 +33,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable
 
+import mrinav
 from mrinav.config import ConfigError
 
 #: Entry-point group of installed packages' controllers.
@@ -162,8 +163,6 @@ def source_of(name: str, factory=None) -> dict:
     distribution providing the factory's top-level package (None for a folder on
     ``PYTHONPATH``); ``module_sha256``: of the factory module's file.
     """
-    import mrinav
-
     if name.startswith(IMPORT_PREFIX + ":"):
         path = name[len(IMPORT_PREFIX) + 1:]
         module, _ = split_import_path(path)

@@ -49,12 +49,15 @@ another task) is skipped on that rung (``report["skipped"]``).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import statistics
 import time
 from pathlib import Path
 from typing import Any, Iterable
 
+import annotated_types as at
 import numpy as np
 from pydantic import Field
 
@@ -492,9 +495,6 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
 def settings_sha256(settings: dict | None) -> str:
     """SHA-256 of a controller's validated settings as canonical JSON (sorted keys): two rows
     with the same hash ran the same settings, defaults included."""
-    import hashlib
-    import json
-
     text = json.dumps(settings or {}, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -523,8 +523,6 @@ def _provenance() -> dict:
 
 def _settings_fields(settings_cls) -> list[dict]:
     """Fields of a settings record: name, type, default, allowed range and docstring."""
-    import annotated_types as at
-
     rows = []
     for fname, f in settings_cls.model_fields.items():
         lo = hi = None
