@@ -20,6 +20,7 @@ from mrinav.nav.body import feasibility as body_feasibility
 from mrinav._registration import TASK_STEPS
 from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, Fluid
+from mrinav.fluids import fluid as make_fluid
 from mrinav.nav.scanner import Scanner, scanner as make_scanner
 from mrinav.nav.tracking import TrackingConfig
 
@@ -112,14 +113,16 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     if not 0.0 <= arrival <= 1.0:
         raise ConfigError(f"arrival_fraction = {arrival}: allowed range [0, 1]")
     max_steps = int(o.pop("max_episode_steps", None) or max_steps)
+    carrier = make_fluid(o.pop("fluid", None))
     if o:
         raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, body, n_bodies, "
-                          f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps)")
+                          f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps, "
+                          f"fluid)")
     spacing = 4.0 * body.hydrodynamic_radius if spacing is None else spacing
     return Scenario(name=name, description=description, tree=tree, flow=flow, bodies=[body] * n_bodies,
                     scanner=scanner, tracking=tracking_cfg, target=target, start_axial=start_axial,
                     start_spacing=spacing, start_spread=spread, max_episode_steps=max_steps, substeps=substeps,
-                    inertial=inertial, arrival_fraction=arrival)
+                    inertial=inertial, arrival_fraction=arrival, fluid=carrier)
 
 
 def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglomerate_300um", scanner="clinical",
@@ -131,7 +134,8 @@ def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglome
     ``scanner`` are preset names, dicts or records; ``tracking`` a dict of
     :class:`~mrinav.nav.tracking.TrackingConfig` fields; ``target`` a leaf segment (default the
     last leaf) or ``"random"``; further ``overrides`` as for the presets (``n_bodies``,
-    ``substeps``, ``pulsatility``, ``inertial``, ``arrival_fraction``). Pass the result
+    ``substeps``, ``pulsatility``, ``inertial``, ``arrival_fraction``, ``fluid`` — a name,
+    dict or record of :func:`mrinav.fluids.fluid`, default whole blood). Pass the result
     as ``gym.make("mrinav/Navigate-v0", scenario=...)``.
     """
     tgt = int(tree.leaves[-1]) if target is None else target
@@ -389,7 +393,7 @@ SCENARIOS.update({"swarm_injection": swarm_injection})
 
 #: The overrides :func:`apply_overrides` can apply to a built :class:`Scenario`.
 SCENARIO_OPTIONS = ("scanner", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
-                    "arrival_fraction", "max_episode_steps")
+                    "arrival_fraction", "max_episode_steps", "fluid")
 
 
 def apply_overrides(scn: Scenario, **overrides) -> Scenario:
@@ -399,8 +403,9 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
     ``scanner``, ``body`` (every body replaced by it), ``n_bodies`` (copies of the first body),
     ``tracking`` (fields merged into the scenario's :class:`~mrinav.nav.tracking.TrackingConfig`),
     ``target``, ``substeps``, ``pulsatility`` (the solved flow's amplitude; the network is
-    linear, so the steady flows are unchanged), ``inertial``, ``arrival_fraction`` and
-    ``max_episode_steps``. Any other key raises :class:`~mrinav.config.ConfigError` naming it
+    linear, so the steady flows are unchanged), ``inertial``, ``arrival_fraction``,
+    ``max_episode_steps`` and ``fluid`` (:func:`mrinav.fluids.fluid`: the same volume flows in
+    another carrier). Any other key raises :class:`~mrinav.config.ConfigError` naming it
     (nothing is silently dropped).
     """
     import dataclasses
@@ -447,6 +452,8 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
         ch["arrival_fraction"] = arrival
     if "max_episode_steps" in o:
         ch["max_episode_steps"] = int(o["max_episode_steps"])
+    if "fluid" in o:
+        ch["fluid"] = make_fluid(o["fluid"])
     return dataclasses.replace(scn, **ch) if ch else scn
 
 

@@ -105,7 +105,7 @@ def _graph() -> dict[str, set[str]]:
 #: itself matches only itself, so a new top-level module must be placed here).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundation", ("mrinav", "mrinav._registration", "mrinav.constants", "mrinav.config", "mrinav.laws",
-                    "mrinav.symbolic", "mrinav.jit", "mrinav.io", "mrinav.stats", "mrinav.hydrodynamics",
+                    "mrinav.symbolic", "mrinav.jit", "mrinav.io", "mrinav.stats", "mrinav.hydrodynamics", "mrinav.fluids",
                     "mrinav.viz")),
     ("analysis", ("mrinav.analysis",)),
     ("dem", ("mrinav.dem",)),
