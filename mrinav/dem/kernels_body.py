@@ -13,7 +13,46 @@ import math
 import numpy as np
 
 from mrinav.dem.compiled_laws import (stokes as law_stokes, rot_drag as law_rot_drag, weight as law_weight, chan_u as law_chan_u, chan_w as law_chan_w, pipe_u as law_pipe_u, pipe_w as law_pipe_w, drag_decay as law_drag_decay, drag_exact_v as law_drag_exact_v)
-from mrinav.jit import dual, prange, refresh_cache
+from mrinav.jit import dual, jit, prange, refresh_cache
+
+@jit
+def local_flow(flow_code, y, z, vbar, width):
+    """Fluid velocity ``u_x`` [m/s] and spin ``(Ω_y, Ω_z)`` [rad/s] at ``(y, z)`` [m] of the
+    flow code (0 none, 1 uniform, 2 channel, 3 pipe: :func:`mrinav.dem.kernels.flow_code`),
+    mean speed ``vbar`` [m/s] and width [m]; twin :meth:`mrinav.dem.model.Flow.velocity` /
+    :meth:`~mrinav.dem.model.Flow.spin`."""
+    ux = 0.0
+    wy = 0.0
+    wz = 0.0
+    if flow_code == 1:
+        ux = vbar
+    elif flow_code == 2:
+        ux = law_chan_u(y, vbar, width)
+        wz = law_chan_w(y, vbar, width)
+    elif flow_code == 3:
+        ux = law_pipe_u(y, z, vbar, width)
+        wy, wz = law_pipe_w(y, z, vbar, width)
+    return ux, wy, wz
+
+
+@jit
+def store_update(i, pos, vx, vy, vz, wx, wy, wz, dt, dim2, x_out, v_out, w_out):
+    """Write sphere ``i``'s new velocity [m/s], spin [rad/s] and position ``x + v dt`` [m]
+    (2-D: in the plane, spin along z)."""
+    if dim2:
+        vz = 0.0
+        wx = 0.0
+        wy = 0.0
+    v_out[i, 0] = vx
+    v_out[i, 1] = vy
+    v_out[i, 2] = vz
+    w_out[i, 0] = wx
+    w_out[i, 1] = wy
+    w_out[i, 2] = wz
+    x_out[i, 0] = pos[i, 0] + vx * dt
+    x_out[i, 1] = pos[i, 1] + vy * dt
+    x_out[i, 2] = pos[i, 2] + vz * dt if not dim2 else 0.0
+
 
 @dual(min_items=50000)
 def one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag, do_grav,
@@ -38,17 +77,7 @@ def one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag
             torque[i, 2] += mx * by - my * bx
             e_field[i] = -field_half * (mx * bx + my * by + mz * bz)
         if do_drag:
-            ux = 0.0
-            wy = 0.0
-            wz = 0.0
-            if flow_code == 1:
-                ux = vbar
-            elif flow_code == 2:
-                ux = law_chan_u(pos[i, 1], vbar, width)
-                wz = law_chan_w(pos[i, 1], vbar, width)
-            elif flow_code == 3:
-                ux = law_pipe_u(pos[i, 1], pos[i, 2], vbar, width)
-                wy, wz = law_pipe_w(pos[i, 1], pos[i, 2], vbar, width)
+            ux, wy, wz = local_flow(flow_code, pos[i, 1], pos[i, 2], vbar, width)
             force[i, 0] += lam_f * law_stokes(ux - vel[i, 0], a, viscosity)
             force[i, 1] += lam_f * law_stokes(-vel[i, 1], a, viscosity)
             force[i, 2] += lam_f * law_stokes(-vel[i, 2], a, viscosity)
@@ -82,17 +111,7 @@ def overdamped_update(pos, force, torque, rad, viscosity, lam_f, lam_m, flow_cod
         a = rad[i]
         gam = lam_f * law_stokes(1.0, a, viscosity)
         gam_r = lam_m * law_rot_drag(1.0, a, viscosity)
-        ux = 0.0
-        wy = 0.0
-        wz = 0.0
-        if flow_code == 1:
-            ux = vbar
-        elif flow_code == 2:
-            ux = law_chan_u(pos[i, 1], vbar, width)
-            wz = law_chan_w(pos[i, 1], vbar, width)
-        elif flow_code == 3:
-            ux = law_pipe_u(pos[i, 1], pos[i, 2], vbar, width)
-            wy, wz = law_pipe_w(pos[i, 1], pos[i, 2], vbar, width)
+        ux, wy, wz = local_flow(flow_code, pos[i, 1], pos[i, 2], vbar, width)
         vx = ux + force[i, 0] / gam
         vy = force[i, 1] / gam
         vz = force[i, 2] / gam
@@ -108,19 +127,7 @@ def overdamped_update(pos, force, torque, rad, viscosity, lam_f, lam_m, flow_cod
             wx += noise_w[i, 0] * sr
             wy += noise_w[i, 1] * sr
             wz += noise_w[i, 2] * sr
-        if dim2:
-            vz = 0.0
-            wx = 0.0
-            wy = 0.0
-        v_out[i, 0] = vx
-        v_out[i, 1] = vy
-        v_out[i, 2] = vz
-        w_out[i, 0] = wx
-        w_out[i, 1] = wy
-        w_out[i, 2] = wz
-        x_out[i, 0] = pos[i, 0] + vx * dt
-        x_out[i, 1] = pos[i, 1] + vy * dt
-        x_out[i, 2] = pos[i, 2] + vz * dt if not dim2 else 0.0
+        store_update(i, pos, vx, vy, vz, wx, wy, wz, dt, dim2, x_out, v_out, w_out)
 
 
 @dual(min_items=5000)
@@ -138,36 +145,14 @@ def drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, viscosity
         gam_r = lam_m * law_rot_drag(1.0, a, viscosity)
         e = law_drag_decay(dt, mass[i] / gam)
         er = law_drag_decay(dt, inertia[i] / gam_r)
-        ux = 0.0
-        wy = 0.0
-        wz = 0.0
-        if flow_code == 1:
-            ux = vbar
-        elif flow_code == 2:
-            ux = law_chan_u(pos[i, 1], vbar, width)
-            wz = law_chan_w(pos[i, 1], vbar, width)
-        elif flow_code == 3:
-            ux = law_pipe_u(pos[i, 1], pos[i, 2], vbar, width)
-            wy, wz = law_pipe_w(pos[i, 1], pos[i, 2], vbar, width)
+        ux, wy, wz = local_flow(flow_code, pos[i, 1], pos[i, 2], vbar, width)
         vx = law_drag_exact_v(vel[i, 0], ux + force[i, 0] / gam, e)
         vy = law_drag_exact_v(vel[i, 1], force[i, 1] / gam, e)
         vz = law_drag_exact_v(vel[i, 2], force[i, 2] / gam, e)
         wx = law_drag_exact_v(om[i, 0], torque[i, 0] / gam_r, er)
         wy = law_drag_exact_v(om[i, 1], wy + torque[i, 1] / gam_r, er)
         wz = law_drag_exact_v(om[i, 2], wz + torque[i, 2] / gam_r, er)
-        if dim2:
-            vz = 0.0
-            wx = 0.0
-            wy = 0.0
-        v_out[i, 0] = vx
-        v_out[i, 1] = vy
-        v_out[i, 2] = vz
-        w_out[i, 0] = wx
-        w_out[i, 1] = wy
-        w_out[i, 2] = wz
-        x_out[i, 0] = pos[i, 0] + vx * dt
-        x_out[i, 1] = pos[i, 1] + vy * dt
-        x_out[i, 2] = pos[i, 2] + vz * dt if not dim2 else 0.0
+        store_update(i, pos, vx, vy, vz, wx, wy, wz, dt, dim2, x_out, v_out, w_out)
 
 
 # numba keys a cached kernel on this file only; the laws and helpers compiled into these

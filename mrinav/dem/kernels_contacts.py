@@ -74,6 +74,21 @@ def tangential(nx, ny, nz, zx, zy, zz, sx, sy, sz, k_t, b_t, f_n, friction):
     return ftx, fty, ftz, zx, zy, zz
 
 
+@jit
+def tangential_slip(nx, ny, nz, vx, vy, vz, wx, wy, wz):
+    """Tangential part of the contact-point slip ``v + n × w`` [m/s] for the unit normal n,
+    relative velocity v [m/s] and lever-arm spin sum ``w = a_i ω_i + a_j ω_j`` [m/s] (Eq. 16;
+    against a wall ``w = a ω``)."""
+    sx = vx + ny * wz - nz * wy
+    sy = vy + nz * wx - nx * wz
+    sz = vz + nx * wy - ny * wx
+    sn = sx * nx + sy * ny + sz * nz
+    sx -= sn * nx
+    sy -= sn * ny
+    sz -= sn * nz
+    return sx, sy, sz
+
+
 @dual(min_items=20000)
 def contact_kernel(pairs, zeta, pos, vel, om, rad, mass, young, poisson, k_scale, zeta_n,
                     kappa, zeta_t, friction, do_normal, do_tang, fc, tci, tcj, zeta_out,
@@ -117,16 +132,8 @@ def contact_kernel(pairs, zeta, pos, vel, om, rad, mass, young, poisson, k_scale
         t2z = 0.0
         if do_tang:
             # slip v_i - v_j + a_i n x w_i + a_j n x w_j, tangential part
-            wx = ai * om[i, 0] + aj * om[j, 0]
-            wy = ai * om[i, 1] + aj * om[j, 1]
-            wz = ai * om[i, 2] + aj * om[j, 2]
-            sx = dvx + ny * wz - nz * wy
-            sy = dvy + nz * wx - nx * wz
-            sz = dvz + nx * wy - ny * wx
-            sn = sx * nx + sy * ny + sz * nz
-            sx -= sn * nx
-            sy -= sn * ny
-            sz -= sn * nz
+            sx, sy, sz = tangential_slip(nx, ny, nz, dvx, dvy, dvz, ai * om[i, 0] + aj * om[j, 0],
+                                         ai * om[i, 1] + aj * om[j, 1], ai * om[i, 2] + aj * om[j, 2])
             slip_out[c, 0] = sx
             slip_out[c, 1] = sy
             slip_out[c, 2] = sz
@@ -216,16 +223,7 @@ def wall_kernel(pos, vel, om, rad, mass, young, poisson, kind, half, k_scale, ze
         vz = vel[i, 2]
         f_n = law_normal_force(k_n, b_n, xi, -(vx * nx + vy * ny + vz * nz))
         energy[i] = law_hertz_u(k_n, xi)
-        wx = a * om[i, 0]
-        wy = a * om[i, 1]
-        wz = a * om[i, 2]
-        sx = vx + ny * wz - nz * wy
-        sy = vy + nz * wx - nx * wz
-        sz = vz + nx * wy - ny * wx
-        sn = sx * nx + sy * ny + sz * nz
-        sx -= sn * nx
-        sy -= sn * ny
-        sz -= sn * nz
+        sx, sy, sz = tangential_slip(nx, ny, nz, vx, vy, vz, a * om[i, 0], a * om[i, 1], a * om[i, 2])
         k_t = kappa * k_lin
         b_t = law_damp(zeta_t, mass[i], k_t)
         ftx, fty, ftz, zx, zy, zz = tangential(nx, ny, nz, zeta_prev[i, 0], zeta_prev[i, 1],

@@ -84,19 +84,12 @@ try:
 except ImportError:        # pragma: no cover
     _NRT_OPTION = False
 
-_external_moments = _no_nrt(external_moments)
-_pair_kernel = _no_nrt(pair_kernel)
-_pair_kernel_uniform = _no_nrt(pair_kernel_uniform)
-_collect_contacts = _no_nrt(collect_contacts)
-_contact_kernel = _no_nrt(contact_kernel)
-_wall_kernel = _no_nrt(wall_kernel)
-_one_body_kernel = _no_nrt(one_body_kernel)
-_overdamped_update = _no_nrt(overdamped_update)
-_drag_exact_update = _no_nrt(drag_exact_update)
-_offsets = _no_nrt(offsets)
-_rows_equal = _no_nrt(rows_equal)
-_scatter_contacts = _no_nrt(scatter_contacts)
-_merge = _no_nrt(_merge_history)
+# the builds the loop calls (module globals: the compiled loop binds them by name)
+(_external_moments, _pair_kernel, _pair_kernel_uniform, _collect_contacts, _contact_kernel, _wall_kernel,
+ _one_body_kernel, _overdamped_update, _drag_exact_update, _offsets, _rows_equal, _scatter_contacts,
+ _merge) = map(_no_nrt, (external_moments, pair_kernel, pair_kernel_uniform, collect_contacts, contact_kernel,
+                         wall_kernel, one_body_kernel, overdamped_update, drag_exact_update, offsets, rows_equal,
+                         scatter_contacts, _merge_history))
 
 #: Integrators the compiled loop implements (code passed to the kernel).
 METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
@@ -276,24 +269,11 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     fc, tci, tcj, e_c, rel = scr.fc, scr.tci, scr.tcj, scr.e_c, scr.rel
     wz_new, wslip, e_w, relw = scr.wz_new, scr.wslip, scr.e_w, scr.relw
     n = pos.shape[0]
-    n_steps = ctl.steps
-    method = par.method
-    flow_code = par.flow_code
-    wall_code = par.wall_code
     dt = ctl.dt
     on = sw.terms
-    do_dip = on.dipole
-    do_vdw = on.vdw
-    do_n = on.contact_normal
-    do_t = on.contact_tangential
-    do_wall = on.wall and wall_code != 0
+    method = par.method
+    do_wall = on.wall and par.wall_code != 0
     do_field = on.field
-    do_drag = on.drag
-    do_grav = on.gravity
-    brown = sw.brownian
-    dim2 = sw.dim2
-    fast = sw.fast
-    saturated = sw.saturated
     uniform_field = True
     for a in range(3):
         for b in range(3):
@@ -303,11 +283,11 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     zn = par.normal_damping if damping else 0.0
     zt = par.tangential_damping if damping else 0.0
     # the driver skips the field term for moments along a uniform B0 (force and torque 0)
-    if fast and do_field and uniform_field:
+    if sw.fast and do_field and uniform_field:
         do_field = False
-    magnetic = do_dip or on.field
-    half = 1.0 if saturated else 0.5
-    pair_terms = do_dip or do_vdw or do_n or do_t
+    magnetic = on.dipole or on.field
+    half = 1.0 if sw.saturated else 0.5
+    pair_terms = on.dipole or on.vdw or on.contact_normal or on.contact_tangential
     kmax = hist_pairs.shape[0]
     bounds[0] = 0
     bounds[1] = n
@@ -319,15 +299,15 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     moments_equal = False
     if magnetic and uniform_field:
         # position-independent moments: once per call (the driver caches them likewise)
-        _external_moments(pos, b0, grad, msat, chi, saturated, mom)
+        _external_moments(pos, b0, grad, msat, chi, sw.saturated, mom)
         moments_equal = n > 0 and _rows_equal(mom)
     amp_od = math.sqrt(2.0 * par.kT / dt)
     status = OK
     taken = 0
     swapped = False
-    for s in range(n_steps):
+    for s in range(ctl.steps):
         if magnetic and not uniform_field:
-            _external_moments(pos, b0, grad, msat, chi, saturated, mom)
+            _external_moments(pos, b0, grad, msat, chi, sw.saturated, mom)
             moments_equal = n > 0 and _rows_equal(mom)
         elif not magnetic:
             mom[:, :] = 0.0
@@ -337,15 +317,15 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
         if pair_terms:
             ebuf[0, 0] = 0.0
             ebuf[0, 1] = 0.0
-            if fast and do_dip and not do_vdw and n > 0 and moments_equal:
+            if sw.fast and on.dipole and not on.vdw and n > 0 and moments_equal:
                 m0[0] = mom[0, 0]
                 m0[1] = mom[0, 1]
                 m0[2] = mom[0, 2]
                 _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par.dipole_cutoff2,
                                      False, fbuf, ebuf, ncont)
             else:
-                _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, do_dip,
-                             par.dipole_cutoff2, do_vdw, par.vdw_cutoff, par.vdw_min_gap,
+                _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, on.dipole,
+                             par.dipole_cutoff2, on.vdw, par.vdw_cutoff, par.vdw_min_gap,
                              par.hamaker_scale, False, fbuf, tbuf, ebuf, ncont, False)
         # contacts
         k = _offsets(ncont, offs)
@@ -371,55 +351,56 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
             tcjk = tcj[:k]
             relk = rel[:k]
             _contact_kernel(new_pairs, zp, pos, vel, om, rad, mass, young, poisson,
-                            par.stiffness_scale, zn, par.tangential_stiffness, zt, par.friction, do_n, do_t,
+                            par.stiffness_scale, zn, par.tangential_stiffness, zt, par.friction,
+                            on.contact_normal, on.contact_tangential,
                             fck, tcik, tcjk, zeta_new, sl, e_c[:k], relk)
             for q in range(k):
                 if relk[q] > max_overlap:
                     max_overlap = relk[q]
-            if do_n or do_t:
+            if on.contact_normal or on.contact_tangential:
                 _scatter_contacts(new_pairs, fck, tcik, tcjk, force, torque)
         if do_wall:
             wz_new[:, :] = 0.0
             wslip[:, :] = 0.0
-            _wall_kernel(pos, vel, om, rad, mass, young, poisson, wall_code, par.half_width,
+            _wall_kernel(pos, vel, om, rad, mass, young, poisson, par.wall_code, par.half_width,
                          par.stiffness_scale, zn, par.tangential_stiffness, zt, par.friction, wall_zeta,
                          force, torque, wz_new, wslip, e_w, relw)
             for i in range(n):
                 if relw[i] > max_overlap:
                     max_overlap = relw[i]
-        if do_field or do_drag or do_grav:
-            _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, do_drag,
-                             do_grav, flow_code, par.mean_speed, par.flow_width, par.viscosity,
+        if do_field or on.drag or on.gravity:
+            _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, on.drag,
+                             on.gravity, par.flow_code, par.mean_speed, par.flow_width, par.viscosity,
                              par.lambda_f, par.lambda_m, par.fluid_density, gvec, force, torque,
                              e_f, e_g, half)
-        if dim2:
+        if sw.dim2:
             for i in range(n):
                 force[i, 2] = 0.0
                 torque[i, 0] = 0.0
                 torque[i, 1] = 0.0
         # the update of the method
         if method == 0:
-            if brown:
+            if sw.brownian:
                 for i in range(n):
                     for c in range(3):
                         nv[i, c] = amp_od * noise[s, 0, i, c]
                         nw[i, c] = amp_od * noise[s, 1, i, c]
                 _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
-                                   par.lambda_m, flow_code, par.mean_speed, par.flow_width, dt, dim2,
+                                   par.lambda_m, par.flow_code, par.mean_speed, par.flow_width, dt, sw.dim2,
                                    nv, nw, x, v, w)
             else:
                 _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
-                                   par.lambda_m, flow_code, par.mean_speed, par.flow_width, dt, dim2,
+                                   par.lambda_m, par.flow_code, par.mean_speed, par.flow_width, dt, sw.dim2,
                                    empty_noise, empty_noise, x, v, w)
         elif method == 1:
             _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par.viscosity,
-                               par.lambda_f, par.lambda_m, flow_code, par.mean_speed, par.flow_width,
-                               dt, dim2, x, v, w)
+                               par.lambda_f, par.lambda_m, par.flow_code, par.mean_speed, par.flow_width,
+                               dt, sw.dim2, x, v, w)
         else:
             for i in range(n):
                 sf = 0.0
                 st_ = 0.0
-                if brown:
+                if sw.brownian:
                     gam = par.lambda_f * law_stokes(1.0, rad[i], par.viscosity)
                     gam_r = par.lambda_m * law_rot_drag(1.0, rad[i], par.viscosity)
                     sf = math.sqrt(2.0 * gam * par.kT / dt)
@@ -427,13 +408,13 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                 for c in range(3):
                     f = force[i, c]
                     tq = torque[i, c]
-                    if brown:
+                    if sw.brownian:
                         f = f + sf * noise[s, 0, i, c]
                         tq = tq + st_ * noise[s, 1, i, c]
                     v[i, c] = vel[i, c] + f / mass[i] * dt
                     w[i, c] = om[i, c] + tq / inertia[i] * dt
                     x[i, c] = pos[i, c] + v[i, c] * dt
-            if dim2:
+            if sw.dim2:
                 for i in range(n):
                     x[i, 2] = 0.0
                     v[i, 2] = 0.0
