@@ -12,6 +12,13 @@ import argparse
 import json
 import sys
 
+from mrinav.bench.controllers import (BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE, BenchTaskError, benchmark,
+                                      controller_catalog)
+from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
+                                             plot_success, robustness_table)
+from mrinav.config import ConfigError
+from mrinav.io import atomic_write_json, atomic_write_text
+
 HELP = "controllers: success with Wilson 95%% CIs, gradient, tracking error, decision time per scenario rung"
 
 
@@ -36,8 +43,6 @@ def _names(values) -> list[str]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``mrinav bench controllers``."""
-    from mrinav.bench.controllers import BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE
-
     p.add_argument("--json", default=None,
                    help="output JSON file (a .md table and two .png plots go next to it); required unless --list")
     p.add_argument("--list", action="store_true",
@@ -104,15 +109,7 @@ def list_text(catalog: list[dict]) -> str:
 
 
 def run(args) -> int:
-    from mrinav.bench.controllers import BenchTaskError, benchmark
-    from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
-                                                 plot_success, robustness_table)
-    from mrinav.config import ConfigError
-    from mrinav.io import atomic_write_json, atomic_write_text
-
     if getattr(args, "list", False):
-        from mrinav.bench.controllers import controller_catalog
-
         names = _names(args.controllers) if args.controllers else None
         print(list_text(controller_catalog(names)))
         return 0
