@@ -20,6 +20,7 @@ functions unchanged and ``prange`` is ``range``, so every kernel also runs as pl
 from __future__ import annotations
 
 import inspect
+import sys
 import time
 import types
 
@@ -216,6 +217,49 @@ def jit_law(fn):
 pjit_nav = numba.njit(cache=True, parallel=True)
 
 
+#: Kernels whose first compile (empty numba cache) takes more than a few seconds: name →
+#: ``(seconds, what)``, measured with an empty ``NUMBA_CACHE_DIR`` on 2 cores at load ≈ 5
+#: (README, Set-up). The first use prints one line, :func:`compile_notice`.
+#: ``navigate_reset`` is the first navigation kernel any environment calls: its compile and
+#: the step's that follows take ≈ 60 s together (``Navigate-phantom-v0``: make, reset, one
+#: step); the swarm step then ≈ 80 s more (``Navigate-swarm_injection-v0``: 139 s in all).
+COMPILE_SECONDS: dict[str, tuple[int, str]] = {
+    "navigate_reset": (60, "the navigation kernels"),
+    "navigate_step_swarm": (80, "the swarm step (Navigate-swarm_injection-v0)"),
+}
+
+_ANNOUNCED: set[str] = set()
+
+
+def will_compile(kernel, sig: tuple) -> bool:
+    """Whether calling numba dispatcher ``kernel`` with argument types ``sig`` compiles: not
+    compiled in this process and not in the on-disk cache for the current source (False
+    when that cannot be told: numba's cache internals are not public API)."""
+    try:
+        if tuple(sig) in kernel.overloads:
+            return False
+        cache = kernel._cache
+        key = cache._index_key(tuple(sig), kernel.targetctx.codegen())
+        return key not in cache._cache_file._load_index()
+    except Exception:
+        return False
+
+
+def compile_notice(kernel, sig: tuple, what: str | None = None, stream=None) -> bool:
+    """Print ``mrinav: compiling WHAT (first use, ~N s; cached on disk afterwards)`` once per
+    process before a compile of ``kernel`` that :data:`COMPILE_SECONDS` lists as slow and that
+    :func:`will_compile`; returns whether it printed."""
+    name = getattr(getattr(kernel, "py_func", None), "__name__", None)
+    entry = COMPILE_SECONDS.get(name)
+    if entry is None or name in _ANNOUNCED or not will_compile(kernel, sig):
+        return False
+    _ANNOUNCED.add(name)
+    secs, label = entry
+    print(f"mrinav: compiling {what or label} (first use, ~{secs} s; cached on disk afterwards)",
+          file=stream or sys.stderr, flush=True)
+    return True
+
+
 class Bound:
     """``kernel(*args)`` for arguments that are the same objects on every call, without
     numba's per-call dispatch.
@@ -245,7 +289,9 @@ class Bound:
         k = self.kernel
         if isinstance(k, numba.core.registry.CPUDispatcher):
             try:   # Dispatcher.compile and typeof_pyval: stable for years, but not documented API
-                return k.compile(tuple(k.typeof_pyval(a) for a in self.args))
+                sig = tuple(k.typeof_pyval(a) for a in self.args)
+                compile_notice(k, sig)
+                return k.compile(sig)
             except AttributeError:
                 return k   # a numba without them: the ordinary dispatch (same results, slower)
         return k
@@ -261,4 +307,5 @@ class Bound:
 
 
 __all__ = ["jit", "pjit", "pjit_fast", "FAST", "dual", "Dual", "prange", "OPTIONS", "PARALLEL_MIN_ITEMS",
-           "njit", "njit_kernel", "njit_kernel_inline", "pjit_nav", "jit_law", "refresh_cache", "Bound"]
+           "njit", "njit_kernel", "njit_kernel_inline", "pjit_nav", "jit_law", "refresh_cache", "Bound",
+           "COMPILE_SECONDS", "compile_notice", "will_compile"]

@@ -115,6 +115,10 @@ def run(args) -> int:
         return 0
     if not args.json:
         raise ConfigError("--json: required (the output file), or --list")
+    from mrinav.io import check_out_path
+
+    if check_out_path(args.json, "--json").is_dir():
+        raise ConfigError(f"--json {args.json}: is a folder; give the output file, e.g. {args.json}/bench.json")
     scenarios = _names(args.scenarios)
     controllers = _names(args.controllers) if args.controllers else None
     settings = None

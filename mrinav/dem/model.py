@@ -51,8 +51,13 @@ def _check(cond: bool, name: str, allowed: str, value: Any) -> None:
 MAXWELL_TOL = 1e-9
 
 
-def _fmt_matrix(g: np.ndarray) -> str:
-    return "[" + ", ".join("[" + ", ".join(f"{x:.6g}" for x in row) + "]" for row in g) + "]"
+def _fmt_matrix(g: np.ndarray, scale: float | None = None) -> str:
+    """``g`` as nested lists of 6-digit numbers; entries below 1e-12 × ``scale`` (default:
+    the largest |entry|) print as 0 (round-off of a completion, not a value)."""
+    g = np.asarray(g, dtype=np.float64)
+    tiny = 1e-12 * (float(np.max(np.abs(g))) if scale is None else float(scale))
+    return "[" + ", ".join("[" + ", ".join(f"{0.0 if abs(x) <= tiny else x:.6g}" for x in row) + "]"
+                           for row in g) + "]"
 
 
 def complete_gradient(gradient) -> np.ndarray:
@@ -106,7 +111,8 @@ def maxwell_message(gradient, name: str | None = "physics.gradient") -> str | No
         return None
     return ((f"{name}: " if name else "")
             + "a field gradient must be symmetric (∇×B = 0) and traceless (∇·B = 0), "
-            f"but {'; '.join(bad)}; did you mean {_fmt_matrix(complete_gradient(gradient))} "
+            f"but {'; '.join(bad)}; did you mean "
+            f"{_fmt_matrix(complete_gradient(gradient), scale=float(np.max(np.abs(np.asarray(gradient, float)))))} "
             "T/m? (scanner channels: mrinav.dem.scanner_gradient(channels, B0))")
 
 
