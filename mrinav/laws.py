@@ -512,6 +512,60 @@ def poiseuille_conductance_channel(half_width, length, viscosity, depth):
     return 8.0 * half_width**3 * depth / (12.0 * viscosity * length)
 
 
+#: Odd terms of the rectangular-duct series kept by default (:func:`rectangular_duct_speed`):
+#: the truncation error of the speed is below 1e-6 of the mean speed.
+RECT_DUCT_TERMS = 200
+
+
+def rectangular_duct_shape_factor(aspect, terms=RECT_DUCT_TERMS):
+    """Flow-rate factor of a rectangular duct, ``Q = (h³ w Δp / 12 η L) · φ`` [-].
+
+    ``φ = 1 − (192/π⁵)(h/w) Σ_{n odd} tanh(nπw/2h)/n⁵`` with ``aspect = w/h``, w the width
+    and h the depth (Bruus, *Theoretical Microfluidics*, Oxford 2008, §4.5.2); φ → 1 for a wide
+    slit, 0.4217 for a square duct. ``terms`` odd terms are summed.
+    """
+    acc = 0.0
+    for k in range(terms):
+        n = 2.0 * k + 1.0
+        e = np.exp(-n * PI * aspect)        # tanh(x) = (1 − e^{−2x})/(1 + e^{−2x}), x = nπw/2h
+        acc = acc + (1.0 - e) / (1.0 + e) / n**5
+    return 1.0 - 192.0 / PI**5 / aspect * acc
+
+
+def rectangular_duct_speed(y, z, mean_speed, width, depth, terms=RECT_DUCT_TERMS):
+    """Axial speed of laminar flow in a rectangular duct [m/s], the series solution.
+
+    Centred coordinates ``−w/2 ≤ y ≤ w/2`` (``width`` w [m]) and ``−h/2 ≤ z ≤ h/2`` (``depth``
+    h [m]); ``mean_speed`` v̄ [m/s]. With ``∇²u = −Δp/(ηL)`` and no slip on the four walls,
+    ``u = (4h²Δp/π³ηL) Σ_{n odd} n⁻³ [1 − cosh(nπy/h)/cosh(nπw/2h)] sin(nπ(z + h/2)/h)``
+    (Bruus 2008, Eq. 4.47), normalised here by the mean speed of the same series
+    (:func:`rectangular_duct_shape_factor`). The cosh ratio is evaluated as
+    ``e^{a−b}(1 + e^{−2a})/(1 + e^{−2b})`` so that no term overflows.
+    """
+    ay = np.sqrt(y * y)
+    acc = 0.0
+    sign = 1.0
+    for k in range(terms):
+        n = 2.0 * k + 1.0
+        a = n * PI * ay / depth
+        b = n * PI * width / (2.0 * depth)
+        ratio = np.exp(a - b) * (1.0 + np.exp(-2.0 * a)) / (1.0 + np.exp(-2.0 * b))
+        # sin(nπ(z + h/2)/h) = (−1)^k cos(nπz/h) for odd n = 2k + 1
+        acc = acc + sign * (1.0 - ratio) * np.cos(n * PI * z / depth) / n**3
+        sign = -sign
+    mean_shape = depth * depth / 12.0 * rectangular_duct_shape_factor(width / depth, terms)
+    return mean_speed * (4.0 * depth * depth / PI**3) * acc / mean_shape
+
+
+def poiseuille_conductance_rectangular(width, depth, length, viscosity, terms=RECT_DUCT_TERMS):
+    """Hydraulic conductance of a rectangular duct ``Q/Δp = h³ w φ / (12 η L)`` [m³/(s·Pa)]
+    (:func:`rectangular_duct_shape_factor`); width w [m], depth h [m] (any order: the series is
+    summed over the smaller side as h), L [m], η [Pa·s]."""
+    h = np.minimum(width, depth)
+    w = np.maximum(width, depth)
+    return h**3 * w * rectangular_duct_shape_factor(w / h, terms) / (12.0 * viscosity * length)
+
+
 def faxen_correction_pipe(mean_speed, radius_ratio):
     """Faxén correction ``(a²/6)∇²u`` of a sphere's speed in tube Poiseuille flow [m/s].
 
