@@ -20,9 +20,7 @@ Every navigation id but those in :data:`TASK_THRESHOLDS` (the swarm tasks, 5.0) 
 "solves" a task when its mean episode return (default reward weights) reaches it. A
 single-body success returns ≈ 10–11 (10 for the arrival, ≈ 1 of route progress, minus
 effort) and a failure ≈ −9.5, so 8.0 means about nine episodes in ten reach the target
-(measured, 10 seeds: the push policy's mean return is 10.2 in ``phantom`` and 9.8 in
-``tree3d``, solved; 8.7 in ``artery_clinical`` (9/10) ; the zero policy's 0.6 in ``phantom``).
-With other weights (``terminal_reward=`` …) the threshold does not apply.
+(the measured returns of the baselines are in docs/environments.md, "Solved"). With other weights (``terminal_reward=`` …) the threshold does not apply.
 """
 
 from __future__ import annotations
