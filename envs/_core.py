@@ -51,9 +51,9 @@ import numpy as np
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import BodyParams, Phys, _pulse_factor, advance_cycle_ref, advance_kernel
 from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm_events_ref, swarm_reset)
-from mrinav.jit import Bound, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
-from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref
-from .ladder import extras as ladder_extras, reset_ladder, write_extras
+from mrinav.jit import Bound, jit_law, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
+from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref, heat_remaining
+from .ladder import extras as ladder_extras, reset_ladder
 from .layout import ObservationLayout
 from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
                                  measure_one, measure_ref, tracker_batch, tracker_batch_iso, tracker_step_ref)
@@ -328,6 +328,61 @@ def _observe_batch(mask, params, state):
             obs[b, j] = min(OBS_BOUND, max(-OBS_BOUND, obs[b, j]))
 
 
+_heat_remaining = jit_law(heat_remaining)
+
+
+@njit_kernel
+def _ladder_extras_batch(mask, params, state, heat_obs, route_obs):
+    """Write the task ladder's appended observation columns (float32) of the environments
+    where ``mask`` is True, after the core's: the remaining heat budget per axis
+    (``heat_obs``, :func:`mrinav.nav.scanner.heat_remaining`) and, per body, the divider
+    after the next one (``route_obs``: route-oriented normal, offset / R of its segment,
+    its segment's length / L0; zeros where there is none). The compiled form of
+    :func:`mrinav.envs.ladder.extras` (its NumPy twin; the tests compare them)."""
+    tree, route = params.tree, params.route
+    dirs, lens, radii, div_n, div_c = tree.dirs, tree.lens, tree.radii, tree.div_n, tree.div_c
+    on_route, route_next = route.on_route, route.route_next
+    obs, x_est, rms, target_idx = state.obs, state.x_est, state.rms, state.target_idx
+    nb, dim = x_est.shape[1], params.dim
+    c0 = obs.shape[1] - ((dim if heat_obs else 0) + (nb * (dim + 2) if route_obs else 0))
+    grms = params.scanner.rms_gradient
+    l_root = params.scales.root_length
+    for b in range(obs.shape[0]):
+        if not mask[b]:
+            continue
+        o = c0
+        if heat_obs:
+            for k in range(dim):
+                obs[b, o] = _heat_remaining(rms[b, k], grms)
+                o += 1
+        if route_obs:
+            ti = target_idx[b]
+            for i in range(nb):
+                sg = _locate_one(x_est[b, i, :dim], tree)
+                nxt = route_next[ti, sg]
+                nn = route_next[ti, nxt] if nxt >= 0 else -1
+                nx = max(nxt, 0)
+                has = on_route[ti, sg] and nxt >= 0 and nn >= 0
+                if has:
+                    has = False
+                    for k in range(dim):
+                        if div_n[nx, k] != 0.0:
+                            has = True
+                if has:
+                    dot = 0.0
+                    for k in range(dim):
+                        dot += dirs[nn, k] * div_n[nx, k]
+                    sgn = 1.0 if dot > 0.0 else -1.0
+                    for k in range(dim):
+                        obs[b, o + k] = sgn * div_n[nx, k]
+                    obs[b, o + dim] = sgn * div_c[nx] / radii[nx]
+                    obs[b, o + dim + 1] = lens[nx] / l_root
+                else:
+                    for k in range(dim + 2):
+                        obs[b, o + k] = 0.0
+                o += dim + 2
+
+
 @njit_kernel_inline
 def _body_progress(params, state, b, i, ti, w):
     """One undecided body ``i`` of environment ``b`` (target index ``ti``): its route progress
@@ -436,6 +491,14 @@ def _step_motion(actions, params, state, zs, oks, a, forces, radial, g):
     s, p = state, params
     advance_kernel(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, p.bodies, p.phys, p.wtab,
                    p.gvec, p.mdir, s.impulse, forces, radial, g)
+
+
+@njit
+def navigate_step_extras(actions, params, state, every, heat_obs, route_obs):
+    """:func:`navigate_step`, then the task ladder's appended observation columns
+    (:func:`_ladder_extras_batch`) in the same compiled call."""
+    navigate_step(actions, params, state)
+    _ladder_extras_batch(every, params, state, heat_obs, route_obs)
 
 
 @njit_kernel
@@ -771,9 +834,17 @@ class NavigateCore:
         self._actions = np.zeros((B, params.dim))
         self._mask = np.zeros(B, dtype=np.bool_)
         self._reset = Bound(navigate_reset, self._mask, self.random_target, self.target_index, params, self.state)
+        self._extras = None
+        extras_args = None
+        if ladder is not None and ladder.obs_size(params.dim, params.n_bodies) > 0:
+            extras_args = (np.ones(B, dtype=np.bool_), bool(ladder.heat_obs), bool(ladder.route_obs))
+            self._extras = Bound(_ladder_extras_batch, extras_args[0], params, self.state, *extras_args[1:])
         if swarm is None:
             self.swarm_state = None
-            self._step = Bound(navigate_step, self._actions, params, self.state)
+            if extras_args is None:
+                self._step = Bound(navigate_step, self._actions, params, self.state)
+            else:       # the ladder's columns in the same compiled call
+                self._step = Bound(navigate_step_extras, self._actions, params, self.state, *extras_args)
             self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state)
         else:
             from mrinav.nav.swarm import new_swarm_state
@@ -800,17 +871,34 @@ class NavigateCore:
             self._swarm_reset()
         if self.ladder is not None:
             reset_ladder(self, mask, rms_before)
-            write_extras(self)
+            self.write_extras()
 
     def step(self, actions: np.ndarray) -> None:
         """One MRI cycle for every environment (results in ``obs``, ``parts``, ``terminated``)."""
         self._actions[...] = np.reshape(actions, self._actions.shape)
+        self._advance()
+
+    def step_one(self, action: np.ndarray) -> None:
+        """:meth:`step` of a single-environment core from its action [dim] (shape checked by
+        the caller)."""
+        self._actions[0] = action
+        self._advance()
+
+    def _advance(self) -> None:
         if self.parallel and self.num_envs >= PARALLEL_MIN_ENVS and numba.get_num_threads() > 1:
             self._step_parallel()
+            if self._extras is not None:
+                self._extras()
         else:
-            self._step()
-        if self.ladder is not None:
-            write_extras(self)
+            self._step()        # with the ladder's columns (navigate_step_extras) where it has them
+            if self.swarm is not None and self._extras is not None:
+                self._extras()
+
+    def write_extras(self) -> None:
+        """Rewrite the task ladder's appended observation columns of every environment from
+        the state (:func:`_ladder_extras_batch`; no-op for scenarios without them)."""
+        if self._extras is not None:
+            self._extras()
 
     def observe(self, mask: np.ndarray) -> None:
         """Rewrite the observations of the environments in ``mask`` from the state."""

@@ -143,12 +143,10 @@ def extras(p, opt, x_est, rms, target_idx) -> np.ndarray:
 
 
 def write_extras(core) -> None:
-    """Write the appended columns into ``core.obs`` (no-op for scenarios without them)."""
-    opt = core.ladder
-    if opt is None or opt.obs_size(core.p.dim, core.p.n_bodies) == 0:
-        return
-    ext = extras(core.p, opt, core.x_est, core.rms, core.target_idx)
-    core.obs[:, core.obs.shape[1] - ext.shape[1]:] = ext
+    """Write the appended columns into ``core.obs`` (no-op for scenarios without them): the
+    core's compiled form (:meth:`mrinav.envs._core.NavigateCore.write_extras`) of
+    :func:`extras`."""
+    core.write_extras()
 
 
 # ---------------------------------------------------------------------------------------

@@ -16,7 +16,6 @@ from mrinav.nav.tracking import KFModel, MeasurementNoise, Prior, isotropic_para
 from ._checks import check_actions
 from ._core import (EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, CoreParams, NavigateCore, Scales, Start,
                     _observe_batch, observation_layout, route_tables)
-from .ladder import write_extras
 from .scenarios import Scenario, apply_overrides, resolve_scenario
 
 
@@ -202,8 +201,7 @@ def apply_reset_options(core: NavigateCore, mask: np.ndarray, opts: dict) -> Non
     _observe_batch(m, p, core.state)
     if core.swarm is not None:
         core.observe(m)
-    if core.ladder is not None:
-        write_extras(core)
+    core.write_extras()
 
 
 class NavigateEnv(gym.Env):
@@ -399,9 +397,9 @@ class NavigateEnv(gym.Env):
 
     def step(self, action):
         c = self.core
-        c.step(check_actions(action, self.action_space.shape, "Navigate-v0.step").reshape(1, -1))
-        parts = c.parts[0] if self._w is None else c.parts[0] * self._w
-        reward = float(parts.sum())
+        c.step_one(check_actions(action, self.action_space.shape, "Navigate-v0.step"))
+        parts = (c.parts[0] if self._w is None else c.parts[0] * self._w).tolist()
+        reward = parts[0] + parts[1] + parts[2]      # as NumPy's sum of three: left to right
         self._history.append(self._snapshot())
         if self.render_mode == "human":
             self.render()
@@ -446,7 +444,7 @@ class NavigateEnv(gym.Env):
     def _info(self, parts=None) -> dict:
         c = self.core
         info = {"segment": c.seg[0].copy(), "target_segment": int(self.params.route.leaves[c.target_idx[0]]),
-                "success": bool(np.all(c.decided[0] == 1)), "sim_time_s": float(c.time[0]),
+                "success": bool((c.decided[0] == 1).all()), "sim_time_s": float(c.time[0]),
                 "gradient_T_per_m": c.peak[0].copy()}
         if parts is not None:
             info.update(reward_progress=float(parts[0]), reward_terminal=float(parts[1]),

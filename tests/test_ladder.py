@@ -233,3 +233,28 @@ def test_ladder_options_validate():
         LadderOptions(heat_initial=(0.8, 0.2))
     with pytest.raises(ValueError):
         LadderOptions(inter_bolus_s=-1.0)
+
+
+@pytest.mark.parametrize("name", ["tree_lookahead", "bifurcation_heat"])
+def test_compiled_extras_equal_their_numpy_twin(name):
+    """The core's compiled ladder columns (heat budget, divider after the next) equal
+    :func:`mrinav.envs.ladder.extras` bitwise over random estimates, heat states and targets."""
+    from mrinav.envs._core import NavigateCore
+    from mrinav.envs.ladder import extras
+    from mrinav.envs.navigate import core_params
+    from mrinav.envs.scenarios import make_scenario
+
+    scn = make_scenario(name)
+    p = core_params(scn)
+    core = NavigateCore(p, 256, True, 0, ladder=scn.ladder)
+    rng = np.random.default_rng(11)
+    seg = rng.integers(0, p.tree.lens.shape[0], (256, p.n_bodies))
+    s = rng.uniform(-0.1, 1.1, seg.shape) * p.tree.lens[seg]
+    lat = rng.normal(size=seg.shape + (p.dim,)) * p.tree.radii[seg][..., None]
+    core.x_est[..., :p.dim] = p.tree.starts[seg] + s[..., None] * p.tree.dirs[seg] + lat
+    core.rms[...] = rng.uniform(0.0, 1.3, core.rms.shape) * p.scanner.rms_gradient**2
+    core.target_idx[...] = rng.integers(0, len(p.route.leaves), 256)
+    core.write_extras()
+    ext = extras(p, scn.ladder, core.x_est, core.rms, core.target_idx)
+    assert ext.shape[1] > 0 and np.any(ext != 0)
+    np.testing.assert_array_equal(core.obs[:, core.obs.shape[1] - ext.shape[1]:], ext)
