@@ -223,6 +223,9 @@ pjit_nav = numba.njit(cache=True, parallel=True)
 #: ``navigate_reset`` is the first navigation kernel any environment calls: its compile and
 #: the step's that follows take ≈ 60 s together (``Navigate-phantom-v0``: make, reset, one
 #: step); the swarm step then ≈ 80 s more (``Navigate-swarm_injection-v0``: 139 s in all).
+#: First compile of the aggregation simulator's kernels (``mrinav simulate chains-80`` with an
+#: empty cache: 80 s, warm 19 s).
+DEM_COMPILE_SECONDS = 60
 COMPILE_SECONDS: dict[str, tuple[int, str]] = {
     "navigate_reset": (60, "the navigation kernels"),
     "navigate_step_swarm": (80, "the swarm step (Navigate-swarm_injection-v0)"),
@@ -256,6 +259,29 @@ def compile_notice(kernel, sig: tuple, what: str | None = None, stream=None) -> 
     _ANNOUNCED.add(name)
     secs, label = entry
     print(f"mrinav: compiling {what or label} (first use, ~{secs} s; cached on disk afterwards)",
+          file=stream or sys.stderr, flush=True)
+    return True
+
+
+def cache_empty(kernel) -> bool:
+    """Whether numba dispatcher ``kernel`` has nothing compiled in this process and nothing
+    in its on-disk cache for the current source (its first call will compile; False when
+    that cannot be told)."""
+    try:
+        return not kernel.overloads and not kernel._cache._cache_file._load_index()
+    except Exception:
+        return False
+
+
+def notice_if_uncached(kernel, what: str, seconds: int, stream=None) -> bool:
+    """Print ``mrinav: compiling WHAT (first use, ~SECONDS s; …)`` once per process if
+    :func:`cache_empty` (for entry points that are not :class:`Bound`: the aggregation
+    simulator's loop); returns whether it printed."""
+    key = f"uncached:{what}"
+    if key in _ANNOUNCED or not cache_empty(kernel):
+        return False
+    _ANNOUNCED.add(key)
+    print(f"mrinav: compiling {what} (first use, ~{seconds} s; cached on disk afterwards)",
           file=stream or sys.stderr, flush=True)
     return True
 
@@ -308,4 +334,5 @@ class Bound:
 
 __all__ = ["jit", "pjit", "pjit_fast", "FAST", "dual", "Dual", "prange", "OPTIONS", "PARALLEL_MIN_ITEMS",
            "njit", "njit_kernel", "njit_kernel_inline", "pjit_nav", "jit_law", "refresh_cache", "Bound",
-           "COMPILE_SECONDS", "compile_notice", "will_compile"]
+           "COMPILE_SECONDS", "compile_notice", "will_compile", "cache_empty", "notice_if_uncached",
+           "DEM_COMPILE_SECONDS"]

@@ -40,15 +40,15 @@ def test_compile_notice_once_and_only_before_a_real_compile(tmp_path, monkeypatc
     sig = (jit.numba.float64,)
     monkeypatch.setitem(jit.COMPILE_SECONDS, "slow_kernel_for_test", (7, "a test kernel"))
     monkeypatch.setattr(jit, "_ANNOUNCED", set())
-    assert jit.will_compile(k, sig)
+    assert jit.will_compile(k, sig) and jit.cache_empty(k)
     buf = io.StringIO()
     assert jit.compile_notice(k, sig, what="the test kernel", stream=buf)
     assert buf.getvalue() == "mrinav: compiling the test kernel (first use, ~7 s; cached on disk afterwards)\n"
     assert k(1.0) == 3.0
-    assert not jit.will_compile(k, sig)                     # compiled in this process
+    assert not jit.will_compile(k, sig) and not jit.cache_empty(k)   # compiled in this process
     monkeypatch.setattr(jit, "_ANNOUNCED", set())
     mod = importlib.reload(mod)                             # a new dispatcher: loads from the disk cache
-    assert not jit.will_compile(mod.slow_kernel_for_test, sig)
+    assert not jit.will_compile(mod.slow_kernel_for_test, sig) and not jit.cache_empty(mod.slow_kernel_for_test)
     assert not jit.compile_notice(mod.slow_kernel_for_test, sig, stream=buf)
     monkeypatch.delitem(jit.COMPILE_SECONDS, "slow_kernel_for_test")
     assert not jit.compile_notice(k, (jit.numba.int64,), stream=buf)   # not listed as slow: silent
@@ -68,3 +68,22 @@ def test_the_swarm_task_announces_its_first_compile(monkeypatch, capsys):
     assert lines == ["mrinav: compiling the navigation kernels (first use, ~60 s; cached on disk afterwards)",
                      "mrinav: compiling the swarm step (Navigate-swarm_injection-v0) (first use, ~80 s; cached on disk "
                      "afterwards)"]
+
+
+def test_simulate_announces_the_aggregation_kernels_first_compile(tmp_path, monkeypatch, capsys):
+    from mrinav.commands.simulate import announce_dem_compile
+    from mrinav.dem.multistep import advance_kernel
+
+    monkeypatch.setattr(jit, "_ANNOUNCED", set())
+    monkeypatch.setattr(jit, "cache_empty", lambda kernel: kernel is advance_kernel)
+    announce_dem_compile()
+    announce_dem_compile()                     # once per process
+    announce_dem_compile("numpy")
+    err = capsys.readouterr().err
+    assert err == (f"mrinav: compiling the aggregation simulator's kernels (first use, ~{jit.DEM_COMPILE_SECONDS} s; "
+                   "cached on disk afterwards)\n")
+def test_readme_states_what_set_up_downloads_and_first_run_times():
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    setup = text[text.index("## Set-up"):text.index("## What `mrinav demo` produces")]
+    assert "PyPI" in setup and "GB" in setup and "first run" in setup.lower()
+    assert "swarm_injection" in setup

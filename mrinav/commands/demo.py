@@ -52,6 +52,9 @@ def run(args) -> int:
             print("  " + line)
 
     print("== 2. Aggregation simulator: chains-80 (paper §V, Figs. 9-14)")
+    from mrinav.commands.simulate import announce_dem_compile
+
+    announce_dem_compile()
     s = simulate(scene, out / "chains-80", progress=progress)
     ch = s.get("chains", {})
     print(f"  N = {s['n_particles']}, dim = {s['dim']}, t_end = {s['t_end_s']:.3g} s, "

@@ -43,6 +43,7 @@ def run(args) -> int:
         over["t_end"] = args.t_end
     scene = load_scene(args.scene, **over)   # ConfigError -> exit 2 before any output
     run_dir = claim_run_dir(args.out, "simulate", overwrite=args.overwrite, resume=args.resume)
+    announce_dem_compile(args.backend)
     try:
         s = simulate(scene, args.out, resume=args.resume,
                      progress=False if args.no_progress else None, backend=args.backend,
@@ -74,3 +75,13 @@ def run(args) -> int:
               + ("-" if ang is None else f"{ang:.1f} deg"))
     print(f"wrote {', '.join(s['outputs'])} and summary.json to {args.out}")
     return 0
+
+
+def announce_dem_compile(backend: str = "numba") -> None:
+    """One line on standard error before the aggregation kernels' first compile."""
+    if backend != "numba":
+        return
+    from mrinav.dem.multistep import advance_kernel
+    from mrinav.jit import DEM_COMPILE_SECONDS, notice_if_uncached
+
+    notice_if_uncached(advance_kernel, "the aggregation simulator's kernels", DEM_COMPILE_SECONDS)
