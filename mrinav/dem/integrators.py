@@ -30,6 +30,10 @@ import numpy as np
 from mrinav import laws
 from mrinav.constants import K_B
 
+from mrinav.dem.geometry import cross, match_history, wall_geometry
+from mrinav.dem.guard import StepRefused, check_state
+from mrinav.dem.kernels import flow_code
+from mrinav.dem.kernels_body import drag_exact_update, overdamped_update
 from mrinav.dem.model import ContactHistory, ForceResult, Particles, Physics, State
 from mrinav.dem.terms import BROWNIAN, CONTACT_TERMS, DRAG, MOBILITY_TERMS, SMOOTH_TERMS, TOUCH_TERMS, switches
 from mrinav.dem.rigid import RigidOverdamped
@@ -82,8 +86,6 @@ class Overdamped(Integrator):
             noise_v = amp * rng.standard_normal((n, 3))
             noise_w = amp * rng.standard_normal((n, 3))
         if self.backend == "numba":
-            from mrinav.dem.kernels import flow_code
-            from mrinav.dem.kernels_body import overdamped_update
             x = np.empty((n, 3))
             v = np.empty((n, 3))
             w = np.empty((n, 3))
@@ -155,8 +157,6 @@ class DragExact(Integrator):
         self.last = res
         n = state.n
         if self.backend == "numba":
-            from mrinav.dem.kernels import flow_code
-            from mrinav.dem.kernels_body import drag_exact_update
             x = np.empty((n, 3))
             v = np.empty((n, 3))
             w = np.empty((n, 3))
@@ -332,7 +332,6 @@ class OverdampedImplicit(Integrator):
                       state.omegas, state.moments, state.contacts)
         probe = self.forces(trial, particles, physics, damping=False, terms=contact_terms)
         pairs = probe.contacts.pairs
-        from mrinav.dem.geometry import match_history
         zeta0 = match_history(state.contacts, pairs, n)
         a = particles.radius
         dx = dq[:3 * n].reshape(n, 3)
@@ -350,7 +349,6 @@ class OverdampedImplicit(Integrator):
         if physics.walls.kind != "none" and switches(contact_terms).wall:
             prev = state.contacts.wall_zeta
             wz = (prev if prev is not None else np.zeros((n, 3))).copy()
-            from mrinav.dem.geometry import cross, wall_geometry
             ov, wn = wall_geometry(trial.positions, a, physics.walls)
             touch = ov > 0
             wz[touch] = wz[touch] + dx[touch] + a[touch, None] * cross(wn[touch], dth[touch])
@@ -362,7 +360,6 @@ class OverdampedImplicit(Integrator):
     def _jacobian(self, trial, particles, physics, res, contact_terms):
         """Σ BᵀKB as a sparse [6N, 6N] matrix at the trial state."""
         from scipy import sparse
-        from mrinav import laws as lw
         n = trial.n
         a = particles.radius
         rows, cols, vals = [], [], []
@@ -376,10 +373,10 @@ class OverdampedImplicit(Integrator):
             d = np.linalg.norm(r, axis=1)
             nv = r / d[:, None]
             xi = a[i] + a[j] - d
-            e_star = lw.effective_modulus(particles.youngs_modulus[i], particles.poisson_ratio[i],
+            e_star = laws.effective_modulus(particles.youngs_modulus[i], particles.poisson_ratio[i],
                                           particles.youngs_modulus[j], particles.poisson_ratio[j])
-            k_n = physics.contact_stiffness_scale * lw.hertz_stiffness(e_star, lw.effective_radius(a[i], a[j]))
-            k = lw.hertz_contact_stiffness(k_n, xi)
+            k_n = physics.contact_stiffness_scale * laws.hertz_stiffness(e_star, laws.effective_radius(a[i], a[j]))
+            k = laws.hertz_contact_stiffness(k_n, xi)
             kn = k if on.contact_normal else 0.0 * k
             nn = nv[:, :, None] * nv[:, None, :]
             kmat = kn[:, None, None] * nn + (kappa * k)[:, None, None] * (np.eye(3)[None] - nn)
@@ -393,13 +390,12 @@ class OverdampedImplicit(Integrator):
             cols.append(np.tile(idx, (1, 12)).ravel())
             vals.append(g.ravel())
         if on.wall and physics.walls.kind != "none":
-            from mrinav.dem.geometry import wall_geometry
             ov, wn = wall_geometry(trial.positions, a, physics.walls)
             w = np.nonzero(ov > 0)[0]
             if w.size:
-                e_w = lw.wall_effective_modulus(particles.youngs_modulus[w], particles.poisson_ratio[w])
-                k_n = physics.contact_stiffness_scale * lw.hertz_stiffness(e_w, a[w])
-                k = lw.hertz_contact_stiffness(k_n, ov[w])
+                e_w = laws.wall_effective_modulus(particles.youngs_modulus[w], particles.poisson_ratio[w])
+                k_n = physics.contact_stiffness_scale * laws.hertz_stiffness(e_w, a[w])
+                k = laws.hertz_contact_stiffness(k_n, ov[w])
                 nv = wn[w]
                 nn = nv[:, :, None] * nv[:, None, :]
                 kmat = k[:, None, None] * nn + (physics.tangential_stiffness * k)[:, None, None] * (np.eye(3)[None] - nn)
@@ -442,7 +438,6 @@ class OverdampedImplicit(Integrator):
             return new
         if depth >= self.max_halvings:
             self.unconverged += 1
-            from mrinav.dem.guard import StepRefused
             raise StepRefused(
                 f"overdamped_implicit: Newton iteration for the contacts did not converge at "
                 f"t = {state.t:.3g} s even with the step halved {depth} times (dt = {dt:.3g} s): "
@@ -576,7 +571,6 @@ def run(integrator, state: State, particles: Particles, physics: Physics, dt: fl
     (finite values, overlaps below ``max_overlap`` of the smaller radius); a failing check
     raises :class:`mrinav.dem.guard.StepRefused`.
     """
-    from mrinav.dem.guard import check_state
     for k in range(int(n_steps)):
         state = integrator.step(state, particles, physics, dt, rng)
         if callback is not None:

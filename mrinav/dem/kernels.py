@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from mrinav import laws
@@ -103,7 +104,6 @@ def _match_history(prev: ContactHistory, pairs: np.ndarray, n: int) -> np.ndarra
 
 def n_tasks() -> int:
     """Number of parallel chunks of the pair kernels: numba's thread count."""
-    import numba
     return max(1, int(numba.get_num_threads()))
 
 

@@ -31,6 +31,8 @@ Characteristic scales (computed in :func:`scales`, all SI)
 from __future__ import annotations
 
 import math
+import json
+from importlib import resources
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,7 +40,9 @@ import numpy as np
 
 from mrinav import laws
 from mrinav.config import ConfigError
+from mrinav.io import atomic_write_json
 from mrinav.constants import K_B, MU0, sphere_volume
+from mrinav.dem.guard import RULE_TEXT, stable_step
 from mrinav.dem.model import TERMS, Flow, Physics, Walls
 from mrinav.dem.scene import (Scene, build_particles, check_scene, fluid_values, initial_positions,
                               load_scene, rng_streams, sample_radii)
@@ -319,8 +323,6 @@ def load_accuracy_table(path=None) -> dict:
     in radii), ``step_factor`` (of the guard's stable step), ``speedup_cost`` and
     ``speedup_vs_reference`` (against Newton–Euler with real Hertz contacts),
     ``positions_error`` by horizon, ``chain_error`` and ``max_error``."""
-    import json
-    from importlib import resources
 
     if path is None:
         text = (resources.files("mrinav") / "data" / ACCURACY_TABLE).read_text()
@@ -342,7 +344,6 @@ def _table_from_bench(result: dict) -> dict:
 
 def write_accuracy_table(result: dict, path) -> None:
     """Write the table :func:`load_accuracy_table` reads from a ``mrinav bench dem`` result."""
-    from mrinav.io import atomic_write_json
     atomic_write_json(path, _table_from_bench(result))
 
 
@@ -790,7 +791,6 @@ def _auto_step(scene: Scene, particles, positions, physics, integrator: str,
                safety: float | None = None) -> tuple[float, str]:
     """The guard's stable step times ``safety`` (default ``integrator.safety``), with the
     limiting rule."""
-    from mrinav.dem.guard import RULE_TEXT, stable_step
 
     safety = scene.integrator.safety if safety is None else safety
 

@@ -46,6 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from mrinav.hydrodynamics import HYDRODYNAMICS, mobility_matrix, rigid_velocity
+from mrinav.dem.guard import StepRefused
 from mrinav.dem.model import Particles, Physics, State
 from mrinav.dem.stepping import Integrator, advance_history
 from mrinav.dem.terms import BROWNIAN, MOBILITY_TERMS
@@ -143,7 +144,6 @@ class RigidOverdamped(Integrator):
                 W[:2] = 0.0
             turn = float(np.linalg.norm(W)) * dt
             if not turn <= self.max_rotation:
-                from mrinav.dem.guard import StepRefused
                 raise StepRefused(f"body {gi} would turn by {turn:.3g} rad in one step of {dt:.3g} s at "
                                   f"t = {state.t:.6g} s (rule 'rigid_rotation': at most {self.max_rotation:g} rad "
                                   "per step); reduce the time step", "rigid_rotation", dt,

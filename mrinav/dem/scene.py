@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import difflib
 import math
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -74,6 +75,8 @@ from pydantic import BeforeValidator, Field, field_validator
 
 from mrinav.config import QUANTITY, ConfigError, Quantity, Record, load, load_toml, parse_quantity
 from mrinav.constants import FLUIDS, G_ACC, MATERIALS, T_BODY, VDW_MIN_GAP, Material
+from mrinav.dem.guard import coincident_message, coincident_pair
+from mrinav.dem.model import Particles, maxwell_message
 from mrinav.dem.terms import TERMS
 
 __all__ = [
@@ -281,7 +284,6 @@ class FieldSpec(Record):
     @field_validator("gradient")
     @classmethod
     def _g(cls, v):
-        from mrinav.dem.model import maxwell_message
 
         for row in v:
             for x in row:
@@ -554,7 +556,6 @@ def load_scene(source: Any = None, /, **overrides: Any) -> Scene:
 
 def scene_material(scene: Scene) -> Material:
     """The particles' :class:`mrinav.constants.Material` (preset with overrides)."""
-    from dataclasses import replace
 
     spec = scene.particles.material
     base = MATERIALS[spec.preset]
@@ -777,7 +778,6 @@ def initial_positions(scene: Scene, radii: np.ndarray,
     if scene.dim == 2 and np.any(pos[:, 2] != 0.0):
         raise ConfigError("placement: 2-D scene with non-zero z coordinates")
     if n > 1:
-        from mrinav.dem.guard import coincident_message, coincident_pair
 
         hit = coincident_pair(pos, radii)
         if hit is not None:
@@ -808,6 +808,5 @@ def initial_positions(scene: Scene, radii: np.ndarray,
 
 def build_particles(scene: Scene, radii: np.ndarray):
     """:class:`mrinav.dem.model.Particles` of the scene for the given radii [N] m."""
-    from mrinav.dem.model import Particles
 
     return Particles.from_material(radii, scene_material(scene))

@@ -42,8 +42,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from mrinav import laws
 from mrinav.config import ConfigError
 from mrinav.io import atomic_path, atomic_write_json
+from mrinav.dem import compute_forces
+import mrinav.dem.guard as _guard
+from mrinav.dem.integrators import make_integrator
+from mrinav.dem.model import Flow, State
+from mrinav.dem.plan import make_plan
 from mrinav.dem.scene import (Scene, build_particles, check_scene, initial_positions, load_scene,
                     rng_streams, sample_radii)
 from mrinav.dem.terms import DRAG
@@ -83,7 +89,6 @@ class Prepared:
 
 def prepare(scene_or_name: Any, dt_override: float | None = None) -> Prepared:
     """Validate the scene, build particles and positions, and make the plan (no output)."""
-    from mrinav.dem.plan import make_plan
 
     scene = check_scene(scene_or_name) if isinstance(scene_or_name, Scene) else load_scene(scene_or_name)
     streams = rng_streams(scene)
@@ -111,7 +116,6 @@ class _Record:
 def _record_frame(rec: _Record, state, particles, physics, integrator_name: str, backend: str,
                   force_history: bool, step_count: int) -> None:
     """Append one frame to ``rec`` (all of it or, if interrupted, nothing)."""
-    from mrinav.dem import compute_forces
 
     moments = state.moments
     forces = {}
@@ -212,8 +216,6 @@ def _read_checkpoint(path: Path, digest: str) -> dict:
 def _checkpoint_state(payload: dict, particles, path: Path):
     """The checkpoint's state, refused (:class:`ConfigError`, before anything is written)
     if its arrays do not fit the scene, are not finite or hold coincident spheres."""
-    from mrinav.dem.guard import coincident_message, coincident_pair
-    from mrinav.dem.model import State
 
     try:
         state = State.from_arrays(payload["state"])
@@ -230,9 +232,9 @@ def _checkpoint_state(payload: dict, particles, path: Path):
             k = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
             raise ConfigError(f"--resume: {path}: sphere {k} has non-finite {name} "
                               f"{arr[k].tolist()}; remove it or run without --resume")
-    hit = coincident_pair(state.positions, particles.radius)
+    hit = _guard.coincident_pair(state.positions, particles.radius)
     if hit is not None:
-        raise ConfigError(f"--resume: {path}: " + coincident_message(*hit, state.positions,
+        raise ConfigError(f"--resume: {path}: " + _guard.coincident_message(*hit, state.positions,
                                                                      particles.radius)
                           + "; remove it or run without --resume")
     return state
@@ -290,9 +292,6 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
     SimulationStopped
         The step guard refused the run.
     """
-    from mrinav.dem.guard import StepRefused, check_state, check_step
-    from mrinav.dem.integrators import make_integrator
-    from mrinav.dem.model import State
 
     t_start = time.perf_counter()
     prep = prepare(scene_or_name, dt_override=dt_override)
@@ -316,8 +315,8 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
     # the step policy: a user step above the guard's limit is refused or adapted up front
     dt = plan.dt
     try:
-        dt = check_step(particles, physics, dt, method, policy=scene.integrator.policy)
-    except StepRefused as err:
+        dt = _guard.check_step(particles, physics, dt, method, policy=scene.integrator.policy)
+    except _guard.StepRefused as err:
         raise SimulationStopped(str(err)) from None
     frames = scene.output.frames
     dt_frame = scene.t_end / (frames - 1)
@@ -373,9 +372,9 @@ def simulate(scene_or_name: Any, out_dir: str | Path, *, resume: bool = False,
                     for q in range(n_seg):
                         s = integ.step(s, particles, physics, h, rng)
                         if (q + 1) % 100 == 0 or q + 1 == n_seg:
-                            check_state(s, integ.last, max_overlap=max_overlap, dt=h, method=method)
+                            _guard.check_state(s, integ.last, max_overlap=max_overlap, dt=h, method=method)
                     break
-                except (StepRefused, FloatingPointError, ArithmeticError) as err:
+                except (_guard.StepRefused, FloatingPointError, ArithmeticError) as err:
                     if scene.integrator.policy == "refuse" or tries >= MAX_HALVINGS:
                         raise SimulationStopped(
                             f"{err} (segment {k} → {k + 1}, t = {seg_start.t:.4g} s; policy "
@@ -553,8 +552,6 @@ def _advection_profile(scene: Scene, times: np.ndarray, positions: np.ndarray,
     The expected displacement of a sphere that follows its streamline is the time integral
     of ``u(y)``; with the quasi-steady pulsation this is ``∫ v̄(t) dt · (3/2)(1 − (2y/l)²)``.
     """
-    from mrinav import laws
-    from mrinav.dem.model import Flow
 
     w = scene.walls.width
     flow = Flow(kind="poiseuille", mean_speed=scene.flow.mean_speed, width=w,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from mrinav.dem import compute_forces
 from mrinav.dem.model import ContactHistory, Physics, State
+from mrinav.dem.neighbors import NeighborList
 
 
 def advance_history(res, dt) -> ContactHistory:
@@ -56,7 +57,6 @@ class Integrator:
     def forces(self, state, particles, physics, *, damping=True, terms=None):
         ph = physics if terms is None else self._restricted(physics, terms)
         if self.backend == "numba":
-            from mrinav.dem.neighbors import NeighborList
             if self.neighbors is None:
                 self.neighbors = NeighborList()
             return compute_forces(state, particles, ph, backend="numba", damping=damping,
