@@ -186,3 +186,19 @@ def test_checkpoints_are_never_unpickled(tmp_path, capsys, scene):
     err = _one_line_exit_2(capsys, ["simulate", scene, "--out", str(out), "--resume"])
     assert "not a readable checkpoint" in err
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz"]
+
+
+def test_train_refuses_a_file_and_a_folder_holding_a_run(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    args = ["--algo", "ppo", "--task", "phantom", "--total-steps", "8"]
+    assert "is a file, not a folder" in _one_line_exit_2(capsys, ["train", *args, "--out", str(f)])
+    st = tmp_path / "st"
+    assert main(["steerability", "--out", str(st)]) == 0
+    before = _tree(st)
+    err = _one_line_exit_2(capsys, ["train", *args, "--out", str(st)])
+    assert "already holds a mrinav steerability run" in err and _tree(st) == before
+    # an invalid input with --overwrite still removes nothing
+    err = _one_line_exit_2(capsys, ["train", "--algo", "ppo", "--task", "nowhere", "--out", str(st), "--overwrite"])
+    assert _tree(st) == before

@@ -24,6 +24,8 @@ def register(sub) -> None:
                    help="environment steps (default: the task's n_timesteps in the hyperparameter file)")
     p.add_argument("--seed", type=int, default=0, help="K: sub-environment i is seeded 100 K + i")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its files are removed first; other files stay)")
     p.add_argument("--n-envs", type=int, default=None, help="sub-environments (default: the task's n_envs)")
     p.add_argument("--hyperparams", default=None, metavar="TOML",
                    help="TOML file overriding the defaults (top-level keys; [ppo]/[sac] tables per algorithm)")
@@ -43,10 +45,14 @@ def run(args) -> int:
         raise ConfigError(f"mrinav train needs the rl extra (pip install 'mrinav[rl]'): {err}") from None
     if args.n_envs is not None and args.n_envs < 1:
         raise ConfigError(f"--n-envs = {args.n_envs}: allowed ≥ 1")
+    from mrinav.io import claim_run_dir
+
+    run_dir = claim_run_dir(args.out, "train", overwrite=args.overwrite)
     command = "mrinav " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train"] else None
     s = train(args.algo, args.task, args.total_steps, args.seed, args.out, n_envs=args.n_envs,
               hyperparams=args.hyperparams, domain_randomization=args.domain_randomization,
-              progress=not args.no_progress, command=command)
+              progress=not args.no_progress, command=command, prepare_out=run_dir.start)
+    run_dir.finish()
     print(f"{s['algo']} on {s['task']}: {s['env_steps']} steps in {s['wall_s']:.0f} s "
           f"({s['env_steps_per_s']:.0f} steps/s, load {s['load_average']['during_1min_mean'] or 0:.1f})")
     for name, res in s["heldout"].items():

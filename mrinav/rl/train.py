@@ -230,8 +230,12 @@ def plot_learning_curve(records: list[dict], path, title: str, references: dict 
 
 def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_envs: int | None = None,
           hyperparams=None, domain_randomization: bool = False, progress: bool = True,
-          command: str | None = None) -> dict:
-    """Train ``algo`` on ``task``; returns the summary (also written to ``out/summary.json``)."""
+          command: str | None = None, prepare_out=None) -> dict:
+    """Train ``algo`` on ``task``; returns the summary (also written to ``out/summary.json``).
+
+    ``prepare_out(path)``: called instead of creating ``out`` once the inputs are validated,
+    right before the first file is written (``mrinav train`` claims its run folder there,
+    :func:`mrinav.io.claim_run_dir`)."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.utils import set_random_seed
@@ -249,7 +253,10 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
         raise ConfigError(f"--total-steps = {steps}: allowed ≥ 1")
     first_seed = training_seed(int(seed), hp.n_envs)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if prepare_out is None:
+        out.mkdir(parents=True, exist_ok=True)
+    else:
+        prepare_out(out)
     torch.set_num_threads(hp.torch_threads)
     set_random_seed(int(seed))
     scenario = make_scenario(scn_name)
