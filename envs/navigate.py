@@ -163,6 +163,9 @@ def check_reset_options(options: dict | None, params: CoreParams, where: str, al
             out["body"] = make_body(options["body"])
         except ConfigError as e:
             raise ValueError(f"{where}: options['body']: {e}") from None
+        except (TypeError, AttributeError):   # not a name, a path, a Body or a dict
+            raise ValueError(f"{where}: options['body'] = {options['body']!r}: allowed a body preset name, a "
+                             "mrinav.nav.body.Body or a dict of its fields") from None
     return out
 
 

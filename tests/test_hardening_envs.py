@@ -148,19 +148,34 @@ def test_property_any_action_input(env_id, envs):
     check()
 
 
+_OPTION_VALUES = st.one_of(
+    st.none(), st.booleans(), st.integers(-5, 40), st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8), st.lists(st.floats(-2, 2) | st.just(float("nan")), max_size=6),
+    st.lists(st.lists(st.floats(-2, 2), min_size=1, max_size=3), max_size=5),
+    st.sampled_from(["agglomerate_300um", "bead_200nm", "no_such_body"]),
+    st.dictionaries(st.sampled_from(["hydrodynamic_radius", "solid_volume", "x"]), st.floats(-1, 1), max_size=2))
+
+
 @pytest.mark.parametrize("env_id", IDS)
 def test_property_any_reset_options(env_id, envs):
+    """Any ``options`` dict: unknown keys are refused; known keys with any value either reset
+    the env (a finite observation) or raise a one-line ValueError naming the option."""
     env, _ = envs[env_id]
-    known = {"target", "start_offset", "body"} if "Navigate" in env_id else set()
-    keys = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12)
+    known = ["target", "start_offset", "body"] if "Navigate" in env_id else []
+    keys = st.sampled_from(known) | st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12) \
+        if known else st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12)
 
     @FAST
-    @given(opts=st.dictionaries(keys, st.integers(-3, 3) | st.none(), min_size=1, max_size=3))
+    @given(opts=st.dictionaries(keys, _OPTION_VALUES, min_size=1, max_size=3))
     def check(opts):
-        if set(opts) <= known:
-            return
-        with pytest.raises(ValueError) as err:
-            env.reset(seed=0, options=opts)
-        assert "\n" not in str(err.value) and "reset option" in str(err.value)
+        try:
+            obs, info = env.reset(seed=0, options=opts)
+        except ValueError as err:
+            msg = str(err)
+            assert "\n" not in msg and ".reset" in msg, msg
+            if not set(opts) <= set(known):
+                assert "reset option" in msg
+        else:
+            assert set(opts) <= set(known) and np.isfinite(obs).all()
 
     check()
