@@ -31,8 +31,9 @@ Adding a term: write its law in :mod:`mrinav.laws`; its NumPy twin in
 :mod:`mrinav.dem.forces_ref` (a function ``name_term(ctx)`` writing ``ctx.out[name]``, named
 by ``reference``); its compiled form in a kernel of :mod:`mrinav.dem.kernels_*` behind a
 switch argument, called from :func:`mrinav.dem.kernels.compute_forces_numba` (and from the
-compiled loop of :mod:`mrinav.dem.multistep` if that loop is to take it, reading the
-term's field of :class:`TermSwitches`); a :class:`Term` here with a plan rule; and a scene
+compiled loop of :mod:`mrinav.dem.multistep`, reading the term's field of
+:class:`TermSwitches`, once the term is in its ``LOOP_TERMS``: until then the loop refuses
+it); a :class:`Term` here with a plan rule; and a scene
 switch ``forces.<name>`` (:class:`mrinav.dem.scene.ForcesSpec`). ``tests/test_dem_terms.py``
 checks that every registered term has its twin, its kernel with the switch argument and a
 scene switch, and compares the two forms term by term.
@@ -214,27 +215,37 @@ _REF = "mrinav.dem.forces_ref:"
 
 #: The registered terms, in evaluation order (the order of :data:`TERMS`).
 REGISTRY: dict[str, Term] = {t.name: t for t in (
-    Term("field", "one_body", {"moments"}, True, _BODY, "do_field", _REF + "field_term", _plan_field,
-         "gradient_drift", True, "force ∇(m·B) = Gᵀ m and torque m × B of the external field (Eqs. 8-9)"),
-    Term("dipole", "pair", {"moments", "neighbours"}, True, _PAIRS, "do_dip", _REF + "dipole_term", _plan_dipole,
-         "dipole_approach", True, "dipole-dipole force (and torque, mutual induction only) within the cutoff "
-         "(Eqs. 10-11)"),
-    Term("contact_normal", "contact", {"neighbours"}, True, _CONTACTS, "do_normal", _REF + "contact_normal_term",
-         _plan_contact_normal, None, False, "Hertz normal contact with damping (Eq. 17)"),
-    Term("contact_tangential", "contact", {"neighbours", "contact_history"}, False, _CONTACTS, "do_tang",
-         _REF + "contact_tangential_term", _plan_contact_tangential, None, False,
-         "tangential spring-damper with history and Coulomb cap (Eqs. 15, 16, 18)"),
-    Term("wall", "wall", {"walls", "contact_history"}, True, "mrinav.dem.kernels_contacts:wall_kernel",
-         "kind", _REF + "wall_term", _plan_wall, None, False, "Hertz and tangential contact with the channel or pipe wall"),
-    Term("drag", "fluid", {"flow"}, False, _BODY, "do_drag", _REF + "drag_term", _plan_drag, "shear", False,
-         "Stokes drag and torque in the local flow (Eqs. 19-22)"),
-    Term("gravity", "one_body", set(), True, _BODY, "do_grav", _REF + "gravity_term", _plan_gravity,
-         "sedimentation", True, "weight minus buoyancy (Eq. 23)"),
-    Term("vdw", "pair", {"neighbours"}, True, _PAIRS, "do_vdw", _REF + "vdw_term", _plan_vdw, None, False,
-         "van der Waals sphere-sphere attraction held at the minimum gap (Eqs. 24-25)"),
-    Term("brownian", "noise", {"temperature"}, False, "mrinav.dem.kernels_body:overdamped_update", "noise_v",
-         "mrinav.dem.integrators:brownian_forces", _plan_brownian, None, False,
-         "thermal random force and torque, the fluctuation partner of the drag (drawn by the integrator)"),
+    Term(name="field", kind="one_body", needs={"moments"}, potential=True, kernel=_BODY, switch="do_field",
+         reference=_REF + "field_term", plan=_plan_field, time_scale="gradient_drift", smooth=True,
+         summary="force ∇(m·B) = Gᵀ m and torque m × B of the external field (Eqs. 8-9)"),
+    Term(name="dipole", kind="pair", needs={"moments", "neighbours"}, potential=True, kernel=_PAIRS,
+         switch="do_dip", reference=_REF + "dipole_term", plan=_plan_dipole, time_scale="dipole_approach",
+         smooth=True, summary="dipole-dipole force (and torque, mutual induction only) within the cutoff "
+                              "(Eqs. 10-11)"),
+    Term(name="contact_normal", kind="contact", needs={"neighbours"}, potential=True, kernel=_CONTACTS,
+         switch="do_normal", reference=_REF + "contact_normal_term", plan=_plan_contact_normal,
+         summary="Hertz normal contact with damping (Eq. 17)"),
+    Term(name="contact_tangential", kind="contact", needs={"neighbours", "contact_history"}, potential=False,
+         kernel=_CONTACTS, switch="do_tang", reference=_REF + "contact_tangential_term",
+         plan=_plan_contact_tangential,
+         summary="tangential spring-damper with history and Coulomb cap (Eqs. 15, 16, 18)"),
+    Term(name="wall", kind="wall", needs={"walls", "contact_history"}, potential=True,
+         kernel="mrinav.dem.kernels_contacts:wall_kernel", switch="kind", reference=_REF + "wall_term",
+         plan=_plan_wall, summary="Hertz and tangential contact with the channel or pipe wall"),
+    Term(name="drag", kind="fluid", needs={"flow"}, potential=False, kernel=_BODY, switch="do_drag",
+         reference=_REF + "drag_term", plan=_plan_drag, time_scale="shear",
+         summary="Stokes drag and torque in the local flow (Eqs. 19-22)"),
+    Term(name="gravity", kind="one_body", needs=set(), potential=True, kernel=_BODY, switch="do_grav",
+         reference=_REF + "gravity_term", plan=_plan_gravity, time_scale="sedimentation", smooth=True,
+         summary="weight minus buoyancy (Eq. 23)"),
+    Term(name="vdw", kind="pair", needs={"neighbours"}, potential=True, kernel=_PAIRS, switch="do_vdw",
+         reference=_REF + "vdw_term", plan=_plan_vdw,
+         summary="van der Waals sphere-sphere attraction held at the minimum gap (Eqs. 24-25)"),
+    Term(name="brownian", kind="noise", needs={"temperature"}, potential=False,
+         kernel="mrinav.dem.kernels_body:overdamped_update", switch="noise_v",
+         reference="mrinav.dem.integrators:brownian_forces", plan=_plan_brownian,
+         summary="thermal random force and torque, the fluctuation partner of the drag (drawn by the "
+                 "integrator)"),
 )}
 
 #: Names of the force terms, in evaluation order.
