@@ -209,3 +209,16 @@ def test_the_template_controller_runs(tmp_path):
     rep = json.loads(js.read_text())
     assert rep["results"][0]["episodes"] == 2 and rep["controllers"]["py:my_controller:JustEnough"]["settings"] == {
         "margin": 0.3, "safety": 2.0}
+
+
+def test_json_output_path_checks(tmp_path, capsys):
+    """--json naming a folder, or below a file, is one line with exit 2; an existing JSON is replaced."""
+    (tmp_path / "afile").write_text("x")
+    for bad, words in ((tmp_path, "is a folder"), (tmp_path / "afile" / "b.json", "is a file, not a folder")):
+        assert main(["bench", "controllers", "--json", str(bad), "--controllers", "zero", *TINY]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    out = tmp_path / "b.json"
+    out.write_text("{}")
+    assert main(["bench", "controllers", "--json", str(out), "--controllers", "zero", *TINY]) == 0
+    assert json.loads(out.read_text())["results"][0]["controller"] == "zero"

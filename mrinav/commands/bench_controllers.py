@@ -11,13 +11,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from mrinav.bench.controllers import (BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE, BenchTaskError, benchmark,
                                       controller_catalog)
 from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
                                              plot_success, robustness_table)
 from mrinav.config import ConfigError
-from mrinav.io import atomic_write_json, atomic_write_text
+from mrinav.io import atomic_write_json, atomic_write_text, check_out_path
 
 HELP = "controllers: success with Wilson 95%% CIs, gradient, tracking error, decision time per scenario rung"
 
@@ -115,10 +116,10 @@ def run(args) -> int:
         return 0
     if not args.json:
         raise ConfigError("--json: required (the output file), or --list")
-    from mrinav.io import check_out_path
-
-    if check_out_path(args.json, "--json").is_dir():
+    out = Path(args.json).expanduser()
+    if out.is_dir():
         raise ConfigError(f"--json {args.json}: is a folder; give the output file, e.g. {args.json}/bench.json")
+    check_out_path(out.parent, "--json")          # its folder: not a file, writable (an existing JSON is replaced)
     scenarios = _names(args.scenarios)
     controllers = _names(args.controllers) if args.controllers else None
     settings = None
