@@ -1,0 +1,140 @@
+"""The NMPC's settings: a validated record (:class:`NMPCSettings`), like every controller's.
+
+Every field is checked when the record is built (a one-line :class:`mrinav.config.ConfigError`
+through :func:`mrinav.config.load`, naming the field and the allowed values); the fields
+that bound one another (``n_free ≤ horizon``) are checked together.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator
+
+from mrinav.config import Record
+
+
+class NMPCSettings(Record):
+    """Settings of :class:`NMPC` (units in brackets)."""
+
+    horizon: int = Field(20, ge=1, le=500)
+    """Prediction horizon N [MRI cycles] (20 × 30 ms: on the hard rung the root's end and
+    its child's end from most positions; 24 gave the same successes, 15 % slower)."""
+    n_free: int = Field(2, ge=1)
+    """Leading cycles with their own control [cycles]; the rest is move-blocked."""
+    block: int = Field(4, ge=1)
+    """Cycles per control block in the tail [cycles]."""
+    n_slots: int = Field(3, ge=2, le=8)
+    """Route segments the model follows (the estimate's and the next ``n_slots − 1``)."""
+    model_substeps: tuple[Annotated[int, Field(ge=1, le=1024)], Annotated[int, Field(ge=1, le=1024)]] = (1, 1)
+    """(tracking, propulsion) sub-steps per cycle of the prediction model [-]."""
+    model_inertial: bool | None = None
+    """Inertial (True) or overdamped (False) prediction; None: the scenario's plan."""
+    pulsatile: Literal["estimate", "mean", "clock"] = "estimate"
+    """Flow of the model: ``"estimate"`` (the pulsatile factor ``1 + A sin(2π f t + φ)``
+    with the amplitude A and heart rate f of the nominal flow and the cardiac phase φ
+    estimated from the body's observed axial progress, :meth:`NMPC.phase`; the mean flow
+    until ``phase_samples`` cycles are observed), ``"mean"`` (the mean flow throughout) or
+    ``"clock"`` (φ = 0 at the controller's reset: right only where the environment's
+    clock starts at the phase origin)."""
+    phase_samples: int = Field(2, ge=1)
+    """Observed cycles before the phase estimate is used [-]."""
+    solver: Literal["rti", "sqp", "ipopt"] = "rti"
+    """``"rti"`` (real-time iterations: Gauss-Newton SQP steps with the qrqp QP solver, run
+    through casadi's low-overhead function buffers), ``"sqp"`` (casadi's sqpmethod with
+    qrqp and the same Gauss-Newton Hessian, to convergence) or ``"ipopt"`` (the same NLP)."""
+    max_iter: int = Field(200, ge=1)
+    """Iteration limit of ``sqp`` and ``ipopt`` [-] (high: the solver-ratio measurement
+    should not cut them)."""
+    ipopt_mu_init: float = Field(1e-3, gt=0.0)
+    """ipopt's initial barrier parameter (a warm start) [-]."""
+    ipopt_mu_strategy: Literal["monotone", "adaptive"] = "adaptive"
+    """ipopt's barrier update (``monotone`` or ``adaptive``)."""
+    rti_iter: int = Field(1, ge=1)
+    """Gauss-Newton steps per call of ``rti`` [-] (warm-started from the shifted plan)."""
+    rti_first_iter: int = Field(4, ge=1)
+    """Steps of ``rti`` when there is no plan to shift (first solve, new route) [-]."""
+    rti_tol: float = Field(1e-4, ge=0.0)
+    """``rti`` stops early when a step changes no command by more than this [-]."""
+    levenberg: float = Field(1e-6, ge=0.0)
+    """Levenberg-Marquardt term added to the Gauss-Newton Hessian of ``rti`` [-]."""
+    qp_solver: Literal["daqp", "qpoases", "qrqp"] = "qpoases"
+    """QP solver of ``rti``: ``"qpoases"`` (dense active set), ``"daqp"`` or ``"qrqp"``
+    (casadi's conic plugins; measured on the hard rung's QPs through function buffers:
+    qpOASES 13 µs median, daqp 11 µs but violating linearised constraints by up to 1e-5 on
+    badly scaled QPs, qrqp up to 0.5 s and failing at its iteration limit)."""
+    time_budget: float | None = Field(None, ge=0.0)
+    """Time budget of one solve [s]; None: the repetition time TR (a decision per
+    cycle). A slower solve is counted as over budget and its command replaced by the
+    fallback (its solution is kept as the plan for the following cycles). The solver is
+    not stopped at the budget."""
+    budget_clock: Literal["cpu", "wall"] = "cpu"
+    """The clock the budget is checked on: ``"cpu"`` — the solving thread's CPU time
+    (``time.thread_time``), i.e. a controller with a core of its own, so that a benchmark's
+    results do not depend on other load on the machine (the same seeds give the same
+    episodes on a busy shared machine); ``"wall"`` — elapsed time (``time.perf_counter``),
+    which on a shared machine also counts the time the process waits for a core."""
+    side_margin: float = Field(0.15, ge=0.0, le=1.0)
+    """Target distance beyond the divider [fraction of the segment radius R]."""
+    side_sigma: float = Field(1.5, ge=0.0)
+    """Extra target distance per lateral standard deviation of the estimate [-]."""
+    side_cap: float = Field(0.45, ge=0.0, le=1.0)
+    """Largest target distance beyond the divider [fraction of R]."""
+    w_cross: float = Field(10.0, ge=0.0)
+    """Weight of the crossing-side shortfall [-]."""
+    w_terminal: float = Field(1.0, ge=0.0)
+    """Weight of the terminal side shortfall of a divider the horizon does not reach [-]."""
+    w_stage: float = Field(1.0, ge=0.0)
+    """Weight of the side shortfall at every stage, for the divider of the segment the body
+    is predicted in (reach the target side early: the junction's timing is uncertain) [-]."""
+    w_effort: float = Field(1e-3, ge=0.0)
+    """Weight of Σ u² per cycle and axis while that axis' coil is cool [-]."""
+    w_effort_hot: float = Field(0.2, ge=0.0)
+    """Weight of Σ u² of an axis whose heating average is at the RMS limit [-] (a shadow
+    price of coil heat: at the limit the scanner allows the sustained mean square only, so
+    a gradient spent now is missing in the next boluses); in between, linear in the
+    heating average from ``hot_from`` × G_rms² on."""
+    w_stage_hot: float = Field(0.0, ge=0.0)
+    """``w_stage`` when the lateral axes are hot (front-loaded pushes cost more heat than
+    a uniform one) [-]."""
+    hot_from: float = Field(0.9, ge=0.0, le=1.0)
+    """Heating average [fraction of G_rms²] from which the hot weights phase in [-]."""
+    blind_hot_from: float = Field(0.9, ge=0.0, le=1.0)
+    """Heating average from which the blind-phase margin (no image yet) phases out [-]."""
+    lumen_margin: float = Field(0.03, ge=0.0, lt=1.0)
+    """Lumen constraint margin δ [fraction of R]."""
+    w_slack: float = Field(1e3, gt=0.0)
+    """L1 weight of the lumen-constraint slack [per R²]."""
+    lumen_stages: Literal["all", "blocks"] = "all"
+    """Where the lumen constraint is imposed: ``"all"`` stages or the ``"blocks"``' last
+    stages (within a block the command is constant and the lateral motion monotone)."""
+    latency_model: bool = True
+    """Predict through the imaging latency with the route model: the observation's
+    estimate is the tracker's filtered position of ``L + 1`` cycles ago predicted forward on
+    a straight line (constant velocity) through the known commands; the NMPC recovers that
+    filtered position (exactly: the tracker's model is known) and predicts the ``L + 1``
+    cycles with its own model and the commands it sent (the junction turns and the lateral
+    motion are what the straight line gets wrong). False: start from the estimate."""
+    blind_sigma: float = Field(1.0, ge=0.0)
+    """Until the first image arrives (the first ``L + 1`` cycles) the start is the filter's
+    prior (on the axis); its spread enters the side margin times this factor (1: push for
+    the worst start; 0: plan for the prior mean) [-]."""
+    max_dropouts: int = Field(2, ge=0)
+    """Consecutive lost images the latency prediction bridges (it then starts from the
+    last filtered position that had a measurement) [-]."""
+    oracle: bool = False
+    """Use the privileged true-position fields of the observation (env ``privileged=True``)."""
+    speed_eps: float = Field(1e-9, ge=0.0)
+    """Regularisation of relative speeds in the model [m/s]."""
+
+
+    @field_validator("n_free")
+    @classmethod
+    def _n_free_within_horizon(cls, v, info):
+        h = info.data.get("horizon")
+        if h is not None and v > h:
+            raise ValueError(f"allowed range [1, horizon = {h}]")
+        return v
+
+
+__all__ = ["NMPCSettings"]
