@@ -1,7 +1,8 @@
 """Controllers of the size-regulation task (``mrinav/Aggregate-size-v0``), in the controllers' interface.
 
-Built like the navigation controllers — from a scenario and settings, ``reset(seed)``,
-``act(observation)``, registered with :func:`mrinav.controllers.base.register_controller`
+The same :class:`mrinav.controllers.base.Controller` interface as the navigation
+controllers — built from a scenario and settings, ``reset(seed)``, ``act(observation)``,
+registered with :func:`mrinav.controllers.base.register_controller`
 (names ``agg_*``; for a navigation scenario they raise
 :class:`~mrinav.controllers.base.NotApplicable`, so the navigation benchmark skips them) —
 but the scenario is an :class:`AggregateScenario` (the env's id and arguments) and the
@@ -31,18 +32,16 @@ Controllers:
 
 from __future__ import annotations
 
-import abc
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from pydantic import Field
 
 from mrinav import laws
-from mrinav.config import ConfigError, Record, load
+from mrinav.config import ConfigError, Record
 
-from .base import NotApplicable, register_controller
+from .base import Controller, NotApplicable, register_controller
 
 
 @dataclass(frozen=True)
@@ -121,6 +120,11 @@ class AggregateKnowledge:
                    stimuli=stimuli)
 
     @property
+    def limits(self) -> "AggregateLimits":
+        """The command set (:class:`AggregateLimits`)."""
+        return AggregateLimits(self.n_actions)
+
+    @property
     def size_index(self) -> int:
         """Index of ⟨N⟩ / target in the observation."""
         return self.n * self.dim
@@ -131,8 +135,30 @@ class AggregateKnowledge:
         return float(laws.magnetic_time(self.viscosity, self.radius, max(m, 1e-300)))
 
 
-class AggregationController(abc.ABC):
-    """Base of the size-task controllers (:class:`mrinav.controllers.base.ControllerProtocol`).
+@dataclass(frozen=True)
+class AggregateLimits:
+    """The aggregation task's command set: ``n_actions`` entries in [−1, 1] (non-finite
+    entries become 0), float32."""
+
+    n_actions: int
+
+    def apply(self, command, previous=None) -> np.ndarray:
+        a = np.asarray(command, dtype=np.float64)
+        a = np.where(np.isfinite(a), a, 0.0)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def zero(self) -> np.ndarray:
+        return np.zeros(self.n_actions, dtype=np.float32)
+
+    def contains(self, action, previous=None, tol: float = 1e-6) -> bool:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        return a.shape[0] == self.n_actions and bool(np.all(np.isfinite(a))) and bool(np.all(np.abs(a) <= 1.0 + tol))
+
+
+class AggregationController(Controller):
+    """Base of the size-task controllers: the :class:`mrinav.controllers.base.Controller`
+    interface with the aggregation task's scenario check, prior knowledge
+    (:class:`AggregateKnowledge`) and command set (:class:`AggregateLimits`).
 
     ``cls(scenario, **settings)``; ``reset(seed)``; ``act(observation) -> float32 [n_actions]``
     in [−1, 1]; ``describe()``. The electromagnet layout: ``[magnitude, angle, gradient...]``.
@@ -140,44 +166,18 @@ class AggregationController(abc.ABC):
 
     name = "aggregation"
     privileged = False
-    Settings = Record
 
-    def __init__(self, scenario: Any, **settings: Any):
+    def check_scenario(self, scenario) -> None:
         if not isinstance(scenario, AggregateScenario):
             raise NotApplicable(f"controller {self.name!r} applies to the aggregation size task only")
-        self.settings = load(self.Settings, settings)      # ConfigError naming the field
+
+    def prior_knowledge(self, scenario) -> "AggregateKnowledge":
+        """:class:`AggregateKnowledge` of the task (keeps ``scenario`` as :attr:`scenario`)."""
         self.scenario = scenario
-        self.knowledge = AggregateKnowledge.from_scenario(scenario)
-        if self.knowledge.stimuli != "electromagnet":
+        k = AggregateKnowledge.from_scenario(scenario)
+        if k.stimuli != "electromagnet":
             raise NotApplicable(f"controller {self.name!r} needs the electromagnet stimuli (a variable field magnitude)")
-        self.stats: dict = {"solver_failures": 0}
-        self.build()
-
-    def build(self) -> None:
-        """One-time design from :attr:`knowledge`."""
-
-    def on_reset(self, seed: int | None) -> None:
-        """Clear the episode state."""
-
-    @abc.abstractmethod
-    def command(self, observation: np.ndarray) -> np.ndarray:
-        """The command [n_actions] in [−1, 1] for this observation (each controller's own)."""
-
-    def reset(self, seed: int | None = None) -> None:
-        self.stats = {"solver_failures": 0}
-        self.on_reset(seed)
-
-    def act(self, observation: np.ndarray) -> np.ndarray:
-        a = np.asarray(self.command(np.asarray(observation)), dtype=np.float64)
-        a = np.where(np.isfinite(a), a, 0.0)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-    def describe(self) -> dict:
-        return {"name": self.name, "privileged": self.privileged, "settings": self.settings.model_dump(),
-                "design": self.design()}
-
-    def design(self) -> dict:
-        return {}
+        return k
 
     def _field(self, fraction: float) -> np.ndarray:
         """The action for a field magnitude ``fraction`` of the largest, along x, no gradient."""
@@ -295,5 +295,5 @@ AGGREGATION_CONTROLLERS = ("agg_off", "agg_constant", "agg_size_law_open", "agg_
 for _cls in (FieldOff, ConstantField, SizeLawOpen, SizeLaw):
     register_controller(_cls.name, _cls, replace=True)
 
-__all__ = ["AggregateScenario", "AGGREGATE_SCENARIOS", "aggregate_scenario", "AggregateKnowledge",
+__all__ = ["AggregateScenario", "AGGREGATE_SCENARIOS", "aggregate_scenario", "AggregateKnowledge", "AggregateLimits",
            "AggregationController", "FieldOff", "ConstantField", "SizeLaw", "SizeLawOpen", "AGGREGATION_CONTROLLERS"]

@@ -110,6 +110,10 @@ class CommandLimits:
         out[over] = np.nextafter(out[over], np.float32(0.0))
         return out
 
+    def zero(self) -> np.ndarray:
+        """The zero command, float32 [dim] (the previous command before an episode's first)."""
+        return np.zeros(self.dim, dtype=np.float32)
+
     def contains(self, action, previous=None, tol: float = 1e-6) -> bool:
         """Whether ``action`` lies in the playable set (with ``tol`` on the bounds)."""
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -349,12 +353,20 @@ class NoSettings(Record):
 
 
 class Controller(abc.ABC):
-    """Base class of the controllers of ``mrinav/Navigate-v0``.
+    """Base class of every controller: the navigation tasks' (``mrinav/Navigate-v0``) and the
+    aggregation tasks' (:mod:`mrinav.controllers.aggregation`) alike.
 
     Subclasses set :attr:`name`, :attr:`Settings` (a :class:`mrinav.config.Record`: frozen,
     validated, a docstring per field) and implement :meth:`command`; optionally
     :meth:`build` (once, from :attr:`knowledge`) and :meth:`on_reset`. The public calls are
     :meth:`reset` and :meth:`act`.
+
+    What differs between tasks comes from two hooks: :meth:`check_scenario` (which tasks
+    the controller applies to: :class:`NotApplicable` otherwise) and :meth:`prior_knowledge`
+    (what the controller knows before the run; its ``limits`` — :class:`CommandLimits` for
+    navigation — give the command set :meth:`act` limits every command to, with
+    ``limits.apply(command, previous)`` and ``limits.zero()``). The defaults are the
+    navigation task's (:class:`PriorKnowledge`).
     """
 
     name: ClassVar[str] = ""
@@ -365,13 +377,24 @@ class Controller(abc.ABC):
     """True for oracle controllers, which are fed the privileged observation."""
 
     def __init__(self, scenario, **settings: Any):
+        self.check_scenario(scenario)
         self.settings = load(self.Settings, settings)
-        self.knowledge = PriorKnowledge.from_scenario(scenario, self.privileged,
-                                                      getattr(self.settings, "max_change", None))
+        self.knowledge = self.prior_knowledge(scenario)
         self.limits = self.knowledge.limits
-        self.last_action = np.zeros(self.knowledge.dim, dtype=np.float32)
+        self.last_action = self.limits.zero()
         self.stats: dict = {"solver_failures": 0}
         self.build()
+
+    # -- the task --------------------------------------------------------------------
+    def check_scenario(self, scenario) -> None:
+        """Raise :class:`NotApplicable` if this controller does not act in ``scenario``'s
+        task. Default: navigation scenarios (a vessel tree) only."""
+        if not hasattr(scenario, "tree"):
+            raise NotApplicable(f"controller {self.name!r} applies to navigation scenarios only")
+
+    def prior_knowledge(self, scenario):
+        """What the controller knows before the run. Default: :class:`PriorKnowledge`."""
+        return PriorKnowledge.from_scenario(scenario, self.privileged, getattr(self.settings, "max_change", None))
 
     # -- hooks -----------------------------------------------------------------------
     def build(self) -> None:
@@ -382,18 +405,19 @@ class Controller(abc.ABC):
 
     @abc.abstractmethod
     def command(self, observation: np.ndarray) -> np.ndarray:
-        """The raw command [dim] for this cycle (limited afterwards by :meth:`act`)."""
+        """The raw command for this cycle (limited afterwards by :meth:`act`)."""
 
     # -- public ----------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Start an episode. ``seed`` seeds the controller's own randomness (if any)."""
-        self.last_action = np.zeros(self.knowledge.dim, dtype=np.float32)
+        self.last_action = self.limits.zero()
         self.stats = {"solver_failures": 0}
         self.on_reset(seed)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """The command of this cycle: float32 [dim], each axis in ``[−amplitude, amplitude]``
-        ⊆ [−1, 1] (fraction of ``G_max``; see :class:`CommandLimits`)."""
+        """The command of this cycle, limited to the playable set (``limits.apply``):
+        navigation float32 [dim], each axis in ``[−amplitude, amplitude]`` ⊆ [−1, 1]
+        (fraction of ``G_max``; see :class:`CommandLimits`)."""
         a = self.limits.apply(self.command(np.asarray(observation)), self.last_action)
         self.last_action = a
         return a
