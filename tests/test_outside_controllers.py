@@ -222,3 +222,25 @@ def test_json_output_path_checks(tmp_path, capsys):
     out.write_text("{}")
     assert main(["bench", "controllers", "--json", str(out), "--controllers", "zero", *TINY]) == 0
     assert json.loads(out.read_text())["results"][0]["controller"] == "zero"
+
+
+def test_an_edited_outside_controller_is_a_new_task(tmp_path, monkeypatch):
+    """With --sweep-dir, finished tasks are reused only while the factory's module is unchanged."""
+    site = _write_package(tmp_path / "outside", "mrinav_test_edit_pkg")
+    monkeypatch.syspath_prepend(str(site))
+    name = "py:mrinav_test_edit_pkg.ctrl:make"
+    kw = dict(max_steps=20, chunk=1, progress=False, sweep_dir=tmp_path / "tasks")
+    try:
+        first, _ = bc.benchmark(["phantom"], [name], 2, **kw)
+        again, _ = bc.benchmark(["phantom"], [name], 2, **kw)
+        assert (first["sweep"]["run"], again["sweep"]["run"], again["sweep"]["skipped"]) == (2, 0, 2)
+        mod = site / "mrinav_test_edit_pkg" / "ctrl.py"
+        mod.write_text(mod.read_text().replace("Field(0.5,", "Field(0.6,"))
+        edited, _ = bc.benchmark(["phantom"], [name], 2, **kw)
+        assert edited["sweep"]["run"] == 2 and edited["sweep"]["skipped"] == 0
+        assert edited["controllers"][name]["source"]["module_sha256"] != first["controllers"][name]["source"][
+            "module_sha256"]
+    finally:
+        bc._controller.cache_clear()
+        sys.modules.pop("mrinav_test_edit_pkg.ctrl", None)
+        sys.modules.pop("mrinav_test_edit_pkg", None)

@@ -140,7 +140,10 @@ def _policy_digest(controller: str) -> str | None:
 
 def validate_episode_task(spec: dict) -> dict:
     """Resolve a ``bench_controllers`` task: names checked, the controller built once (bad
-    settings fail here), ``boluses`` and ``seeds`` made explicit. One-line
+    settings fail here), ``boluses`` and ``seeds`` made explicit; a controller from outside
+    mrinav adds ``controller_module_sha256`` and ``controller_version`` (so a rerun with
+    ``--sweep-dir`` after the factory's module file or the package version changed runs the
+    task anew), an ``rl:`` policy its ``policy_sha256``. One-line
     :class:`~mrinav.config.ConfigError` naming the field otherwise."""
     from mrinav.config import ConfigError, load
     from mrinav.controllers import get_factory
@@ -187,7 +190,21 @@ def validate_episode_task(spec: dict) -> dict:
     digest = _policy_digest(t.controller)
     if digest is not None:
         out["policy_sha256"] = digest
+    src = _outside_source(t.controller)
+    if src is not None:      # a user's controller: an edited module or a new version is a new task
+        out["controller_module_sha256"], out["controller_version"] = src["module_sha256"], src["version"]
     return out
+
+
+def _outside_source(controller: str) -> dict | None:
+    """:func:`mrinav.controllers.controller_source` of a controller from outside mrinav
+    (``py:`` import path or entry point), None for the shipped, registered and ``rl:`` ones."""
+    if controller.startswith("rl:"):
+        return None
+    from mrinav.controllers import controller_source
+
+    src = controller_source(controller)
+    return src if src["kind"] in ("import_path", "entry_point") else None
 
 
 def run_episode_task(spec: dict, seed: int | None, task_dir) -> dict:
