@@ -238,6 +238,22 @@ def _locate_one(p, tree):
     return best
 
 
+@njit_kernel_inline
+def _divider_side(div_n, dirs, seg, child):
+    """+1 or −1: the sign that turns the flow divider normal of ``seg`` (which points toward
+    its child 0) toward ``child``; 0.0 when ``seg`` has no divider (a zero normal)."""
+    has = False
+    for k in range(div_n.shape[1]):
+        if div_n[seg, k] != 0.0:
+            has = True
+    if not has:
+        return 0.0
+    dot = 0.0
+    for k in range(div_n.shape[1]):
+        dot += dirs[child, k] * div_n[seg, k]
+    return 1.0 if dot > 0.0 else -1.0
+
+
 @njit_kernel
 def _observe_batch(mask, params, state):
     """Write the observation rows (float32) of the environments where ``mask`` is True."""
@@ -285,20 +301,11 @@ def _observe_batch(mask, params, state):
             obs[b, o + 3] = 1.0 if onr else 0.0
             o += 4
             nxt = route_next[ti, sg]
-            has = False
-            if onr and nxt >= 0:
-                for k in range(dim):
-                    if div_n[sg, k] != 0.0:
-                        has = True
+            sgn = _divider_side(div_n, dirs, sg, nxt) if onr and nxt >= 0 else 0.0
             offs = 0.0
             for k in range(dim):
                 obs[b, o + k] = 0.0
-            if has:
-                # the divider normal points toward child 0; turn it toward the route's child
-                dot = 0.0
-                for k in range(dim):
-                    dot += dirs[nxt, k] * div_n[sg, k]
-                sgn = 1.0 if dot > 0.0 else -1.0
+            if sgn != 0.0:
                 for k in range(dim):
                     obs[b, o + k] = sgn * div_n[sg, k]
                 offs = sgn * div_c[sg] / R
@@ -362,17 +369,8 @@ def _ladder_extras_batch(mask, params, state, heat_obs, route_obs):
                 nxt = route_next[ti, sg]
                 nn = route_next[ti, nxt] if nxt >= 0 else -1
                 nx = max(nxt, 0)
-                has = on_route[ti, sg] and nxt >= 0 and nn >= 0
-                if has:
-                    has = False
-                    for k in range(dim):
-                        if div_n[nx, k] != 0.0:
-                            has = True
-                if has:
-                    dot = 0.0
-                    for k in range(dim):
-                        dot += dirs[nn, k] * div_n[nx, k]
-                    sgn = 1.0 if dot > 0.0 else -1.0
+                sgn = _divider_side(div_n, dirs, nx, nn) if on_route[ti, sg] and nxt >= 0 and nn >= 0 else 0.0
+                if sgn != 0.0:
                     for k in range(dim):
                         obs[b, o + k] = sgn * div_n[nx, k]
                     obs[b, o + dim] = sgn * div_c[nx] / radii[nx]
