@@ -65,14 +65,18 @@ def atomic_write_json(path: str | Path, data: Any) -> None:
 #: completed, and the files it wrote (what ``--overwrite`` removes).
 RUN_RECORD = ".mrinav-run.json"
 RUN_FORMAT = "mrinav-run/1"
-#: Files that mark a folder written by a mrinav command of an earlier version (no record);
-#: ``--overwrite`` removes these names (and ``LEGACY_GLOBS``) anywhere below the folder.
-LEGACY_MARKERS = ("summary.json", "steerability.json", "checkpoint.pkl", "trajectory.npz", "policy.zip",
-                  "results.meta.json")
-LEGACY_GLOBS = ("summary.json", "steerability.json", "checkpoint.pkl", "trajectory.npz", "trajectory.xyz",
-                "snapshots.png", "snapshot_final.png", "forces.png", "chains.png", "animation.gif", "episode.png",
-                "episode.gif", "fig2*.png", "required_gradient.png", "policy.zip", "policy.json", "best_policy.zip",
-                "best_policy.json", "evaluations.json", "*.part*", "nmpc*.png", "nmpc*.json")
+#: Files that mark a folder written by a mrinav command of an earlier version (no record),
+#: looked for in the folder and in the sub-folders ``mrinav demo`` writes (``LEGACY_SUBDIRS``);
+#: ``--overwrite`` removes the names ``LEGACY_GLOBS`` there, and nothing deeper.
+LEGACY_MARKERS = ("summary.json", "steerability.json", "checkpoint.pkl", "checkpoint.npz", "trajectory.npz",
+                  "policy.zip", "results.meta.json")
+LEGACY_GLOBS = ("summary.json", "steerability.json", "checkpoint.pkl", "checkpoint.npz", "trajectory.npz",
+                "trajectory.xyz", "snapshots.png", "snapshot_final.png", "forces.png", "chains.png", "animation.gif",
+                "episode.png", "episode.gif", "fig2*.png", "required_gradient.png", "policy.zip", "policy.json",
+                "best_policy.zip", "best_policy.json", "evaluations.json", "learning_curve.png", "hyperparams.toml",
+                "tb", ".*.part*", "nmpc*.png", "nmpc*.gif", "nmpc*.json")
+LEGACY_SUBDIRS = ("", "steerability/paper", "steerability/corrected", "chains-80", "navigate/zero", "navigate/push",
+                  "nmpc")
 
 
 def _config_error(msg: str) -> Exception:
@@ -125,9 +129,10 @@ def holds_run(path: str | Path) -> str | None:
         return f"a mrinav {rec.get('command', '?')} run"
     if (p / RUN_RECORD).exists():
         return "a mrinav run"
-    for name in LEGACY_MARKERS:
-        if (p / name).exists() or any(p.glob(f"*/{name}")):
-            return f"an earlier mrinav run ({name})"
+    for sub in LEGACY_SUBDIRS:
+        for name in LEGACY_MARKERS:
+            if (p / sub / name).exists():
+                return f"an earlier mrinav run ({Path(sub) / name})"
     return None
 
 
@@ -159,7 +164,8 @@ def remove_run(path: str | Path) -> None:
         keep = {str(x) for x in rec["preexisting"]}
         _remove_files(root, sorted(_files_below(root) - keep - {RUN_RECORD}))
     else:
-        _remove_files(root, sorted({str(f.relative_to(root)) for g in LEGACY_GLOBS for f in root.rglob(g)}))
+        _remove_files(root, sorted({str(f.relative_to(root)) for sub in LEGACY_SUBDIRS if (root / sub).is_dir()
+                                    for g in LEGACY_GLOBS for f in (root / sub).glob(g)}))
     (root / RUN_RECORD).unlink(missing_ok=True)
 
 

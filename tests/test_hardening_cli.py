@@ -202,3 +202,19 @@ def test_train_refuses_a_file_and_a_folder_holding_a_run(tmp_path, capsys):
     # an invalid input with --overwrite still removes nothing
     err = _one_line_exit_2(capsys, ["train", "--algo", "ppo", "--task", "nowhere", "--out", str(st), "--overwrite"])
     assert _tree(st) == before
+
+
+def test_a_legacy_overwrite_removes_only_the_known_outputs_at_their_places(tmp_path):
+    from mrinav.io import claim_run_dir
+
+    out = tmp_path / "o"
+    (out / "chains-80").mkdir(parents=True)
+    (out / "deep" / "er").mkdir(parents=True)
+    for rel in ("summary.json", "chains-80/animation.gif", "deep/er/summary.json", "deep/episode.png", "mine.png"):
+        (out / rel).write_text("x")
+    run = claim_run_dir(out, "navigate", overwrite=True)
+    assert (out / "summary.json").exists()          # nothing removed before start()
+    run.start()
+    left = set(_tree(out))
+    assert "summary.json" not in left and "chains-80/animation.gif" not in left
+    assert {"deep/er/summary.json", "deep/episode.png", "mine.png", RUN_RECORD} <= left
