@@ -152,6 +152,12 @@ def _remove_files(root: Path, rel: Iterable[str]) -> None:
             d.rmdir()   # only empty folders
 
 
+def _legacy_outputs(root: Path) -> set[str]:
+    """The files (and folders) below ``root`` with the names an earlier version's runs wrote."""
+    return {str(f.relative_to(root)) for sub in LEGACY_SUBDIRS if (root / sub).is_dir()
+            for g in LEGACY_GLOBS for f in (root / sub).glob(g)}
+
+
 def remove_run(path: str | Path) -> None:
     """Remove the files of the run in folder ``path``: those its record lists (all but the
     files that were there before the run, for a run that did not complete), or the legacy
@@ -164,8 +170,7 @@ def remove_run(path: str | Path) -> None:
         keep = {str(x) for x in rec["preexisting"]}
         _remove_files(root, sorted(_files_below(root) - keep - {RUN_RECORD}))
     else:
-        _remove_files(root, sorted({str(f.relative_to(root)) for sub in LEGACY_SUBDIRS if (root / sub).is_dir()
-                                    for g in LEGACY_GLOBS for f in (root / sub).glob(g)}))
+        _remove_files(root, sorted(_legacy_outputs(root)))
     (root / RUN_RECORD).unlink(missing_ok=True)
 
 
@@ -192,8 +197,12 @@ class RunDir:
         if not self.started:
             if self.remove_old:
                 remove_run(self.path)
-            if self.resumed is not None:
-                self.preexisting = {str(x) for x in self.resumed.get("preexisting", [])}
+            if self.resumed is not None and "preexisting" in self.resumed:
+                self.preexisting = {str(x) for x in self.resumed["preexisting"]}
+            elif self.resumed is not None:   # an earlier version's run, continued: its outputs are the run's
+                below = _files_below(self.path) if self.path.is_dir() else set()
+                legacy = _legacy_outputs(self.path) if self.path.is_dir() else set()
+                self.preexisting = {f for f in below if not any(f == x or f.startswith(x + "/") for x in legacy)}
             else:
                 self.preexisting = _files_below(self.path) if self.path.is_dir() else set()
             self.path.mkdir(parents=True, exist_ok=True)

@@ -218,3 +218,18 @@ def test_a_legacy_overwrite_removes_only_the_known_outputs_at_their_places(tmp_p
     left = set(_tree(out))
     assert "summary.json" not in left and "chains-80/animation.gif" not in left
     assert {"deep/er/summary.json", "deep/episode.png", "mine.png", RUN_RECORD} <= left
+
+
+def test_resuming_an_earlier_versions_run_keeps_the_users_files_out_of_the_record(tmp_path):
+    from mrinav.io import claim_run_dir, read_run_record
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "checkpoint.npz").write_text("x")
+    (out / "notes.txt").write_text("mine")
+    run = claim_run_dir(out, "simulate", resume=True)
+    run.start()
+    (out / "summary.json").write_text("{}")
+    run.finish()
+    rec = read_run_record(out)
+    assert rec["preexisting"] == ["notes.txt"] and "checkpoint.npz" in rec["files"] and "notes.txt" not in rec["files"]
