@@ -330,7 +330,11 @@ class NMPCController(Controller):
 
 
 class OracleNMPC(NMPCController):
-    """The same NMPC fed the true state (the privileged observation): an upper reference."""
+    """The same NMPC fed the privileged observation: each body's true position (true axial
+    position s/L, lateral offset and on-route flag in its true segment) in place of the
+    delayed, noisy image — the true position, not the whole state (the flow's phase is
+    estimated from the true positions; under a mismatch condition the body and flow are the
+    nominal ones it was built with). An upper reference for perfect tracking."""
 
     name = "oracle"
     privileged = True

@@ -58,7 +58,9 @@ def test_controller_receives_the_observation_only(spy):
     assert kinds[0] == "init" and kinds[1] == "reset" and kinds.count("act") == res["steps"] > 10
     _, args, kwargs = spy.calls[0]
     assert len(args) == 1 and isinstance(args[0], Scenario) and kwargs == {}    # built from the scenario
-    assert spy.calls[1][1] == (10_003,) and spy.calls[1][2] == {}
+    # the controller's own seed, from a stream independent of the environment's: not the episode seed
+    assert spy.calls[1][1] == (bc.controller_seed(10_003, 0),) and spy.calls[1][2] == {}
+    assert spy.calls[1][1] != (10_003,) and res["controller_seed"] == spy.calls[1][1][0]
     n_obs = NavigateEnv("phantom").observation_space.shape[0]
     for kind, args, kwargs in spy.calls[2:]:
         assert kind == "act" and kwargs == {} and len(args) == 1
@@ -230,3 +232,68 @@ def test_help(capsys):
         assert ex.value.code == 0
     out = capsys.readouterr().out
     assert "controllers" in out and "--episodes" in out and "10000 + S + i" in out
+
+
+def test_controller_seeds_are_their_own_stream():
+    from mrinav.bench.rollout import controller_seed
+
+    seeds = [controller_seed(10_000 + i, j) for i in range(50) for j in range(16)]
+    assert len(set(seeds)) == len(seeds) and all(0 <= x < 2**32 for x in seeds)
+    assert controller_seed(10_000, 0) == controller_seed(10_000, 0)
+    # not the environment's stream: the first draws differ from default_rng(seed)'s
+    env_draw = np.random.default_rng(10_000).random(4)
+    ctrl_draw = np.random.default_rng(controller_seed(10_000, 0)).random(4)
+    assert not np.allclose(env_draw, ctrl_draw)
+    assert controller_seed(10_000, 0) not in range(10_000, 10_000 + 100_000)
+
+
+def test_each_bolus_of_a_train_resets_the_controller_with_its_own_seed(spy):
+    eps = bc.run_train("bifurcation_heat", "spy", 10_001, 3, max_steps=3)
+    resets = [c[1] for c in spy.calls if c[0] == "reset"]
+    assert resets == [(bc.controller_seed(10_001, j),) for j in range(3)]
+    assert [e["controller_seed"] for e in eps] == [r[0] for r in resets]
+
+
+def _synthetic_report():
+    """Three controllers on one rung, 4 trains of 4 boluses, outcomes by hand."""
+    wins = {"a": [1, 1, 1, 1] * 4, "b": [1, 0, 1, 0] * 4, "o": [1] * 16}
+    eps, results = [], []
+    for c, w in wins.items():
+        mine = [{"scenario": "r", "condition": "nominal", "controller": c, "seed": 10_000 + i // 4, "bolus": i % 4,
+                 "success": bool(x)} for i, x in enumerate(w)]
+        eps += mine
+        results.append({"scenario": "r", "condition": "nominal", "controller": c, "privileged": c == "o",
+                        "episodes": 16, "trains": 4, "success_rate": sum(w) / 16})
+    return {"episodes": eps, "results": results, "controllers": {}}
+
+
+def test_paired_tests_every_pair_with_holm_and_trains():
+    rows = bc.paired_tests(_synthetic_report())
+    assert [(r["a"], r["b"]) for r in rows] == [("a", "b"), ("a", "o"), ("b", "o")]
+    ab = rows[0]
+    assert ab["best_non_privileged"] == "a" and ab["vs_best"] and not rows[2]["vs_best"]
+    assert (ab["pairs"], ab["only_a"], ab["only_b"]) == (16, 8, 0)
+    assert ab["p_value"] == pytest.approx(2 / 2**8)
+    assert ab["trains"] == {"clusters": 4, "only_a": 4, "only_b": 0, "ties": 0, "p_value": 0.125}
+    assert rows[1]["p_value"] == 1.0 and rows[1]["trains"]["ties"] == 4
+    assert rows[2]["p_value"] == ab["p_value"]          # b vs o: the same 8 discordant pairs
+    assert ab["p_holm"] == rows[2]["p_holm"] == pytest.approx(3 * ab["p_value"])   # Holm: 3p, max(3p, 2p)
+
+
+def test_rl_aggregates_need_two_training_seeds():
+    rep = _synthetic_report()
+    for c, seed, rate in (("rl:p0", 0, 0.8), ("rl:p1", 1, 0.9), ("rl:p2", 2, 0.7), ("rl:q", 0, 0.5)):
+        cmd = (f"mrinav train --algo ppo --task r --seed {seed} --out runs/x{seed}" if c != "rl:q"
+               else "mrinav train --algo sac --task r --seed 0")
+        rep["controllers"][c] = {"design": {"r": {"command": cmd, "seed": seed}}}
+        rep["results"].append({"scenario": "r", "condition": "nominal", "controller": c, "privileged": False,
+                               "episodes": 16, "trains": 4, "success_rate": rate})
+    rows = {r["recipe"]: r for r in bc.rl_aggregates(rep)}
+    ppo = rows["mrinav train --algo ppo --task r"]
+    assert ppo["training_seeds"] == [0, 1, 2] and ppo["metrics"]["runs"] == 3
+    assert ppo["metrics"]["mean"]["value"] == pytest.approx(0.8)
+    assert ppo["metrics"]["optimality_gap"]["value"] == pytest.approx(0.2)
+    lo, hi = ppo["metrics"]["iqm"]["ci"]
+    assert 0.7 - 1e-12 <= lo <= hi <= 0.9 + 1e-12
+    sac = rows["mrinav train --algo sac --task r"]
+    assert sac["metrics"] is None and "one training seed" in sac["note"]

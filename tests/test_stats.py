@@ -76,3 +76,65 @@ def test_bootstrap_ci_is_seeded_and_covers_the_statistic():
     se = x.std(ddof=1) / math.sqrt(len(x))          # normal theory: the percentile interval ≈ mean ± 1.96 se
     assert a[1] - a[0] == pytest.approx(2 * 1.96 * se, rel=0.15)
     assert stats.bootstrap_ci([1.0]) is None and stats.bootstrap_ci([2.0, 2.0, 2.0]) is None
+
+
+def test_cluster_bootstrap_is_wider_than_wilson_when_trains_differ():
+    # 10 trains of 16: half win every bolus, half lose every one (perfectly clustered)
+    k, n = [16] * 5 + [0] * 5, [16] * 10
+    lo, hi = stats.cluster_bootstrap_ci(k, n, seed=1)
+    wlo, whi = stats.wilson_interval(80, 160)
+    assert lo <= 0.5 <= hi
+    assert hi - lo > 2 * (whi - wlo)          # 10 independent units, not 160
+    assert stats.cluster_bootstrap_ci(k, n, seed=1) == (lo, hi)       # seeded
+    assert stats.cluster_bootstrap_ci([3, 3], [4, 4]) == (0.75, 0.75)
+    assert stats.cluster_bootstrap_ci([3], [4]) is None
+    with pytest.raises(ValueError, match="successes, sizes"):
+        stats.cluster_bootstrap_ci([5], [4])
+
+
+def test_cluster_bootstrap_matches_a_hand_resampling():
+    rng = np.random.default_rng(0)
+    k = rng.integers(0, 17, size=30)
+    n = np.full(30, 16)
+    lo, hi = stats.cluster_bootstrap_ci(k, n, n_resamples=4000, seed=3)
+    r = np.random.default_rng(7)
+    idx = r.integers(0, 30, size=(4000, 30))
+    boot = k[idx].sum(1) / n[idx].sum(1)
+    hlo, hhi = np.quantile(boot, [0.025, 0.975])
+    assert abs(lo - hlo) < 0.02 and abs(hi - hhi) < 0.02
+
+
+def test_cluster_sign_test_counts_trains():
+    a = {(t, j): (j < 10) for t in range(5) for j in range(16)}
+    b = {(t, j): (j < (12 if t < 2 else 8)) for t in range(5) for j in range(16)}
+    out = stats.cluster_sign_test(a, b)
+    assert out == {"clusters": 5, "only_a": 3, "only_b": 2, "ties": 0, "p_value": stats.sign_test(3, 2)}
+
+
+def test_holm_by_hand():
+    assert stats.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_rliable_metrics_by_hand():
+    x = np.array([[0.1], [0.2], [0.3], [0.4], [0.5], [0.6], [0.7], [0.8]])
+    assert stats.iqm(x) == pytest.approx(np.mean([0.3, 0.4, 0.5, 0.6]))
+    assert stats.optimality_gap(x) == pytest.approx(1 - 0.45)
+    assert stats.optimality_gap([[1.0], [0.9]], gamma=0.95) == pytest.approx(0.025)
+    assert stats.performance_profile(x, [0.0, 0.45, 0.8]).tolist() == [1.0, 0.5, 0.0]
+    out = stats.rl_aggregate_metrics(x, n_resamples=500, seed=2)
+    for k in ("iqm", "mean", "median", "optimality_gap"):
+        lo, hi = out[k]["ci"]
+        assert lo <= out[k]["value"] <= hi
+    assert out["performance_profile"]["fraction"][0] == 1.0
+    one = stats.rl_aggregate_metrics([[0.9]])
+    assert one["runs"] == 1 and one["iqm"]["ci"] is None
+
+
+def test_stratified_bootstrap_keeps_tasks_apart():
+    # task 0 always 0, task 1 always 1: every resample keeps one of each per row -> mean 0.5 exactly
+    x = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
+    assert stats.stratified_bootstrap_ci(x, np.mean, seed=0) == (0.5, 0.5)
+    x = np.array([[0.0, 1.0], [0.2, 0.8], [0.1, 0.9]])
+    lo, hi = stats.stratified_bootstrap_ci(x, lambda s: float(np.mean(s[:, 0])), seed=0)
+    assert 0.0 <= lo <= 0.1 <= hi <= 0.2 + 1e-12

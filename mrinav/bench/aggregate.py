@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .rollout import controller_seed
+
 MODEL = "agg_size_law"
 
 
@@ -41,7 +43,7 @@ def run_episode(scenario, controller: str, seed: int, settings: dict | None = No
     ctrl = make_controller(controller, scenario, **(settings or {}))
     env = env if env is not None else scenario.make_env()
     obs, _ = env.reset(seed=int(seed))
-    ctrl.reset(int(seed))
+    ctrl.reset(controller_seed(int(seed)))      # a stream of its own, not the environment's seed
     u = env.unwrapped
     target, tol = u.target_size, u.size_tolerance
     decisions, steps_ms, fields = [], [], []

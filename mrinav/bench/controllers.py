@@ -24,7 +24,30 @@ success rate (:func:`mrinav.stats.wilson_interval`), ``time_to_target_s_ci`` a s
 percentile-bootstrap 95 % interval of the median time to target (:func:`mrinav.stats.bootstrap_ci`;
 None below two distinct values); on rungs with bolus trains the cell's
 success counts boluses (the Wilson interval treats them as independent, which boluses of one
-train are not quite: see ``trains``).
+train are not: the coil's heat and the controller's state carry over), and
+``success_ci_trains`` is the 95 % interval clustered by train — a seeded percentile cluster
+bootstrap over whole trains of the pooled rate (:func:`mrinav.stats.cluster_bootstrap_ci`; None
+for single episodes or fewer than two trains).
+
+**Paired tests** (``report["paired"]``, :func:`paired_tests`): per rung × condition, *every
+pair* of controllers that ran there, on the same seeds (boluses), with the 2 × 2 table and the
+exact sign (McNemar) test (:func:`mrinav.stats.paired_outcomes`), Holm's adjustment over the
+cell's pairs (``p_holm``), and on bolus-train rungs the same test clustered by train
+(``trains``: trains where one controller won more boluses than the other;
+:func:`mrinav.stats.cluster_sign_test`). ``best_non_privileged`` names the cell's best
+non-privileged controller (highest success rate; the first in table order on ties) and each
+row says whether it involves it (``vs_best``), so the comparison against the best is a filter.
+
+**Controllers' seeds.** The controller is reset with a seed of its own
+(:func:`mrinav.bench.rollout.controller_seed`), not the environment's episode seed.
+
+**RL over training seeds** (``report["rl_aggregates"]``, :func:`rl_aggregates`): ``rl:``
+rows are grouped by recipe (algorithm, task and training command apart from ``--seed`` and
+``--out``); a recipe with two or more training seeds gets the aggregate metrics of Agarwal
+et al. (NeurIPS 2021; IQM, mean, median, optimality gap with stratified bootstrap 95 %
+intervals, performance profile: :func:`mrinav.stats.rl_aggregate_metrics`) over its seeds'
+success rates, next to each row's Wilson interval over evaluation seeds; a recipe with one
+training seed says so (``metrics`` None) — one seed has no spread across training runs.
 
 **Mismatch conditions** (``--conditions``, :data:`mrinav.envs.mismatch.CONDITIONS`). The
 world differs from the one the controllers were built or trained for: body radius or
@@ -62,11 +85,12 @@ import numpy as np
 from pydantic import Field
 
 from mrinav.config import Record
-from mrinav.stats import Z95, bootstrap_ci, sign_test, wilson_interval
+from mrinav.stats import (Z95, bootstrap_ci, cluster_bootstrap_ci, cluster_sign_test, holm, paired_outcomes,
+                          rl_aggregate_metrics, sign_test, wilson_interval)
 
 from .controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness, plot_success,
                                  robustness_table, short_name)
-from .rollout import (BOLUS_TRAIN, EVAL_SEED_BASE, _controller, _env, _key, _play, _scenario, boluses_for,
+from .rollout import (BOLUS_TRAIN, CONTROLLER_SEED_STREAM, EVAL_SEED_BASE, _controller, controller_seed, _env, _key, _play, _scenario, boluses_for,
                       evaluation_seeds, heat_carries_over, run_episode, run_train)
 
 #: Default rungs: the existing presets (new rungs are added by name in
@@ -81,7 +105,7 @@ DEFAULT_SCENARIOS = ("phantom", "tree3d", "artery_clinical", "arteriole_bead")
 #: Name of the sweep task kind of the benchmark's episodes (``mrinav sweep``, :func:`benchmark`).
 KIND = "bench_controllers"
 #: Raise when a change of the episode runner changes results (part of every task's hash).
-KIND_VERSION = 1
+KIND_VERSION = 2
 
 
 class EpisodeTask(Record):
@@ -292,11 +316,22 @@ def aggregate(episodes: list[dict], decision_ms: Iterable[float] | None = None) 
         outcomes[e["outcome"]] = outcomes.get(e["outcome"], 0) + 1
     e0 = episodes[0]
     trains = len({e["seed"] for e in episodes})
+    per_train: dict = {}
+    for e in episodes:
+        kt, nt = per_train.get(e["seed"], (0, 0))
+        per_train[e["seed"]] = (kt + int(bool(e["success"])), nt + 1)
+    clustered = None
+    if n > trains:          # bolus trains: whole trains resampled
+        seeds_sorted = sorted(per_train)
+        ci = cluster_bootstrap_ci([per_train[q][0] for q in seeds_sorted], [per_train[q][1] for q in seeds_sorted])
+        clustered = None if ci is None else [ci[0], ci[1]]
     return {
         "scenario": e0["scenario"], "condition": e0.get("condition", "nominal"), "controller": e0["controller"],
         "privileged": e0["privileged"], "trains": trains, "boluses": n // max(trains, 1),
         "scenario_overrides": e0["scenario_overrides"], "controller_settings": e0["controller_settings"],
         "episodes": n, "successes": k, "success_rate": k / n if n else 0.0, "success_ci": [lo, hi],
+        "success_ci_method": "wilson over boluses (as if independent)" if n > trains else "wilson over episodes",
+        "success_ci_trains": clustered,
         "time_to_target_s": statistics.median(ttt) if ttt else None,
         "time_to_target_s_mean": statistics.fmean(ttt) if ttt else None,
         "time_to_target_s_ci": bootstrap_ci(ttt, np.median),
@@ -388,7 +423,8 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
     ``report``: ``{"results": [aggregate per cell], "scenarios": [scenario_summary],
     "episodes": [per-episode (per-bolus) results], "protocol": {...}, "controllers": {name:
     {"privileged", "settings", "design": {scenario: design numbers}}}, "skipped": [{scenario,
-    controller, reason}], "robustness": [...] (with conditions beyond nominal), "sweep":
+    controller, reason}], "paired": [paired_tests], "rl_aggregates": [rl_aggregates],
+    "robustness": [...] (with conditions beyond nominal), "sweep":
     {runner, tasks, run, skipped, chunk, dir}, "wall_s"}``; ``decision_times``:
     ``{(scenario, controller): [ms, …]}`` (for plots, pooled over conditions).
     ``controller_settings`` / ``scenario_overrides``: ``{name: dict}``. ``conditions``: mismatch
@@ -495,7 +531,22 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                      "jobs": jobs, "scheduler": scheduler, "chunk": chunk,
                      "boluses": {s: nbol[s] for s in scenarios}, "conditions": conditions,
                      "condition_text": {k: _condition_text(k) for k in conditions},
-                     "mrinav_version": _provenance()["mrinav"]},
+                     "mrinav_version": _provenance()["mrinav"],
+                     "controller_seed_rule": (f"Controller.reset gets controller_seed(seed, bolus) = "
+                                              f"SeedSequence(seed, spawn_key=({CONTROLLER_SEED_STREAM:#x}, bolus))"
+                                              f".generate_state(1)[0], a stream independent of the environment's "
+                                              f"reset(seed=seed); never the episode seed"),
+                     "controller_seed_changes_numbers": (
+                         "no: no shipped controller draws random numbers (baselines, nmpc, nmpc_ipopt, oracle "
+                         "deterministic; rl: policies act deterministically), so every registered task's numbers are "
+                         "those of the former protocol (controllers reset with the episode seed)"),
+                     "privileged": PRIVILEGED_TEXT,
+                     "paired_tests": ("every pair of controllers per rung x condition on the same seeds (boluses): "
+                                      "exact sign (McNemar) test on the discordant pairs, Holm-adjusted over the "
+                                      "cell's pairs; on bolus-train rungs also clustered by train (trains won by "
+                                      "more boluses); best_non_privileged names the reference"),
+                     "success_ci": ("success_ci: Wilson 95 % over episodes (boluses); success_ci_trains: percentile "
+                                    "cluster bootstrap 95 % over whole trains (bolus-train rungs)")},
         "skipped": skipped,
         "sweep": {"kind": KIND, "kind_version": KIND_VERSION,
                   "runner": "serial" if "serial" in runner else "pool" if "jobs" in runner else "dask",
@@ -504,6 +555,8 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                   "dir": None if sweep_dir is None else str(sweep_dir)},
         "episodes": results, "wall_s": wall,
     }
+    report["paired"] = paired_tests(report)
+    report["rl_aggregates"] = rl_aggregates(report)
     if len(conditions) > 1:
         report["robustness"] = robustness(report)
     return report, times
@@ -605,6 +658,98 @@ def _condition_text(name: str) -> str:
     return CONDITION_TEXT.get(name, name)
 
 
+def paired_tests(report: dict) -> list[dict]:
+    """Every pair of controllers per rung × condition on the same seeds (the module
+    docstring's **Paired tests**): one row per pair ``(a, b)`` in table order with
+    ``pairs``, ``both``, ``only_a``, ``only_b``, ``neither``, ``p_value`` (exact sign /
+    McNemar test), ``p_holm`` (Holm over the cell's pairs), ``vs_best`` and, on bolus-train
+    rungs, ``trains`` (:func:`mrinav.stats.cluster_sign_test`)."""
+    eps: dict = {}
+    for e in report["episodes"]:
+        eps.setdefault((e["scenario"], e["condition"], e["controller"]), {})[(e["seed"], e.get("bolus", 0))] = \
+            bool(e["success"])
+    cells: dict = {}
+    for r in report["results"]:
+        cells.setdefault((r["scenario"], r["condition"]), []).append(r)
+    rows: list[dict] = []
+    for (s, k), rs in cells.items():
+        free = [r for r in rs if not r["privileged"]]
+        best = max(free, key=lambda r: r["success_rate"])["controller"] if free else None   # first on ties
+        trains = any(r["episodes"] > r["trains"] for r in rs)
+        cell_rows = []
+        for i, ra in enumerate(rs):
+            for rb in rs[i + 1:]:
+                a, b = eps[(s, k, ra["controller"])], eps[(s, k, rb["controller"])]
+                row = {"scenario": s, "condition": k, "a": ra["controller"], "b": rb["controller"],
+                       "a_privileged": ra["privileged"], "b_privileged": rb["privileged"],
+                       "best_non_privileged": best, "vs_best": best in (ra["controller"], rb["controller"]),
+                       "unit": "bolus" if trains else "episode", **paired_outcomes(a, b)}
+                if trains:
+                    row["trains"] = cluster_sign_test(a, b)
+                cell_rows.append(row)
+        for row, ph in zip(cell_rows, holm([r["p_value"] for r in cell_rows])):
+            row["p_holm"] = ph
+        rows += cell_rows
+    return rows
+
+
+def _rl_recipe(design: dict) -> str:
+    """An ``rl:`` policy's recipe: its training command without ``--seed N`` and ``--out X``."""
+    words = str(design.get("command") or "").split()
+    out, skip = [], False
+    for w in words:
+        if skip:
+            skip = False
+            continue
+        if w in ("--seed", "--out"):
+            skip = True
+            continue
+        if w.startswith(("--seed=", "--out=")):
+            continue
+        out.append(w)
+    return " ".join(out)
+
+
+def rl_aggregates(report: dict) -> list[dict]:
+    """``rl:`` rows over training seeds (the module docstring's **RL over training seeds**):
+    per rung × condition × recipe, ``policies``, ``training_seeds``, each seed's
+    ``success_rate`` and, with two or more training seeds,
+    ``metrics`` = :func:`mrinav.stats.rl_aggregate_metrics` of the seeds' success rates
+    (runs = training seeds, one task = the rung); else ``metrics`` None and ``note``."""
+    groups: dict = {}
+    for r in report["results"]:
+        c = r["controller"]
+        if not c.startswith("rl:"):
+            continue
+        design = report["controllers"].get(c, {}).get("design", {}).get(r["scenario"], {}) or {}
+        key = (r["scenario"], r["condition"], _rl_recipe(design))
+        groups.setdefault(key, []).append((design.get("seed"), c, r["success_rate"]))
+    rows = []
+    for (s, k, recipe), members in groups.items():
+        seeds = [m[0] for m in members]
+        row = {"scenario": s, "condition": k, "recipe": recipe, "policies": [m[1] for m in members],
+               "training_seeds": seeds, "success_rate": [m[2] for m in members]}
+        if len(set(seeds)) >= 2:
+            row["metrics"] = rl_aggregate_metrics([[m[2]] for m in members])
+        else:
+            row["metrics"] = None
+            row["note"] = (f"one training seed ({seeds[0]}) of this recipe: no aggregate over training seeds "
+                           f"(IQM, optimality gap and their intervals need two or more); the row's Wilson interval "
+                           f"is over evaluation seeds only")
+        rows.append(row)
+    return rows
+
+
+#: How the report describes the privileged reference rows (``protocol["privileged"]``).
+PRIVILEGED_TEXT = (
+    "privileged rows (oracle, push_oracle; marked †) are fed the privileged observation: each body's true position "
+    "in its true segment (true axial position s/L, true lateral offset, whether that segment is on the route) in "
+    "place of the delayed, noisy, dropped-out image — the true position, not the whole state. They do not see the "
+    "flow's pulsatile phase, or the perturbed world's body and flow under a mismatch condition (they are built from "
+    "the nominal scenario like every controller); the oracle NMPC estimates the flow phase from the true positions. "
+    "They are upper references, not controllers.")
+
+
 def robustness(report: dict) -> list[dict]:
     """Per rung × controller × condition: success and the paired comparison with nominal on
     the same seeds (``gained``: failures at nominal that succeed here, ``lost``: the reverse;
@@ -638,7 +783,8 @@ def _default_controllers(names: list[str]) -> list[str]:
 
 
 __all__ = ["KIND", "KIND_VERSION", "EVAL_SEED_BASE", "BOLUS_TRAIN", "DEFAULT_SCENARIOS", "Z95", "EpisodeTask",
-           "BenchTaskError", "benchmark", "aggregate", "robustness", "scenario_summary", "validate", "default_chunk",
+           "BenchTaskError", "benchmark", "aggregate", "robustness", "paired_tests", "rl_aggregates", "PRIVILEGED_TEXT",
+           "scenario_summary", "validate", "default_chunk", "controller_seed", "CONTROLLER_SEED_STREAM",
            "episode_specs", "expand_controllers", "validate_episode_task", "run_episode_task", "run_episode",
            "run_train", "evaluation_seeds", "boluses_for", "heat_carries_over", "wilson_interval", "markdown_table",
            "robustness_table", "short_name", "plot_success", "plot_decision_times", "plot_robustness",

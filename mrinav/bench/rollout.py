@@ -17,6 +17,16 @@ never sees them.
 are for tuning and training; the baselines' designs use no seeds at all (model-based, from
 the scanner, the nominal body and the tracker's model).
 
+**The controller's own seed.** The environment is reset with the evaluation seed; the
+controller is reset with a seed of its own, :func:`controller_seed` — drawn from a separate
+``numpy.random.SeedSequence`` stream of the evaluation seed (``spawn_key`` =
+(:data:`CONTROLLER_SEED_STREAM`, bolus)), so that the controller cannot rebuild the episode's
+draws (target, start, noise, flow phase) from its seed, while a stochastic controller stays
+reproducible and paired across controllers. Every bolus of a train gets its own controller
+seed (the environment's later boluses continue its stream unseeded). No shipped controller
+draws random numbers (the baselines, the NMPC and the oracle are deterministic; ``rl:``
+policies act deterministically), so their results are those of the episode-seed protocol.
+
 **Metrics** (per episode; aggregated per rung × controller in
 :func:`mrinav.bench.controllers.aggregate`):
 
@@ -35,7 +45,8 @@ the scanner, the nominal body and the tracker's model).
 **Bolus trains.** On rungs whose coil heat carries over between episodes
 (``bifurcation_heat``: ``LadderOptions.inter_bolus_s`` set) a seed is a *train*
 (:func:`run_train`): the seeded reset, then ``boluses − 1`` further boluses by ``reset()``
-without a seed (the coil's heat carried over; the controller is reset with ``None``).
+without a seed (the coil's heat carried over; the controller is reset with
+:func:`controller_seed` of the train's seed and the bolus index).
 ``boluses="auto"`` plays :data:`BOLUS_TRAIN` boluses on such rungs and single episodes
 elsewhere (:func:`boluses_for`).
 
@@ -57,6 +68,9 @@ from mrinav.nav.scanner import cycle_square_integral, is_derated
 
 #: First evaluation seed (``--seed S`` adds S); tuning/training seeds stay below it.
 EVAL_SEED_BASE = 10_000
+#: ``SeedSequence`` spawn-key word of the controllers' seed stream (ASCII "ctrl").
+CONTROLLER_SEED_STREAM = 0x6374726C
+
 #: Boluses per train on rungs with coil heat carried over (``--boluses auto``), as
 #: experiments/ladder_rungs.py ``--boluses 16``.
 BOLUS_TRAIN = 16
@@ -66,6 +80,15 @@ def evaluation_seeds(episodes: int, seed: int = 0) -> list[int]:
     """The evaluation seeds ``EVAL_SEED_BASE + seed + i`` for ``i < episodes``."""
     return [EVAL_SEED_BASE + int(seed) + i for i in range(int(episodes))]
 
+
+
+def controller_seed(seed: int, bolus: int = 0) -> int:
+    """The seed :func:`run_train` hands to ``Controller.reset`` for bolus ``bolus`` of the train
+    (or episode) of evaluation seed ``seed``: ``SeedSequence(seed, spawn_key=(CONTROLLER_SEED_STREAM,
+    bolus)).generate_state(1)[0]``, an integer in [0, 2^32). A stream independent of the
+    environment's (``reset(seed=seed)`` uses ``SeedSequence(seed)`` with an empty spawn key)."""
+    ss = np.random.SeedSequence(int(seed), spawn_key=(CONTROLLER_SEED_STREAM, int(bolus)))
+    return int(ss.generate_state(1, np.uint32)[0])
 
 
 def _key(obj) -> str:
@@ -115,7 +138,7 @@ def run_episode(scenario: str, controller: str, seed: int, *, scenario_overrides
     """One episode of ``controller`` on ``scenario`` from ``seed``: a JSON-ready result dict.
 
     Keys: ``scenario``, ``scenario_overrides``, ``condition``, ``controller``,
-    ``controller_settings``, ``seed``, ``bolus`` (0), ``success``, ``outcome``, ``steps``,
+    ``controller_settings``, ``seed``, ``bolus`` (0), ``controller_seed``, ``success``, ``outcome``, ``steps``,
     ``sim_time_s``, ``time_to_target_s`` (None unless success), ``return``,
     ``gradient_rms_T_per_m``, ``derated_cycles``, ``derated_fraction``,
     ``tracking_error_rms_m``, ``decision_ms_median``, ``decision_ms_p99``,
@@ -139,15 +162,18 @@ def run_train(scenario: str, controller: str, seed: int, boluses: int, *, scenar
     out = []
     for j in range(int(boluses)):
         played = _play(env, ctrl, _scenario(scenario, ov), int(seed) if j == 0 else None, controller, max_steps,
-                       decision_times)
+                       decision_times, controller_seed(int(seed), j))
         out.append({"scenario": scenario, "scenario_overrides": dict(scenario_overrides or {}), "condition": condition,
                     "controller": controller, "controller_settings": dict(controller_settings or {}),
-                    "seed": int(seed), "bolus": j, "privileged": bool(ctrl.privileged), **played})
+                    "seed": int(seed), "bolus": j, "controller_seed": controller_seed(int(seed), j),
+                    "privileged": bool(ctrl.privileged), **played})
     return out
 
 
-def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | None, decision_times: bool) -> dict:
-    """Play one episode (``seed`` None: the next bolus of the running train)."""
+def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | None, decision_times: bool,
+          ctrl_seed: int | None = None) -> dict:
+    """Play one episode (``seed`` None: the next bolus of the running train); the controller is
+    reset with ``ctrl_seed`` (:func:`controller_seed`), never with the environment's seed."""
     from mrinav.controllers.base import CommandLimits
 
     core = env.core
@@ -159,7 +185,7 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
     limit = int(max_steps or scn.max_episode_steps)
 
     obs, info = env.reset(seed=seed)
-    ctrl.reset(seed)
+    ctrl.reset(ctrl_seed)
     core = env.core
     err2 = [float(np.sum((core.x_est[0, :, :d] - core.pos[0]) ** 2))]
     times, ms_sum, derated, violations = [], 0.0, 0, 0
@@ -206,5 +232,6 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
 
 
 
-__all__ = ["EVAL_SEED_BASE", "BOLUS_TRAIN", "evaluation_seeds", "heat_carries_over", "boluses_for", "run_episode",
+__all__ = ["EVAL_SEED_BASE", "BOLUS_TRAIN", "CONTROLLER_SEED_STREAM", "controller_seed", "evaluation_seeds",
+           "heat_carries_over", "boluses_for", "run_episode",
            "run_train"]
