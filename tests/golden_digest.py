@@ -35,14 +35,10 @@ def _feed(h, obs, rew, term, trunc):
     h.update(np.asarray(trunc, dtype=np.bool_).tobytes())
 
 
-def digest(env_id: str, seed: int, steps: int) -> str:
-    import gymnasium as gym
-
-    import mrinav  # noqa: F401  (registers the ids)
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env = gym.make(env_id)
+def _rollout_digest(env, seed: int, steps: int, reset_when_done: bool) -> str:
+    """Digest of ``steps`` seeded uniform random actions on ``env`` (closed after);
+    ``reset_when_done``: reset after a terminated or truncated step (a single env; a
+    vector env resets itself)."""
     rng = np.random.default_rng(seed)
     h = hashlib.sha256()
     obs, _ = env.reset(seed=seed)
@@ -53,11 +49,22 @@ def digest(env_id: str, seed: int, steps: int) -> str:
         a = rng.uniform(lo, hi).astype(space.dtype)
         obs, rew, term, trunc, _ = env.step(a)
         _feed(h, obs, rew, term, trunc)
-        if term or trunc:
+        if reset_when_done and (term or trunc):
             obs, _ = env.reset()
             _feed(h, obs, 0.0, False, False)
     env.close()
     return h.hexdigest()
+
+
+def digest(env_id: str, seed: int, steps: int) -> str:
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401  (registers the ids)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = gym.make(env_id)
+    return _rollout_digest(env, seed, steps, reset_when_done=True)
 
 
 def vector_digest(env_id: str, n: int, seed: int, steps: int) -> str:
@@ -68,18 +75,7 @@ def vector_digest(env_id: str, n: int, seed: int, steps: int) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
-    rng = np.random.default_rng(seed)
-    h = hashlib.sha256()
-    obs, _ = env.reset(seed=seed)
-    _feed(h, obs, 0.0, False, False)
-    space = env.action_space
-    lo, hi = np.asarray(space.low, dtype=float), np.asarray(space.high, dtype=float)
-    for _ in range(steps):
-        a = rng.uniform(lo, hi).astype(space.dtype)
-        obs, rew, term, trunc, _ = env.step(a)
-        _feed(h, obs, rew, term, trunc)
-    env.close()
-    return h.hexdigest()
+    return _rollout_digest(env, seed, steps, reset_when_done=False)
 
 
 def compute_all() -> dict:

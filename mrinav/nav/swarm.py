@@ -71,7 +71,8 @@ from mrinav.config import ConfigError
 from mrinav.constants import BLOOD, Fluid
 from mrinav.jit import jit_law, njit, refresh_cache
 from mrinav.nav.body import Body
-from mrinav.nav.dynamics import BodyParams, body_params, wall_table
+from mrinav.nav.dynamics import (BodyParams, _clamp_at, _norm, _pair_forces, _project_at, _separate, body_params,
+                                   wall_table)
 
 #: ``status`` of a dead slot (its body merged into another); 0: in the tree, 1: left the tree.
 DEAD = 2
@@ -271,24 +272,19 @@ def swarm_reset(mask, sw, ss):
 
 
 @njit
-def radial_distance(pos, b, i, sg, starts, dirs):
-    """Distance of body ``[b, i]`` from the axis of segment ``sg`` [m]."""
-    dim = pos.shape[2]
-    s = 0.0
-    for k in range(dim):
-        s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-    r2 = 0.0
-    for k in range(dim):
-        d = pos[b, i, k] - starts[sg, k] - s * dirs[sg, k]
-        r2 += d * d
-    return math.sqrt(r2)
+def radial_distance(pos, b, i, sg, starts, dirs, radial):
+    """Distance of body ``[b, i]`` from the axis of segment ``sg`` [m] (its radial offset
+    written into the scratch ``radial [dim]``)."""
+    _project_at(pos, b, i, sg, starts, dirs, radial)
+    return _norm(radial)
 
 
 @njit
 def record_rho0(b, state, tree, ss):
-    """Distance of every live body of environment ``b`` from its axis at the cycle start."""
+    """Distance of every live body of environment ``b`` from its axis at the cycle start [m]."""
+    radial = np.empty(state.pos.shape[2])
     for i in range(state.pos.shape[1]):
-        ss.rho0[b, i] = radial_distance(state.pos, b, i, state.seg[b, i], tree.starts, tree.dirs)
+        ss.rho0[b, i] = radial_distance(state.pos, b, i, state.seg[b, i], tree.starts, tree.dirs, radial)
 
 
 @njit
@@ -321,32 +317,17 @@ def _merge_pair(b, i, j, sw, state, ss):
 
 
 @njit
-def _clamp_body(b, i, state, tree, a):
-    """Keep body ``[b, i]`` (radius ``a``) inside the lumen of its segment."""
-    pos, seg = state.pos, state.seg
-    starts, dirs, radii = tree.starts, tree.dirs, tree.radii
-    sg = seg[b, i]
-    dim = pos.shape[2]
-    s = 0.0
-    for k in range(dim):
-        s += (pos[b, i, k] - starts[sg, k]) * dirs[sg, k]
-    r2 = 0.0
-    for k in range(dim):
-        d = pos[b, i, k] - starts[sg, k] - s * dirs[sg, k]
-        r2 += d * d
-    rn = math.sqrt(r2)
-    lim = max(radii[sg] - a, 0.0)
-    if rn > lim:
-        f = lim / rn
-        for k in range(dim):
-            d = pos[b, i, k] - starts[sg, k] - s * dirs[sg, k]
-            pos[b, i, k] = starts[sg, k] + s * dirs[sg, k] + d * f
+def _clamp_body(b, i, state, tree, a, radial):
+    """Keep body ``[b, i]`` (radius ``a`` [m]) inside the lumen of its segment (the body
+    step's clamp, :func:`mrinav.nav.dynamics._clamp_at`, without inertia; ``radial [dim]``:
+    scratch)."""
+    _clamp_at(state.pos, state.vel, b, i, state.seg[b, i], a, tree.starts, tree.dirs, tree.radii, False, radial)
 
 
 @njit
-def _break_body(b, i, sw, state, ss, mdir, tree):
+def _break_body(b, i, sw, state, ss, mdir, tree, radial):
     """Split slot ``i`` at its middle bond; the second piece takes the first dead slot
-    (there is one: live bodies hold ≥ 1 unit each, slots = units)."""
+    (there is one: live bodies hold ≥ 1 unit each, slots = units). ``radial [dim]``: scratch."""
     nb, dim = state.pos.shape[1], state.pos.shape[2]
     j = -1
     for jj in range(nb):
@@ -381,8 +362,8 @@ def _break_body(b, i, sw, state, ss, mdir, tree):
     state.ubuf[b, j] = state.ubuf[b, i]
     set_class(b, i, k1, sw, ss)
     set_class(b, j, k2, sw, ss)
-    _clamp_body(b, i, state, tree, sw.k_radius[k1])
-    _clamp_body(b, j, state, tree, sw.k_radius[k2])
+    _clamp_body(b, i, state, tree, sw.k_radius[k1], radial)
+    _clamp_body(b, j, state, tree, sw.k_radius[k2], radial)
     ss.events[b, i] = EVENT_BROKEN
     ss.events[b, j] = EVENT_BROKEN
     ss.breaks[b] += 1
@@ -422,9 +403,9 @@ def _capsule(b, i, j, sw, pos, mdir, ss):
 
 
 @njit
-def _merge_all(b, sw, tree, mdir, state, ss):
+def _merge_all(b, sw, tree, mdir, state, ss, radial):
     """Merge every touching pair of undecided live bodies of environment ``b`` (repeated
-    until none is left)."""
+    until none is left; ``radial [dim]``: scratch)."""
     nb = state.pos.shape[1]
     status, decided = state.status, state.decided
     changed = True
@@ -439,8 +420,42 @@ def _merge_all(b, sw, tree, mdir, state, ss):
                 dist, perp = _capsule(b, i, j, sw, state.pos, mdir, ss)
                 if perp <= sw.coaxial and dist <= sw.contact:
                     _merge_pair(b, i, j, sw, state, ss)
-                    _clamp_body(b, i, state, tree, ss.radius[b, i])
+                    _clamp_body(b, i, state, tree, ss.radius[b, i], radial)
                     changed = True
+
+
+@njit
+def _any_force(f):
+    """Whether any entry of ``f`` is nonzero (or NaN)."""
+    for i in range(f.shape[0]):
+        for k in range(f.shape[1]):
+            if f[i, k] != 0.0:
+                return True
+    return False
+
+
+@njit
+def _distance(pos, b, i, j):
+    """Centre distance of bodies ``[b, i]`` and ``[b, j]`` [m]."""
+    r2 = 0.0
+    for k in range(pos.shape[2]):
+        d = pos[b, i, k] - pos[b, j, k]
+        r2 += d * d
+    return math.sqrt(r2)
+
+
+@njit
+def _any_pair(pos, status, b, cutoff):
+    """Whether two bodies of environment ``b`` in the tree are apart by more than 0 and
+    less than ``cutoff`` [m] (the pairs :func:`mrinav.nav.dynamics._pair_forces` sums)."""
+    nb = pos.shape[1]
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if status[b, i] == 0 and status[b, j] == 0:
+                r = _distance(pos, b, i, j)
+                if not (r >= cutoff or r <= 0.0):
+                    return True
+    return False
 
 
 @njit
@@ -454,10 +469,13 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
     ``6πη a_h k / W`` with the drag factors along/across B0 and the KDF wall factor at the
     table's lowest Re (the Stokes limit). Overlapping bodies are pushed apart as in the body
     step and kept in the lumen; touching chains merge (:func:`_merge_all`). ``f``, ``v``:
-    scratch [nb, dim]. Returns the number of drift steps."""
+    scratch [nb, dim]. The pair forces and the overlap push are the body step's
+    (:func:`mrinav.nav.dynamics._pair_forces`, :func:`mrinav.nav.dynamics._separate`) on
+    this environment's body rows. Returns the number of drift steps."""
     pos, status = state.pos, state.status
     seg = state.seg
     nb, dim = pos.shape[1], pos.shape[2]
+    radial = np.empty(dim)
     a_u = sw.unit_radius
     frac = sw.drift_fraction
     t = 0.0
@@ -468,35 +486,9 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
             for k in range(dim):
                 f[i, k] = 0.0
                 v[i, k] = 0.0
-        pairs = False
-        for i in range(nb):
-            if status[b, i] != 0:
-                continue
-            for j in range(i + 1, nb):
-                if status[b, j] != 0:
-                    continue
-                r2 = 0.0
-                for k in range(dim):
-                    d = pos[b, i, k] - pos[b, j, k]
-                    r2 += d * d
-                r = math.sqrt(r2)
-                if r >= sw.dipole_cutoff or r <= 0.0:
-                    continue
-                pairs = True
-                rc = max(r, ss.radius[b, i] + ss.radius[b, j])
-                mi, mj = ss.moment[b, i], ss.moment[b, j]
-                mi_r, mj_r = 0.0, 0.0
-                for k in range(dim):
-                    rh = (pos[b, i, k] - pos[b, j, k]) / r
-                    mi_r += mi * mdir[k] * rh
-                    mj_r += mj * mdir[k] * rh
-                c_mj, c_mi, c_r = _dip_force(rc, mi_r, mj_r, mi * mj)
-                for k in range(dim):
-                    rh = (pos[b, i, k] - pos[b, j, k]) / r
-                    fk = c_mj * mj * mdir[k] + c_mi * mi * mdir[k] + c_r * rh
-                    f[i, k] += fk
-                    f[j, k] -= fk
-        if not pairs:
+        bodies = env_bodies(ss, b)
+        _pair_forces(pos, status, b, bodies, mdir, sw.dipole_cutoff, f)
+        if not _any_force(f) and not _any_pair(pos, status, b, sw.dipole_cutoff):
             break
         dt = tr - t
         for i in range(nb):
@@ -521,13 +513,10 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
             for j in range(i + 1, nb):
                 if status[b, j] != 0:
                     continue
-                r2 = 0.0
+                r = _distance(pos, b, i, j)
                 cl = 0.0
                 for k in range(dim):
-                    d = pos[b, i, k] - pos[b, j, k]
-                    r2 += d * d
-                    cl -= (v[i, k] - v[j, k]) * d
-                r = math.sqrt(r2)
+                    cl -= (v[i, k] - v[j, k]) * (pos[b, i, k] - pos[b, j, k])
                 if r <= 0.0 or cl <= 0.0:
                     continue
                 cl = cl / r
@@ -540,27 +529,13 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
                 continue
             for k in range(dim):
                 pos[b, i, k] += v[i, k] * dt
-        for i in range(nb):
-            for j in range(i + 1, nb):
-                if status[b, i] != 0 or status[b, j] != 0:
-                    continue
-                r2 = 0.0
-                for k in range(dim):
-                    d = pos[b, i, k] - pos[b, j, k]
-                    r2 += d * d
-                r = math.sqrt(r2)
-                gap = ss.radius[b, i] + ss.radius[b, j] - r
-                if gap > 0.0 and r > 0.0:
-                    for k in range(dim):
-                        d = 0.5 * gap * (pos[b, i, k] - pos[b, j, k]) / r
-                        pos[b, i, k] += d
-                        pos[b, j, k] -= d
+        _separate(pos, status, b, bodies)
         for i in range(nb):
             if status[b, i] == 0:
-                _clamp_body(b, i, state, tree, ss.radius[b, i])
+                _clamp_body(b, i, state, tree, ss.radius[b, i], radial)
         t += dt
         if sw.merge:
-            _merge_all(b, sw, tree, mdir, state, ss)
+            _merge_all(b, sw, tree, mdir, state, ss, radial)
     return n
 
 
@@ -572,6 +547,7 @@ def swarm_events(b, tr, pulse, sw, tree, phys, mdir, state, ss, f, v):
     nb, dim = state.pos.shape[1], state.pos.shape[2]
     status, decided, seg, pos = state.status, state.decided, state.seg, state.pos
     starts, dirs, radii, vmean = tree.starts, tree.dirs, tree.radii, tree.vmean
+    radial = np.empty(dim)
     for i in range(nb):
         ss.events[b, i] = EVENT_NONE
     pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v)
@@ -582,23 +558,17 @@ def swarm_events(b, tr, pulse, sw, tree, phys, mdir, state, ss, f, v):
                 continue
             sg = seg[b, i]
             R = radii[sg]
-            s = 0.0
-            for kk in range(dim):
-                s += (pos[b, i, kk] - starts[sg, kk]) * dirs[sg, kk]
-            r2 = 0.0
+            rho = radial_distance(pos, b, i, sg, starts, dirs, radial)
             mr = 0.0
             for kk in range(dim):
-                d = pos[b, i, kk] - starts[sg, kk] - s * dirs[sg, kk]
-                r2 += d * d
-                mr += d * mdir[kk]
-            rho = math.sqrt(r2)
+                mr += radial[kk] * mdir[kk]
             mrad = abs(mr) / rho if rho > 0.0 else 0.0
             a_h = ss.radius[b, i]
             at_wall = rho >= (R - a_h) * (1.0 - 1e-9)
             shear, impact = break_criterion(k, rho, ss.rho0[b, i], R, vmean[sg] * pulse, mrad, sw, a_h, at_wall,
                                             tr)
             if shear or impact:
-                _break_body(b, i, sw, state, ss, mdir, tree)
+                _break_body(b, i, sw, state, ss, mdir, tree, radial)
 
 
 # ---------------------------------------------------------------------------------------
