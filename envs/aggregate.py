@@ -1,4 +1,5 @@
-"""``mrinav/Aggregate-v0`` and ``mrinav/Aggregate-size-v0``: the DEM aggregation simulator under field commands."""
+"""``mrinav/Aggregate-v0``, ``mrinav/Aggregate-size-v0`` and ``mrinav/Aggregate-size-v1``: the DEM
+aggregation simulator under field commands."""
 
 from __future__ import annotations
 
@@ -21,6 +22,12 @@ BACKENDS = ("auto", "compiled", "python")
 SIZE_TASK = dict(scene="size-regulation", task="size", stimuli="electromagnet", steps_per_action=250,
                  max_gradient=0.0, target_size=3.0, size_tolerance=0.15, time_budget_steps=160,
                  bond_tolerance=0.1, jitter=0.0, placement="seeded")
+
+#: Keyword arguments of ``mrinav/Aggregate-size-v1``: the size task with the dipole sum cut
+#: at 4 sphere diameters (8 a; estimated far-field error 0.7 % of the contact force at the
+#: scene's area fraction 0.15, :func:`mrinav.dem.plan.dipole_cutoff_error`), so the compiled
+#: loop sums over its neighbour list instead of all 435 pairs.
+SIZE_TASK_V1 = {**SIZE_TASK, "dipole_cutoff": 4.0}
 
 
 class AggregateEnv(gym.Env):
@@ -122,6 +129,7 @@ class AggregateEnv(gym.Env):
     | ``bond_tolerance`` | 0.05 | relative bond tolerance of the true clusters (reward, success) |
     | ``jitter`` | 0.5 | random start offset [radii] |
     | ``placement`` | ``"scene"`` | ``scene`` (the scene's positions) or ``seeded`` (drawn per episode) |
+    | ``dipole_cutoff`` | None | centre-distance cutoff of the dipole sum [sphere diameters] (1 to 1e4); None: the scene's |
     | ``render_mode`` | None | ``"rgb_array"`` |
 
     ## Version History
@@ -129,6 +137,9 @@ class AggregateEnv(gym.Env):
     * v0: initial version; then the compiled loop (same results), tracking estimates in the
       observation (``privileged=True`` for the former true positions), Brownian noise from
       the env's seed, the step guard on commanded fields, ``stimuli``, the ``size`` task.
+    * ``Aggregate-size-v1``: the ``size`` task of v0 with the dipole sum cut at 4 diameters
+      (``dipole_cutoff=4``), which the compiled loop sums over a Verlet neighbour list;
+      v0 keeps all pairs and its bytes.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -139,7 +150,7 @@ class AggregateEnv(gym.Env):
                  guard: str = "adapt", max_substeps: int = 16, target=None, target_scale: float | None = None,
                  target_tolerance: float | None = None, target_size: float = 3.0, size_tolerance: float = 0.15,
                  time_budget_steps: int = 80, bond_tolerance: float = 0.05, jitter: float = 0.5,
-                 placement: str = "scene", render_mode: str | None = None):
+                 placement: str = "scene", dipole_cutoff: float | None = None, render_mode: str | None = None):
         from mrinav.config import ConfigError
         from mrinav.dem.integrators import make_integrator
         from mrinav.dem.multistep import MultiStep, unsupported
@@ -169,6 +180,13 @@ class AggregateEnv(gym.Env):
             raise ConfigError(f"jitter = {jitter}: allowed range [0, 100] radii")
         if placement not in ("scene", "seeded"):
             raise ConfigError(f"placement = {placement!r}: allowed 'scene' or 'seeded'")
+        if dipole_cutoff is not None:
+            if not (isinstance(dipole_cutoff, (int, float)) and not isinstance(dipole_cutoff, bool)
+                    and math.isfinite(dipole_cutoff) and 1.0 <= dipole_cutoff <= 1e4):
+                raise ConfigError(f"dipole_cutoff = {dipole_cutoff!r}: allowed None or a number in [1, 1e4] "
+                                  "sphere diameters")
+            from mrinav.dem.scene import load_scene
+            scene = load_scene(scene, forces={"dipole_cutoff": float(dipole_cutoff)})
         self.placement = placement
         self.prepared = pr = prepare(scene)
         self.plan = pr.plan
@@ -397,3 +415,8 @@ class AggregateEnv(gym.Env):
 def make_size_env(**kwargs):
     """``mrinav/Aggregate-size-v0``: :class:`AggregateEnv` with :data:`SIZE_TASK` (overridable)."""
     return AggregateEnv(**{**SIZE_TASK, **kwargs})
+
+
+def make_size_env_v1(**kwargs):
+    """``mrinav/Aggregate-size-v1``: :class:`AggregateEnv` with :data:`SIZE_TASK_V1` (overridable)."""
+    return AggregateEnv(**{**SIZE_TASK_V1, **kwargs})

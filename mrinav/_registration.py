@@ -14,6 +14,9 @@
 - ``mrinav/Aggregate-size-v0``: the size-regulation preset, :func:`mrinav.envs.aggregate.make_size_env`
   (:data:`mrinav.envs.aggregate.SIZE_TASK`); no ``TimeLimit``: the episode terminates at its
   own time budget, where its success is judged.
+- ``mrinav/Aggregate-size-v1``: the same task with the dipole sum cut at 4 diameters
+  (:data:`mrinav.envs.aggregate.SIZE_TASK_V1`, :func:`mrinav.envs.aggregate.make_size_env_v1`):
+  the compiled loop sums over its neighbour list.
 
 Every navigation id but those in :data:`TASK_THRESHOLDS` (the swarm tasks, 5.0) has
 ``reward_threshold`` = :data:`REWARD_THRESHOLD` (8.0): a policy
@@ -63,6 +66,8 @@ def register_envs() -> None:
     if "mrinav/Aggregate-size-v0" not in registry:
         # the episode ends itself at its time budget (terminated, success judged there)
         register(id="mrinav/Aggregate-size-v0", entry_point="mrinav.envs.aggregate:make_size_env")
+    if "mrinav/Aggregate-size-v1" not in registry:
+        register(id="mrinav/Aggregate-size-v1", entry_point="mrinav.envs.aggregate:make_size_env_v1")
 
 
 register_envs()

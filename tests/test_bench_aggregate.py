@@ -53,7 +53,8 @@ def test_bench_aggregate_rows_paired_seeds_and_cli(tmp_path):
     from mrinav.bench.controllers import wilson_interval
     from mrinav.cli import main
 
-    rep = ba.benchmark(["agg_off", "agg_size_law"], episodes=2, seed=0, keep_episodes=True)
+    rep = ba.benchmark(["agg_off", "agg_size_law"], episodes=2, seed=0, keep_episodes=True, speed_rounds=0)
+    assert rep["loop_speed"] is None
     rows = {r["controller"]: r for r in rep["results"]}
     for r in rows.values():
         for key in ("scenario", "controller", "episodes", "successes", "success_rate", "success_ci",
@@ -68,6 +69,12 @@ def test_bench_aggregate_rows_paired_seeds_and_cli(tmp_path):
     md = ba.markdown_table(rep)
     assert "| agg_size_law |" in md and "Paired against agg_size_law" in md
     out = tmp_path / "agg.json"
-    assert main(["bench", "aggregate", "--json", str(out), "--episodes", "1", "--controllers", "agg_off"]) == 0
+    assert main(["bench", "aggregate", "--json", str(out), "--episodes", "1", "--controllers", "agg_off",
+                 "--speed-rounds", "1"]) == 0
     data = json.loads(out.read_text())
+    speed = {r["env"]: r for r in data["loop_speed"]}
+    assert set(speed) == set(ba.SPEED_IDS)
+    assert speed["mrinav/Aggregate-size-v1"]["neighbour_list"] and not speed["mrinav/Aggregate-size-v0"]["neighbour_list"]
+    for r in speed.values():      # the same result: the backends agree after the same actions
+        assert r["speedup"] > 0 and r["max_position_difference_radii_after_10_steps"] < 1e-9
     assert data["results"][0]["controller"] == "agg_off" and out.with_suffix(".md").exists()

@@ -231,10 +231,14 @@ def test_cluster_kernel_equals_analysis_clusters():
 def test_size_task_checkers_and_episode_end():
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check
+    # made outside the error filter: gymnasium warns that v0 has a newer version (v1)
+    size = [gym.make(i, steps_per_action=5, time_budget_steps=20)
+            for i in ("mrinav/Aggregate-size-v0", "mrinav/Aggregate-size-v0", "mrinav/Aggregate-size-v1")]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make("mrinav/Aggregate-size-v0", steps_per_action=5, time_budget_steps=20).unwrapped)
-        sb3_check(gym.make("mrinav/Aggregate-size-v0", steps_per_action=5, time_budget_steps=20), warn=True)
+        check_env(size[0].unwrapped)
+        sb3_check(size[1], warn=True)
+        check_env(size[2].unwrapped)
         check_env(gym.make("mrinav/Aggregate-v0", steps_per_action=10, stimuli="scanner").unwrapped)
         check_env(gym.make("mrinav/Aggregate-v0", steps_per_action=10, stimuli="electromagnet", brownian=True).unwrapped)
     env = gym.make("mrinav/Aggregate-size-v0", steps_per_action=5, time_budget_steps=6)

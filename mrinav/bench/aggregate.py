@@ -15,6 +15,14 @@ band, among episodes where it did), ``field_mean_T`` (mean commanded field magni
 controller with the model-based one seed by seed (both succeed / only the model-based /
 only the other / neither).
 
+``loop_speed`` (:func:`backend_speed`, ``--speed-rounds``): per size-task id
+(``mrinav/Aggregate-size-v0``, all pairs; ``mrinav/Aggregate-size-v1``, the dipole sum cut at
+4 diameters over the compiled loop's neighbour list) the wall time of an env step with the
+compiled loop and with its twin, the Python path stepping the engine's integrator per
+simulator step: medians of interleaved rounds in one process, their ratio ``speedup``, the
+time the Brownian draws of a step take (``noise_s_per_step``, part of both), and the largest
+position difference of the two after the same seeded actions.
+
 The loop calls ``act`` with the observation alone (never ``info``, the reward or the state);
 ``info`` is read here, by the benchmark, for the true size.
 """
@@ -23,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import time
@@ -117,8 +126,72 @@ def paired(by_controller: dict[str, list[dict]], model: str = MODEL) -> list[dic
     return out
 
 
+SPEED_IDS = ("mrinav/Aggregate-size-v0", "mrinav/Aggregate-size-v1")
+
+
+def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 10) -> dict:
+    """Wall time per env step of ``env_id`` with ``backend="compiled"`` and ``"python"``.
+
+    Both envs in this process, seeded alike, warmed up; then ``rounds`` interleaved rounds
+    (compiled, python, …) of ``steps`` seeded random actions (the compiled rounds cycle them
+    ``repeat`` times, so that a round lasts tens of ms). Returns the medians [s], every
+    round, ``speedup`` (python / compiled), the median time of the step's Brownian draws
+    alone [s] and the largest position difference after 10 identical steps [radii]."""
+    import warnings
+
+    import gymnasium as gym
+    import mrinav  # noqa: F401
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)     # v0 has a newer version
+        envs = {b: gym.make(env_id, backend=b) for b in ("compiled", "python")}
+    rng = np.random.default_rng(0)
+    space = envs["compiled"].action_space
+    actions = [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(steps)]
+    final = {}
+    for b, env in envs.items():
+        env.reset(seed=0)
+        for a in actions[:10]:
+            env.step(a)
+        final[b] = env.unwrapped.state.positions.copy()
+        env.reset(seed=0)
+        for a in actions[:3]:
+            env.step(a)
+
+    def one_round(env, reps):
+        t = time.perf_counter()
+        for _ in range(reps):
+            for a in actions:
+                _, _, terminated, truncated, _ = env.step(a)
+                if terminated or truncated:
+                    env.reset()
+        return (time.perf_counter() - t) / (len(actions) * reps)
+
+    load0 = os.getloadavg()
+    times = {b: [] for b in envs}
+    noise = []
+    u = envs["compiled"].unwrapped
+    for _ in range(rounds):
+        for b, env in envs.items():
+            times[b].append(one_round(env, repeat if b == "compiled" else 1))
+        if u._stepper is not None and u._stepper.brownian:
+            t = time.perf_counter()
+            for _ in range(steps):
+                u._stepper.draw_noise(np.random.default_rng(1), u.steps_per_action)
+            noise.append((time.perf_counter() - t) / steps)
+    med = {b: float(np.median(v)) for b, v in times.items()}
+    st = u._stepper
+    return {"env": env_id, "rounds": rounds, "steps": steps, "median_s_per_step": med, "rounds_s_per_step": times,
+            "speedup": med["python"] / med["compiled"],
+            "noise_s_per_step": float(np.median(noise)) if noise else 0.0,
+            "neighbour_list": bool(st is not None and math.isfinite(st.list_cutoff)),
+            "max_position_difference_radii_after_10_steps":
+                float(np.max(np.abs(final["compiled"] - final["python"])) / u.radius),
+            "load_average_start": load0, "load_average_end": os.getloadavg()}
+
+
 def benchmark(controllers=None, episodes: int = 20, seed: int = 0, scenario: str = "size",
-              keep_episodes: bool = False) -> dict:
+              keep_episodes: bool = False, speed_rounds: int = 5) -> dict:
     """Run every controller over the same seeds; returns the report (JSON-ready)."""
     from mrinav.bench.rollout import evaluation_seeds
     from mrinav.controllers.aggregation import AGGREGATION_CONTROLLERS, aggregate_scenario
@@ -147,6 +220,7 @@ def benchmark(controllers=None, episodes: int = 20, seed: int = 0, scenario: str
         "machine": {"load_average_start": load0, "load_average_end": os.getloadavg(),
                     "wall_s": time.perf_counter() - t0},
     }
+    report["loop_speed"] = ([backend_speed(i, speed_rounds) for i in SPEED_IDS] if speed_rounds > 0 else None)
     if keep_episodes:
         report["episodes"] = {n: [{k: v for k, v in e.items() if k != "decision_ms"} for e in by[n]] for n in names}
     return report
@@ -186,6 +260,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="evaluation seeds start at 10000 + SEED")
     p.add_argument("--controllers", nargs="+", default=None, help="controllers (default all agg_*)")
     p.add_argument("--keep-episodes", action="store_true", help="store every episode in the JSON")
+    p.add_argument("--speed-rounds", type=int, default=5,
+                   help="rounds of the compiled-against-Python timing per size id (loop_speed; 0: skip)")
 
 
 def run(args) -> int:
@@ -194,12 +270,20 @@ def run(args) -> int:
 
     if not 1 <= args.episodes <= 100000:
         raise ConfigError(f"--episodes = {args.episodes}: allowed range [1, 100000]")
-    report = benchmark(args.controllers, args.episodes, args.seed, keep_episodes=args.keep_episodes)
+    if not 0 <= args.speed_rounds <= 1000:
+        raise ConfigError(f"--speed-rounds = {args.speed_rounds}: allowed range [0, 1000]")
+    report = benchmark(args.controllers, args.episodes, args.seed, keep_episodes=args.keep_episodes,
+                       speed_rounds=args.speed_rounds)
     path = Path(args.json)
     table = markdown_table(report)
     report["markdown"] = table
     atomic_write_text(path, json.dumps(report, indent=1))
     atomic_write_text(path.with_suffix(".md"), table)
     print(table, end="")
+    for r in report["loop_speed"] or ():
+        m = r["median_s_per_step"]
+        print(f"{r['env']}: compiled {1e3 * m['compiled']:.3f} ms, python {1e3 * m['python']:.2f} ms per step, "
+              f"speed-up {r['speedup']:.1f}x (Brownian draws {1e3 * r['noise_s_per_step']:.3f} ms of it; "
+              f"neighbour list {r['neighbour_list']})")
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return 0

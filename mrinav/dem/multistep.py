@@ -102,14 +102,18 @@ LOOP_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential
                         "vdw", "brownian"})
 
 #: Kernel status codes.
-OK, NON_FINITE, CAPACITY = 0, 1, 2
+OK, NON_FINITE, CAPACITY, LIST_CAPACITY = 0, 1, 2, 3
+#: Default Verlet skin of the loop's neighbour list, as a fraction of the list's cutoff [-].
+SKIN = 0.1
 
 #: The call's control record (one row; the kernel reads and writes it): ``steps`` to take,
 #: ``k`` the contacts in the history (in and out), ``status`` (:data:`OK`,
-#: :data:`NON_FINITE`, :data:`CAPACITY`), ``taken`` steps, ``t`` [s] (in and out), ``dt``
-#: [s], ``overlap`` the last step's largest overlap ξ/a [-].
+#: :data:`NON_FINITE`, :data:`CAPACITY`, :data:`LIST_CAPACITY`), ``taken`` steps, ``t`` [s] (in and
+#: out), ``dt`` [s], ``overlap`` the last step's largest overlap ξ/a [-], ``builds`` the
+#: neighbour-list builds of the call, ``listed`` the pairs of the last build.
 CONTROL = np.dtype([("steps", np.int64), ("k", np.int64), ("status", np.int64), ("taken", np.int64),
-                    ("t", np.float64), ("dt", np.float64), ("overlap", np.float64)])
+                    ("t", np.float64), ("dt", np.float64), ("overlap", np.float64), ("builds", np.int64),
+                    ("listed", np.int64)])
 
 
 class Switches(NamedTuple):
@@ -147,6 +151,8 @@ class Params(NamedTuple):
     mean_speed: float       #: v̄ [m/s]
     flow_width: float       #: flow width [m] (1 when unbounded)
     kT: float               #: k_B T [J]
+    list_cutoff2: float     #: squared radius of the neighbour list, (r_c + skin)² [m²] (inf: all pairs)
+    half_skin2: float       #: squared half skin [m²]: the list is rebuilt when a sphere moved farther
 
 
 class Spheres(NamedTuple):
@@ -188,8 +194,9 @@ class Field(NamedTuple):
 class Scratch(NamedTuple):
     """Work arrays of the loop (it allocates nothing)."""
 
-    start: np.ndarray       #: neighbour-list starts (unused: all pairs)
-    index: np.ndarray       #: neighbour-list index (unused: all pairs)
+    start: np.ndarray       #: neighbour-list starts [N + 1] (CSR; unused: all pairs)
+    index: np.ndarray       #: neighbour-list index [capacity] (j > i, ascending in each row)
+    ref: np.ndarray         #: positions at the last list build [N, 3]
     bounds: np.ndarray      #: the one chunk [0, N]
     ebuf: np.ndarray        #: pair energies [1, 2]
     ncont: np.ndarray       #: contacts per sphere [N]
@@ -222,11 +229,12 @@ class Scratch(NamedTuple):
     relw: np.ndarray        #: wall overlaps ξ/a [N]
 
     @classmethod
-    def allocate(cls, n: int, kmax: int) -> "Scratch":
+    def allocate(cls, n: int, kmax: int, list_capacity: int = 0) -> "Scratch":
         km = max(kmax, 1)
         force, torque = np.zeros((n, 3)), np.zeros((n, 3))
         z3 = lambda rows: np.zeros((rows, 3))      # noqa: E731
-        return cls(np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros((1, 2)),
+        return cls(np.zeros(n + 1, np.int64), np.zeros(max(int(list_capacity), 1), np.int64), z3(n),
+                   np.zeros(2, np.int64), np.zeros((1, 2)),
                    np.zeros(n, np.int64), np.zeros(n + 1, np.int64), force, torque,
                    force.reshape(1, n, 3), torque.reshape(1, n, 3), np.zeros(n), np.zeros(n),
                    z3(n), z3(n), z3(n), z3(n), z3(n), np.zeros(3), z3(0),
@@ -243,6 +251,42 @@ def _finite(a):
     return True
 
 
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
+def build_pairs(pos, rc2, start, index):
+    """Half Verlet list of the pairs closer than ``sqrt(rc2)`` [m], by brute force over all
+    pairs (O(N²), meant for the loop's small scenes): CSR ``start`` [N + 1], ``index``
+    (``j > i``, ascending in each row — the order of the all-pairs loop, so that a kernel
+    sums the listed pairs in the same order). Returns the pairs listed, or −1 if they exceed
+    ``index``'s length (nothing is reallocated). Twin: :func:`mrinav.dem.neighbors.neighbors_ref`."""
+    n = pos.shape[0]
+    cap = index.shape[0]
+    m = 0
+    for i in range(n):
+        start[i] = m
+        for j in range(i + 1, n):
+            rx = pos[i, 0] - pos[j, 0]
+            ry = pos[i, 1] - pos[j, 1]
+            rz = pos[i, 2] - pos[j, 2]
+            if rx * rx + ry * ry + rz * rz < rc2:
+                if m >= cap:
+                    return -1
+                index[m] = j
+                m += 1
+    start[n] = m
+    return m
+
+
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
+def _moved2(pos, ref):
+    """Largest squared displacement [m²] of a sphere since ``ref``."""
+    m = 0.0
+    for i in range(pos.shape[0]):
+        d = (pos[i, 0] - ref[i, 0]) ** 2 + (pos[i, 1] - ref[i, 1]) ** 2 + (pos[i, 2] - ref[i, 2]) ** 2
+        if d > m:
+            m = d
+    return m
+
+
 def _loop(control, st, sp, sw, par, fld, noise, scr):
     """Take ``control[0].steps`` steps of ``control[0].dt`` [s] from time ``control[0].t``
     and the state ``st`` (a :class:`Dynamic`, updated in place) of the spheres ``sp``
@@ -253,7 +297,15 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     ``scr``: :class:`Scratch`. The kernel writes the control record's ``k``, ``status``,
     ``taken``, ``t`` and ``overlap`` (:data:`CONTROL`). Status :data:`OK`,
     :data:`NON_FINITE` (the state after a step was not finite: the state is the last finite
-    one) or :data:`CAPACITY` (more contacts than the history holds). Nothing is returned.
+    one), :data:`CAPACITY` (more contacts than the history holds) or :data:`LIST_CAPACITY`
+    (more pairs within the list's radius than its index holds). Nothing is returned.
+
+    Neighbour list (``par.list_cutoff2`` finite): a Verlet list of the pairs within the
+    terms' reach plus a skin (:func:`build_pairs`), built at the start of the call and
+    rebuilt when a sphere has moved more than half the skin since the last build (Verlet
+    1967); the pair and contact kernels then visit the listed pairs only, in the order of the
+    all-pairs loop, so the sums are the all-pairs loop's bit for bit (the pairs left out lie
+    beyond every cutoff, where the kernels skip them too).
     """
     ctl = control[0]
     pos, vel, om, mom = st.pos, st.vel, st.om, st.mom
@@ -263,6 +315,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                                           sp.youngs_modulus, sp.poisson_ratio)
     b0, grad, gvec = fld.b0, fld.grad, fld.gravity
     start, index, bounds, ebuf, ncont, offs = scr.start, scr.index, scr.bounds, scr.ebuf, scr.ncont, scr.offs
+    ref = scr.ref
     force, torque, fbuf, tbuf, e_f, e_g = scr.force, scr.torque, scr.fbuf, scr.tbuf, scr.e_field, scr.e_grav
     x, v, w, nv, nw, m0, empty_noise = scr.x, scr.v, scr.w, scr.noise_v, scr.noise_w, scr.m0, scr.no_noise
     pairs_b, zeta_p, zeta_b, slip = scr.pairs_b, scr.zeta_p, scr.zeta_b, scr.slip
@@ -305,7 +358,20 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     status = OK
     taken = 0
     swapped = False
+    use_list = pair_terms and par.list_cutoff2 < math.inf
+    all_pairs = not use_list
+    builds = 0
+    listed = 0
     for s in range(ctl.steps):
+        if use_list and (builds == 0 or _moved2(pos, ref) > par.half_skin2):
+            listed = build_pairs(pos, par.list_cutoff2, start, index)
+            if listed < 0:
+                status = LIST_CAPACITY
+                break
+            for i in range(n):
+                for c in range(3):
+                    ref[i, c] = pos[i, c]
+            builds += 1
         if magnetic and not uniform_field:
             _external_moments(pos, b0, grad, msat, chi, sw.saturated, mom)
             moments_equal = n > 0 and _rows_equal(mom)
@@ -321,10 +387,10 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                 m0[0] = mom[0, 0]
                 m0[1] = mom[0, 1]
                 m0[2] = mom[0, 2]
-                _pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, par.dipole_cutoff2,
+                _pair_kernel_uniform(pos, m0, rad, start, index, all_pairs, bounds, par.dipole_cutoff2,
                                      False, fbuf, ebuf, ncont)
             else:
-                _pair_kernel(pos, mom, rad, hamaker, start, index, True, bounds, on.dipole,
+                _pair_kernel(pos, mom, rad, hamaker, start, index, all_pairs, bounds, on.dipole,
                              par.dipole_cutoff2, on.vdw, par.vdw_cutoff, par.vdw_min_gap,
                              par.hamaker_scale, False, fbuf, tbuf, ebuf, ncont, False)
         # contacts
@@ -338,7 +404,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
             zp = zeta_p[:k]
             zeta_new = zeta_b[:k]
             sl = slip[:k]
-            _collect_contacts(pos, rad, start, index, True, offs, new_pairs)
+            _collect_contacts(pos, rad, start, index, all_pairs, offs, new_pairs)
             zp[:, :] = 0.0
             if k_old > 0:
                 _merge(pairs[:k_old], zeta[:k_old], new_pairs, zp)
@@ -455,6 +521,8 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     ctl.taken = taken
     ctl.t = t
     ctl.overlap = max_overlap
+    ctl.builds = builds
+    ctl.listed = listed
 
 
 #: The compiled loop: no NRT (it and its callees allocate nothing; the caller passes scratch).
@@ -492,12 +560,25 @@ class MultiStep:
     the integrator would get (its ``B0``, ``gradient`` are replaced per call by
     :meth:`advance`'s ``b0``, ``grad`` when given). Raises ``ValueError`` naming what the loop
     does not implement (:func:`unsupported`).
+
+    Neighbour list: when every pair term has a finite reach (the dipole cutoff
+    ``physics.dipole_cutoff``, the vdW gap cutoff plus the diameters, the contact distance
+    ``a_i + a_j``), the loop keeps a Verlet list of the pairs within that reach ``r_c`` plus
+    a skin ``skin · r_c`` (``neighbours="auto"``, default); ``neighbours="all_pairs"`` loops
+    over all pairs instead (the same sums, bit for bit: tested). ``list_capacity``: pairs the
+    list holds (default all pairs up to N = 64, else 64 N); a list that would hold more stops
+    the call with a ``ValueError`` naming it (never a silent reallocation).
     """
 
-    def __init__(self, method: str, particles: Particles, physics: Physics):
+    def __init__(self, method: str, particles: Particles, physics: Physics, *, neighbours: str = "auto",
+                 skin: float = SKIN, list_capacity: int | None = None):
         why = unsupported(method, particles, physics)
         if why is not None:
             raise ValueError(f"compiled loop: {why} is not implemented; use the Python integrators")
+        if neighbours not in ("auto", "all_pairs"):
+            raise ValueError(f"neighbours = {neighbours!r}: allowed 'auto' or 'all_pairs'")
+        if not (math.isfinite(skin) and 0.0 < skin <= 10.0):
+            raise ValueError(f"skin = {skin!r}: allowed range (0, 10] (fraction of the list's cutoff)")
         self.method = method
         self.code = METHODS[method]
         self.particles = p = particles
@@ -523,12 +604,29 @@ class MultiStep:
             friction=-1.0 if ph.friction is None else float(ph.friction),
             half_width=float(0.5 * ph.walls.width), mean_speed=float(ph.flow.mean_speed_at(0.0)),
             flow_width=float(ph.flow.width if math.isfinite(ph.flow.width) else 1.0),
-            kT=float(K_B * ph.temperature))
+            kT=float(K_B * ph.temperature), list_cutoff2=math.inf, half_skin2=math.inf)
         c = np.ascontiguousarray
         self.spheres = Spheres(c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
                                c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
                                c(p.youngs_modulus, float), c(p.poisson_ratio, float))
         n = p.n
+        # the neighbour list's reach: every pair a kernel evaluates lies within it
+        a_max = float(np.max(p.radius)) if n else 0.0
+        on = switches(ph.terms)
+        reach = 2.0 * a_max                 # the pair kernels count contacts on every pair
+        if on.dipole:
+            reach = max(reach, float(ph.dipole_cutoff))
+        if on.vdw:
+            reach = max(reach, 2.0 * a_max + float(ph.vdw_cutoff))
+        self.list_cutoff = reach if (neighbours == "auto" and math.isfinite(reach)) else math.inf
+        self.skin = float(skin) * self.list_cutoff if math.isfinite(self.list_cutoff) else math.inf
+        cap = n * (n - 1) // 2 if n <= 64 else 64 * n
+        self.list_capacity = int(cap if list_capacity is None else list_capacity)
+        if self.list_capacity < 1:
+            raise ValueError(f"list_capacity = {list_capacity!r}: allowed an integer >= 1")
+        if math.isfinite(self.list_cutoff):
+            self.params = self.params._replace(list_cutoff2=float((self.list_cutoff + self.skin) ** 2),
+                                               half_skin2=float((0.5 * self.skin) ** 2))
         # persistent kernel arguments (the same objects on every call: mrinav.jit.Bound)
         self.kmax = n * (n - 1) // 2 if n <= 64 else 16 * n
         km = max(self.kmax, 1)
@@ -537,7 +635,7 @@ class MultiStep:
         self.field = Field(np.zeros(3), np.zeros((3, 3)), np.ascontiguousarray(ph.gravity, dtype=np.float64))
         self.control = np.zeros(1, dtype=CONTROL)
         self.noise = np.zeros((0, 2, n, 3))
-        self._scratch = Scratch.allocate(n, self.kmax)
+        self._scratch = Scratch.allocate(n, self.kmax, self.list_capacity if math.isfinite(self.list_cutoff) else 0)
         self._bind()
 
     def _bind(self):
@@ -605,6 +703,11 @@ class MultiStep:
         self._call()
         if ctl["status"] == CAPACITY:
             raise ValueError(f"compiled loop: more contacts than its buffer of {self.kmax}")
+        if ctl["status"] == LIST_CAPACITY:
+            raise ValueError(f"compiled loop: more pairs within the neighbour list's radius "
+                             f"{self.list_cutoff + self.skin:.3g} m than its capacity, list_capacity = "
+                             f"{self.list_capacity}; pass a larger list_capacity")
+        self.builds = int(ctl["builds"])     # neighbour-list builds of this call
         k = int(ctl["k"])
         walls = self.switches.terms.wall and self.wall_code != 0
         new = State(float(ctl["t"]), dyn.pos.copy(), dyn.vel.copy(), dyn.om.copy(), dyn.mom.copy(),
@@ -617,5 +720,6 @@ refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws
                           "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
                           "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
 
-__all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "OK", "NON_FINITE", "CAPACITY", "CONTROL", "Switches", "Params", "Spheres",
+__all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "OK", "NON_FINITE", "CAPACITY", "LIST_CAPACITY", "SKIN",
+           "build_pairs", "CONTROL", "Switches", "Params", "Spheres",
            "Dynamic", "Field", "Scratch", "advance_kernel", "unsupported", "MultiStep"]
