@@ -16,7 +16,7 @@ import numpy as np
 from mrinav.nav import vessels
 from mrinav.nav.body import BODIES, Body, body as make_body, default_gravity, relative_speed
 from mrinav.nav.dynamics import motion_plan
-from mrinav.nav.body import feasibility as body_feasibility
+from mrinav.nav.body import crossing_bound, feasibility as body_feasibility
 from mrinav._registration import TASK_STEPS
 from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, Fluid
@@ -64,10 +64,55 @@ class Scenario:
     def target_leaf(self) -> int:
         return int(self.tree.leaves[-1]) if self.target == "random" else int(self.target)
 
+    def heat_loads(self) -> tuple[float, ...]:
+        """The coil's heat states at a seeded reset, as loads of ``G_rms²`` [-]: ten equally
+        spaced midpoints of the ladder's ``heat_initial`` range, else ``(0.0,)`` (a cold coil)."""
+        lad = self.ladder
+        if lad is None or getattr(lad, "heat_initial", None) is None:
+            return (0.0,)
+        lo, hi = lad.heat_initial
+        return tuple(float(lo + (hi - lo) * (i + 0.5) / 10) for i in range(10))
+
     def feasibility(self) -> dict:
-        """Steerability numbers of the route to the (default) target (docs/physics.md §4)."""
-        return body_feasibility(self.bodies[0], self.tree, self.flow, self.scanner,
-                                self.tree.route(self.target_leaf), self.fluid)
+        """Steerability numbers of the route to the (default) target (docs/physics.md §4).
+
+        The worst-case numbers (:func:`mrinav.nav.body.feasibility`: ``min_ratio``,
+        ``feasible`` — from anywhere in the lumen at the sustained gradient) and, under
+        ``bound``, the bound for this rung's own start distribution and heat state
+        (:func:`mrinav.nav.body.crossing_bound` from ``start_axial``, ``start_spread`` and
+        :meth:`heat_loads`; with heat carried between boluses also ``bound_heat_limit``, a
+        bolus that starts at the heat limit). ``success_bound``: the share of starts that
+        can be won at all; ``chance``: the zero command's share; ``label``: ``infeasible``
+        (the bound within 0.02 of chance: nobody beats the zero command), ``partly
+        feasible`` (a bound below 0.99), ``feasible with the heat budget`` (every start at
+        the reset's heat, not a bolus that starts at the heat limit) or ``feasible``. The
+        label is the first junction's: later junctions' ``bound["later"]`` shares are from
+        any entry position, which a controller that pre-positions in the parent chooses, so
+        they do not bound success.
+        """
+        route = self.tree.route(self.target_leaf)
+        out = body_feasibility(self.bodies[0], self.tree, self.flow, self.scanner, route, self.fluid)
+        if len(route) < 2:
+            return out
+        kw = dict(start_axial=self.start_axial, start_spread=self.start_spread, fluid=self.fluid)
+        bound = crossing_bound(self.bodies[0], self.tree, self.flow, self.scanner, route,
+                               heat_loads=self.heat_loads(), **kw)
+        out["bound"] = bound
+        lad = self.ladder
+        if lad is not None and getattr(lad, "inter_bolus_s", None) is not None:
+            out["bound_heat_limit"] = crossing_bound(self.bodies[0], self.tree, self.flow, self.scanner, route,
+                                                     heat_loads=(1.0,), **kw)
+        out["success_bound"], out["chance"] = bound["reachable"], bound["chance"]
+        hot = out.get("bound_heat_limit")
+        if bound["reachable"] - bound["chance"] <= 0.02:
+            out["label"] = "infeasible"
+        elif bound["reachable"] < 0.99:
+            out["label"] = "partly feasible"
+        elif hot is not None and hot["reachable"] < 0.99:
+            out["label"] = "feasible with the heat budget"
+        else:
+            out["label"] = "feasible"
+        return out
 
     def motion_plan(self) -> dict:
         """The body model's plan (:func:`mrinav.nav.dynamics.motion_plan`) for this scenario."""
@@ -184,7 +229,8 @@ def tree3d(**o) -> Scenario:
 
 
 def artery_clinical(**o) -> Scenario:
-    """An artery bifurcation at clinical gradients (infeasible by the steerability numbers).
+    """An artery bifurcation at clinical gradients (infeasible in the worst case, partly feasible
+    for its own starts: ``feasibility()["success_bound"]`` ≈ 0.80).
 
     Root 4 mm diameter, 15 cm, 45 cm/s (docs/physics.md §5). The parent transit of 0.33 s gives
     the 300 µm agglomerate ~1 mm of lateral travel at 40 mT/m against a 2 mm radius.
@@ -269,8 +315,11 @@ def bifurcation_heat(**o) -> Scenario:
     Scanner: the clinical preset (40 mT/m, 200 T/m/s, vendor figures) with a sustained
     per-axis RMS gradient G_rms = 10 mT/m and a thermal time constant τ = 30 s. Full command
     at duty 0.5 has an RMS of 28 mT/m, so once the thermal average reaches G_rms² the
-    scanner derates full command to G_rms/√D ≈ 14 mT/m (0.35 G_max; feasibility ratio 0.36,
-    against ≈ 1 at full gradient). Vendors publish peak amplitude and slew but not the
+    scanner derates full command to G_rms/√D ≈ 14 mT/m (0.35 G_max; worst-case feasibility ratio
+    0.36, against ≈ 1 at full gradient). Below the heat limit the scanner plays bursts of full
+    command, so for this rung's starts and reset heat nearly every start can be won
+    (``feasibility()["success_bound"]``), a bolus that starts at the heat limit much less
+    (``bound_heat_limit``). Vendors publish peak amplitude and slew but not the
     sustained RMS of long simultaneous propulsion pulses; G_rms = 10 mT/m and τ = 30 s are
     this rung's assumptions (unsourced; override ``scanner`` to vary them).
 

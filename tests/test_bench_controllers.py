@@ -132,7 +132,9 @@ def test_end_to_end_tiny_grid(tmp_path, capsys):
         assert {"name", "feasibility_ratio", "explanation"} <= set(s)
         assert "ratio" in s["explanation"]
     art = next(s for s in data["scenarios"] if s["name"] == "artery_clinical")
-    assert art["feasibility_ratio"] < 1 and "cannot" in art["explanation"]
+    # worst case infeasible, yet its own starts can be won in part: the label says so, with the bound
+    assert art["feasibility_ratio"] < 1 and not art["feasible"] and art["label"] == "partly feasible"
+    assert art["chance"] + 0.1 < art["success_bound"] < 0.99 and "at most" in art["explanation"]
     # paired seeds, disjoint from tuning seeds
     seeds = {(e["scenario"], e["controller"]): [] for e in data["episodes"]}
     for e in data["episodes"]:

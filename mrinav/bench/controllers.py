@@ -267,35 +267,57 @@ _register_kind()
 
 
 def scenario_summary(name: str, overrides: dict | None = None) -> dict:
-    """Rung record: feasibility ratio (docs/physics.md §4) and an explanation in its terms."""
+    """Rung record: the worst-case feasibility ratio (docs/physics.md §4), the bound for the
+    rung's own start distribution and heat state (:meth:`Scenario.feasibility`'s ``bound``,
+    ``success_bound``, ``chance``, ``label``) and an explanation in their terms."""
     scn = _scenario(name, _key(overrides))
     f = scn.feasibility()
     ratio = float(f["min_ratio"])
     worst = min(f["junctions"], key=lambda r: r["ratio"]) if f["junctions"] else None
-    if worst is None:
-        text = "no bifurcation on the route: nothing to steer"
-    else:
-        travel = (f"lateral magnetophoretic travel over the parent's transit v·D·L/v̄ = "
-                  f"{worst['lateral_speed_m_s']:.3g} m/s × {scn.scanner.duty_cycle:g} × "
+    out = {"name": name, "overrides": dict(overrides or {}), "feasibility_ratio": ratio,
+           "feasible": bool(f["feasible"]), "dim": scn.tree.dim, "max_episode_steps": scn.max_episode_steps,
+           "effective_gradient_T_per_m": float(f["effective_gradient_T_per_m"])}
+    if worst is None or "bound" not in f:
+        out.update(explanation="no bifurcation on the route: nothing to steer", label="feasible",
+                   success_bound=1.0, chance=None)
+        return out
+    b = f["bound"]
+    worst_text = (f"worst case (any start in the lumen, the sustained gradient): lateral travel over the "
+                  f"parent's transit v·D·L/v̄ = {worst['lateral_speed_m_s']:.3g} m/s × {scn.scanner.duty_cycle:g} × "
                   f"{worst['transit_time_s']:.3g} s = {worst['lateral_travel_m']:.3g} m against the lumen radius "
                   f"R = {worst['radius_m']:.3g} m (segment {worst['segment']}): ratio {ratio:.3g}")
-        if ratio > 1.0:
-            text = (f"feasible: {travel} > 1, so a body can cross to the target side of every divider before "
-                    f"its junction from any start")
-        elif ratio > 0.1:
-            text = (f"infeasible in the worst case: {travel} < 1. A body that starts on the far side of the "
-                    f"divider cannot cross to the target side before the junction whatever the controller does, "
-                    f"so the rung cannot be won every time; only bodies that start less than {ratio:.2g} R on the wrong "
-                    f"side of the divider can be brought across, so success between the zero command's chance level "
-                    f"and 1 is possible")
-        else:
-            text = (f"hopeless: {travel} ≪ 1. The gradient moves the body by a negligible fraction of the lumen "
-                    f"before the junction; the branch is decided by where the body starts, and success stays at "
-                    f"the zero command's chance level for every controller")
-    return {"name": name, "overrides": dict(overrides or {}), "feasibility_ratio": ratio,
-            "feasible": bool(f["feasible"]), "explanation": text, "dim": scn.tree.dim,
-            "max_episode_steps": scn.max_episode_steps,
-            "effective_gradient_T_per_m": float(f["effective_gradient_T_per_m"])}
+    lad = scn.ladder
+    hrange = getattr(lad, "heat_initial", None) if lad is not None else None
+    heat = ("a cold coil" if hrange is None else
+            f"a coil heat uniform in [{hrange[0]:g}, {hrange[1]:g}] × G_rms² at the seeded reset")
+    start = (f"starts {scn.start_axial * 1e3:.3g} mm along the root, lateral offset uniform within "
+             f"{b['start_half_width_m'] * 1e3:.3g} mm of the axis ({scn.start_spread:g} of the free radius)")
+    rung = (f"this rung ({start}; {heat}): pushing at the full playable command from the true start — the "
+            f"scanner's burst, which the heat budget allows above the sustained level — reaches the target side of "
+            f"the first divider before the junction from {b['reachable']:.2f} of the starts (the zero command's "
+            f"chance level: {b['chance']:.2f})")
+    hot = f.get("bound_heat_limit")
+    if hot is not None:
+        rung += (f"; a later bolus of a train that starts at the heat limit (sustained gradient only) from "
+                 f"{hot['reachable']:.2f} of the starts, so how the controller spends the heat budget decides where later boluses "
+                 f"fall between")
+    if b["later"]:
+        rung += ("; later junctions from any entry position: "
+                 + ", ".join(f"segment {j['junction']} {j['reachable']:.2f}" for j in b["later"])
+                 + " (a controller that pre-positions in the parent chooses its entry, so these do not bound success)")
+    label = f["label"]
+    verdict = {"feasible": f"feasible: {b['reachable']:.2f} of the starts of this rung can be won",
+               "feasible with the heat budget": (f"feasible with the heat budget: {b['reachable']:.2f} of the starts of a "
+                                                 f"bolus at the reset's heat can be won, not every bolus that starts "
+                                                 f"at the heat limit"),
+               "partly feasible": (f"partly feasible: at most {b['reachable']:.2f} of the starts can be won, whatever "
+                                   f"the controller does"),
+               "infeasible": ("infeasible: the gradient moves the body by a negligible fraction of the lumen before "
+                              "the junction; success stays at the zero command's chance level for every controller")}
+    out.update(explanation=f"{verdict[label]}. For {rung}. The {worst_text}.", label=label,
+               success_bound=float(b["reachable"]), chance=float(b["chance"]),
+               success_bound_heat_limit=None if hot is None else float(hot["reachable"]), bound=b)
+    return out
 
 
 def aggregate(episodes: list[dict], decision_ms: Iterable[float] | None = None) -> dict:

@@ -26,7 +26,8 @@ from pydantic import Field
 
 from mrinav import laws
 from mrinav.config import ConfigError, Quantity, Record, load
-from mrinav.nav.scanner import pulse_impulse, sustained_gradient, trapezoid_ramp
+from mrinav.nav.scanner import (burst_gradients, command_amplitude, heat_of_load, pulse_impulse, sustained_gradient,
+                                trapezoid_ramp)
 from mrinav.constants import BLOOD, COMPOSITE_50, G_ACC, MAGNETITE, MATERIALS, Fluid, Material
 
 PI = math.pi
@@ -189,6 +190,111 @@ def feasibility(b: Body, tree, flow, scanner, route: list[int], fluid: Fluid = B
     return {"effective_gradient_T_per_m": g_eff, "magnetic_force_N": f_m, "junctions": rows,
             "min_ratio": min((r["ratio"] for r in rows), default=float("inf")),
             "feasible": all(r["ratio"] > 1.0 for r in rows)}
+
+
+def _start_grid(dim: int, half_width: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic equal-weight points of the start distribution: uniform on
+    ``[−h, h]`` (2-D) or in the disc of radius ``h`` (3-D, a polar grid equal in area);
+    returns (offset along the divider normal, offset normal to it) [m]."""
+    if dim == 2:
+        u = (np.arange(n) + 0.5) / n
+        return (2.0 * u - 1.0) * half_width, np.zeros(n)
+    m = max(2, int(round(math.sqrt(n))))
+    rr = half_width * np.sqrt((np.arange(m) + 0.5) / m)
+    th = 2.0 * math.pi * (np.arange(2 * m) + 0.5) / (2 * m)
+    r2, t2 = np.meshgrid(rr, th, indexing="ij")
+    return (r2 * np.cos(t2)).ravel(), (r2 * np.sin(t2)).ravel()
+
+
+def crossing_bound(b: Body, tree, flow, scanner, route: list[int], *, start_axial: float = 0.0,
+                   start_spread: float = 1.0, heat_loads=(0.0,), fluid: Fluid = BLOOD, n_starts: int = 201,
+                   substeps: int = 8, max_cycles: int = 20_000) -> dict:
+    """The share of a rung's starts from which the body can reach the target side of the
+    first divider on ``route`` before its junction (docs/physics.md §4), for the rung's own
+    start distribution and coil-heat state: an upper bound on success.
+
+    The start: ``start_axial`` [m] along the root, the lateral offset uniform in the segment
+    (2-D) or disc (3-D) of radius ``start_spread · (R − a_h)`` (as the environment draws it).
+    From each start the body is pushed at the full playable command toward the target side
+    — the scanner's burst from the heat average ``load · G_rms²`` (``heat_loads``: the rung's
+    heat states, each weighted equally; :func:`mrinav.nav.scanner.burst_gradients`), which
+    from a cool coil stays at the full command before the heat limit derates it to the
+    sustained level — while the flow carries it axially at the local Poiseuille speed
+    ``2 v̄ (1 − ξ²)`` (the body centre held within ``R − a_h`` of the axis). A start counts as
+    reachable if the body is on the target side (the divider plane of
+    :func:`mrinav.nav.vessels.divider_geometry`) when it reaches the junction. Pushing at full
+    toward the target side from the true start is the best a controller can do for this
+    crossing (up to the axial speed along the path), so the share is an upper bound; the
+    zero command's share (``chance``) is the lower reference. Not modelled: the flow's
+    pulsation (mean flow), the Faxén correction and the imaging latency (the controller is
+    granted the true start). Later junctions: the same push from anywhere in the child's
+    lumen (``later``: share of entry positions, from the coolest heat state).
+
+    Returns a JSON-ready dict: ``junction``, ``reachable`` (share over starts and heat
+    states), ``reachable_by_heat`` ``{load: share}``, ``chance``, ``target_offset_m`` (the
+    divider's offset toward the target side), ``start_half_width_m``, ``burst_travel_m`` (the
+    lateral travel of a push from the axis at the coolest heat, axial speed v̄),
+    ``later`` ``[{junction, reachable}]``.
+    """
+    from mrinav.nav.vessels import divider_geometry
+
+    sp = scanner.params()
+    tr, tp = sp.repetition_time, sp.duty_cycle * sp.repetition_time
+    amp = float(command_amplitude(sp.max_gradient, sp.slew_rate, tp))
+    dv = divider_geometry(tree, flow)
+    a = b.hydrodynamic_radius
+    loads = [float(x) for x in heat_loads]
+
+    def lateral_speeds(seg: int, load: float, cycles: int) -> np.ndarray:
+        g = burst_gradients(heat_of_load(load, sp.rms_gradient), sp, cycles, amp)
+        f = laws.gradient_force(b.magnetic_volume, b.saturation_magnetization, g)
+        return np.asarray(relative_speed(f, b, float(tree.radii[seg]), fluid), dtype=float)
+
+    def reach(seg: int, child: int, x0: float, s0: np.ndarray, z0: np.ndarray, load: float | None) -> np.ndarray:
+        r, length, vbar = float(tree.radii[seg]), float(tree.lengths[seg]), float(flow.mean_speeds[seg])
+        sgn = 1.0 if child == int(tree.children[seg, 0]) else -1.0
+        c_t = sgn * float(dv.offset[seg])
+        free = max(r - a, 0.0)
+        s, x = s0.astype(float).copy(), np.full(s0.shape, float(x0))
+        done = x >= length
+        fin = s.copy()
+        # cycles until the slowest body (centre at R − a_h from the axis) reaches the junction
+        slow = 2.0 * vbar * max(1.0 - (free / r) ** 2, 1e-9)
+        n = int(min(max_cycles, math.ceil(max(length - x0, 0.0) / (slow * tr)) + 1))
+        v = lateral_speeds(seg, load, n) if load is not None else np.zeros(n)
+        h = tr / substeps
+        for j in range(n):
+            for _ in range(substeps):
+                xi2 = (s * s + z0 * z0) / (r * r)
+                x = x + 2.0 * vbar * np.maximum(1.0 - xi2, 0.0) * h
+                s = np.minimum(s + v[j] * tp / substeps, free)
+                now = (~done) & (x >= length)
+                fin[now] = s[now]
+                done |= now
+            if done.all():
+                break
+        fin[~done] = s[~done]
+        return fin > c_t
+
+    root, child = int(route[0]), int(route[1])
+    r0 = float(tree.radii[root])
+    half = float(start_spread) * max(r0 - a, 0.0)
+    s0, z0 = _start_grid(tree.dim, half, int(n_starts))
+    by_heat = {ld: float(np.mean(reach(root, child, start_axial, s0, z0, ld))) for ld in loads}
+    chance = float(np.mean(reach(root, child, start_axial, s0, z0, None)))
+    sgn = 1.0 if child == int(tree.children[root, 0]) else -1.0
+    transit = (float(tree.lengths[root]) - start_axial) / float(flow.mean_speeds[root])
+    n_tr = max(1, int(math.ceil(transit / tr)))
+    travel = float(np.sum(lateral_speeds(root, min(loads), n_tr)) * tp)
+    later = []
+    for seg, nxt in zip(route[1:-1], route[2:]):
+        rs = float(tree.radii[seg])
+        e0, ez = _start_grid(tree.dim, max(rs - a, 0.0), int(n_starts))
+        later.append({"junction": int(seg), "reachable": float(np.mean(reach(int(seg), int(nxt), 0.0, e0, ez,
+                                                                                min(loads))))})
+    return {"junction": root, "reachable": float(np.mean(list(by_heat.values()))), "reachable_by_heat": by_heat,
+            "chance": chance, "target_offset_m": sgn * float(dv.offset[root]), "start_half_width_m": half,
+            "burst_travel_m": travel, "heat_loads": loads, "later": later}
 
 
 def default_gravity(dim: int) -> np.ndarray:

@@ -296,6 +296,18 @@ def heat_caps(heat, params, horizon: int, amplitude, safety=0.0):
     return caps
 
 
+def burst_gradients(heat, params, cycles: int, amplitude):
+    """Per cycle of a burst of ``cycles`` full commands ``amplitude`` [-] on one axis from
+    the heat average ``heat`` [T²/m²] (a scalar), the mean gradient over the propulsion phase
+    ``∫G dt / T_p`` [T/m] the scanner plays: the plateau of :func:`heat_caps` (the limiter
+    derating the command as the heat builds), its ramps from :func:`trapezoid_ramp`. From a
+    cool coil the burst runs at the full command for many cycles before falling to the
+    sustained level (:func:`sustained_gradient`). NumPy. Returns [cycles]."""
+    tp = params.duty_cycle * params.repetition_time
+    caps = heat_caps(np.atleast_1d(np.asarray(heat, dtype=float))[:1], params, int(cycles), amplitude)[:, 0]
+    return pulse_impulse(caps, trapezoid_ramp(caps, params.slew_rate, tp), tp) / tp
+
+
 def heat_never_binds(heat, params, horizon: int, amplitude, safety=0.0) -> bool:
     """Whether a full command ``amplitude`` [-] on every axis stays within the heat budget
     for ``horizon`` cycles from the heat average ``heat`` [dim] [T²/m²] (budget less
