@@ -58,7 +58,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ._checks import check_actions
-from ._core import OBS_BOUND, NavigateCore, obs_size
+from ._core import OBS_BOUND, NavigateCore, observation_layout
 from .navigate import _target_index, core_params, key_from, swarm_core_params
 from .scenarios import Scenario, resolve_scenario
 
@@ -288,7 +288,9 @@ class NavigateSB3VecEnv(VecEnv):
             self._cores.append(NavigateCore(p, sl.stop - sl.start, self._rnd, self._ti, ladder=self.scenario.ladder,
                                             swarm=self._swarm))
         self._views = [NavigateSubEnv(self, i) for i in range(n)]
-        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (obs_size(d, self.params.n_bodies, privileged, self.scenario.ladder, self.scenario.swarm),), dtype=np.float32)
+        #: names, slices and units of the observation's fields (:class:`mrinav.envs.ObservationLayout`)
+        self.observation_layout = observation_layout(self.params, self.scenario.ladder, self.scenario.swarm)
+        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (self.observation_layout.size,), dtype=np.float32)
         super().__init__(n, obs_space, spaces.Box(-1.0, 1.0, (d,), dtype=np.float32))
         self.max_episode_steps = (self.scenario.max_episode_steps if max_episode_steps == "scenario"
                                   else max_episode_steps)

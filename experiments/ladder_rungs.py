@@ -28,7 +28,6 @@ import numpy as np
 
 import mrinav  # noqa: F401  (registers the environments)
 from mrinav._registration import task_id
-from mrinav.envs._core import obs_fields
 from mrinav.envs.ladder import LookaheadOracle
 
 
@@ -40,7 +39,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
 
 
 def _push(v, obs):
-    f = obs_fields(v.params.dim, v.params.n_bodies, v.privileged)
+    f = v.observation_layout.slices()
     n = np.mean([obs[:, s] for s in f["divider_normal"]], axis=0)
     m = np.max(np.abs(n), axis=1, keepdims=True)
     return np.where(m > 1e-6, n / np.maximum(m, 1e-12), 0.0), f
