@@ -839,10 +839,9 @@ class NavigateCore:
             self._extras = Bound(_ladder_extras_batch, extras_args[0], params, self.state, *extras_args[1:])
         if swarm is None:
             self.swarm_state = None
-            if extras_args is None:
-                self._step = Bound(navigate_step, self._actions, params, self.state)
-            else:       # the ladder's columns in the same compiled call
-                self._step = Bound(navigate_step_extras, self._actions, params, self.state, *extras_args)
+            self._step = Bound(navigate_step, self._actions, params, self.state)
+            if extras_args is not None:     # the step and the ladder's columns in one compiled call
+                self._step_extras = Bound(navigate_step_extras, self._actions, params, self.state, *extras_args)
             self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state)
         else:
             from mrinav.nav.swarm import new_swarm_state
@@ -887,10 +886,13 @@ class NavigateCore:
             self._step_parallel()
             if self._extras is not None:
                 self._extras()
+        elif self._extras is None:
+            self._step()
+        elif self.swarm is None:
+            self._step_extras()     # navigate_step and the ladder's columns in one call
         else:
-            self._step()        # with the ladder's columns (navigate_step_extras) where it has them
-            if self.swarm is not None and self._extras is not None:
-                self._extras()
+            self._step()
+            self._extras()
 
     def write_extras(self) -> None:
         """Rewrite the task ladder's appended observation columns of every environment from
