@@ -14,7 +14,7 @@ import pytest
 
 import mrinav  # noqa: F401  (registers the environments)
 from mrinav import laws
-from mrinav.envs._core import navigate_step, navigate_step_extras, navigate_step_swarm, navigate_step_swarm_ref
+from mrinav.envs._core import navigate_step, navigate_step_swarm, navigate_step_swarm_ref
 from mrinav.envs.navigate import NavigateEnv
 from mrinav.nav import swarm as sw
 
@@ -185,9 +185,7 @@ def test_existing_ids_keep_their_step():
                  "tree_lookahead"):
         e = gym.make(f"mrinav/Navigate-{name}-v0").unwrapped
         assert e.scenario.swarm is None and e.core.swarm is None and e.core.swarm_state is None
-        # the single-body step (the ladder rungs' compiled observation columns ride on the same step)
-        assert e.core._step.kernel in (navigate_step, navigate_step_extras)
-        assert e.core._step.kernel is not navigate_step_swarm
+        assert e.core._step.kernel is navigate_step
         assert "visible" not in __import__("mrinav.envs._core", fromlist=["obs_fields"]).obs_fields(
             e.params.dim, e.params.n_bodies, False, e.scenario.ladder, e.scenario.swarm)
         e.close()
