@@ -210,23 +210,12 @@ def measure_ref(x_true, keys, counters, noise_std, p_drop):
 
 @njit
 def _mm(A, Bm, out):
-    """out = A @ B (loops; no allocation)."""
+    """out = A @ B (loops; no allocation; ``B.T`` for A @ Bᵀ)."""
     for i in range(A.shape[0]):
         for j in range(Bm.shape[1]):
             acc = 0.0
             for k in range(A.shape[1]):
                 acc += A[i, k] * Bm[k, j]
-            out[i, j] = acc
-
-
-@njit
-def _mm_bt(A, Bm, out):
-    """out = A @ B.T (loops; no allocation)."""
-    for i in range(A.shape[0]):
-        for j in range(Bm.shape[0]):
-            acc = 0.0
-            for k in range(A.shape[1]):
-                acc += A[i, k] * Bm[j, k]
             out[i, j] = acc
 
 
@@ -281,7 +270,7 @@ def kf_predict(x, P, F, B, u, Q, work):
         x[i] = xw[i]
     T = work[0]
     _mm(F, P, T)
-    _mm_bt(T, F, P)
+    _mm(T, F.T, P)
     for i in range(n):
         for j in range(n):
             P[i, j] += Q[i, j]
@@ -297,7 +286,7 @@ def kf_update(x, P, z, H, R, work):
     n, d = x.shape[0], z.shape[0]
     T1, T2, W = work[0], work[1], work[2]
     PHT = T1[:, :d]
-    _mm_bt(P, H, PHT)                       # P Hᵀ  [n, d]
+    _mm(P, H.T, PHT)                        # P Hᵀ  [n, d]
     S = W[0:d, 0:d]
     _mm(H, PHT, S)
     for i in range(d):
@@ -337,7 +326,7 @@ def kf_update(x, P, z, H, R, work):
                 acc += ka * K[j, a]
             W[i, j] = acc
     _mm(T1, P, T2)                          # (I − KH) P  (K no longer needed)
-    _mm_bt(T2, T1, P)                       # … (I − KH)ᵀ
+    _mm(T2, T1.T, P)                        # … (I − KH)ᵀ
     for i in range(n):
         for j in range(n):
             P[i, j] += W[i, j]
