@@ -16,6 +16,8 @@ from mrinav.constants import COMPOSITE_50, MU0
 from mrinav.dem import Flow, Particles, Physics, State, compute_forces
 from mrinav.dem.integrators import make_integrator
 
+from dem_states import moving_state
+
 # ---------------------------------------------------------------------------------------
 # Linear flows (flow kinds "shear" and "extension")
 # ---------------------------------------------------------------------------------------
@@ -54,12 +56,7 @@ def test_linear_flow_kernels_match_reference(dim, kind):
     pos = rng.uniform(-1.5e-6, 1.5e-6, (n, 3))
     if dim == 2:
         pos[:, 2] = 0.0
-    st = State.at_rest(pos)
-    st.velocities = rng.normal(size=(n, 3)) * 1e-4
-    st.omegas = rng.normal(size=(n, 3)) * 1e2
-    if dim == 2:
-        st.velocities[:, 2] = 0
-        st.omegas[:, :2] = 0
+    st = moving_state(pos, rng, dim, 1e-4, 1e2)
     ph = Physics(dim=dim, B0=(0, 3, 0), flow=Flow(kind, mean_speed=0.01, rate=800.0),
                  terms=frozenset({"dipole", "drag", "contact_normal"}), contact_stiffness_scale=1e-3)
     a = compute_forces(st, p, ph, backend="numpy")

@@ -14,10 +14,12 @@ import pytest
 
 from mrinav.bench import dem as bench_dem
 from mrinav.constants import MAGNETITE
-from mrinav.dem import Particles, Physics, State, compute_forces
+from mrinav.dem import Particles, Physics, compute_forces
 from mrinav.dem import kernels as K
 from mrinav.dem.model import ContactHistory
 from mrinav.dem.neighbors import NeighborList
+
+from dem_states import moving_state
 
 A = 100e-9
 TERMS = {"field", "dipole", "contact_normal", "contact_tangential", "drag"}
@@ -33,12 +35,7 @@ def _scene(n=120, dim=3, seed=2):
     for i in range(0, n - 1, 3):
         d = pos[i + 1] - pos[i]
         pos[i + 1] = pos[i] + d / np.linalg.norm(d) * 1.97 * A
-    s = State.at_rest(pos)
-    s.velocities = rng.normal(size=(n, 3)) * 1e-3
-    s.omegas = rng.normal(size=(n, 3)) * 1e3
-    if dim == 2:
-        s.velocities[:, 2] = 0.0
-        s.omegas[:, :2] = 0.0
+    s = moving_state(pos, rng, dim, 1e-3, 1e3)
     return p, s
 
 

@@ -14,6 +14,8 @@ from mrinav.dem.magnetics import compute_moments, susceptibility
 from mrinav.dem.model import ContactHistory
 from mrinav.dem.neighbors import NeighborList, build_list, neighbors_ref
 
+from dem_states import moving_state
+
 A = 100e-9
 
 
@@ -23,13 +25,7 @@ def _random_scene(n=50, dim=3, seed=1, box=2e-6, spread=0.4):
     pos = (rng.random((n, 3)) - 0.5) * box
     if dim == 2:
         pos[:, 2] = 0.0
-    s = State.at_rest(pos)
-    s.velocities = rng.normal(size=(n, 3)) * 1e-3
-    s.omegas = rng.normal(size=(n, 3)) * 1e3
-    if dim == 2:
-        s.velocities[:, 2] = 0.0
-        s.omegas[:, :2] = 0.0
-    return p, s
+    return p, moving_state(pos, rng, dim, 1e-3, 1e3)
 
 
 def _physics(dim=3, **kw):
