@@ -1,6 +1,6 @@
 """The one place where mrinav sets its numba options (every compiled kernel uses these).
 
-Two option sets, kept as they were measured:
+Two option sets (what each costs: docs/engine.md, Measured; docs/environments.md, Benchmark):
 
 - aggregation simulator (:mod:`mrinav.dem`): ``jit`` compiles a serial kernel, ``pjit`` a
   parallel one (``prange`` loops), :func:`dual` both (picked per call by size and timing);
@@ -126,8 +126,9 @@ njit = numba.njit(cache=True)
 #: For the hot kernels of a step (and their helpers), which allocate nothing: compiled
 #: without numba's reference-counting runtime (NRT). With it, every array argument of a
 #: compiled call and every view (``pos[b]``) costs an atomic increment and decrement of a
-#: reference count, executed per body and sub-step — measured at about half of a step's
-#: time on a 2-core VM. Without it a kernel cannot create arrays: callers pass scratch.
+#: reference count, executed per body and sub-step (the largest part of a body sub-step's
+#: time in a profile: docs/environments.md, Benchmark). Without it a kernel cannot create
+#: arrays: callers pass scratch.
 #: Results are unchanged (same arithmetic). ``_nrt`` is a numba target option that is not
 #: part of its documented API: if a numba release refuses it, :func:`_kernel_decorator`
 #: falls back to :data:`njit` (same results, slower).
@@ -218,13 +219,11 @@ pjit_nav = numba.njit(cache=True, parallel=True)
 
 
 #: Kernels whose first compile (empty numba cache) takes more than a few seconds: name →
-#: ``(seconds, what)``, measured with an empty ``NUMBA_CACHE_DIR`` on 2 cores at load ≈ 5
-#: (README, Set-up). The first use prints one line, :func:`compile_notice`.
-#: ``navigate_reset`` is the first navigation kernel any environment calls: its compile and
-#: the step's that follows take ≈ 60 s together (``Navigate-phantom-v0``: make, reset, one
-#: step); the swarm step then ≈ 80 s more (``Navigate-swarm_injection-v0``: 139 s in all).
-#: First compile of the aggregation simulator's kernels (``mrinav simulate chains-80`` with an
-#: empty cache: 80 s, warm 19 s).
+#: ``(seconds, what)``, the first-compile times in README (First-run times); the first use
+#: prints one line, :func:`compile_notice`. ``navigate_reset`` is the first navigation
+#: kernel any environment calls (its seconds include the step's compile that follows);
+#: ``navigate_step_swarm`` comes on top of it. :data:`DEM_COMPILE_SECONDS`: the aggregation
+#: simulator's kernels (``mrinav simulate chains-80`` from an empty cache) [s].
 DEM_COMPILE_SECONDS = 60
 COMPILE_SECONDS: dict[str, tuple[int, str]] = {
     "navigate_reset": (60, "the navigation kernels"),
@@ -290,10 +289,10 @@ class Bound:
     """``kernel(*args)`` for arguments that are the same objects on every call, without
     numba's per-call dispatch.
 
-    A call through a numba dispatcher computes the type fingerprint of every argument;
-    for a named tuple that includes its field names, ≈ 0.3 µs per field (a bare array
-    argument ≈ 0.1 µs), which for the navigation step's records (≈ 60 fields) is a few µs
-    per call — a noticeable part of a single-environment step. ``Bound(kernel, *args)()``
+    A call through a numba dispatcher computes the type fingerprint of every argument,
+    field by field for a named tuple; for the navigation step's records that is a
+    noticeable part of a single-environment step (figures: docs/environments.md,
+    Benchmark; ``experiments/dispatch_cost.py``). ``Bound(kernel, *args)()``
     resolves the compiled overload for the types of ``args`` on its first call (compiling
     it or loading it from the disk cache, as a call would: :meth:`Dispatcher.compile`) and
     then calls that overload's entry point directly with ``args``.

@@ -30,9 +30,7 @@ Rules (safety factors in parentheses):
   equilibrium overlap in one step: ``ξ*/v*``;
 - ``drift`` (overdamped): ``0.1 a / v*`` — at most a tenth of a radius per step;
 - ``implicit_drift`` (``overdamped_implicit``, instead of the contact rules):
-  ``0.025 a / v*`` — measured: at ``0.1 a/v*`` bound pairs broke apart in the accuracy
-  benchmark (silently wrong chain statistics), at a quarter of it the statistics matched
-  the reference.
+  ``0.025 a / v*``, a quarter of ``drift`` (why: docs/engine.md, Step guard).
 - ``drag_exact_contact`` (``drag_exact``): a linear spring k between two spheres whose drag
   is solved exactly and whose spring force is explicit is stable for
   ``dt·tanh(dt/(2τ)) < 2/(k μ)`` (the amplification matrix of the step has determinant

@@ -191,9 +191,9 @@ class OverdampedInertial(Integrator):
     ``v₀ = u + F_smooth/γ`` the drift under the forces that vary on the scale of a radius
     (field, dipole, gravity) and the fluid velocity, and ``F_stiff`` the contact, wall and
     van der Waals forces, which vary over nanometres: their local Stokes number
-    ``τ_m k/γ`` is ≫ 1, the expansion does not hold for them (measured: differentiating
-    vdW made the error larger than without the correction) and an explicit derivative of
-    a stiff force is unstable. ``Dv₀/Dt`` is the change of ``v₀`` over the last step; the
+    ``τ_m k/γ`` is ≫ 1, the expansion does not hold for them (with vdW corrected too the
+    error is larger: docs/engine.md, Integrators and why) and an explicit derivative of a stiff
+    force is unstable. ``Dv₀/Dt`` is the change of ``v₀`` over the last step; the
     positions advance by ``x ← x + v dt`` with ``v₀ − (τ_m − dt/2) Δv₀/dt`` in place of
     ``v₀ − τ_m Dv₀/Dt``: the Adams–Bashforth (second-order) quadrature of ``∫ v₀ dt`` minus
     ``τ_m Δv₀``, so explicit Euler's own lag of ``dt/2`` does not add to the inertial one.

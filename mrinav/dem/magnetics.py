@@ -22,12 +22,12 @@ the solve tolerance). ``saturated`` and ``linear`` place the moments along ``B_e
 approximation of their direction, off by ≈ |B_dip|/|B_ext| (≈ 1° for touching saturated
 magnetite at 3 T) — and then ``m × B_ext = 0`` but ``m × B_dip ≠ 0``: a spurious torque as
 large as a pair's restoring couple, which tangential contacts turn into a torque on the pair
-(a touching dimer at 20° stayed at 19° after 5 µs instead of aligning). For these two models
+(a touching dimer did not align: docs/engine.md, Magnetic body torques). For these two models
 the dipole body torque is therefore dropped (reference and kernels alike), so the total
 magnetic torque on each sphere is 0 as in the local-field picture; the field torque
 ``m × B_ext`` is still computed (0 for computed moments, nonzero for moments passed in).
-The forces keep the along-``B_ext`` approximation (error 1.6 % against mutual induction at
-3 T, ``mrinav bench dem``).
+The forces keep the along-``B_ext`` approximation (its force error against mutual
+induction: docs/engine.md, Magnetic body torques).
 
 Two-sphere closed form (used by the tests): equal spheres at distance r, field along the
 line of centres: ``m = χB0/(1 − 2K a³/r³)``; perpendicular: ``m = χB0/(1 + K a³/r³)``.

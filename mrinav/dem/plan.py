@@ -53,9 +53,8 @@ __all__ = ["Decision", "Plan", "make_plan", "scales", "dipole_cutoff_error",
            "write_accuracy_table", "accuracy_match", "ACCURACY_MATCH_RULES"]
 
 #: Largest equilibrium contact overlap [radii] a softened contact may have under the contact
-#: load. Measured with a compact 13-sphere cluster of 10 µm composite spheres pressed on a
-#: pipe wall (3 T, 50 mT/m, overdamped): stable at the guard's step for overlaps 0.04 a and
-#: 0.08 a, non-finite within 100-1000 steps at 0.38 a and above, even at 1/10 of the step.
+#: load: the plan refuses a softer contact (where the limit comes from: docs/engine.md,
+#: Step guard).
 MAX_SOFT_OVERLAP = 0.2
 
 #: The term whose time scale each entry of ``scales["dynamic_times_s"]`` is (the registry's

@@ -16,8 +16,8 @@ chain of units along B0; a body of ``k`` units is that chain, with
   Rotne–Prager–Yamakawa mobility of the chain's ``k`` spheres
   (:func:`mrinav.nav.bridge.body_from_agglomerate` with ``field_direction`` = B0, i.e.
   :func:`mrinav.hydrodynamics.rigid_mobility`): one table row per ``k`` (``1 … N``),
-  with its wall-factor table (:func:`mrinav.nav.dynamics.wall_table`). The chain of 5 of this
-  reduction reproduces the rigid DEM chain's drift to 0.4 % (docs/environments.md);
+  with its wall-factor table (:func:`mrinav.nav.dynamics.wall_table`); its validation
+  against the rigid DEM chain: docs/aggregation.md §8;
 - everything else — gradient force, weight, drag with wall factor, Faxén and finite Re,
   walls, junctions — is the existing body step (:func:`mrinav.nav.dynamics.advance_kernel`),
   called per environment with that environment's body rows, without pair forces
