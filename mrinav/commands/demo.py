@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
+
+from mrinav.commands import add_command, add_overwrite
 
 
 #: Evaluation seed of the NMPC run: target leaf 9, an alternating route (up, then right),
@@ -13,20 +14,18 @@ NMPC_DEMO_SEED = 10_000
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "demo", help="run the main demonstration (steerability, simulation, navigation)",
+    p = add_command(
+        sub, "demo", help="run the main demonstration (steerability, simulation, navigation)",
         description="Run mrinav's demonstration: (1) the steerability analysis for both models "
                     "(paper Fig. 2); (2) the aggregation simulator on the paper's chains-80 "
                     "scenario (chains forming along a 3 T field in blood flow); (3) one "
                     "closed-loop navigation episode per baseline policy on the feasible "
                     "phantom bifurcation; (4) a closed-loop run of the nonlinear MPC with "
                     "Kalman tracking on the hard rung (tree_lookahead). Writes figures and "
-                    "JSON summaries under --out and prints a summary.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "JSON summaries under --out and prints a summary.")
     p.add_argument("--out", default="mrinav-demo", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run already in --out (its files are removed first; other files stay)")
+    add_overwrite(p)
     p.set_defaults(func=run)
 
 

@@ -2,24 +2,22 @@
 
 from __future__ import annotations
 
-import argparse
+from mrinav.commands import add_command, add_overwrite
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "navigate", help="run one navigation episode (plot, animation, summary.json)",
+    p = add_command(
+        sub, "navigate", help="run one navigation episode (plot, animation, summary.json)",
         description="Run one episode of mrinav/Navigate-v0 with a baseline policy and write "
                     "DIR/episode.png (tree, true and estimated path, commanded gradient), "
                     "DIR/episode.gif and DIR/summary.json (success, steps, sim_time_s, "
-                    "final_segment, target_segment, gradient statistics, feasibility).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "final_segment, target_segment, gradient statistics, feasibility).")
     p.add_argument("--scenario", default="phantom",
                    help="phantom, phantom_swarm, tree3d, artery_clinical, arteriole_bead, bifurcation_heat, "
                         "tree_lookahead, swarm_injection")
     p.add_argument("--policy", default="push", choices=["zero", "push"], help="baseline policy")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run already in --out (its files are removed first; other files stay)")
+    add_overwrite(p)
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--scanner", default=None, help="override the scanner preset (clinical, enhanced, insert)")
     g = p.add_mutually_exclusive_group()

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
+from mrinav.commands import add_command
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "plan", help="print the plan of a scene (terms, approximations, step) with reasons",
+    p = add_command(
+        sub, "plan", help="print the plan of a scene (terms, approximations, step) with reasons",
         description="Decide, for a scene (TOML file or scenario name), which force terms and "
                     "approximations run, the integrator and the time step, each with its "
-                    "reason, and print them (as JSON with --json).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "reason, and print them (as JSON with --json).")
     p.add_argument("scene", metavar="SCENE_OR_NAME", help="scene TOML file or scenario name")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("--tolerance", metavar="ERR", default=None,

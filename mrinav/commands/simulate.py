@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
+from mrinav.commands import add_command, add_overwrite
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "simulate", help="run an aggregation scene (DEM of magnetic spheres in flow)",
+    p = add_command(
+        sub, "simulate", help="run an aggregation scene (DEM of magnetic spheres in flow)",
         description="Run a scene (a TOML file or a shipped scenario name such as chains-80 or "
                     "three-particles) and write trajectory.npz, trajectory.xyz, snapshots, force "
-                    "histories, animation.gif and summary.json into --out.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "histories, animation.gif and summary.json into --out.")
     p.add_argument("scene", metavar="SCENE_OR_NAME", help="scene TOML file or scenario name")
     p.add_argument("--out", required=True, help="output directory")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true",
                    help="continue from DIR/checkpoint.npz if present")
-    g.add_argument("--overwrite", action="store_true",
-                   help="replace the run already in --out (its files are removed first; other files stay)")
+    add_overwrite(g)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-pictures", action="store_true",
                    help="skip PNGs and the GIF (trajectory, XYZ and summary only)")

@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
-import argparse
 import time
+
+from mrinav.commands import add_command, add_overwrite
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "steerability", help="steering ratio C_MD against particle size (paper Fig. 2)",
+    p = add_command(
+        sub, "steerability", help="steering ratio C_MD against particle size (paper Fig. 2)",
         description="Compute the steering ratio C_MD = F_m/F_d against the diameter ratio "
                     "λ = d/l for the paper's four vessel types and a family of gradients; "
                     "write one PNG per vessel (fig2a..d), required_gradient.png and "
-                    "steerability.json into --out.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "steerability.json into --out.")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run already in --out (its files are removed first; other files stay)")
+    add_overwrite(p)
     p.add_argument("--model", choices=["paper", "corrected"], default=None,
                    help="'paper': Eqs. 2-3 as printed; 'corrected': Kehlenbeck-Di Felice wall "
                         "factor with Re dependence and finite-Re drag (default: corrected, or "

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import argparse
+from mrinav.commands import add_command
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "sweep", help="run a grid of tasks (simulate, steerability, navigate, bench_controllers, train) with resume",
+    p = add_command(
+        sub, "sweep", help="run a grid of tasks (simulate, steerability, navigate, bench_controllers, train) with resume",
         description="Expand SPEC.toml (kind, [base], [grid] cartesian axes, [[zip]] zipped axes; see "
                     "docs/sweeps.md) into tasks, validate them all, and run the unfinished ones: by default "
                     "on a local process pool (one process per core, one thread each), with --workers N on "
                     "a local Dask cluster, with --scheduler on a running Dask cluster. Each task's result "
                     "is DIR/tasks/<hash>/result.json; a rerun skips finished tasks. All rows are gathered "
-                    "into DIR/results.json, results.csv and results.parquet (with pyarrow).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "into DIR/results.json, results.csv and results.parquet (with pyarrow).")
     p.add_argument("spec", metavar="SPEC.toml", nargs="?", help="sweep file")
     p.add_argument("--out", help="output directory")
     g = p.add_mutually_exclusive_group()

@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 import shlex
 import sys
 
+from mrinav.commands import add_command, add_overwrite
+
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "train", help="train an RL agent (PPO, SAC) on a task; policy, curves, TensorBoard, summary.json",
+    p = add_command(
+        sub, "train", help="train an RL agent (PPO, SAC) on a task; policy, curves, TensorBoard, summary.json",
         description="Train a stable-baselines3 agent on the batched environment (the SB3 VecEnv adapter over the "
                     "shared core). Writes DIR/policy.zip + policy.json (final), DIR/best_policy.zip (best on the "
                     "validation seeds 9000+), DIR/learning_curve.png, DIR/evaluations.json, DIR/summary.json (with "
                     "the held-out evaluation on seeds 9500+), DIR/hyperparams.toml and TensorBoard logs in DIR/tb. "
                     "Hyperparameter defaults per task: mrinav/rl/hyperparams/{ppo,sac}.toml (docs/rl.md). "
-                    "Use a trained policy as a controller with `mrinav bench controllers --controllers rl:DIR`.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "Use a trained policy as a controller with `mrinav bench controllers --controllers rl:DIR`.")
     p.add_argument("--algo", required=True, choices=["ppo", "sac"], help="algorithm")
     p.add_argument("--task", required=True,
                    help="task id mrinav/Navigate-<scenario>-v0 or the scenario name (e.g. bifurcation_heat)")
@@ -24,8 +24,7 @@ def register(sub) -> None:
                    help="environment steps (default: the task's n_timesteps in the hyperparameter file)")
     p.add_argument("--seed", type=int, default=0, help="K: sub-environment i is seeded 100 K + i")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the run already in --out (its files are removed first; other files stay)")
+    add_overwrite(p)
     p.add_argument("--n-envs", type=int, default=None, help="sub-environments (default: the task's n_envs)")
     p.add_argument("--hyperparams", default=None, metavar="TOML",
                    help="TOML file overriding the defaults (top-level keys; [ppo]/[sac] tables per algorithm)")
