@@ -14,6 +14,8 @@ array and symbolic uses. All quantities SI.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 PI = 3.141592653589793
@@ -402,6 +404,12 @@ def rpy_overlap_coeffs(r, a_i, a_j, viscosity):
     k = 1.0 / (6.0 * PI * viscosity * a_i * a_j)
     t = d2 + 3.0 * r * r
     return k * (16.0 * r3 * (a_i + a_j) - t * t) / (32.0 * r3), k * 3.0 * (d2 - r * r) ** 2 / (32.0 * r3)
+
+
+def pulsatile_mean_speed(mean_speed, amplitude, frequency, t):
+    """Mean speed of a quasi-steady pulsatile flow ``v̄(t) = v̄ (1 + A sin 2πft)`` [m/s]
+    (``mean_speed`` v̄ [m/s], ``amplitude`` A [-], ``frequency`` f [Hz], ``t`` [s], scalars)."""
+    return mean_speed * (1.0 + amplitude * math.sin(2.0 * math.pi * frequency * t))
 
 
 def poiseuille_channel_speed(y, mean_speed, width):

@@ -77,7 +77,7 @@ def test_unsupported_cases_are_named():
     ph = pr.plan.physics
     assert unsupported("overdamped", pr.particles, ph) is None
     assert "rigid_overdamped" in unsupported("rigid_overdamped", pr.particles, ph)
-    assert "mutual" in unsupported("overdamped", pr.particles, ph.replace(magnetization="mutual"))
+    assert unsupported("overdamped", pr.particles, ph.replace(magnetization="mutual")) is None
     with pytest.raises(ValueError, match="compiled loop: integrator 'overdamped_implicit'"):
         MultiStep("overdamped_implicit", pr.particles, ph)
 

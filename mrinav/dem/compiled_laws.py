@@ -36,5 +36,10 @@ pipe_w = jit(laws.poiseuille_pipe_spin)
 sat_scale = jit(laws.saturation_scale)
 drag_decay = jit(laws.drag_decay_factor)
 drag_exact_v = jit(laws.drag_exact_velocity)
+pulsatile = jit(laws.pulsatile_mean_speed)
+shear_u = jit(laws.simple_shear_speed)
+shear_w = jit(laws.simple_shear_spin)
+extension_u = jit(laws.planar_extension_velocity)
 
-__all__ = ["dip_force", "dip_field", "dip_energy", "vdw_force", "vdw_energy", "eff_modulus", "wall_modulus", "eff_radius", "hertz_k", "hertz_lin", "hertz_u", "damp", "normal_force", "tang_force", "coulomb", "stokes", "rot_drag", "weight", "chan_u", "chan_w", "pipe_u", "pipe_w", "sat_scale", "drag_decay", "drag_exact_v"]
+__all__ = ["dip_force", "dip_field", "dip_energy", "vdw_force", "vdw_energy", "eff_modulus", "wall_modulus", "eff_radius", "hertz_k", "hertz_lin", "hertz_u", "damp", "normal_force", "tang_force", "coulomb", "stokes", "rot_drag", "weight", "chan_u", "chan_w", "pipe_u", "pipe_w", "sat_scale", "drag_decay", "drag_exact_v", "pulsatile", "shear_u", "shear_w",
+           "extension_u"]

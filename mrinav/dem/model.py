@@ -287,8 +287,7 @@ class Flow:
 
     def mean_speed_at(self, t: float) -> float:
         """Mean speed v̄(t) [m/s] including the pulsatile modulation."""
-        return self.mean_speed * (1.0 + self.pulsatile_amplitude
-                                  * math.sin(2.0 * math.pi * self.pulsatile_frequency * t))
+        return laws.pulsatile_mean_speed(self.mean_speed, self.pulsatile_amplitude, self.pulsatile_frequency, t)
 
     def velocity(self, positions: np.ndarray, t: float = 0.0) -> np.ndarray:
         """Fluid velocity u(p) [N, 3] m/s at positions [N, 3] m."""

@@ -15,8 +15,18 @@ arguments, so no law is written here and the result is the Python path's: its tw
 of :meth:`mrinav.dem.integrators.Integrator.step` (``tests/test_dem_multistep.py`` compares
 them, with Brownian motion and contacts, to 1e-12 relative).
 
+Flows: the kernels' flows (uniform, Poiseuille), the linear flows (``shear``,
+``extension``: their velocity and rotation added to the overdamped update, their drag to the
+forces of Newton–Euler, as the Python integrators do) and the pulsatile modulation
+``v̄(t) = v̄ (1 + A sin 2πft)`` (:func:`mrinav.laws.pulsatile_mean_speed`, taken at the start
+of every step).
+
+Mutual induction: the moments are solved every step by fixed-point iteration
+(:func:`mutual_moments`, to :data:`MUTUAL_TOLERANCE` of the largest moment, warm-started from
+the last step's), the dipole body torques kept, as the driver does with GMRES.
+
 What it leaves out (:func:`unsupported` names it; callers then use the Python path):
-mutual induction, linear flows (``shear``, ``extension``), pulsatile flow, the implicit,
+linear flows with ``drag_exact``, the implicit,
 inertial-overdamped and rigid integrators, more than :data:`MAX_PARTICLES` spheres (the
 pair loop is over all pairs, O(N²)). The per-step check of coincident spheres
 (:func:`mrinav.dem.guard.check_positions`) is replaced by a check that the state stays
@@ -48,15 +58,20 @@ import numpy as np
 from mrinav.constants import K_B
 from mrinav.jit import OPTIONS, Bound, jit, refresh_cache
 from mrinav.dem.kernels import _merge_history, FAST_PATHS, WALL_CODES, flow_code
-from mrinav.dem.kernels_magnetic import external_moments
+from mrinav.dem.kernels_magnetic import external_moments, dipole_field_kernel
+from mrinav.dem.compiled_laws import sat_scale as law_sat_scale
 from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform
 from mrinav.dem.kernels_contacts import (collect_contacts, offsets, rows_equal, contact_kernel,
                                          scatter_contacts, wall_kernel)
-from mrinav.dem.compiled_laws import stokes as law_stokes, rot_drag as law_rot_drag
+from mrinav.dem.compiled_laws import (stokes as law_stokes, rot_drag as law_rot_drag, pulsatile as law_pulsatile,
+                                      shear_u as law_shear_u, shear_w as law_shear_w,
+                                      extension_u as law_extension_u)
 from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
 from mrinav.dem.magnetics import susceptibility
 from mrinav.dem.model import ContactHistory, Particles, Physics, State
 from mrinav.dem.terms import BROWNIAN, DRAG, MOBILITY_TERMS, TermSwitches, ordered, switches
+
+DIPOLE = "dipole"
 
 def _no_nrt(kernel):
     """A build of ``kernel`` (a :class:`mrinav.jit.Dual` or a jit dispatcher) with the same
@@ -87,9 +102,10 @@ except ImportError:        # pragma: no cover
 # the builds the loop calls (module globals: the compiled loop binds them by name)
 (_external_moments, _pair_kernel, _pair_kernel_uniform, _collect_contacts, _contact_kernel, _wall_kernel,
  _one_body_kernel, _overdamped_update, _drag_exact_update, _offsets, _rows_equal, _scatter_contacts,
- _merge) = map(_no_nrt, (external_moments, pair_kernel, pair_kernel_uniform, collect_contacts, contact_kernel,
-                         wall_kernel, one_body_kernel, overdamped_update, drag_exact_update, offsets, rows_equal,
-                         scatter_contacts, _merge_history))
+ _merge, _dipole_field) = map(_no_nrt, (external_moments, pair_kernel, pair_kernel_uniform, collect_contacts,
+                                        contact_kernel, wall_kernel, one_body_kernel, overdamped_update,
+                                        drag_exact_update, offsets, rows_equal, scatter_contacts, _merge_history,
+                                        dipole_field_kernel))
 
 #: Integrators the compiled loop implements (code passed to the kernel).
 METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
@@ -101,8 +117,16 @@ MAX_PARTICLES = 512
 LOOP_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential", "wall", "drag", "gravity",
                         "vdw", "brownian"})
 
+#: Codes of the linear flows the loop adds (u = v̄ x̂ + L x; the kernels see flow code 0).
+LINEAR_FLOWS = {"shear": 1, "extension": 2}
+
 #: Kernel status codes.
-OK, NON_FINITE, CAPACITY, LIST_CAPACITY = 0, 1, 2, 3
+OK, NON_FINITE, CAPACITY, LIST_CAPACITY, NOT_CONVERGED = 0, 1, 2, 3, 4
+#: Mutual induction: the fixed-point iteration stops when no moment changed by more than
+#: this fraction of the largest moment [-] …
+MUTUAL_TOLERANCE = 1e-12
+#: … or refuses the step (status :data:`NOT_CONVERGED`) after this many sweeps.
+MUTUAL_MAX_ITERATIONS = 500
 #: Default Verlet skin of the loop's neighbour list, as a fraction of the list's cutoff [-].
 SKIN = 0.1
 
@@ -110,10 +134,11 @@ SKIN = 0.1
 #: ``k`` the contacts in the history (in and out), ``status`` (:data:`OK`,
 #: :data:`NON_FINITE`, :data:`CAPACITY`, :data:`LIST_CAPACITY`), ``taken`` steps, ``t`` [s] (in and
 #: out), ``dt`` [s], ``overlap`` the last step's largest overlap ξ/a [-], ``builds`` the
-#: neighbour-list builds of the call, ``listed`` the pairs of the last build.
+#: neighbour-list builds of the call, ``listed`` the pairs of the last build, ``sweeps`` the
+#: most dipole-field sweeps a step's mutual-induction solve took.
 CONTROL = np.dtype([("steps", np.int64), ("k", np.int64), ("status", np.int64), ("taken", np.int64),
                     ("t", np.float64), ("dt", np.float64), ("overlap", np.float64), ("builds", np.int64),
-                    ("listed", np.int64)])
+                    ("listed", np.int64), ("sweeps", np.int64)])
 
 
 class Switches(NamedTuple):
@@ -126,6 +151,7 @@ class Switches(NamedTuple):
     dim2: bool              #: 2-D scene (z = 0, spin along z)
     fast: bool              #: the driver's fast paths (:data:`mrinav.dem.kernels.FAST_PATHS`)
     saturated: bool         #: saturated moments (else linear)
+    mutual: bool            #: mutual induction (moments solved with the dipole fields; needs the dipole term)
 
 
 class Params(NamedTuple):
@@ -151,6 +177,13 @@ class Params(NamedTuple):
     mean_speed: float       #: v̄ [m/s]
     flow_width: float       #: flow width [m] (1 when unbounded)
     kT: float               #: k_B T [J]
+    flow_mean: float        #: v̄ of the flow before the pulsatile modulation [m/s]
+    pulse_amp: float        #: pulsatile amplitude A [-] (0: steady; v̄(t) = v̄ (1 + A sin 2πft))
+    pulse_freq: float       #: pulsatile frequency f [Hz]
+    linear_code: int        #: linear flow: 0 none, 1 shear, 2 extension (:data:`LINEAR_FLOWS`)
+    flow_rate: float        #: shear rate γ̇ or strain rate ε̇ of the linear flow [1/s]
+    mutual_tol: float       #: :data:`MUTUAL_TOLERANCE`
+    mutual_maxiter: int     #: :data:`MUTUAL_MAX_ITERATIONS`
     list_cutoff2: float     #: squared radius of the neighbour list, (r_c + skin)² [m²] (inf: all pairs)
     half_skin2: float       #: squared half skin [m²]: the list is rebuilt when a sphere moved farther
 
@@ -227,6 +260,10 @@ class Scratch(NamedTuple):
     wslip: np.ndarray       #: wall slip [N, 3]
     e_w: np.ndarray         #: wall energies [N]
     relw: np.ndarray        #: wall overlaps ξ/a [N]
+    uf: np.ndarray          #: the linear flow's velocity at a sphere [3] m/s
+    wf: np.ndarray          #: the linear flow's rotation Ω0 at a sphere [3] rad/s
+    bext: np.ndarray        #: external field at each sphere [N, 3] T (mutual induction)
+    bdip: np.ndarray        #: dipole field at each sphere [1, N, 3] T (mutual induction)
 
     @classmethod
     def allocate(cls, n: int, kmax: int, list_capacity: int = 0) -> "Scratch":
@@ -239,7 +276,8 @@ class Scratch(NamedTuple):
                    force.reshape(1, n, 3), torque.reshape(1, n, 3), np.zeros(n), np.zeros(n),
                    z3(n), z3(n), z3(n), z3(n), z3(n), np.zeros(3), z3(0),
                    np.zeros((km, 2), np.int64), z3(km), z3(km), z3(km), z3(km), z3(km), z3(km),
-                   np.zeros(km), np.zeros(km), z3(n), z3(n), np.zeros(n), np.zeros(n))
+                   np.zeros(km), np.zeros(km), z3(n), z3(n), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros(3),
+                   z3(n), np.zeros((1, n, 3)))
 
 
 @(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
@@ -287,6 +325,64 @@ def _moved2(pos, ref):
     return m
 
 
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
+def _linear_flow(pos, i, vbar, code, rate, u, w):
+    """Velocity ``u`` [3] m/s and rotation ``w`` [3] rad/s of the linear flow ``code``
+    (:data:`LINEAR_FLOWS`) at sphere ``i`` (twin: :meth:`mrinav.dem.model.Flow.velocity`,
+    :meth:`~mrinav.dem.model.Flow.spin`)."""
+    u[1] = 0.0
+    u[2] = 0.0
+    w[0] = 0.0
+    w[1] = 0.0
+    w[2] = 0.0
+    if code == 1:
+        u[0] = vbar + law_shear_u(pos[i, 1], rate)
+        w[2] = law_shear_w(rate)
+    else:
+        ux, uy = law_extension_u(pos[i, 0], pos[i, 1], rate)
+        u[0] = vbar + ux
+        u[1] = uy
+
+
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
+def mutual_moments(pos, b0, grad, msat, chi, start, index, all_pairs, bounds, rc2, tol, maxiter, bext, bdip,
+                   mom):
+    """Moments with mutual induction, ``m_i = cap(χ_i (B_ext(x_i) + Σ_j B_ji(m_j)))``
+    (Eqs. 10–12), by fixed-point (Jacobi) iteration from ``mom`` [N, 3] A·m² (the warm
+    start, overwritten by the solution): each sweep takes the dipole fields of the current
+    moments (:func:`mrinav.dem.kernels_magnetic.dipole_field_kernel`, pairs closer than
+    ``sqrt(rc2)`` [m]) and sets every moment at once. Stops when no moment changed by more
+    than ``tol`` of the largest; returns the sweeps taken, or −1 after ``maxiter`` (the
+    iteration converges when the spectral radius of χD is below 1: two touching spheres
+    have K/4). Twin: :func:`mrinav.dem.magnetics.solve_mutual` (GMRES, the same solution to
+    its tolerance)."""
+    n = pos.shape[0]
+    for i in range(n):
+        for a in range(3):
+            bext[i, a] = b0[a] + grad[a, 0] * pos[i, 0] + grad[a, 1] * pos[i, 1] + grad[a, 2] * pos[i, 2]
+    bd = bdip[0]
+    for it in range(maxiter):
+        _dipole_field(pos, mom, start, index, all_pairs, bounds, rc2, bdip)
+        change = 0.0
+        big = 0.0
+        for i in range(n):
+            hx = chi[i] * (bext[i, 0] + bd[i, 0])
+            hy = chi[i] * (bext[i, 1] + bd[i, 1])
+            hz = chi[i] * (bext[i, 2] + bd[i, 2])
+            sc = law_sat_scale(math.sqrt(hx * hx + hy * hy + hz * hz), msat[i])
+            hx *= sc
+            hy *= sc
+            hz *= sc
+            change = max(change, abs(hx - mom[i, 0]), abs(hy - mom[i, 1]), abs(hz - mom[i, 2]))
+            big = max(big, math.sqrt(hx * hx + hy * hy + hz * hz))
+            mom[i, 0] = hx
+            mom[i, 1] = hy
+            mom[i, 2] = hz
+        if change <= tol * big:
+            return it + 1
+    return -1
+
+
 def _loop(control, st, sp, sw, par, fld, noise, scr):
     """Take ``control[0].steps`` steps of ``control[0].dt`` [s] from time ``control[0].t``
     and the state ``st`` (a :class:`Dynamic`, updated in place) of the spheres ``sp``
@@ -321,6 +417,8 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     pairs_b, zeta_p, zeta_b, slip = scr.pairs_b, scr.zeta_p, scr.zeta_b, scr.slip
     fc, tci, tcj, e_c, rel = scr.fc, scr.tci, scr.tcj, scr.e_c, scr.rel
     wz_new, wslip, e_w, relw = scr.wz_new, scr.wslip, scr.e_w, scr.relw
+    uf, wf = scr.uf, scr.wf
+    bext, bdip = scr.bext, scr.bdip
     n = pos.shape[0]
     dt = ctl.dt
     on = sw.terms
@@ -336,7 +434,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     zn = par.normal_damping if damping else 0.0
     zt = par.tangential_damping if damping else 0.0
     # the driver skips the field term for moments along a uniform B0 (force and torque 0)
-    if sw.fast and do_field and uniform_field:
+    if sw.fast and do_field and uniform_field and not sw.mutual:
         do_field = False
     magnetic = on.dipole or on.field
     half = 1.0 if sw.saturated else 0.5
@@ -350,7 +448,8 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     t = ctl.t
     max_overlap = 0.0
     moments_equal = False
-    if magnetic and uniform_field:
+    sweeps = 0
+    if magnetic and uniform_field and not sw.mutual:
         # position-independent moments: once per call (the driver caches them likewise)
         _external_moments(pos, b0, grad, msat, chi, sw.saturated, mom)
         moments_equal = n > 0 and _rows_equal(mom)
@@ -363,6 +462,9 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     builds = 0
     listed = 0
     for s in range(ctl.steps):
+        vbar = par.mean_speed
+        if par.pulse_amp != 0.0:          # the flow's v̄(t) at the start of the step
+            vbar = law_pulsatile(par.flow_mean, par.pulse_amp, par.pulse_freq, t)
         if use_list and (builds == 0 or _moved2(pos, ref) > par.half_skin2):
             listed = build_pairs(pos, par.list_cutoff2, start, index)
             if listed < 0:
@@ -372,7 +474,18 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                 for c in range(3):
                     ref[i, c] = pos[i, c]
             builds += 1
-        if magnetic and not uniform_field:
+        if sw.mutual:
+            # moments solved with each other's fields (the driver's solve_mutual; never the
+            # equal-moment kernel, and the dipole body torques kept)
+            it = mutual_moments(pos, b0, grad, msat, chi, start, index, all_pairs, bounds,
+                                par.dipole_cutoff2, par.mutual_tol, par.mutual_maxiter, bext, bdip, mom)
+            if it < 0:
+                status = NOT_CONVERGED
+                break
+            if it > sweeps:
+                sweeps = it
+            moments_equal = False
+        elif magnetic and not uniform_field:
             _external_moments(pos, b0, grad, msat, chi, sw.saturated, mom)
             moments_equal = n > 0 and _rows_equal(mom)
         elif not magnetic:
@@ -392,7 +505,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
             else:
                 _pair_kernel(pos, mom, rad, hamaker, start, index, all_pairs, bounds, on.dipole,
                              par.dipole_cutoff2, on.vdw, par.vdw_cutoff, par.vdw_min_gap,
-                             par.hamaker_scale, False, fbuf, tbuf, ebuf, ncont, False)
+                             par.hamaker_scale, False, fbuf, tbuf, ebuf, ncont, sw.mutual)
         # contacts
         k = _offsets(ncont, offs)
         if k > kmax:
@@ -436,9 +549,16 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                     max_overlap = relw[i]
         if do_field or on.drag or on.gravity:
             _one_body_kernel(pos, vel, om, mom, rad, density, b0, grad, do_field, on.drag,
-                             on.gravity, par.flow_code, par.mean_speed, par.flow_width, par.viscosity,
+                             on.gravity, par.flow_code, vbar, par.flow_width, par.viscosity,
                              par.lambda_f, par.lambda_m, par.fluid_density, gvec, force, torque,
                              e_f, e_g, half)
+            if on.drag and par.linear_code != 0:
+                # the drag of the linear flow (the kernel saw still fluid; kernels.add_linear_flow_drag)
+                for i in range(n):
+                    _linear_flow(pos, i, vbar, par.linear_code, par.flow_rate, uf, wf)
+                    for c in range(3):
+                        force[i, c] += par.lambda_f * law_stokes(uf[c], rad[i], par.viscosity)
+                        torque[i, c] += par.lambda_m * law_rot_drag(wf[c], rad[i], par.viscosity)
         if sw.dim2:
             for i in range(n):
                 force[i, 2] = 0.0
@@ -452,15 +572,23 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                         nv[i, c] = amp_od * noise[s, 0, i, c]
                         nw[i, c] = amp_od * noise[s, 1, i, c]
                 _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
-                                   par.lambda_m, par.flow_code, par.mean_speed, par.flow_width, dt, sw.dim2,
+                                   par.lambda_m, par.flow_code, vbar, par.flow_width, dt, sw.dim2,
                                    nv, nw, x, v, w)
             else:
                 _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
-                                   par.lambda_m, par.flow_code, par.mean_speed, par.flow_width, dt, sw.dim2,
+                                   par.lambda_m, par.flow_code, vbar, par.flow_width, dt, sw.dim2,
                                    empty_noise, empty_noise, x, v, w)
+            if par.linear_code != 0:
+                # advected by the linear flow (the update saw still fluid; Overdamped.step)
+                for i in range(n):
+                    _linear_flow(pos, i, vbar, par.linear_code, par.flow_rate, uf, wf)
+                    for c in range(3):
+                        v[i, c] += uf[c]
+                        x[i, c] += uf[c] * dt
+                        w[i, c] += wf[c]
         elif method == 1:
             _drag_exact_update(pos, vel, om, force, torque, rad, mass, inertia, par.viscosity,
-                               par.lambda_f, par.lambda_m, par.flow_code, par.mean_speed, par.flow_width,
+                               par.lambda_f, par.lambda_m, par.flow_code, vbar, par.flow_width,
                                dt, sw.dim2, x, v, w)
         else:
             for i in range(n):
@@ -523,6 +651,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     ctl.overlap = max_overlap
     ctl.builds = builds
     ctl.listed = listed
+    ctl.sweeps = sweeps
 
 
 #: The compiled loop: no NRT (it and its callees allocate nothing; the caller passes scratch).
@@ -539,13 +668,9 @@ def unsupported(method: str, particles: Particles, physics: Physics) -> str | No
     if other:
         return f"the term(s) {', '.join(other)} (the compiled loop has {', '.join(ordered(LOOP_TERMS))})"
     on = switches(physics.terms)
-    if physics.magnetization == "mutual" and on.dipole:
-        return "mutual induction (an iterative solve per step)"
     fl = physics.flow
-    if fl.linear:
-        return f"linear flow {fl.kind!r} (added in NumPy by the driver)"
-    if fl.kind != "none" and fl.pulsatile_amplitude != 0.0:
-        return "pulsatile flow"
+    if fl.linear and method == "drag_exact":
+        return f"linear flow {fl.kind!r} with drag_exact (its compiled update takes no linear flow)"
     if method == "drag_exact" and on.brownian:
         return "Brownian motion with drag_exact (refused by the integrator)"
     if method == "drag_exact" and not on.drag:
@@ -589,7 +714,8 @@ class MultiStep:
         self.brownian = BROWNIAN in ph.terms
         self.switches = Switches(terms=switches(ph.terms - absorbed), brownian=self.brownian,
                                  dim2=ph.dim == 2, fast=bool(FAST_PATHS),
-                                 saturated=ph.magnetization == "saturated")
+                                 saturated=ph.magnetization == "saturated",
+                                 mutual=ph.magnetization == "mutual" and DIPOLE in ph.terms)
         self.flow_code = int(flow_code(ph))
         self.wall_code = int(WALL_CODES[ph.walls.kind])
         self.params = Params(
@@ -604,7 +730,11 @@ class MultiStep:
             friction=-1.0 if ph.friction is None else float(ph.friction),
             half_width=float(0.5 * ph.walls.width), mean_speed=float(ph.flow.mean_speed_at(0.0)),
             flow_width=float(ph.flow.width if math.isfinite(ph.flow.width) else 1.0),
-            kT=float(K_B * ph.temperature), list_cutoff2=math.inf, half_skin2=math.inf)
+            kT=float(K_B * ph.temperature), flow_mean=float(ph.flow.mean_speed),
+            pulse_amp=float(ph.flow.pulsatile_amplitude if ph.flow.kind != "none" else 0.0),
+            pulse_freq=float(ph.flow.pulsatile_frequency), linear_code=int(LINEAR_FLOWS.get(ph.flow.kind, 0)),
+            flow_rate=float(ph.flow.rate), mutual_tol=MUTUAL_TOLERANCE, mutual_maxiter=MUTUAL_MAX_ITERATIONS,
+            list_cutoff2=math.inf, half_skin2=math.inf)
         c = np.ascontiguousarray
         self.spheres = Spheres(c(p.radius, float), c(p.mass, float), c(p.inertia, float), c(p.density, float),
                                c(p.hamaker, float), c(p.saturation_moment, float), c(susceptibility(p), float),
@@ -684,7 +814,9 @@ class MultiStep:
         dyn.vel[:] = state.velocities
         dyn.om[:] = state.omegas
         if state.moments is not None and np.shape(state.moments) == dyn.pos.shape:
-            dyn.mom[:] = state.moments
+            dyn.mom[:] = state.moments          # (mutual induction: the warm start)
+        else:
+            dyn.mom[:] = 0.0
         hist = state.contacts
         k = hist.pairs.shape[0]
         if k > self.kmax:
@@ -703,6 +835,11 @@ class MultiStep:
         self._call()
         if ctl["status"] == CAPACITY:
             raise ValueError(f"compiled loop: more contacts than its buffer of {self.kmax}")
+        if ctl["status"] == NOT_CONVERGED:
+            raise ValueError(f"compiled loop: mutual induction did not converge in {MUTUAL_MAX_ITERATIONS} "
+                             f"fixed-point sweeps at t = {float(ctl['t']):.3g} s; use the Python path (GMRES) or "
+                             "magnetization='linear'")
+        self.sweeps = int(ctl["sweeps"])     # most dipole-field sweeps of a step (mutual induction)
         if ctl["status"] == LIST_CAPACITY:
             raise ValueError(f"compiled loop: more pairs within the neighbour list's radius "
                              f"{self.list_cutoff + self.skin:.3g} m than its capacity, list_capacity = "
@@ -720,6 +857,7 @@ refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws
                           "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
                           "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
 
-__all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "OK", "NON_FINITE", "CAPACITY", "LIST_CAPACITY", "SKIN",
+__all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "LINEAR_FLOWS", "OK", "NON_FINITE", "CAPACITY", "LIST_CAPACITY", "NOT_CONVERGED", "SKIN",
+           "MUTUAL_TOLERANCE", "MUTUAL_MAX_ITERATIONS", "mutual_moments",
            "build_pairs", "CONTROL", "Switches", "Params", "Spheres",
            "Dynamic", "Field", "Scratch", "advance_kernel", "unsupported", "MultiStep"]
