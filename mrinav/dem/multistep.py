@@ -2,7 +2,8 @@
 
 One call of :func:`advance_kernel` takes ``n_steps`` steps of an integrator inside numba: the
 moments (:func:`mrinav.dem.kernels_magnetic.external_moments`), the pair terms over all
-pairs (:func:`mrinav.dem.kernels_pairs.pair_kernel`, or the equal-moment
+pairs or, when every pair term has a finite reach, over a Verlet neighbour list
+(:func:`build_pairs`; the same sums bit for bit) (:func:`mrinav.dem.kernels_pairs.pair_kernel`, or the equal-moment
 :func:`~mrinav.dem.kernels_pairs.pair_kernel_uniform` where the driver would take it), the
 contacts with their history (:func:`~mrinav.dem.kernels_contacts.collect_contacts`, the
 compiled history merge, :func:`~mrinav.dem.kernels_contacts.contact_kernel`,
@@ -28,7 +29,7 @@ the last step's), the dipole body torques kept, as the driver does with GMRES.
 What it leaves out (:func:`unsupported` names it; callers then use the Python path):
 linear flows with ``drag_exact``, the implicit,
 inertial-overdamped and rigid integrators, more than :data:`MAX_PARTICLES` spheres (the
-pair loop is over all pairs, O(N²)). The per-step check of coincident spheres
+all-pairs loop and the list's brute-force build are O(N²)). The per-step check of coincident spheres
 (:func:`mrinav.dem.guard.check_positions`) is replaced by a check that the state stays
 finite after every step (coincident spheres give non-finite forces): the step is then
 refused with rule ``non-finite``.
@@ -109,7 +110,7 @@ except ImportError:        # pragma: no cover
 
 #: Integrators the compiled loop implements (code passed to the kernel).
 METHODS = {"overdamped": 0, "drag_exact": 1, "newton_euler": 2}
-#: Largest scene the loop takes (its pair loop is over all pairs).
+#: Largest scene the loop takes (its all-pairs loop and list build are O(N²)).
 MAX_PARTICLES = 512
 
 #: The terms the loop computes (a term added to the registry is refused by :func:`unsupported`
