@@ -50,6 +50,8 @@ import numpy as np
 
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import BodyParams, Phys, _pulse_factor, advance_cycle_ref, advance_kernel
+from mrinav.nav.dynamics_v1 import _NWORK as V1_NWORK
+from mrinav.nav.dynamics_v1 import Integrator, JunctionArrays, advance_cycle_v1_ref, advance_kernel_v1
 from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm_events_ref, swarm_reset)
 from mrinav.jit import Bound, jit_law, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
 from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref, heat_remaining
@@ -466,6 +468,16 @@ def _step_motion(actions, params, state, zs, oks, a, forces, radial, g):
     """Scanner limits, the effort part of the reward, the cycle's measurements (``zs [B, nb,
     dim]``, ``oks [B, nb]``, out) and the body motion of every environment. Scratch: ``a
     [dim]``, ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]``."""
+    _step_inputs(actions, params, state, zs, oks, a)
+    s, p = state, params
+    advance_kernel(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, p.bodies, p.phys, p.wtab,
+                   p.gvec, p.mdir, s.impulse, forces, radial, g)
+
+
+@njit_kernel_inline
+def _step_inputs(actions, params, state, zs, oks, a):
+    """The part of a step before the body motion: scanner limits, the effort part of the
+    reward, the cycle's measurements (``zs``, ``oks``, out); scratch ``a [dim]``."""
     pos, status, parts, last_action = state.pos, state.status, state.parts, state.last_action
     keys, episode, k = state.keys, state.episode, state.k
     noise_std, p_drop = params.noise.std, params.noise.dropout
@@ -486,9 +498,51 @@ def _step_motion(actions, params, state, zs, oks, a, forces, radial, g):
             key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
             ok = measure_one(pos[b, i], key, cnt, noise_std, p_drop, zs[b, i])
             oks[b, i] = ok and status[b, i] == 0
+
+
+class MotionV1(NamedTuple):
+    """The v1 body motion of a scenario (:mod:`mrinav.nav.dynamics_v1`; built by
+    :func:`mrinav.envs.navigate.core_params` for ``physics = "v1"``)."""
+
+    junc: JunctionArrays        #: junction geometry (:func:`mrinav.nav.dynamics_v1.junction_arrays`)
+    phys: Phys                  #: the model's switches (inertia decided by :func:`~mrinav.nav.dynamics_v1.inertial_v1`)
+    integ: Integrator           #: error control (tolerance)
+
+
+#: ``id → (params, motion)`` of the :class:`CoreParams` built for v1 scenarios: a
+#: :class:`NavigateCore` built from those params moves its bodies with the v1 model.
+MOTION_V1: dict = {}
+
+
+@njit
+def navigate_step_v1(actions, params, motion, state, counters):
+    """:func:`navigate_step` with the v1 body motion (:func:`mrinav.nav.dynamics_v1.advance_kernel_v1`;
+    ``motion``: :class:`MotionV1`; ``counters`` int64 [B, 3]: accepted steps, rejected steps,
+    located events, added to)."""
+    nbatch, nb, dim = state.pos.shape
+    zs = np.empty((nbatch, nb, dim))
+    oks = np.empty((nbatch, nb), dtype=np.bool_)
+    _step_motion_v1(actions, params, motion, state, counters, zs, oks, np.zeros(dim), np.zeros((V1_NWORK, nb, dim)),
+                    np.zeros(dim), np.zeros(dim), np.zeros(dim), np.zeros(8, dtype=np.int64), np.zeros(8), np.zeros(3),
+                    np.zeros(2 * dim + 2))
+    s = state
+    if params.kf_iso.cycle_time > 0.0:
+        tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
+                          params.kf_iso, s.x_est, s.P_est)
+    else:
+        tracker_batch(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks, params.kf,
+                      s.x_est, s.P_est)
+    _step_outcome(params, state, np.ones(nbatch, dtype=np.bool_))
+
+
+@njit_kernel
+def _step_motion_v1(actions, params, motion, state, counters, zs, oks, a, w, g, u, nrm, wseg, wval, coef, knots):
+    """:func:`_step_motion` with the v1 body motion (scratch as :func:`mrinav.nav.dynamics_v1.advance_kernel_v1`)."""
+    _step_inputs(actions, params, state, zs, oks, a)
     s, p = state, params
-    advance_kernel(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, p.bodies, p.phys, p.wtab,
-                   p.gvec, p.mdir, s.impulse, forces, radial, g)
+    advance_kernel_v1(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, motion.junc, p.bodies,
+                      motion.phys, p.wtab, p.gvec, p.mdir, motion.integ, s.impulse, counters, w, g, u, nrm, wseg, wval,
+                      coef, knots)
 
 
 @njit
@@ -809,7 +863,7 @@ class NavigateCore:
 
     #: attributes bound into the compiled calls (fixed after construction)
     _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index", "swarm",
-                                              "swarm_state"}
+                                              "swarm_state", "motion", "counters"}
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
                  parallel: bool = False, ladder=None, swarm=None):
@@ -837,7 +891,20 @@ class NavigateCore:
         if ladder is not None and ladder.obs_size(params.dim, params.n_bodies) > 0:
             extras_args = (np.ones(B, dtype=np.bool_), bool(ladder.heat_obs), bool(ladder.route_obs))
             self._extras = Bound(_ladder_extras_batch, extras_args[0], params, self.state, *extras_args[1:])
-        if swarm is None:
+        entry = MOTION_V1.get(id(params))
+        #: the :class:`MotionV1` record of a v1 scenario (None: the v0 motion)
+        self.motion = entry[1] if entry is not None and entry[0] is params else None
+        #: v1 integrator counters per environment [B, 3] (accepted steps, rejected steps, events)
+        self.counters = np.zeros((B, 3), dtype=np.int64)
+        if self.motion is not None:
+            if swarm is not None:
+                raise ValueError("NavigateCore: the v1 motion does not run swarm scenarios")
+            self.swarm_state = None
+            # serial driver only (the parallel chunks rebuild CoreParams field by field)
+            self._extras_v1 = extras_args is not None
+            self._step = self._step_parallel = Bound(navigate_step_v1, self._actions, params, self.motion,
+                                                     self.state, self.counters)
+        elif swarm is None:
             self.swarm_state = None
             self._step = Bound(navigate_step, self._actions, params, self.state)
             if extras_args is not None:     # the step and the ladder's columns in one compiled call
@@ -882,6 +949,11 @@ class NavigateCore:
         self._advance()
 
     def _advance(self) -> None:
+        if self.motion is not None:     # the v1 motion: serial step, then the ladder's columns
+            self._step()
+            if self._extras is not None:
+                self._extras()
+            return
         if self.parallel and self.num_envs >= PARALLEL_MIN_ENVS and numba.get_num_threads() > 1:
             self._step_parallel()
             if self._extras is not None:
@@ -939,9 +1011,16 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     z, ok = measure_ref(st["pos"].reshape(B * nb, d), keys.reshape(-1), np.repeat(cnt, nb), p.noise.std,
                         p.noise.dropout)
     z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
-    pos, vel, seg, status, time, impulse = advance_cycle_ref(st["pos"], st["vel"], st["seg"], st["status"], st["time"],
-                                                             st["peak"], st["ramp"], p.cycle, p.tree, p.bodies, p.phys,
-                                                             p.wtab, p.gvec, p.mdir)
+    if core.motion is None:
+        pos, vel, seg, status, time, impulse = advance_cycle_ref(st["pos"], st["vel"], st["seg"], st["status"],
+                                                                 st["time"], st["peak"], st["ramp"], p.cycle, p.tree,
+                                                                 p.bodies, p.phys, p.wtab, p.gvec, p.mdir)
+    else:
+        m = core.motion
+        pos, vel, seg, status, time, impulse, _ = advance_cycle_v1_ref(st["pos"], st["vel"], st["seg"], st["status"],
+                                                                       st["time"], st["peak"], st["ramp"], p.cycle,
+                                                                       p.tree, m.junc, p.bodies, m.phys, p.wtab,
+                                                                       p.gvec, p.mdir, m.integ)
     st.update(pos=pos, vel=vel, seg=seg, status=status, time=time, impulse=impulse)
     for b in range(B):
         out = tracker_step_ref(st["x_lag"][b], st["P_lag"][b], st["zbuf"][b], st["okbuf"][b], st["ubuf"][b],
@@ -1107,4 +1186,4 @@ def reset_draws_ref(keys, episode, nb, nleaves):
 
 
 refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.nav.dynamics", "mrinav.nav.tracking", "mrinav.jit",
-                         "mrinav.nav.swarm"))
+                         "mrinav.nav.swarm", "mrinav.nav.dynamics_v1"))

@@ -68,7 +68,30 @@ def core_params(scn: Scenario, privileged: bool = False, world=None) -> CorePara
         from ._core import SWARM_PARAMS
 
         SWARM_PARAMS[id(params)] = params
+    if scn.physics == "v1":
+        from ._core import MOTION_V1
+
+        MOTION_V1[id(params)] = (params, motion_v1(scn, params))
     return params
+
+
+def motion_v1(scn: Scenario, params: CoreParams):
+    """The :class:`mrinav.envs._core.MotionV1` record of a ``physics = "v1"`` scenario."""
+    from mrinav.config import ConfigError
+    from mrinav.nav import dynamics_v1 as v1
+
+    from ._core import MotionV1
+
+    if scn.swarm is not None:
+        raise ConfigError(f"physics = 'v1': not available for the swarm scenario {scn.name!r} (bodies merge and break)")
+    junc = v1.junction_arrays(params.tree)
+    v1.check_tree(params.tree, junc)
+    inertial, _ = v1.inertial_v1(params.bodies, params.phys.viscosity, scn.scanner.repetition_time)
+    if scn.inertial is not None:
+        inertial = bool(scn.inertial)
+    tol = v1.DEFAULT_TOLERANCE if scn.tolerance is None else float(scn.tolerance)
+    integ = v1.integrator(params.tree, tol)
+    return MotionV1(junc=junc, phys=params.phys._replace(inertial=bool(inertial)), integ=integ)
 
 
 def swarm_core_params(scn: Scenario):
@@ -493,6 +516,33 @@ class NavigateEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
         super().close()
+
+
+def deprecation_v0(env_id: str) -> None:
+    """Warn that a v0 id is superseded by its v1 id (``DeprecationWarning``; its message
+    starts with the id, so ``-W "ignore:mrinav/Navigate-:DeprecationWarning"`` silences it)."""
+    import warnings
+
+    v1 = env_id[:-2] + "v1"
+    warnings.warn(f"{env_id} is deprecated: use {v1} (v1 physics: continuous junctions, error-controlled "
+                  f"integration; v0 keeps its fixed sub-steps and junction clamp)", DeprecationWarning, stacklevel=3)
+
+
+def make_navigate_env_v0(scenario: str | Scenario = "phantom", **kwargs: Any) -> gym.Env:
+    """Entry point of ``mrinav/Navigate-v0``: :func:`make_navigate_env` with the v0 motion and
+    a ``DeprecationWarning`` naming ``mrinav/Navigate-v1``."""
+    deprecation_v0("mrinav/Navigate-v0")
+    return make_navigate_env(scenario, **kwargs)
+
+
+def make_task_env_v0(scenario: str, **kwargs: Any) -> gym.Env:
+    """Entry point of ``mrinav/Navigate-<scenario>-v0``: :class:`NavigateEnv` with a
+    ``DeprecationWarning`` naming the v1 id (no v1 id for the swarm task: no warning)."""
+    from mrinav._registration import NO_V1, task_id
+
+    if scenario not in NO_V1:
+        deprecation_v0(task_id(scenario, 0))
+    return NavigateEnv(scenario, **kwargs)
 
 
 def make_navigate_env(scenario: str | Scenario = "phantom", **kwargs: Any) -> gym.Env:

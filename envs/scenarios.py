@@ -48,6 +48,8 @@ class Scenario:
     gravity: np.ndarray = field(default=None)
     ladder: object = None        # mrinav.envs.ladder.LadderOptions: rung-only behaviour (None: off)
     swarm: object = None         # mrinav.nav.swarm.SwarmOptions: bodies merge and break (None: off)
+    physics: str = "v0"          # body motion: "v0" (fixed sub-steps) or "v1" (mrinav.nav.dynamics_v1)
+    tolerance: float | None = None  # v1 local error target (None: dynamics_v1.DEFAULT_TOLERANCE)
 
     def __post_init__(self):
         if self.gravity is None:
@@ -56,6 +58,7 @@ class Scenario:
         if a >= float(self.tree.radii.min()):
             raise ConfigError(f"body: hydrodynamic radius {a:g} m does not fit the narrowest vessel "
                               f"({float(self.tree.radii.min()):g} m)")
+        check_physics(self.physics, self.tolerance)
         if self.target != "random" and int(self.target) not in set(self.tree.leaves.tolist()):
             raise ConfigError(f"target = {self.target!r}: allowed 'random' or a leaf segment "
                               f"{self.tree.leaves.tolist()}")
@@ -126,6 +129,20 @@ class Scenario:
         return float(relative_speed(b.moment * g, b, float(self.tree.radii[self.tree.root]), self.fluid)) / g
 
 
+def check_physics(physics, tolerance) -> None:
+    """Validate the ``physics`` and ``tolerance`` options (one-line errors naming the field)."""
+    from mrinav.nav.dynamics_v1 import TOLERANCE_RANGE
+
+    if physics not in ("v0", "v1"):
+        raise ConfigError(f"physics = {physics!r}: allowed 'v0', 'v1'")
+    if tolerance is not None:
+        lo, hi = TOLERANCE_RANGE
+        if physics != "v1":
+            raise ConfigError(f"tolerance = {tolerance!r}: applies only with physics = 'v1' (the v1 ids)")
+        if not isinstance(tolerance, (int, float)) or not lo <= float(tolerance) <= hi:
+            raise ConfigError(f"tolerance = {tolerance!r}: allowed range [{lo:g}, {hi:g}]")
+
+
 def _inlet(tree: vessels.VesselTree, mean_speed: float) -> float:
     return mean_speed * float(tree.area()[tree.root])
 
@@ -154,6 +171,9 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     if len(substeps) != 2 or min(substeps) < 1 or max(substeps) > 64:
         raise ConfigError(f"substeps = {substeps!r}: allowed (tracking, propulsion) each in [1, 64]")
     inertial = o.pop("inertial", None)
+    physics = o.pop("physics", "v0") or "v0"
+    tolerance = o.pop("tolerance", None)
+    check_physics(physics, tolerance)
     arrival = float(o.pop("arrival_fraction", 0.5))
     if not 0.0 <= arrival <= 1.0:
         raise ConfigError(f"arrival_fraction = {arrival}: allowed range [0, 1]")
@@ -162,12 +182,13 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     if o:
         raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, body, n_bodies, "
                           f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps, "
-                          f"fluid)")
+                          f"fluid, physics, tolerance)")
     spacing = 4.0 * body.hydrodynamic_radius if spacing is None else spacing
     return Scenario(name=name, description=description, tree=tree, flow=flow, bodies=[body] * n_bodies,
                     scanner=scanner, tracking=tracking_cfg, target=target, start_axial=start_axial,
                     start_spacing=spacing, start_spread=spread, max_episode_steps=max_steps, substeps=substeps,
-                    inertial=inertial, arrival_fraction=arrival, fluid=carrier)
+                    inertial=inertial, arrival_fraction=arrival, fluid=carrier, physics=physics,
+                    tolerance=None if tolerance is None else float(tolerance))
 
 
 def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglomerate_300um", scanner="clinical",
@@ -442,7 +463,7 @@ SCENARIOS.update({"swarm_injection": swarm_injection})
 
 #: The overrides :func:`apply_overrides` can apply to a built :class:`Scenario`.
 SCENARIO_OPTIONS = ("scanner", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
-                    "arrival_fraction", "max_episode_steps", "fluid")
+                    "arrival_fraction", "max_episode_steps", "fluid", "physics", "tolerance")
 
 
 def apply_overrides(scn: Scenario, **overrides) -> Scenario:
@@ -503,6 +524,11 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
         ch["max_episode_steps"] = int(o["max_episode_steps"])
     if "fluid" in o:
         ch["fluid"] = make_fluid(o["fluid"])
+    if "physics" in o or "tolerance" in o:
+        physics = o.get("physics", scn.physics)
+        tol = o.get("tolerance", scn.tolerance if physics == scn.physics else None)
+        check_physics(physics, tol)
+        ch["physics"], ch["tolerance"] = physics, None if tol is None else float(tol)
     return dataclasses.replace(scn, **ch) if ch else scn
 
 

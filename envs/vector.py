@@ -196,3 +196,18 @@ class NavigateVectorEnv(VectorEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def make_vector_env_v0(num_envs: int = 1, **kwargs) -> NavigateVectorEnv:
+    """Vector entry point of the v0 ids: :class:`NavigateVectorEnv` with a
+    ``DeprecationWarning`` naming the v1 id (:func:`mrinav.envs.navigate.deprecation_v0`)."""
+    from mrinav._registration import NO_V1, task_id
+
+    from .navigate import deprecation_v0
+
+    scn = kwargs.get("scenario", "phantom")
+    if isinstance(scn, str) and "scenario" in kwargs and scn not in NO_V1:
+        deprecation_v0(task_id(scn, 0))
+    elif "scenario" not in kwargs or not isinstance(scn, str):
+        deprecation_v0("mrinav/Navigate-v0")
+    return NavigateVectorEnv(num_envs=num_envs, **kwargs)

@@ -9,6 +9,11 @@
 - ``mrinav/Navigate-<scenario>-v0``, one per preset of :data:`mrinav.envs.scenarios.SCENARIOS`
   (the task ladder): the preset fixed, ``max_episode_steps`` its own limit (in the spec,
   from :data:`TASK_STEPS`, the table the presets read their limits from).
+- ``mrinav/Navigate-v1`` and ``mrinav/Navigate-<scenario>-v1`` (every preset but the swarm
+  task, :data:`NO_V1`), registered from the same table: the same tasks with the version 1
+  body motion (:mod:`mrinav.nav.dynamics_v1`: continuous junctions, error-controlled
+  integration; ``gym.make(id, tolerance=...)``). The v0 ids behave exactly as before and
+  emit a ``DeprecationWarning`` naming their v1 id when made.
 - ``mrinav/Aggregate-v0``: :class:`mrinav.envs.aggregate.AggregateEnv` (no ``reward_threshold``:
   its return grows with the episode length and the scene, and no "solved" level is defined).
 - ``mrinav/Aggregate-size-v0``: the size-regulation preset, :func:`mrinav.envs.aggregate.make_size_env`
@@ -44,23 +49,47 @@ REWARD_THRESHOLD = 8.0
 TASK_THRESHOLDS = {"swarm_injection": 5.0}
 
 
-def task_id(scenario: str) -> str:
-    """The registered id of a preset's task, ``mrinav/Navigate-<scenario>-v0``."""
-    return f"mrinav/Navigate-{scenario}-v0"
+#: Scenarios without a v1 id (the swarm path keeps the v0 motion).
+NO_V1 = frozenset({"swarm_injection"})
+
+
+def task_id(scenario: str, version: int = 0) -> str:
+    """The registered id of a preset's task, ``mrinav/Navigate-<scenario>-v<version>``."""
+    return f"mrinav/Navigate-{scenario}-v{version}"
+
+
+def task_ids(version: int) -> list[str]:
+    """Every per-task id of a physics version (v1: all but :data:`NO_V1`)."""
+    return [task_id(n, version) for n in TASK_STEPS if version == 0 or n not in NO_V1]
 
 
 def register_envs() -> None:
-    """Register the environments once (importing gymnasium only here)."""
+    """Register the environments once (importing gymnasium only here).
+
+    Version 0 ids (fixed sub-steps, the junction clamp) keep their behaviour and warn that
+    version 1 supersedes them (:func:`mrinav.envs.navigate.make_navigate_env_v0`); version 1
+    ids move the bodies with :mod:`mrinav.nav.dynamics_v1` (``gym.make(id, tolerance=...)``).
+    """
     from gymnasium.envs.registration import register, registry
 
     if "mrinav/Navigate-v0" not in registry:
-        register(id="mrinav/Navigate-v0", entry_point="mrinav.envs.navigate:make_navigate_env",
-                 vector_entry_point="mrinav.envs.vector:NavigateVectorEnv", reward_threshold=REWARD_THRESHOLD)
+        register(id="mrinav/Navigate-v0", entry_point="mrinav.envs.navigate:make_navigate_env_v0",
+                 vector_entry_point="mrinav.envs.vector:make_vector_env_v0", reward_threshold=REWARD_THRESHOLD)
+    if "mrinav/Navigate-v1" not in registry:
+        register(id="mrinav/Navigate-v1", entry_point="mrinav.envs.navigate:make_navigate_env",
+                 vector_entry_point="mrinav.envs.vector:NavigateVectorEnv", reward_threshold=REWARD_THRESHOLD,
+                 kwargs={"physics": "v1"})
     for name, steps in TASK_STEPS.items():
-        if task_id(name) not in registry:
-            register(id=task_id(name), entry_point="mrinav.envs.navigate:NavigateEnv",
-                     vector_entry_point="mrinav.envs.vector:NavigateVectorEnv", max_episode_steps=steps,
-                     reward_threshold=TASK_THRESHOLDS.get(name, REWARD_THRESHOLD), kwargs={"scenario": name})
+        for version in (0, 1):
+            tid = task_id(name, version)
+            if (version == 1 and name in NO_V1) or tid in registry:
+                continue
+            kwargs = {"scenario": name} if version == 0 else {"scenario": name, "physics": "v1"}
+            register(id=tid, entry_point="mrinav.envs.navigate:" + ("make_task_env_v0" if version == 0 else "NavigateEnv"),
+                     vector_entry_point="mrinav.envs.vector:" + ("make_vector_env_v0" if version == 0
+                                                                  else "NavigateVectorEnv"),
+                     max_episode_steps=steps, reward_threshold=TASK_THRESHOLDS.get(name, REWARD_THRESHOLD),
+                     kwargs=kwargs)
     if "mrinav/Aggregate-v0" not in registry:
         register(id="mrinav/Aggregate-v0", entry_point="mrinav.envs.aggregate:AggregateEnv", max_episode_steps=200)
     if "mrinav/Aggregate-size-v0" not in registry:

@@ -359,8 +359,15 @@ def test_gymnasium_check_env_wrapped_and_options():
     from gymnasium.utils.env_checker import check_env
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # v0 ids made on purpose: mrinav's warning and gymnasium's "out of date" notice
+        warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)
+        warnings.filterwarnings("ignore", ".*The environment mrinav/Navigate-.* is out of date", DeprecationWarning)
         check_env(gym.make("mrinav/Navigate-v0", terminal_reward=5.0).unwrapped)
         check_env(gym.make(task_id("phantom"), render_mode="rgb_array").unwrapped)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("mrinav/Navigate-v1", terminal_reward=5.0).unwrapped)
+        check_env(gym.make(task_id("tree_lookahead", 1)).unwrapped)
 
 
 # -- registration and figures -------------------------------------------------------------------

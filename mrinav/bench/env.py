@@ -32,6 +32,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=0.5, help="target duration of one timed repeat [s]")
     p.add_argument("--parallel", action="store_true", help="also time the parallel vector driver")
     p.add_argument("--no-compare", action="store_true", help="skip the reduced-body vs simulator comparison")
+    p.add_argument("--ids", default=None,
+                   help="comma-separated env ids to time instead of Navigate-v0 with --scenario (e.g. "
+                        "mrinav/Navigate-v1,mrinav/Navigate-tree_lookahead-v1); each timed single and vector")
+    p.add_argument("--convergence", action="store_true",
+                   help="the v1 convergence study instead of the throughput (mrinav.bench.convergence)")
+    p.add_argument("--tasks", default="phantom,tree3d,artery_clinical,arteriole_bead,bifurcation_heat,tree_lookahead,"
+                                      "phantom_swarm",
+                   help="--convergence: scenarios whose v1 ids are studied")
+    p.add_argument("--controllers", default="zero,push,nmpc", help="--convergence: controllers")
+    p.add_argument("--tolerances", default="1e-2,1e-3,1e-4", help="--convergence: studied tolerances")
+    p.add_argument("--reference", type=float, default=None,
+                   help="--convergence: reference tolerance (default: 100x tighter than the tightest studied)")
+    p.add_argument("--seeds", type=int, default=400, help="--convergence: paired seeds per task and controller")
+    p.add_argument("--nmpc-seeds", type=int, default=None, help="--convergence: seeds for nmpc (default --seeds)")
+    p.add_argument("--figure", default=None, help="--convergence: figure path (default: next to --json, .png)")
 
 
 def _time_single(env, actions, seconds: float, repeats: int) -> dict:
@@ -74,6 +89,42 @@ def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
     return {"num_envs": n_env, "steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
 
 
+def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print) -> dict:
+    """Steps per second of each env id (single, and vector at ``sizes``) and of CartPole-v1,
+    in one run (medians of ``repeats``)."""
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401  (registration)
+
+    rng = np.random.default_rng(0)
+    out: dict = {"ids": {}}
+    cp = gym.make("CartPole-v1")
+    out["cartpole"] = _time_single(cp, rng.integers(0, 2, 1024), seconds, repeats)
+    progress(f"CartPole-v1: {out['cartpole']['steps_per_s']:.3g} steps/s")
+    out["cartpole_vector"] = []
+    for n in sizes:
+        cv = gym.make_vec("CartPole-v1", num_envs=n, vectorization_mode="vector_entry_point")
+        r = _time_vector(cv, rng.integers(0, 2, (8, n)), seconds, repeats)
+        out["cartpole_vector"].append(r)
+        progress(f"vector CartPole-v1 x{n}: {r['steps_per_s']:.3g} env-steps/s")
+    for env_id in ids:
+        env = gym.make(env_id)
+        d = env.action_space.shape[0]
+        acts = rng.uniform(-1, 1, (1024, d)).astype(np.float32)
+        row = {"single": _time_single(env, acts, seconds, repeats), "vector": []}
+        progress(f"single {env_id}: {row['single']['steps_per_s']:.3g} steps/s")
+        for n in sizes:
+            venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            r = _time_vector(venv, rng.uniform(-1, 1, (8, n, d)).astype(np.float32), seconds, repeats)
+            row["vector"].append(r)
+            progress(f"vector {env_id} x{n}: {r['steps_per_s']:.3g} env-steps/s")
+        out["ids"][env_id] = row
+    import numba
+    out["conditions"] = {"numba_threads": numba.get_num_threads(),
+                         "note": "machine shared with other jobs; medians of repeats in one run"}
+    return out
+
+
 def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: int = 5, seconds: float = 0.5,
                parallel: bool = False, progress=print) -> dict:
     """Steps per second of the single and vector environments and of CartPole-v1."""
@@ -83,6 +134,9 @@ def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: 
 
     rng = np.random.default_rng(0)
     out: dict = {"scenario": scenario}
+    import warnings
+
+    warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)   # v0 on purpose
     env = gym.make("mrinav/Navigate-v0", scenario=scenario)
     d = env.action_space.shape[0]
     acts = rng.uniform(-1, 1, (1024, d)).astype(np.float32)
@@ -122,6 +176,13 @@ def run(args) -> int:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed comma-separated integers") from None
     if not sizes or min(sizes) < 1:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed positive integers")
+    if args.convergence:
+        return _run_convergence(args)
+    if args.ids:
+        res = throughput_ids([s.strip() for s in args.ids.split(",") if s.strip()], sizes, args.repeats, args.seconds)
+        atomic_write_json(args.json, res)
+        print(f"wrote {args.json}")
+        return 0
     res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel)
     if not args.no_compare:
         from mrinav.bench.reduced import SHAPES, compare_reduced_agglomerate, compare_reduced_body
@@ -129,4 +190,40 @@ def run(args) -> int:
         res["reduced_agglomerate"] = [compare_reduced_agglomerate(s, progress=print) for s in SHAPES]
     atomic_write_json(args.json, res)
     print(f"wrote {args.json}")
+    return 0
+
+
+def _run_convergence(args) -> int:
+    from pathlib import Path
+
+    from mrinav._registration import NO_V1, TASK_STEPS
+    from mrinav.bench.convergence import plot, study
+    from mrinav.config import ConfigError
+    from mrinav.io import atomic_write_json
+    from mrinav.nav.dynamics_v1 import TOLERANCE_RANGE
+
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    bad = [t for t in tasks if t not in TASK_STEPS or t in NO_V1]
+    if bad:
+        raise ConfigError(f"--tasks: {bad[0]!r} has no v1 id; allowed "
+                          f"{', '.join(t for t in TASK_STEPS if t not in NO_V1)}")
+    try:
+        tols = tuple(float(x) for x in args.tolerances.split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(f"--tolerances = {args.tolerances!r}: allowed comma-separated numbers") from None
+    lo, hi = TOLERANCE_RANGE
+    ref = min(tols) / 100.0 if args.reference is None else args.reference
+    if not tols or any(not lo <= t <= hi for t in (*tols, ref)):
+        raise ConfigError(f"--tolerances / --reference: allowed range [{lo:g}, {hi:g}] (reference {ref:g})")
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds = {args.seeds}: allowed ≥ 1")
+    ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    by = {"nmpc": args.nmpc_seeds} if args.nmpc_seeds is not None else None
+    res = study(tasks, ctrls, tols, args.seeds, reference=ref, seeds_by_controller=by)
+    res["command"] = {k: getattr(args, k) for k in ("tasks", "controllers", "tolerances", "reference", "seeds",
+                                                     "nmpc_seeds")}
+    atomic_write_json(args.json, res)
+    fig = args.figure or str(Path(args.json).with_suffix(".png"))
+    plot(res, fig)
+    print(f"wrote {args.json} and {fig}")
     return 0

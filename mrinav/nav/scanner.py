@@ -382,6 +382,35 @@ def pulse_integral(peak, ramp, tp, t):
     return peak * (tp - ramp) - peak * u * u / (2.0 * ramp)
 
 
+@njit
+def pulse_gradient(peak, ramp, tp, t):
+    """Instantaneous gradient ``G(t)`` [T/m] of one axis' trapezoid at ``t`` [s] from the
+    start of the propulsion phase (0 outside ``[0, tp]``); the derivative of
+    :func:`pulse_integral`. Piecewise linear with knots :func:`pulse_knots`."""
+    if t <= 0.0 or t >= tp or ramp <= 0.0:
+        return 0.0
+    if t <= ramp:
+        return peak * t / ramp
+    if t <= tp - ramp:
+        return peak
+    return peak * (tp - t) / ramp
+
+
+@njit
+def pulse_knots(ramp, tp):
+    """The two inner knots [s] of one axis' trapezoid (end of the ramp up, start of the ramp
+    down), between which and ``0``, ``tp`` :func:`pulse_gradient` is linear."""
+    return min(ramp, tp), max(tp - ramp, 0.0)
+
+
+def pulse_gradient_ref(peak, ramp, tp, t):
+    """NumPy reference of :func:`pulse_gradient` (arrays broadcast)."""
+    t = np.asarray(t, dtype=float)
+    r = np.maximum(ramp, 1e-300)
+    g = np.where(t <= ramp, peak * t / r, np.where(t <= tp - ramp, peak, peak * (tp - t) / r))
+    return np.where((t <= 0.0) | (t >= tp) | (np.asarray(ramp) <= 0.0), 0.0, g)
+
+
 def gradient_pulses_ref(actions, params, rms_state):
     """NumPy reference of :func:`gradient_pulses` for a batch (:func:`limit_pulse` on arrays;
     also evaluated on casadi symbols by the NMPC's model).

@@ -1,0 +1,1253 @@
+"""The navigated body's motion, version 1: continuous junctions and error-controlled integration.
+
+The forces are those of :mod:`mrinav.nav.dynamics` (the laws of :mod:`mrinav.laws`: gradient
+force ``M_s V_m G(t)``, buoyant weight, dipole pairs within the plan's cutoff, drag
+``6πηa f(Re)/W(λ, Re)`` with the body's drag factors along and across B0, Faxén's
+correction, the quasi-steady pulsatile factor). What changes is the geometry at a junction
+and the time integration (docs/physics.md §6.7–§6.9).
+
+**Geometry** (:func:`junction_arrays`). The lumen is the union of every segment's cylinder
+(``0 ≤ s ≤ L``, radius ``R``; the root closed at its inlet, a leaf open beyond its outlet)
+and, at every bifurcation node ``J``, a ball of the parent's radius: the parent's end disc is
+the ball's equator, and each child's start disc lies inside it, so the union has no step.
+A body centre stays in the union of these shapes shrunk by its radius ``a_h``; between the
+children the shrunk cylinders separate at the divider apex, which is therefore a wall.
+
+**Flow.** Each segment ``j`` has its Poiseuille field ``P_j(x) = u_prof(ξ_j) v̄_j d_j``
+(zero outside its lumen, ``ξ_j = |r_j|/R_j``). Near the end of a bifurcating segment ``p``
+the field is blended, with a quintic smoothstep ``σ_p`` of the axial coordinate over
+``L_p − ℓ_p ≤ s_p ≤ L_p + ℓ_p`` (``ℓ_p``: the parent radius, at most a quarter of the
+segment lengths), between ``P_p`` and the children's field
+``W_p = (P_0² d_0 + P_1² d_1)/(P_0 + P_1)`` (speed-weighted: the single child's field
+wherever only one lumen contains the point). Scalars that belong to a segment (the wall
+factor of ``λ = a_h/R_j`` and Faxén's correction) are blended with the same ``σ`` and
+weights ``exp(−ξ_j²)`` between the children. The field is a function of position
+only — the same for the parent and both children near their junction — so it is continuous
+across every junction and the segment a body belongs to changes no force.
+
+**Segments** are bookkeeping (route progress, outcome): a body leaves segment ``p`` for a
+child when it crosses ``p``'s end plane (the child on its side of the flow divider,
+:func:`mrinav.nav.vessels.divider_geometry`), returns when it crosses back, and inside the
+junction zone (past the end plane, within ``zone`` of ``J``, reaching beyond the apex) its
+child follows the divider side. Crossing a leaf's end plane, located inside the step, the
+body leaves the tree (status 1) and stops there.
+
+**Integration.** A cycle is split at the knots of the gradient waveform (tracking phase,
+ramps, plateau: :func:`mrinav.nav.scanner.pulse_knots`); each smooth piece is integrated by
+the embedded Bogacki–Shampine 3(2) pair (Bogacki & Shampine 1989, Appl. Math. Lett. 2, 321;
+the scheme of MATLAB's ``ode23``/SciPy's ``RK23``) with local extrapolation, the step chosen
+so that the embedded error estimate stays below ``tolerance`` in units of the root's lumen
+radius (position) and of the tree's largest mean speed (velocity), and at most half the
+narrowest lumen radius of travel per step. Where the model allows a closed form — overdamped
+drift under a constant force in a steady Poiseuille field, where the radial motion is linear
+and the axial one a cubic in time — the third-order scheme reproduces it exactly (its error
+estimate is zero and the step grows to the travel limit; tested against the closed form). There is no fixed cap
+on the number of steps. Events are located on the step's cubic Hermite interpolant by
+bisection: wall contact (the step is cut at contact; from there the outward normal
+component of the velocity — overdamped — or of the velocity and the acceleration — inertial,
+where the impact is inelastic — is removed while the body presses on the wall, and the
+position is returned to the wall after every step, a correction of the order of the local
+error) and the outlet crossing. Overdamped motion is ``dx/dt = u(x, t) + C⁻¹F`` (the drag's
+Reynolds-number fixed point iterated to convergence); inertial motion is
+``m_eff dv/dt = F + C(u − v)``. Bodies of one environment are one system (dipole pair forces
+couple them); overlapping bodies are separated after each step as in version 0.
+
+:func:`advance_cycle_v1` is the compiled kernel, :func:`advance_cycle_v1_ref` its NumPy
+reference twin (the readable definition; tests compare them).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from mrinav import laws
+from mrinav.jit import jit_law, njit, njit_kernel, njit_kernel_inline, refresh_cache
+from mrinav.nav.dynamics import (WALL_TABLE_X0, WALL_TABLE_X1, _finite_re_factor, _kdf_factor, _pulse_factor,
+                                 _wall_lookup, _wall_lookup_ref)
+from mrinav.nav.scanner import (pulse_gradient, pulse_gradient_ref, pulse_integral, pulse_integral_ref, pulse_knots)
+
+_reynolds = jit_law(laws.particle_reynolds)
+_stokes = jit_law(laws.stokes_drag)
+_pipe_speed = jit_law(laws.poiseuille_pipe_speed)
+_chan_speed = jit_law(laws.poiseuille_channel_speed)
+_faxen_pipe = jit_law(laws.faxen_correction_pipe)
+_faxen_chan = jit_law(laws.faxen_correction_channel)
+_dip_force = jit_law(laws.dipole_force_coeffs)
+
+#: Default relative error target of the within-cycle state (chosen from the convergence
+#: study, docs/physics.md §6.9).
+DEFAULT_TOLERANCE = 1e-4
+#: Allowed range of ``tolerance``.
+TOLERANCE_RANGE = (1e-10, 1e-1)
+#: Velocity relaxation time above which the body moves inertially, as a fraction of TR.
+INERTIAL_FRACTION = 1e-3
+#: Bisection iterations of the event location (θ to 2^-52 of the step).
+EVENT_ITERATIONS = 52
+#: Reynolds fixed point: iterations at most and the relative change that ends it.
+RE_ITERATIONS, RE_RTOL = 60, 1e-14
+#: In contact, a body whose normal velocity is above −this × its speed presses on the wall.
+CONTACT_RTOL = 1e-9
+#: Below ``exp(−ξ²)`` of this ξ a child's scalar weight is 0 (e^-36 ≈ 2e-16).
+XI_CUT = 6.0
+#: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag].
+_NWORK = 17
+
+
+class JunctionArrays(NamedTuple):
+    """Junction geometry of a tree for the v1 kernels (:func:`junction_arrays`)."""
+
+    ends: np.ndarray        #: [S, dim] end node of each segment [m]
+    blend: np.ndarray       #: [S] half-length ℓ of the flow blend at the segment's end [m] (0: no children)
+    zone: np.ndarray        #: [S] radius of the junction zone around the end node [m] (0: < 2 children)
+    sibling: np.ndarray     #: [S] int64 the other child of the parent (−1: none)
+    leaf: np.ndarray        #: [S] bool: no children (open outlet)
+
+
+class Integrator(NamedTuple):
+    """The error control of :func:`advance_cycle_v1`."""
+
+    tolerance: float        #: local error target (``length_scale`` for position, ``speed_scale`` for velocity) [-]
+    length_scale: float     #: position error unit [m] (the root's lumen radius)
+    speed_scale: float      #: velocity error unit [m/s] (the tree's largest mean speed)
+    step_length: float      #: largest travel per step [m] (half the narrowest lumen radius)
+
+
+def integrator(tree, tolerance: float = DEFAULT_TOLERANCE) -> Integrator:
+    """The :class:`Integrator` record of a :class:`mrinav.nav.vessels.TreeArrays` tree."""
+    from mrinav.config import ConfigError
+
+    lo, hi = TOLERANCE_RANGE
+    if not lo <= float(tolerance) <= hi:
+        raise ConfigError(f"tolerance = {tolerance!r}: allowed range [{lo:g}, {hi:g}]")
+    root = int(np.flatnonzero(np.asarray(tree.parent) < 0)[0])
+    return Integrator(tolerance=float(tolerance), length_scale=float(tree.radii[root]),
+                      speed_scale=float(np.max(np.abs(tree.vmean))), step_length=0.5 * float(np.min(tree.radii)))
+
+
+def junction_arrays(tree) -> JunctionArrays:
+    """The :class:`JunctionArrays` of a :class:`mrinav.nav.vessels.TreeArrays` record.
+
+    The blend half-length is ``ℓ = min(R_p, L_p/4, min L_child/4)``; the zone radius is the
+    distance from the node to the point where the children's lumens stop overlapping along
+    the divider plane (their apex), plus one parent radius.
+    """
+    starts, dirs, lens, radii = tree.starts, tree.dirs, tree.lens, tree.radii
+    children, parent, div_n, div_c = tree.children, tree.parent, tree.div_n, tree.div_c
+    nseg, dim = starts.shape
+    ends = starts + lens[:, None] * dirs
+    blend = np.zeros(nseg)
+    zone = np.zeros(nseg)
+    sibling = -np.ones(nseg, dtype=np.int64)
+    leaf = children[:, 0] < 0
+    for p in range(nseg):
+        c0, c1 = children[p]
+        if c0 < 0:
+            continue
+        kids = [c for c in (c0, c1) if c >= 0]
+        blend[p] = min(radii[p], 0.25 * lens[p], 0.25 * min(lens[c] for c in kids))
+        if c1 >= 0:
+            sibling[c0], sibling[c1] = c1, c0
+            m = dirs[c0] + dirs[c1]
+            m = m - div_n[p] * (m @ div_n[p])
+            nm = np.linalg.norm(m)
+            m = dirs[p] if nm < 1e-12 else m / nm
+            base = ends[p] + div_c[p] * div_n[p]
+
+            def inside_both(t):
+                x = base + t * m
+                ok = True
+                for c in (c0, c1):
+                    s = (x - starts[c]) @ dirs[c]
+                    r = np.linalg.norm(x - starts[c] - s * dirs[c])
+                    ok = ok and r < radii[c]
+                return ok
+
+            lo, hi = 0.0, 0.0
+            step = radii[p]
+            while inside_both(hi + step) and hi < 50 * radii[p]:
+                hi += step
+            lo, hi = hi, hi + step
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if inside_both(mid):
+                    lo = mid
+                else:
+                    hi = mid
+            zone[p] = hi + radii[p]
+    return JunctionArrays(ends=np.ascontiguousarray(ends), blend=blend, zone=zone, sibling=sibling,
+                          leaf=np.ascontiguousarray(leaf))
+
+
+def check_tree(tree, junc: JunctionArrays) -> None:
+    """Refuse a tree whose segments are too short for the junction blend to end inside them
+    (a segment must be longer than the blends and zones at both its ends)."""
+    from mrinav.config import ConfigError
+
+    for k in range(tree.lens.shape[0]):
+        p = tree.parent[k]
+        need = junc.blend[k] + (max(junc.blend[p], junc.zone[p]) if p >= 0 else 0.0)
+        if tree.lens[k] <= need:
+            raise ConfigError(f"tree: segment {k} is {tree.lens[k]:.3g} m long; the v1 junction model needs > "
+                              f"{need:.3g} m (blend and junction zone at its ends)")
+
+
+def inertial_v1(bodies, phys_viscosity: float, repetition_time: float) -> tuple[bool, float]:
+    """Whether version 1 moves these bodies inertially: the largest velocity relaxation time
+    ``m_eff / (6πηa_h)`` [s] above :data:`INERTIAL_FRACTION` of TR. Returns (inertial, τ)."""
+    tau = float(np.max(bodies.effective_mass / laws.stokes_drag(1.0, bodies.hydrodynamic_radius, phys_viscosity)))
+    return tau > INERTIAL_FRACTION * repetition_time, tau
+
+
+# ---------------------------------------------------------------------------------------
+# Compiled kernel
+# ---------------------------------------------------------------------------------------
+
+
+@njit_kernel_inline
+def _smooth(u):
+    """Quintic smoothstep on [0, 1] (C² at both ends), clamped outside."""
+    if u <= 0.0:
+        return 0.0
+    if u >= 1.0:
+        return 1.0
+    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+
+
+@njit_kernel_inline
+def _proj(w, m, i, j, starts, dirs):
+    """Axial coordinate of point ``w[m, i]`` on segment ``j`` and its squared radial distance."""
+    dim = w.shape[2]
+    s = 0.0
+    for k in range(dim):
+        s += (w[m, i, k] - starts[j, k]) * dirs[j, k]
+    r2 = 0.0
+    for k in range(dim):
+        d = w[m, i, k] - starts[j, k] - s * dirs[j, k]
+        r2 += d * d
+    return s, r2
+
+
+@njit_kernel_inline
+def _prof(xi2, pipe):
+    """Poiseuille speed over the mean speed at ``ξ² = (r/R)²`` (0 outside the lumen)."""
+    if xi2 >= 1.0:
+        return 0.0
+    return _pipe_speed(math.sqrt(xi2), 0.0, 1.0, 2.0) if pipe else _chan_speed(math.sqrt(xi2), 1.0, 2.0)
+
+
+@njit_kernel_inline
+def _add_weight(j, wt, wseg, wval, nw):
+    if wt > 0.0:
+        wseg[nw] = j
+        wval[nw] = wt
+        return nw + 1
+    return nw
+
+
+@njit_kernel_inline
+def _children_field(w, m, i, p, tree, pipe, u, f, wseg, wval, nw, scale):
+    """Add ``f ×`` the children's speed-weighted field of segment ``p`` into ``u [dim]``
+    and their scalar weights (``scale`` × normalised ``exp(−ξ²)``) into ``wseg``/``wval``."""
+    starts, dirs, radii, vmean, children = tree.starts, tree.dirs, tree.radii, tree.vmean, tree.children
+    dim = w.shape[2]
+    c0, c1 = children[p, 0], children[p, 1]
+    if c1 < 0:
+        s0, r20 = _proj(w, m, i, c0, starts, dirs)
+        p0 = _prof(r20 / (radii[c0] * radii[c0]), pipe) * vmean[c0]
+        for k in range(dim):
+            u[k] += f * p0 * dirs[c0, k]
+        return _add_weight(c0, scale, wseg, wval, nw)
+    s0, r20 = _proj(w, m, i, c0, starts, dirs)
+    s1, r21 = _proj(w, m, i, c1, starts, dirs)
+    x0, x1 = r20 / (radii[c0] * radii[c0]), r21 / (radii[c1] * radii[c1])
+    p0 = _prof(x0, pipe) * vmean[c0]
+    p1 = _prof(x1, pipe) * vmean[c1]
+    tot = p0 + p1
+    if tot > 0.0:
+        for k in range(dim):
+            u[k] += f * (p0 * p0 * dirs[c0, k] + p1 * p1 * dirs[c1, k]) / tot
+    e0 = math.exp(-x0) if x0 < XI_CUT * XI_CUT else 0.0
+    e1 = math.exp(-x1) if x1 < XI_CUT * XI_CUT else 0.0
+    if e0 + e1 <= 0.0:
+        e0, e1 = 0.5, 0.5
+    et = e0 + e1
+    nw = _add_weight(c0, scale * e0 / et, wseg, wval, nw)
+    return _add_weight(c1, scale * e1 / et, wseg, wval, nw)
+
+
+@njit_kernel_inline
+def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
+    """Blended Poiseuille field (unit pulse factor) at ``w[m, i]`` for a body in segment
+    ``lab``: writes ``u [dim]`` [m/s] and the segment weights of the scalars; returns their number."""
+    starts, dirs, lens, radii, vmean, parent = tree.starts, tree.dirs, tree.lens, tree.radii, tree.vmean, tree.parent
+    blend, leaf = junc.blend, junc.leaf
+    dim = w.shape[2]
+    for k in range(dim):
+        u[k] = 0.0
+    nw = 0
+    # the field entering lab: the parent's junction blend (or lab's own Poiseuille field)
+    p = parent[lab]
+    sk, r2k = _proj(w, m, i, lab, starts, dirs)
+    sig_k = 0.0
+    if not leaf[lab]:
+        sig_k = _smooth((sk - (lens[lab] - blend[lab])) / (2.0 * blend[lab]))
+    keep = 1.0 - sig_k
+    if keep > 0.0:
+        if p < 0:
+            pk = _prof(r2k / (radii[lab] * radii[lab]), pipe) * vmean[lab]
+            for k in range(dim):
+                u[k] += keep * pk * dirs[lab, k]
+            nw = _add_weight(lab, keep, wseg, wval, nw)
+        else:
+            sp, r2p = _proj(w, m, i, p, starts, dirs)
+            sig_p = _smooth((sp - (lens[p] - blend[p])) / (2.0 * blend[p]))
+            if sig_p < 1.0:
+                pp = _prof(r2p / (radii[p] * radii[p]), pipe) * vmean[p]
+                for k in range(dim):
+                    u[k] += keep * (1.0 - sig_p) * pp * dirs[p, k]
+                nw = _add_weight(p, keep * (1.0 - sig_p), wseg, wval, nw)
+            if sig_p > 0.0:
+                nw = _children_field(w, m, i, p, tree, pipe, u, keep * sig_p, wseg, wval, nw, keep * sig_p)
+    if sig_k > 0.0:
+        nw = _children_field(w, m, i, lab, tree, pipe, u, sig_k, wseg, wval, nw, sig_k)
+    return nw
+
+
+@njit_kernel_inline
+def _wall(w, m, i, lab, a, tree, junc, nrm):
+    """Signed distance [m] of ``w[m, i]`` outside the free region of a centre of radius ``a``
+    near segment ``lab`` (≤ 0 inside); writes the outward normal of the nearest wall into ``nrm``."""
+    starts, dirs, lens, radii, parent, children = tree.starts, tree.dirs, tree.lens, tree.radii, tree.parent, \
+        tree.children
+    ends, leaf, sibling = junc.ends, junc.leaf, junc.sibling
+    dim = w.shape[2]
+    best = math.inf
+    kind, bj = -1, -1
+    p = parent[lab]
+    for q in range(7):
+        if q == 0:
+            j = lab
+        elif q == 1:
+            j = p
+        elif q == 2:
+            j = sibling[lab]
+        elif q == 3:
+            j = children[lab, 0]
+        elif q == 4:
+            j = children[lab, 1]
+        elif q == 5:
+            j = p          # ball at lab's start node
+        else:
+            j = lab if not leaf[lab] else -1   # ball at lab's end node
+        if j < 0:
+            continue
+        if q < 5:
+            s, r2 = _proj(w, m, i, j, starts, dirs)
+            rn = math.sqrt(r2)
+            phi = rn - (radii[j] - a)
+            if parent[j] < 0:
+                if s > lens[j]:
+                    continue
+                if -s > phi:
+                    if -s < best:
+                        best, kind, bj = -s, 2, j
+                    continue
+            elif s < 0.0 or (s > lens[j] and not leaf[j]):
+                continue
+            if phi < best:
+                best, kind, bj = phi, 0, j
+        else:
+            d2 = 0.0
+            for k in range(dim):
+                d = w[m, i, k] - ends[j, k]
+                d2 += d * d
+            phi = math.sqrt(d2) - (radii[j] - a)
+            if phi < best:
+                best, kind, bj = phi, 1, j
+    if kind == 0:
+        s, r2 = _proj(w, m, i, bj, starts, dirs)
+        rn = math.sqrt(r2)
+        for k in range(dim):
+            nrm[k] = (w[m, i, k] - starts[bj, k] - s * dirs[bj, k]) / rn if rn > 0.0 else 0.0
+    elif kind == 1:
+        dn = 0.0
+        for k in range(dim):
+            dn += (w[m, i, k] - ends[bj, k]) ** 2
+        dn = math.sqrt(dn)
+        for k in range(dim):
+            nrm[k] = (w[m, i, k] - ends[bj, k]) / dn if dn > 0.0 else 0.0
+    elif kind == 2:
+        for k in range(dim):
+            nrm[k] = -dirs[bj, k]
+    else:
+        for k in range(dim):
+            nrm[k] = 0.0
+    return best
+
+
+@njit_kernel_inline
+def _wall_coeff(re, lre, i, a, wseg, wval, nw, tree, phys, wtab):
+    """Blended wall factor Σ w_j W(a/R_j, Re) (table inside its range, the law outside)."""
+    if not phys.wall:
+        return 1.0
+    wsum = 0.0
+    for q in range(nw):
+        j = wseg[q]
+        if WALL_TABLE_X0 <= lre <= WALL_TABLE_X1:
+            wsum += wval[q] * _wall_lookup(lre, wtab, i, j)
+        else:
+            wsum += wval[q] * _kdf_factor(lre, a / tree.radii[j])
+    return wsum
+
+
+@njit_kernel_inline
+def _drag(speed, i, a, wseg, wval, nw, tree, phys, wtab):
+    """Drag per relative speed c = 6πηa f(Re) / W [N·s/m] at the blended wall factor."""
+    re = _reynolds(speed, a, phys.fluid_density, phys.viscosity)
+    lre = math.log(re) if re > 0.0 else -math.inf
+    f = _finite_re_factor(re, lre) if phys.finite_re else 1.0
+    return _stokes(1.0, a, phys.viscosity) * f / _wall_coeff(re, lre, i, a, wseg, wval, nw, tree, phys, wtab)
+
+
+@njit_kernel_inline
+def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg,
+         wval, band):
+    """Time derivative of the state in rows ``mx`` (positions) and ``mv`` (velocities) of
+    ``w`` at time ``t`` (environment ``b``; ``g [dim]`` the gradient at ``t``), written into
+    rows ``mkx``, ``mkv``. Row ``14`` holds the forces (scratch)."""
+    nb, dim = w.shape[1], w.shape[2]
+    pf = _pulse_factor(t, phys)
+    pipe = phys.pipe
+    for i in range(nb):
+        for k in range(dim):
+            w[14, i, k] = bodies.moment[i] * g[k] + bodies.buoyant_mass[i] * gvec[k]
+    cutoff = phys.dipole_cutoff
+    if nb > 1 and cutoff > 0.0:
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                for k in range(dim):
+                    d = w[mx, i, k] - w[mx, j, k]
+                    r2 += d * d
+                r0 = math.sqrt(r2)
+                if r0 >= cutoff or r0 <= 0.0:
+                    continue
+                r = max(r0, bodies.hydrodynamic_radius[i] + bodies.hydrodynamic_radius[j])
+                mi, mj = bodies.moment[i], bodies.moment[j]
+                mi_r, mj_r = 0.0, 0.0
+                for k in range(dim):
+                    rh = (w[mx, i, k] - w[mx, j, k]) / r0
+                    mi_r += mi * mdir[k] * rh
+                    mj_r += mj * mdir[k] * rh
+                c_mj, c_mi, c_r = _dip_force(r, mi_r, mj_r, mi * mj)
+                for k in range(dim):
+                    rh = (w[mx, i, k] - w[mx, j, k]) / r0
+                    fk = c_mj * mj * mdir[k] + c_mi * mi * mdir[k] + c_r * rh
+                    w[14, i, k] += fk
+                    w[14, j, k] -= fk
+    for i in range(nb):
+        if status[b, i] != 0:
+            for k in range(dim):
+                w[mkx, i, k] = 0.0
+                w[mkv, i, k] = 0.0
+            continue
+        lab = seg[b, i]
+        a = bodies.hydrodynamic_radius[i]
+        nw = _field(w, mx, i, lab, tree, junc, pipe, u, wseg, wval)
+        for k in range(dim):
+            u[k] *= pf
+        for q in range(nw):     # Faxén's correction, blended
+            j = wseg[q]
+            lam = a / tree.radii[j]
+            fx = _faxen_pipe(tree.vmean[j] * pf, lam) if pipe else _faxen_chan(tree.vmean[j] * pf, lam)
+            fx *= 1.0 if phys.faxen else 0.0
+            for k in range(dim):
+                u[k] += wval[q] * fx * tree.dirs[j, k]
+        k_par, k_perp = bodies.drag_along_field[i], bodies.drag_across_field[i]
+        contact = w[16, i, 0] > 0.0      # in contact at the step's start: the wall constrains the whole step
+        if contact:
+            _wall(w, mx, i, lab, a, tree, junc, nrm)
+        if phys.inertial:
+            rel2 = 0.0
+            for k in range(dim):
+                d = w[mv, i, k] - u[k]
+                rel2 += d * d
+            c = _drag(math.sqrt(rel2), i, a, wseg, wval, nw, tree, phys, wtab)
+            mass = bodies.effective_mass[i]
+            um = 0.0
+            for k in range(dim):
+                um += (u[k] - w[mv, i, k]) * mdir[k]
+            vn, an, v2 = 0.0, 0.0, 0.0
+            for k in range(dim):
+                acc = (w[14, i, k] + c * k_perp * (u[k] - w[mv, i, k]) + c * (k_par - k_perp) * um * mdir[k]) / mass
+                w[mkv, i, k] = acc
+                w[mkx, i, k] = w[mv, i, k]
+                if contact:
+                    vn += w[mv, i, k] * nrm[k]
+                    an += acc * nrm[k]
+                    v2 += w[mv, i, k] * w[mv, i, k]
+            if contact:
+                if vn > 0.0:
+                    for k in range(dim):
+                        w[mkx, i, k] -= vn * nrm[k]
+                # pressed on the wall unless clearly moving away (the sign of a tangential
+                # velocity's normal part is round-off)
+                if vn >= -CONTACT_RTOL * math.sqrt(v2) and an > 0.0:
+                    for k in range(dim):
+                        w[mkv, i, k] -= an * nrm[k]
+        else:
+            fm = 0.0
+            for k in range(dim):
+                fm += w[14, i, k] * mdir[k]
+            fn2 = 0.0
+            for k in range(dim):
+                if k_par == k_perp:
+                    w[15, i, k] = w[14, i, k] / k_par
+                else:
+                    w[15, i, k] = fm * mdir[k] / k_par + (w[14, i, k] - fm * mdir[k]) / k_perp
+                fn2 += w[15, i, k] * w[15, i, k]
+            fn = math.sqrt(fn2)
+            sp = fn / _stokes(1.0, a, phys.viscosity)
+            for _ in range(RE_ITERATIONS):
+                new = fn / _drag(sp, i, a, wseg, wval, nw, tree, phys, wtab)
+                done = abs(new - sp) <= RE_RTOL * new
+                sp = new
+                if done:
+                    break
+            scale = sp / fn if fn > 0.0 else 0.0
+            vn = 0.0
+            for k in range(dim):
+                w[mkx, i, k] = u[k] + w[15, i, k] * scale
+                if contact:
+                    vn += w[mkx, i, k] * nrm[k]
+            if contact and vn > 0.0:
+                for k in range(dim):
+                    w[mkx, i, k] -= vn * nrm[k]
+            for k in range(dim):
+                w[mv, i, k] = w[mkx, i, k]      # the velocity is the drift
+                w[mkv, i, k] = 0.0
+
+
+@njit_kernel_inline
+def _relabel(w, m, i, lab, tree, junc):
+    """The segment of ``w[m, i]`` starting from ``lab`` (crossing end planes, and the
+    divider side inside a junction zone)."""
+    starts, dirs, lens, parent, children = tree.starts, tree.dirs, tree.lens, tree.parent, tree.children
+    div_n, div_c, ends, zone, leaf = tree.div_n, tree.div_c, junc.ends, junc.zone, junc.leaf
+    dim = w.shape[2]
+    for _ in range(8):
+        p = parent[lab]
+        if p >= 0:
+            sp, _r = _proj(w, m, i, p, starts, dirs)
+            if sp < lens[p]:
+                lab = p
+                continue
+            if children[p, 1] >= 0:
+                d2, side = 0.0, 0.0
+                for k in range(dim):
+                    d = w[m, i, k] - ends[p, k]
+                    d2 += d * d
+                    side += d * div_n[p, k]
+                if math.sqrt(d2) < zone[p]:
+                    new = children[p, 0] if side > div_c[p] else children[p, 1]
+                    if new != lab:
+                        lab = new
+                        continue
+        if not leaf[lab]:
+            s, _r = _proj(w, m, i, lab, starts, dirs)
+            if s >= lens[lab]:
+                if children[lab, 1] < 0:
+                    lab = children[lab, 0]
+                else:
+                    side = 0.0
+                    for k in range(dim):
+                        side += (w[m, i, k] - ends[lab, k]) * div_n[lab, k]
+                    lab = children[lab, 0] if side > div_c[lab] else children[lab, 1]
+                continue
+        break
+    return lab
+
+
+@njit_kernel_inline
+def _hermite(w, i, th, h, dim, out_row):
+    """Cubic Hermite interpolant of the position between rows 0 (start) and 12 (end), slopes
+    rows 4 and 7, at fraction ``th``, written into ``w[out_row, i]``."""
+    t2, t3 = th * th, th * th * th
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1.0, t3 - 2 * t2 + th, 3 * t2 - 2 * t3, t3 - t2
+    for k in range(dim):
+        w[out_row, i, k] = h00 * w[0, i, k] + h10 * h * w[4, i, k] + h01 * w[12, i, k] + h11 * h * w[7, i, k]
+
+
+@njit_kernel_inline
+def _gradient(peak, ramp, b, tp, tau0, dt, g):
+    """The gradient [T/m] at ``tau0 + dt`` into the propulsion phase into ``g`` (0 in the
+    tracking phase, ``tau0 < 0``)."""
+    for k in range(g.shape[0]):
+        g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, tau0 + dt) if tau0 >= 0.0 else 0.0
+
+
+#: Bogacki–Shampine 3(2): stage nodes, the rows of A (stages 2–4; the 4th row is the
+#: third-order solution, FSAL) and the error weights b − b̂.
+_BS_C = (0.0, 0.5, 0.75, 1.0)
+_BS_A = ((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.75, 0.0), (2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0))
+_BS_E = (-5.0 / 72.0, 1.0 / 12.0, 1.0 / 9.0, -1.0 / 8.0)
+
+
+@njit_kernel
+def _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
+            nrm, wseg, wval, band, q_first, q_last):
+    """Stages ``q_first … q_last`` of a Bogacki–Shampine step of size ``hh`` from ``t``
+    (stage 0: the derivative at the start into rows 4/8; stage q ≥ 1: its state from rows
+    0/1 and the earlier stages, its derivative into rows 4+q/8+q; the state of stage 3 — the
+    third-order solution — stays in rows 12/13, the earlier ones use rows 2/3)."""
+    nb, dim = w.shape[1], w.shape[2]
+    for q in range(q_first, q_last + 1):
+        mx = 0 if q == 0 else (12 if q == 3 else 2)
+        if q > 0:
+            for i in range(nb):
+                for k in range(dim):
+                    x = w[0, i, k]
+                    v = w[1, i, k]
+                    for r in range(q):
+                        x += (_BS_A[q][r] * hh) * w[4 + r, i, k]
+                        v += (_BS_A[q][r] * hh) * w[8 + r, i, k]
+                    w[mx, i, k] = x
+                    w[mx + 1, i, k] = v
+        tq = t + _BS_C[q] * hh
+        _gradient(peak, ramp, b, tp, tau0, tq - t0, g)
+        _rhs(tq, w, mx, mx + 1, 4 + q, 8 + q, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm,
+             wseg, wval, band)
+
+
+@njit_kernel
+def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
+                     integ, g, u, nrm, wseg, wval, coef, h, counters):
+    """Integrate environment ``b`` from ``t0`` to ``t1`` [s] (a smooth piece of the cycle;
+    ``tau0`` the propulsion-phase time at ``t0``, negative in the tracking phase). State in
+    rows 0 (positions) and 1 (velocities) of ``w``. Returns the last accepted step size."""
+    nb, dim = w.shape[1], w.shape[2]
+    tol = integ.tolerance
+    band = 1e-9 * tol * integ.length_scale
+    t = t0
+    while t < t1:
+        hh = min(h, t1 - t)
+        if (t1 - t) - hh < 1e-9 * (t1 - t0):
+            hh = t1 - t
+        for i in range(nb):     # contact at the start of the step
+            w[16, i, 0] = 0.0
+            if status[b, i] == 0 and _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc,
+                                           nrm) >= -band:
+                w[16, i, 0] = 1.0
+        _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
+                u, nrm, wseg, wval, band, 0, 0)
+        # travel limit per step
+        for i in range(nb):
+            if status[b, i] != 0:
+                continue
+            vv = 0.0
+            for k in range(dim):
+                vv += w[4, i, k] * w[4, i, k]
+            vv = math.sqrt(vv)
+            if vv * hh > integ.step_length:
+                hh = integ.step_length / vv
+        while True:
+            _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
+                    g, u, nrm, wseg, wval, band, 1, 3)
+            err = 0.0
+            for i in range(nb):
+                if status[b, i] != 0:
+                    continue
+                sx = 1.0 / (tol * integ.length_scale)
+                sv = 1.0 / (tol * integ.speed_scale)
+                for k in range(dim):
+                    ex = hh * (_BS_E[0] * w[4, i, k] + _BS_E[1] * w[5, i, k] + _BS_E[2] * w[6, i, k]
+                               + _BS_E[3] * w[7, i, k])
+                    err = max(err, abs(ex) * sx)
+                    if phys.inertial:
+                        ev = hh * (_BS_E[0] * w[8, i, k] + _BS_E[1] * w[9, i, k] + _BS_E[2] * w[10, i, k]
+                                   + _BS_E[3] * w[11, i, k])
+                        err = max(err, abs(ev) * sv)
+            fac = 5.0 if err <= 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
+            if err <= 1.0 or hh <= 1e-14 * max(t1, 1e-300):
+                counters[b, 0] += 1
+                break
+            counters[b, 1] += 1
+            hh = hh * fac
+        h_next = hh * fac
+        th_ev, who, what = _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band)
+        if who >= 0 and th_ev < 1.0:
+            # redo the step up to the event (k1 is still in rows 4/8); the state of the
+            # shortened step is built without evaluating its end derivative
+            hh = hh * th_ev
+            _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
+                    g, u, nrm, wseg, wval, band, 1, 2)
+            for i in range(nb):
+                for k in range(dim):
+                    x = w[0, i, k]
+                    v = w[1, i, k]
+                    for r in range(3):
+                        x += (_BS_A[3][r] * hh) * w[4 + r, i, k]
+                        v += (_BS_A[3][r] * hh) * w[8 + r, i, k]
+                    w[12, i, k] = x
+                    w[13, i, k] = v
+            counters[b, 2] += 1
+            h_next = max(hh, 1e-6 * (t1 - t0))
+            cut = True
+        else:
+            cut = hh < t1 - t
+        _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm)
+        t = t + hh if cut else t1
+        h = h_next
+    return h
+
+
+@njit_kernel
+def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band):
+    """The earliest event inside the accepted step (rows 0 → 12, slopes rows 4 and 7): wall
+    contact (1) or outlet crossing (2). Returns (fraction of the step, body, kind); body −1: none."""
+    nb, dim = w.shape[1], w.shape[2]
+    th_ev, who, what = 2.0, -1, 0
+    for i in range(nb):
+        if status[b, i] != 0:
+            continue
+        lab = seg[b, i]
+        a = bodies.hydrodynamic_radius[i]
+        phi0 = _wall(w, 0, i, lab, a, tree, junc, nrm)
+        phi1 = _wall(w, 12, i, lab, a, tree, junc, nrm)
+        if phi0 < -band and phi1 > band:
+            lo, hi = 0.0, 1.0
+            for _ in range(EVENT_ITERATIONS):
+                mid = 0.5 * (lo + hi)
+                _hermite(w, i, mid, hh, dim, 15)
+                if _wall(w, 15, i, lab, a, tree, junc, nrm) > 0.0:
+                    hi = mid
+                else:
+                    lo = mid
+            if hi < th_ev:
+                th_ev, who, what = hi, i, 1
+        endlab = _relabel(w, 12, i, lab, tree, junc)
+        if junc.leaf[endlab]:
+            s1, _r = _proj(w, 12, i, endlab, tree.starts, tree.dirs)
+            if s1 > tree.lens[endlab]:
+                lo, hi = 0.0, 1.0
+                for _ in range(EVENT_ITERATIONS):
+                    mid = 0.5 * (lo + hi)
+                    _hermite(w, i, mid, hh, dim, 15)
+                    if _proj(w, 15, i, endlab, tree.starts, tree.dirs)[0] > tree.lens[endlab]:
+                        hi = mid
+                    else:
+                        lo = mid
+                if hi < th_ev:
+                    th_ev, who, what = hi, i, 2
+    return th_ev, who, what
+
+
+@njit_kernel
+def _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm):
+    """Take the step's state (rows 12/13 into 0/1), separate overlapping bodies, return
+    bodies outside onto the wall (the body of a located contact onto it, its outward
+    velocity removed in inertial mode), stop the body of an outlet event, relabel."""
+    nb, dim = w.shape[1], w.shape[2]
+    for i in range(nb):
+        if status[b, i] != 0:
+            continue
+        for k in range(dim):
+            w[0, i, k] = w[12, i, k]
+            w[1, i, k] = w[13, i, k]
+    if nb > 1:
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if status[b, i] != 0 or status[b, j] != 0:
+                    continue
+                r2 = 0.0
+                for k in range(dim):
+                    d = w[0, i, k] - w[0, j, k]
+                    r2 += d * d
+                r = math.sqrt(r2)
+                gap = bodies.hydrodynamic_radius[i] + bodies.hydrodynamic_radius[j] - r
+                if gap > 0.0 and r > 0.0:
+                    for k in range(dim):
+                        d = 0.5 * gap * (w[0, i, k] - w[0, j, k]) / r
+                        w[0, i, k] += d
+                        w[0, j, k] -= d
+    for i in range(nb):
+        if status[b, i] != 0:
+            continue
+        lab = seg[b, i]
+        a = bodies.hydrodynamic_radius[i]
+        if who == i and what == 2:
+            seg[b, i] = _relabel(w, 0, i, lab, tree, junc)
+            status[b, i] = 1
+            for k in range(dim):
+                w[1, i, k] = 0.0
+            continue
+        phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
+        if phi > 0.0 or (who == i and what == 1):
+            for k in range(dim):
+                w[0, i, k] -= phi * nrm[k]
+            if phys.inertial:
+                vn = 0.0
+                for k in range(dim):
+                    vn += w[1, i, k] * nrm[k]
+                if vn > 0.0:
+                    for k in range(dim):
+                        w[1, i, k] -= vn * nrm[k]
+        seg[b, i] = _relabel(w, 0, i, lab, tree, junc)
+
+
+@njit_kernel
+def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
+                      integ, impulse, counters, w, g, u, nrm, wseg, wval, coef, knots):
+    """:func:`advance_cycle_v1` with its scratch (``w [16, nb, dim]``, ``g``, ``u``, ``nrm``
+    [dim], ``wseg`` int64 [8], ``wval`` [8], ``coef`` [3], ``knots`` [2 dim + 2])."""
+    nbatch, nb, dim = pos.shape
+    tr, duty = cycle.repetition_time, cycle.duty_cycle
+    t_track = (1.0 - duty) * tr
+    tp = duty * tr
+    for b in range(nbatch):
+        for i in range(nb):
+            for k in range(dim):
+                w[0, i, k] = pos[b, i, k]
+                w[1, i, k] = vel[b, i, k]
+        # the cycle's smooth pieces: the tracking phase, then the propulsion phase cut at every
+        # axis' ramp knots (sorted; insertion sort of at most 2 dim values)
+        nk = 0
+        for k in range(dim):
+            k1, k2 = pulse_knots(ramp[b, k], tp)
+            for kv in (k1, k2):
+                if 0.0 < kv < tp:
+                    j = nk
+                    while j > 0 and knots[j - 1] > kv:
+                        knots[j] = knots[j - 1]
+                        j -= 1
+                    knots[j] = kv
+                    nk += 1
+        knots[nk] = tp
+        nk += 1
+        t0 = time[b]
+        h = t_track
+        h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies, phys,
+                             wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters)
+        prev = 0.0
+        for q in range(nk):
+            if knots[q] <= prev:
+                continue
+            h = _integrate_piece(w, seg, status, b, t0 + t_track + prev, t0 + t_track + knots[q], prev, tp, peak,
+                                 ramp, tree, junc, bodies, phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef,
+                                 h, counters)
+            prev = knots[q]
+        for i in range(nb):
+            for k in range(dim):
+                pos[b, i, k] = w[0, i, k]
+                vel[b, i, k] = w[1, i, k]
+        for k in range(dim):
+            impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
+        time[b] = time[b] + tr
+
+
+@njit
+def advance_cycle_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
+                     integ, impulse, counters):
+    """Move every body through one MRI cycle with the v1 model (module docstring), in place.
+
+    Arguments as :func:`mrinav.nav.dynamics.advance_cycle` (``cycle``'s sub-step counts are
+    not used) plus ``junc`` (:func:`junction_arrays`), ``integ`` (:class:`Integrator`) and
+    ``counters`` int64 [B, 3] (accepted steps, rejected steps, located events; added to).
+    """
+    nbatch, nb, dim = pos.shape
+    advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
+                      integ, impulse, counters, np.zeros((_NWORK, nb, dim)), np.zeros(dim), np.zeros(dim),
+                      np.zeros(dim), np.zeros(8, dtype=np.int64), np.zeros(8), np.zeros(3), np.zeros(2 * dim + 2))
+
+
+# ---------------------------------------------------------------------------------------
+# NumPy reference twin (one environment at a time; bodies as rows)
+# ---------------------------------------------------------------------------------------
+
+
+def _smooth_ref(u):
+    u = min(max(u, 0.0), 1.0)
+    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+
+
+class _Ref:
+    """The v1 model of one environment in NumPy (the readable definition of the kernel)."""
+
+    def __init__(self, tree, junc, bodies, phys, wtab, gvec, mdir, integ):
+        self.tree, self.junc, self.bodies, self.phys = tree, junc, bodies, phys
+        self.wtab, self.gvec, self.mdir, self.integ = wtab, gvec, mdir, integ
+
+    # -- geometry ------------------------------------------------------------------
+    def proj(self, x, j):
+        """Axial coordinate of ``x`` on segment ``j`` and its squared radial distance."""
+        t = self.tree
+        s = float((x - t.starts[j]) @ t.dirs[j])
+        r = x - t.starts[j] - s * t.dirs[j]
+        return s, float(r @ r)
+
+    def prof(self, xi2):
+        if xi2 >= 1.0:
+            return 0.0
+        xi = math.sqrt(xi2)
+        return float(laws.poiseuille_pipe_speed(xi, 0.0, 1.0, 2.0) if self.phys.pipe
+                     else laws.poiseuille_channel_speed(xi, 1.0, 2.0))
+
+    def children_field(self, x, p, f, weights):
+        """``f ×`` the speed-weighted field of ``p``'s children; their scalar weights appended."""
+        t = self.tree
+        c0, c1 = t.children[p]
+        if c1 < 0:
+            _, r2 = self.proj(x, c0)
+            weights.append((c0, f))
+            return f * self.prof(r2 / t.radii[c0] ** 2) * t.vmean[c0] * t.dirs[c0]
+        x0 = self.proj(x, c0)[1] / t.radii[c0] ** 2
+        x1 = self.proj(x, c1)[1] / t.radii[c1] ** 2
+        p0, p1 = self.prof(x0) * t.vmean[c0], self.prof(x1) * t.vmean[c1]
+        u = f * (p0 * p0 * t.dirs[c0] + p1 * p1 * t.dirs[c1]) / (p0 + p1) if p0 + p1 > 0 else np.zeros_like(x)
+        e0 = math.exp(-x0) if x0 < XI_CUT**2 else 0.0
+        e1 = math.exp(-x1) if x1 < XI_CUT**2 else 0.0
+        if e0 + e1 <= 0.0:
+            e0 = e1 = 0.5
+        weights += [(c0, f * e0 / (e0 + e1)), (c1, f * e1 / (e0 + e1))]
+        return u
+
+    def field(self, x, lab):
+        """Blended Poiseuille field at ``x`` (unit pulse factor) and the scalar weights."""
+        t, jn = self.tree, self.junc
+        weights: list = []
+        u = np.zeros_like(x)
+        p = t.parent[lab]
+        sk, r2k = self.proj(x, lab)
+        sig_k = 0.0 if jn.leaf[lab] else _smooth_ref((sk - (t.lens[lab] - jn.blend[lab])) / (2 * jn.blend[lab]))
+        keep = 1.0 - sig_k
+        if keep > 0.0:
+            if p < 0:
+                u = u + keep * self.prof(r2k / t.radii[lab] ** 2) * t.vmean[lab] * t.dirs[lab]
+                weights.append((lab, keep))
+            else:
+                sp, r2p = self.proj(x, p)
+                sig_p = _smooth_ref((sp - (t.lens[p] - jn.blend[p])) / (2 * jn.blend[p]))
+                if sig_p < 1.0:
+                    u = u + keep * (1 - sig_p) * self.prof(r2p / t.radii[p] ** 2) * t.vmean[p] * t.dirs[p]
+                    weights.append((p, keep * (1 - sig_p)))
+                if sig_p > 0.0:
+                    u = u + self.children_field(x, p, keep * sig_p, weights)
+        if sig_k > 0.0:
+            u = u + self.children_field(x, lab, sig_k, weights)
+        return u, [(j, wt) for j, wt in weights if wt > 0.0]
+
+    def wall(self, x, lab, a):
+        """Signed distance outside the free region near ``lab`` and the outward normal."""
+        t, jn = self.tree, self.junc
+        p = t.parent[lab]
+        members = [(lab, "cyl"), (p, "cyl"), (jn.sibling[lab], "cyl"), (t.children[lab, 0], "cyl"),
+                   (t.children[lab, 1], "cyl"), (p, "ball"), (lab if not jn.leaf[lab] else -1, "ball")]
+        best, normal = math.inf, np.zeros_like(x)
+        for j, kind in members:
+            if j < 0:
+                continue
+            if kind == "cyl":
+                s, r2 = self.proj(x, j)
+                rad = x - t.starts[j] - s * t.dirs[j]
+                phi = math.sqrt(r2) - (t.radii[j] - a)
+                if t.parent[j] < 0:
+                    if s > t.lens[j]:
+                        continue
+                    if -s > phi:
+                        if -s < best:
+                            best, normal = -s, -t.dirs[j]
+                        continue
+                elif s < 0 or (s > t.lens[j] and not jn.leaf[j]):
+                    continue
+                if phi < best:
+                    rn = math.sqrt(r2)
+                    best, normal = phi, (rad / rn if rn > 0 else np.zeros_like(x))
+            else:
+                d = x - jn.ends[j]
+                dn = float(np.linalg.norm(d))
+                phi = dn - (t.radii[j] - a)
+                if phi < best:
+                    best, normal = phi, (d / dn if dn > 0 else np.zeros_like(x))
+        return best, normal
+
+    def relabel(self, x, lab):
+        t, jn = self.tree, self.junc
+        for _ in range(8):
+            p = t.parent[lab]
+            if p >= 0:
+                if self.proj(x, p)[0] < t.lens[p]:
+                    lab = p
+                    continue
+                if t.children[p, 1] >= 0 and np.linalg.norm(x - jn.ends[p]) < jn.zone[p]:
+                    new = t.children[p, 0] if (x - jn.ends[p]) @ t.div_n[p] > t.div_c[p] else t.children[p, 1]
+                    if new != lab:
+                        lab = new
+                        continue
+            if not jn.leaf[lab] and self.proj(x, lab)[0] >= t.lens[lab]:
+                if t.children[lab, 1] < 0:
+                    lab = t.children[lab, 0]
+                else:
+                    side = (x - jn.ends[lab]) @ t.div_n[lab]
+                    lab = t.children[lab, 0] if side > t.div_c[lab] else t.children[lab, 1]
+                continue
+            break
+        return int(lab)
+
+    # -- forces and the right-hand side --------------------------------------------
+    def drag(self, speed, i, a, weights):
+        ph = self.phys
+        re = laws.particle_reynolds(speed, a, ph.fluid_density, ph.viscosity)
+        f = float(laws.drag_correction(re)) if ph.finite_re else 1.0
+        wf = 1.0
+        if ph.wall:
+            with np.errstate(divide="ignore"):
+                lre = math.log(re) if re > 0 else -math.inf
+            wf = 0.0
+            for j, wt in weights:
+                if WALL_TABLE_X0 <= lre <= WALL_TABLE_X1:
+                    wf += wt * float(_wall_lookup_ref(np.array(lre), self.wtab, np.array(i), np.array(j)))
+                else:
+                    wf += wt * float(laws.wall_factor_kdf(a / self.tree.radii[j], re))
+        return laws.stokes_drag(1.0, a, ph.viscosity) * f / wf
+
+    def rhs(self, t, X, V, g, seg, status, contact_at_start):
+        """(dX/dt, dV/dt, V_used) of the bodies at time ``t`` with gradient ``g``; a body in
+        contact at the step's start (``contact_at_start [nb]``) has the wall's outward
+        components removed throughout the step."""
+        bd, ph, tr = self.bodies, self.phys, self.tree
+        nb = X.shape[0]
+        F = bd.moment[:, None] * g[None, :] + bd.buoyant_mass[:, None] * self.gvec[None, :]
+        if nb > 1 and ph.dipole_cutoff > 0.0:
+            for i in range(nb):
+                for j in range(i + 1, nb):
+                    if status[i] != 0 or status[j] != 0:
+                        continue
+                    d = X[i] - X[j]
+                    r0 = float(np.linalg.norm(d))
+                    if r0 >= ph.dipole_cutoff or r0 <= 0:
+                        continue
+                    r = max(r0, bd.hydrodynamic_radius[i] + bd.hydrodynamic_radius[j])
+                    rh = d / r0
+                    mi, mj = bd.moment[i], bd.moment[j]
+                    c_mj, c_mi, c_r = laws.dipole_force_coeffs(r, mi * (self.mdir @ rh), mj * (self.mdir @ rh), mi * mj)
+                    f = c_mj * mj * self.mdir + c_mi * mi * self.mdir + c_r * rh
+                    F[i] += f
+                    F[j] -= f
+        pf = float(_pulse_factor_ref(t, ph))
+        dX, dV, Vout = np.zeros_like(X), np.zeros_like(X), V.copy()
+        for i in range(nb):
+            if status[i] != 0:
+                continue
+            a = bd.hydrodynamic_radius[i]
+            u, weights = self.field(X[i], seg[i])
+            u = u * pf
+            for j, wt in weights:
+                lam = a / tr.radii[j]
+                fx = (laws.faxen_correction_pipe(tr.vmean[j] * pf, lam) if ph.pipe
+                      else laws.faxen_correction_channel(tr.vmean[j] * pf, lam)) * (1.0 if ph.faxen else 0.0)
+                u = u + wt * fx * tr.dirs[j]
+            k_par, k_perp = bd.drag_along_field[i], bd.drag_across_field[i]
+            contact = bool(contact_at_start[i])
+            n = self.wall(X[i], seg[i], a)[1] if contact else np.zeros_like(X[i])
+            if ph.inertial:
+                c = self.drag(float(np.linalg.norm(V[i] - u)), i, a, weights)
+                um = (u - V[i]) @ self.mdir
+                acc = (F[i] + c * k_perp * (u - V[i]) + c * (k_par - k_perp) * um * self.mdir) / bd.effective_mass[i]
+                dx = V[i].copy()
+                vn, an = V[i] @ n, acc @ n
+                if contact:
+                    if vn > 0:
+                        dx = dx - vn * n
+                    if vn >= -CONTACT_RTOL * float(np.linalg.norm(V[i])) and an > 0:
+                        acc = acc - an * n
+                dX[i], dV[i] = dx, acc
+            else:
+                fm = F[i] @ self.mdir
+                rel = F[i] / k_par if k_par == k_perp else fm * self.mdir / k_par + (F[i] - fm * self.mdir) / k_perp
+                fn = float(np.linalg.norm(rel))
+                sp = fn / laws.stokes_drag(1.0, a, ph.viscosity)
+                for _ in range(RE_ITERATIONS):
+                    new = fn / self.drag(sp, i, a, weights)
+                    done = abs(new - sp) <= RE_RTOL * new
+                    sp = new
+                    if done:
+                        break
+                v = u + rel * (sp / fn if fn > 0 else 0.0)
+                vn = v @ n
+                if contact and vn > 0:
+                    v = v - vn * n
+                dX[i] = v
+                Vout[i] = v
+        return dX, dV, Vout
+
+    # -- the integrator ------------------------------------------------------------
+    def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters):
+        """Integrate from ``t0`` to ``t1`` (one smooth piece); returns (X, V, h)."""
+        tr, ph, bd = self.tree, self.phys, self.bodies
+        tol = self.integ.tolerance
+        nb = X.shape[0]
+        band = 1e-9 * tol * self.integ.length_scale
+
+        def grad_at(tt):
+            """The gradient at time ``tt`` (0 in the tracking phase, ``tau0 < 0``)."""
+            if tau0 < 0.0:
+                return np.zeros(peak.shape[0])
+            return np.array([float(pulse_gradient_ref(peak[k], ramp[k], tp, tau0 + (tt - t0)))
+                             for k in range(peak.shape[0])])
+
+        t = t0
+        while t < t1:
+            hh = min(h, t1 - t)
+            if (t1 - t) - hh < 1e-9 * (t1 - t0):
+                hh = t1 - t
+            cflag = np.array([status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0] >= -band
+                              for i in range(nb)])
+            k1x, k1v, V = self.rhs(t, X, V, grad_at(t), seg, status, cflag)
+            act = status == 0
+            for i in range(nb):
+                if act[i]:
+                    vv = float(np.linalg.norm(k1x[i]))
+                    lim = self.integ.step_length
+                    if vv * hh > lim:
+                        hh = lim / vv
+            while True:
+                k2x, k2v, _ = self.rhs(t + 0.5 * hh, X + 0.5 * hh * k1x, V + 0.5 * hh * k1v, grad_at(t + 0.5 * hh),
+                                       seg, status, cflag)
+                k3x, k3v, _ = self.rhs(t + 0.75 * hh, X + 0.75 * hh * k2x, V + 0.75 * hh * k2v,
+                                       grad_at(t + 0.75 * hh), seg, status, cflag)
+                X1 = X + (2 / 9 * hh) * k1x + (1 / 3 * hh) * k2x + (4 / 9 * hh) * k3x
+                V1 = V + (2 / 9 * hh) * k1v + (1 / 3 * hh) * k2v + (4 / 9 * hh) * k3v
+                k4x, k4v, V1 = self.rhs(t + hh, X1, V1, grad_at(t + hh), seg, status, cflag)
+                ex = hh * (-5 / 72 * k1x + 1 / 12 * k2x + 1 / 9 * k3x - 1 / 8 * k4x)
+                ev = hh * (-5 / 72 * k1v + 1 / 12 * k2v + 1 / 9 * k3v - 1 / 8 * k4v)
+                err = 0.0
+                for i in range(nb):
+                    if act[i]:
+                        err = max(err, float(np.max(np.abs(ex[i]))) / (tol * self.integ.length_scale))
+                        if ph.inertial:
+                            err = max(err, float(np.max(np.abs(ev[i]))) / (tol * self.integ.speed_scale))
+                fac = 5.0 if err <= 0 else min(5.0, max(0.2, 0.9 * err ** (-1 / 3)))
+                if err <= 1.0 or hh <= 1e-14 * max(t1, 1e-300):
+                    counters[0] += 1
+                    break
+                counters[1] += 1
+                hh = hh * fac
+            h_next = hh * fac
+
+            def herm(i, th):
+                t2, t3 = th * th, th ** 3
+                return ((2 * t3 - 3 * t2 + 1) * X[i] + (t3 - 2 * t2 + th) * hh * k1x[i] + (3 * t2 - 2 * t3) * X1[i]
+                        + (t3 - t2) * hh * k4x[i])
+
+            th_ev, who, what = 2.0, -1, 0
+            for i in range(nb):
+                if not act[i]:
+                    continue
+                lab, a = seg[i], bd.hydrodynamic_radius[i]
+                phi0, phi1 = self.wall(X[i], lab, a)[0], self.wall(X1[i], lab, a)[0]
+                if phi0 < -band and phi1 > band:
+                    lo, hi = 0.0, 1.0
+                    for _ in range(EVENT_ITERATIONS):
+                        mid = 0.5 * (lo + hi)
+                        if self.wall(herm(i, mid), lab, a)[0] > 0:
+                            hi = mid
+                        else:
+                            lo = mid
+                    if hi < th_ev:
+                        th_ev, who, what = hi, i, 1
+                endlab = self.relabel(X1[i], lab)
+                if self.junc.leaf[endlab] and self.proj(X1[i], endlab)[0] > tr.lens[endlab]:
+                    lo, hi = 0.0, 1.0
+                    for _ in range(EVENT_ITERATIONS):
+                        mid = 0.5 * (lo + hi)
+                        if self.proj(herm(i, mid), endlab)[0] > tr.lens[endlab]:
+                            hi = mid
+                        else:
+                            lo = mid
+                    if hi < th_ev:
+                        th_ev, who, what = hi, i, 2
+            if who >= 0 and th_ev < 1.0:
+                hh = hh * th_ev
+                k2x, k2v, _ = self.rhs(t + 0.5 * hh, X + 0.5 * hh * k1x, V + 0.5 * hh * k1v, grad_at(t + 0.5 * hh),
+                                       seg, status, cflag)
+                k3x, k3v, _ = self.rhs(t + 0.75 * hh, X + 0.75 * hh * k2x, V + 0.75 * hh * k2v,
+                                       grad_at(t + 0.75 * hh), seg, status, cflag)
+                X1 = X + (2 / 9 * hh) * k1x + (1 / 3 * hh) * k2x + (4 / 9 * hh) * k3x
+                V1 = V + (2 / 9 * hh) * k1v + (1 / 3 * hh) * k2v + (4 / 9 * hh) * k3v  # overdamped: the drift at t
+                counters[2] += 1
+                h_next = max(hh, 1e-6 * (t1 - t0))
+                cut = True
+            else:
+                cut = hh < t1 - t
+            X = np.where(act[:, None], X1, X)
+            V = np.where(act[:, None], V1, V)
+            if nb > 1:
+                for i in range(nb):
+                    for j in range(i + 1, nb):
+                        if not (act[i] and act[j]):
+                            continue
+                        d = X[i] - X[j]
+                        r = float(np.linalg.norm(d))
+                        gap = bd.hydrodynamic_radius[i] + bd.hydrodynamic_radius[j] - r
+                        if gap > 0 and r > 0:
+                            X[i] = X[i] + 0.5 * gap * d / r
+                            X[j] = X[j] - 0.5 * gap * d / r
+            for i in range(nb):
+                if not act[i]:
+                    continue
+                lab, a = seg[i], bd.hydrodynamic_radius[i]
+                if who == i and what == 2:
+                    seg[i] = self.relabel(X[i], lab)
+                    status[i] = 1
+                    V[i] = 0.0
+                    continue
+                phi, n = self.wall(X[i], lab, a)
+                if phi > 0 or (who == i and what == 1):
+                    X[i] = X[i] - phi * n
+                    if ph.inertial and V[i] @ n > 0:
+                        V[i] = V[i] - (V[i] @ n) * n
+                seg[i] = self.relabel(X[i], lab)
+            t = t + hh if cut else t1
+            h = h_next
+        return X, V, h
+
+
+def _pulse_factor_ref(t, phys):
+    return 1.0 + phys.pulsatility * math.sin(2.0 * math.pi * phys.frequency * t) if phys.pulsatility != 0.0 else 1.0
+
+
+def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
+                         integ):
+    """NumPy reference of :func:`advance_cycle_v1` (inputs not modified). Returns
+    ``(pos, vel, seg, status, time, impulse, counters)``."""
+    pos, vel, seg, status = pos.copy(), vel.copy(), seg.copy(), status.copy()
+    nbatch, nb, dim = pos.shape
+    tr, duty = cycle.repetition_time, cycle.duty_cycle
+    t_track, tp = (1.0 - duty) * tr, duty * tr
+    counters = np.zeros((nbatch, 3), dtype=np.int64)
+    model = _Ref(tree, junc, bodies, phys, wtab, gvec, mdir, integ)
+    for b in range(nbatch):
+        knots = sorted(kv for k in range(dim) for kv in (min(ramp[b, k], tp), max(tp - ramp[b, k], 0.0))
+                       if 0.0 < kv < tp) + [tp]
+        X, V = pos[b].copy(), vel[b].copy()
+        t0 = float(time[b])
+        X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], t_track,
+                              counters[b])
+        prev = 0.0
+        for kv in knots:
+            if kv <= prev:
+                continue
+            X, V, h = model.piece(X, V, seg[b], status[b], t0 + t_track + prev, t0 + t_track + kv, prev, tp, peak[b],
+                                  ramp[b], h, counters[b])
+            prev = kv
+        pos[b], vel[b] = X, V
+    impulse = pulse_integral_ref(peak, ramp, tp, tp)
+    return pos, vel, seg, status, time + tr, impulse, counters
+
+
+refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.jit", "mrinav.nav.dynamics"))

@@ -1,0 +1,309 @@
+"""The v1 body motion (mrinav.nav.dynamics_v1): kernel against its NumPy twin, junction
+continuity, the closed-form drift, tolerance monotonicity, physical invariants, and the v1 ids."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from mrinav.config import ConfigError
+from mrinav.envs.navigate import core_params
+from mrinav.envs.scenarios import make_scenario
+from mrinav.nav import dynamics_v1 as v1
+from mrinav.nav.scanner import Cycle, gradient_pulses_ref
+
+
+def _setup(name, tolerance=1e-4, **over):
+    scn = make_scenario(name, **over)
+    p = core_params(scn)
+    junc = v1.junction_arrays(p.tree)
+    inert, _ = v1.inertial_v1(p.bodies, p.phys.viscosity, p.cycle.repetition_time)
+    phys = p.phys._replace(inertial=inert if scn.inertial is None else bool(scn.inertial))
+    return p, junc, phys, v1.integrator(p.tree, tolerance)
+
+
+def _starts(p, B, rng, axial=1e-3):
+    nb, d = p.n_bodies, p.dim
+    pos = np.zeros((B, nb, d))
+    a = p.bodies.hydrodynamic_radius
+    for b in range(B):
+        for i in range(nb):
+            pos[b, i, 0] = axial + 4 * i * a[i]
+            pos[b, i, 1] = rng.uniform(-0.6, 0.6) * (p.tree.radii[0] - a[i])
+    vel = np.zeros((B, nb, d))
+    vel[..., 0] = p.tree.vmean[0]
+    return pos, vel, np.zeros((B, nb), np.int64), np.zeros((B, nb), np.int64), np.zeros(B)
+
+
+def _run(p, junc, phys, integ, state, peak, ramp, cycle=None, ref=False):
+    pos, vel, seg, st, tm = (x.copy() for x in state)
+    cycle = p.cycle if cycle is None else cycle
+    if ref:
+        out = v1.advance_cycle_v1_ref(pos, vel, seg, st, tm, peak, ramp, cycle, p.tree, junc, p.bodies, phys, p.wtab,
+                                      p.gvec, p.mdir, integ)
+        return out[0], out[1], out[2], out[3], out[4], out[6]
+    cnt = np.zeros((pos.shape[0], 3), np.int64)
+    imp = np.zeros((pos.shape[0], pos.shape[2]))
+    v1.advance_cycle_v1(pos, vel, seg, st, tm, peak, ramp, cycle, p.tree, junc, p.bodies, phys, p.wtab, p.gvec,
+                        p.mdir, integ, imp, cnt)
+    return pos, vel, seg, st, tm, cnt
+
+
+@pytest.mark.parametrize("name,cycles", [("phantom", 70), ("tree3d", 25), ("arteriole_bead", 12),
+                                         ("phantom_swarm", 20)])
+def test_kernel_equals_twin(name, cycles):
+    """Cycle by cycle from the same state: the same segments and statuses, and positions equal
+    to round-off where both took the same steps (a step-size decision can flip on round-off;
+    then they agree within the error target)."""
+    p, junc, phys, integ = _setup(name)
+    rng = np.random.default_rng(3)
+    state = _starts(p, 3, rng)
+    rms = np.zeros((3, p.dim))
+    acts = rng.uniform(-1, 1, (3, p.dim))
+    same_steps = 0
+    for c in range(cycles):
+        peak, ramp, rms = gradient_pulses_ref(acts, p.scanner, rms)
+        k = _run(p, junc, phys, integ, state, peak, ramp)
+        r = _run(p, junc, phys, integ, state, peak, ramp, ref=True)
+        np.testing.assert_array_equal(k[2], r[2])
+        np.testing.assert_array_equal(k[3], r[3])
+        dx = np.max(np.abs(k[0] - r[0])) / integ.length_scale
+        if np.array_equal(k[5], r[5]):
+            same_steps += 1
+            # sliding on a curved (3-D) wall, the contact constraint switches on the sign of a
+            # normal component near zero, which round-off can flip inside a stage: positions
+            # then agree within the error target (in 2-D to round-off, see the phantom cases)
+            assert dx < (1e-10 if p.dim == 2 else integ.tolerance)
+            np.testing.assert_allclose(k[1], r[1], rtol=0, atol=integ.tolerance * integ.speed_scale)
+        else:
+            assert dx < 50 * integ.tolerance
+        state = k[:5]
+        if rng.uniform() < 0.25:
+            acts = rng.uniform(-1, 1, (3, p.dim))
+    assert same_steps >= 0.8 * cycles
+
+
+def test_v1_moves_bodies_through_junctions_and_out():
+    p, junc, phys, integ = _setup("phantom")
+    rng = np.random.default_rng(0)
+    state = _starts(p, 8, rng)
+    zero = np.zeros((8, p.dim))
+    for _ in range(400):
+        state = _run(p, junc, phys, integ, state, zero, zero)[:5]
+        if np.all(state[3] != 0):
+            break
+    assert np.all(state[3] == 1)
+    assert set(state[2].ravel().tolist()) <= {1, 2}
+
+
+def _crossing_points(p, junc, n, rng, seg_p):
+    """Points on the end plane of ``seg_p`` inside the free lumen (random lateral offsets)."""
+    tree = p.tree
+    d = tree.dirs[seg_p]
+    a = p.bodies.hydrodynamic_radius[0]
+    dim = p.dim
+    basis = np.linalg.svd(d[None, :])[2][1:]          # lateral unit vectors
+    rad = (tree.radii[seg_p] - a) * 0.98
+    if dim == 2:
+        lat = rng.uniform(-rad, rad, (n, 1))
+    else:
+        r = rad * np.sqrt(rng.uniform(0, 1, n))
+        th = rng.uniform(0, 2 * np.pi, n)
+        lat = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
+    return junc.ends[seg_p][None, :] + lat @ basis
+
+
+@pytest.mark.parametrize("name", ["phantom", "tree3d"])
+def test_junction_crossing_is_continuous(name):
+    """1e4 bodies on the end plane of a bifurcating segment, each placed just before it
+    (labelled the parent) and just after it (labelled the child its side gives): after a
+    short propulsion-free interval both copies have moved the same distance to round-off
+    (no lateral jump), and the segment changed without moving the body. The v0 hand-over
+    on the same points jumps laterally (the check can fail)."""
+    p, junc, phys, integ = _setup(name, tolerance=1e-6)
+    rng = np.random.default_rng(11)
+    n = 10_000
+    seg_p = int(np.flatnonzero(p.tree.parent < 0)[0])
+    x = _crossing_points(p, junc, n, rng, seg_p)
+    eps = 1e-9 * p.tree.radii[seg_p]
+    dvec = p.tree.dirs[seg_p]
+    before, after = x - eps * dvec, x + eps * dvec
+    side = (x - junc.ends[seg_p]) @ p.tree.div_n[seg_p] > p.tree.div_c[seg_p]
+    child = np.where(side, p.tree.children[seg_p, 0], p.tree.children[seg_p, 1])
+    cyc = Cycle(repetition_time=2e-3, duty_cycle=0.5, tracking_substeps=1, propulsion_substeps=1)
+    zero = np.zeros((n, p.dim))
+    outs = []
+    for start, lab in ((before, np.full(n, seg_p)), (after, child)):
+        st = (start[:, None, :].copy(), np.zeros((n, 1, p.dim)), lab[:, None].astype(np.int64).copy(),
+              np.zeros((n, 1), np.int64), np.zeros(n))
+        st[1][:, 0, :] = p.tree.vmean[seg_p] * dvec
+        outs.append(_run(p, junc, phys, integ, st, zero, zero, cycle=cyc))
+    disp0 = outs[0][0][:, 0] - before
+    disp1 = outs[1][0][:, 0] - after
+    jump = np.max(np.linalg.norm(disp0 - disp1, axis=1)) / p.tree.radii[seg_p]
+    assert jump < 1e-7       # the starts differ by 2e-9 R; every difference is of that order
+    np.testing.assert_array_equal(outs[0][2], outs[1][2])
+    # the v0 hand-over of the same crossings: clamped into the child
+    from mrinav.nav.dynamics import _clamp_ref
+
+    a = p.bodies.hydrodynamic_radius[0]
+    moved, _ = _clamp_ref(after[:, None, :], np.zeros((n, 1, p.dim)), child[:, None], a, p.tree.starts, p.tree.dirs,
+                          p.tree.radii, False, np.ones((n, 1), bool))
+    assert np.max(np.linalg.norm(moved[:, 0] - after, axis=1)) / p.tree.radii[seg_p] > 0.02
+
+
+def test_constant_force_drift_is_exact():
+    """Overdamped drift under a constant force in steady Poiseuille flow: the radial motion
+    is linear and the axial one the integral of the profile (a cubic) — closed form; the
+    third-order scheme reproduces it to round-off at a loose tolerance, in few steps."""
+    p, junc, phys, integ = _setup("phantom", tolerance=1e-2, inertial=False)
+    phys = phys._replace(finite_re=False, wall=False)    # a drag independent of the speed: C⁻¹F constant
+    g = np.array([0.0, -3.0])                         # a lateral constant body force (scaled gravity)
+    p = p._replace(gvec=g)
+    x0 = np.array([2e-3, 0.3e-3])
+    n = 1
+    st = (x0[None, None, :].copy(), np.zeros((n, 1, 2)), np.zeros((n, 1), np.int64), np.zeros((n, 1), np.int64),
+          np.zeros(n))
+    zero = np.zeros((n, 2))
+    out = _run(p, junc, phys, integ, st, zero, zero)
+    # closed form
+    a = p.bodies.hydrodynamic_radius[0]
+    R, vm = p.tree.radii[0], p.tree.vmean[0]
+    from mrinav import laws
+
+    lam = a / R
+    w_lat = p.bodies.buoyant_mass[0] * g[1] / p.bodies.drag_across_field[0] / laws.stokes_drag(1.0, a, phys.viscosity)
+    T = p.cycle.repetition_time
+    y0 = x0[1]
+    # ∫0^T 2 vm (1 − (y0 + w t)²/R²) dt + Faxén
+    integral = 2 * vm * (T - (y0 * y0 * T + y0 * w_lat * T * T + w_lat * w_lat * T**3 / 3) / R**2)
+    integral += laws.faxen_correction_pipe(vm, lam) * T
+    exact = np.array([x0[0] + integral, y0 + w_lat * T])
+    assert abs(exact[1] - y0) > 0.05 * R             # a real lateral drift
+    np.testing.assert_allclose(out[0][0, 0], exact, rtol=0, atol=1e-11 * R)
+    assert out[5][0, 0] <= 12                         # steps: the travel limit, not the tolerance
+
+
+def test_ramped_force_converges_with_tolerance():
+    """Tolerance monotonicity: over cycles with ramps, pulsatility, a junction and wall
+    contact, the distance to a reference 1000× tighter shrinks with the tolerance and stays
+    within the looser tolerance's bound (steps × tolerance)."""
+    p, junc, phys, integ = _setup("bifurcation_heat")
+    rng = np.random.default_rng(5)
+    acts = rng.uniform(-1, 1, (40, 4, p.dim))
+    state0 = _starts(p, 4, rng)
+
+    def trajectory(tol):
+        it = v1.integrator(p.tree, tol)
+        state, rms, steps = state0, np.zeros((4, p.dim)), 0
+        for c in range(40):
+            peak, ramp, rms = gradient_pulses_ref(acts[c], p.scanner, rms)
+            out = _run(p, junc, phys, it, state, peak, ramp)
+            state, steps = out[:5], steps + out[5][:, 0]
+        return state, steps
+
+    ref, _ = trajectory(1e-9)
+    prev = None
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6):
+        st, steps = trajectory(tol)
+        err = np.linalg.norm(st[0] - ref[0], axis=-1).max(axis=1) / integ.length_scale
+        bound = steps * tol
+        assert np.all(err <= bound), (tol, err, bound)
+        if prev is not None:
+            moved = np.linalg.norm(st[0] - prev[0][0], axis=-1).max(axis=1) / integ.length_scale
+            assert np.all(moved <= prev[1])
+        prev = (st, bound)
+
+
+def test_mirror_symmetry_of_a_symmetric_y():
+    """A symmetric 2-D Y without gravity: a body started at +y and its mirror at −y, with
+    mirrored commands, follow mirrored paths into mirrored children."""
+    p, junc, phys, integ = _setup("phantom")
+    p = p._replace(gvec=np.zeros(2))
+    rng = np.random.default_rng(8)
+    state = _starts(p, 1, rng)
+    mir = (state[0] * np.array([1.0, -1.0]), state[1] * np.array([1.0, -1.0])) + tuple(x.copy() for x in state[2:])
+    rms = np.zeros((1, 2))
+    rms_m = np.zeros((1, 2))
+    for c in range(90):
+        a = rng.uniform(-1, 1, (1, 2))
+        peak, ramp, rms = gradient_pulses_ref(a, p.scanner, rms)
+        pm, rm, rms_m = gradient_pulses_ref(a * np.array([1.0, -1.0]), p.scanner, rms_m)
+        state = _run(p, junc, phys, integ, state, peak, ramp)[:5]
+        mir = _run(p, junc, phys, integ, mir, pm, rm)[:5]
+        np.testing.assert_allclose(mir[0] * np.array([1.0, -1.0]), state[0], rtol=0, atol=1e-9 * integ.length_scale)
+        if state[2][0, 0] != 0:
+            assert {int(state[2][0, 0]), int(mir[2][0, 0])} == {1, 2}
+
+
+def test_field_is_label_independent_near_a_junction():
+    """The blended flow near a junction is the same whichever of the parent and the children
+    the body is labelled in (the field is a function of position)."""
+    p, junc, phys, integ = _setup("tree3d")
+    rng = np.random.default_rng(2)
+    tree = p.tree
+    for seg_p in range(tree.lens.shape[0]):
+        if tree.children[seg_p, 0] < 0:
+            continue
+        pts = _crossing_points(p, junc, 200, rng, seg_p) + rng.uniform(-0.5, 0.5, (200, 1)) * tree.radii[seg_p] \
+            * tree.dirs[seg_p]
+        model = v1._Ref(tree, junc, p.bodies, phys, p.wtab, p.gvec, p.mdir, integ)
+        for x in pts:
+            u_p, w_p = model.field(x, seg_p)
+            for c in tree.children[seg_p]:
+                u_c, w_c = model.field(x, int(c))
+                np.testing.assert_allclose(u_c, u_p, rtol=1e-13, atol=1e-15)
+                assert [j for j, _ in w_c] == [j for j, _ in w_p]
+
+
+def test_v1_ids_and_tolerance():
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+    from mrinav._registration import TASK_STEPS, task_id, task_ids
+
+    assert "mrinav/Navigate-v1" in gym.registry
+    assert task_ids(1) and all(t in gym.registry for t in task_ids(1))
+    assert len(task_ids(0)) == len(TASK_STEPS)
+    env = gym.make(task_id("phantom", 1), tolerance=1e-3)
+    assert env.unwrapped.core.motion is not None and env.unwrapped.core.motion.integ.tolerance == 1e-3
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert np.all(np.isfinite(obs))
+    with pytest.raises(ConfigError, match="tolerance"):
+        gym.make("mrinav/Navigate-v1", tolerance=1.0)
+    with pytest.raises(ConfigError, match="tolerance"):
+        make_scenario("phantom", tolerance=1e-3)        # v0 physics has no tolerance
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        gym.make(task_id("phantom", 0))
+    assert any(issubclass(w.category, DeprecationWarning) and "Navigate-phantom-v1" in str(w.message) for w in rec)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        gym.make(task_id("phantom", 1))
+    assert not any(issubclass(w.category, DeprecationWarning) for w in rec)
+
+
+def test_v1_core_step_equals_reference():
+    """The whole v1 step (scanner, measurement, motion, filter, reward, observation) against
+    the NumPy reference of the step."""
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+    from mrinav.envs._core import navigate_step_ref
+
+    env = gym.make("mrinav/Navigate-tree_lookahead-v1")
+    env.reset(seed=4)
+    core = env.unwrapped.core
+    rng = np.random.default_rng(4)
+    for _ in range(12):
+        a = rng.uniform(-1, 1, (1, core.p.dim))
+        ref = navigate_step_ref(core, a)
+        core.step(a)
+        np.testing.assert_allclose(core.pos, ref["pos"], rtol=0, atol=1e-10 * core.motion.integ.length_scale)
+        np.testing.assert_array_equal(core.seg, ref["seg"])
+        np.testing.assert_allclose(core.parts, ref["parts"], rtol=1e-9, atol=1e-12)
