@@ -528,6 +528,16 @@ def deprecation_v0(env_id: str) -> None:
                   f"integration; v0 keeps its fixed sub-steps and junction clamp)", DeprecationWarning, stacklevel=3)
 
 
+def ignore_v0_deprecation() -> None:
+    """Silence the v0 ids' deprecation notices (mrinav's and gymnasium's "out of date" one) in
+    the current warning filters: for code that makes v0 environments on purpose (the v0
+    benchmarks, their tests under ``simplefilter("error")``)."""
+    import warnings
+
+    warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)
+    warnings.filterwarnings("ignore", ".*The environment mrinav/Navigate-.* is out of date", DeprecationWarning)
+
+
 def make_navigate_env_v0(scenario: str | Scenario = "phantom", **kwargs: Any) -> gym.Env:
     """Entry point of ``mrinav/Navigate-v0``: :func:`make_navigate_env` with the v0 motion and
     a ``DeprecationWarning`` naming ``mrinav/Navigate-v1``."""

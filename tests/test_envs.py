@@ -2,6 +2,8 @@
 
 import warnings
 
+from mrinav.envs.navigate import ignore_v0_deprecation
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -16,6 +18,7 @@ def test_gymnasium_check_env_no_warnings():
     from gymnasium.utils.env_checker import check_env
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        ignore_v0_deprecation()     # v0 ids made on purpose
         for scn in ("phantom", "tree3d", "phantom_swarm"):
             env = gym.make("mrinav/Navigate-v0", scenario=scn)
             check_env(env.unwrapped)
@@ -26,6 +29,7 @@ def test_sb3_check_env_no_warnings():
     from stable_baselines3.common.env_checker import check_env
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        ignore_v0_deprecation()     # v0 ids made on purpose
         check_env(gym.make("mrinav/Navigate-v0"), warn=True)
         check_env(gym.make("mrinav/Navigate-v0", scenario="tree3d").unwrapped, warn=True)
 

@@ -11,6 +11,7 @@ import pytest
 
 import mrinav  # noqa: F401  (registers the ids)
 from mrinav._registration import REWARD_THRESHOLD, TASK_STEPS, task_id
+from mrinav.envs.navigate import ignore_v0_deprecation
 from mrinav.config import ConfigError
 from mrinav.envs.navigate import NavigateEnv
 from mrinav.envs.scenarios import make_scenario
@@ -359,9 +360,7 @@ def test_gymnasium_check_env_wrapped_and_options():
     from gymnasium.utils.env_checker import check_env
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        # v0 ids made on purpose: mrinav's warning and gymnasium's "out of date" notice
-        warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)
-        warnings.filterwarnings("ignore", ".*The environment mrinav/Navigate-.* is out of date", DeprecationWarning)
+        ignore_v0_deprecation()     # v0 ids made on purpose
         check_env(gym.make("mrinav/Navigate-v0", terminal_reward=5.0).unwrapped)
         check_env(gym.make(task_id("phantom"), render_mode="rgb_array").unwrapped)
     with warnings.catch_warnings():

@@ -2,6 +2,8 @@
 
 import warnings
 
+from mrinav.envs.navigate import ignore_v0_deprecation
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -184,6 +186,7 @@ def test_new_rungs_pass_the_checkers_and_match_the_reference(name):
     from gymnasium.utils.env_checker import check_env
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        ignore_v0_deprecation()     # v0 ids made on purpose
         env = gym.make(task_id(name))
         check_env(env.unwrapped)
     venv = gym.make_vec(task_id(name), num_envs=4, vectorization_mode="vector_entry_point")

@@ -88,6 +88,10 @@ INERTIAL_FRACTION = 1e-3
 EVENT_ITERATIONS = 52
 #: Reynolds fixed point: iterations at most and the relative change that ends it.
 RE_ITERATIONS, RE_RTOL = 60, 1e-14
+#: A body within this × tolerance × the length scale of a wall at the start of a step is in
+#: contact for the step (a band, so that sliding along a wall that curves away — the union's
+#: edges — does not chatter between free steps and located contacts).
+CONTACT_BAND = 1e-2
 #: In contact, a body whose normal velocity is above −this × its speed presses on the wall.
 CONTACT_RTOL = 1e-9
 #: Below ``exp(−ξ²)`` of this ξ a child's scalar weight is 0 (e^-36 ≈ 2e-16).
@@ -632,7 +636,7 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
     rows 0 (positions) and 1 (velocities) of ``w``. Returns the last accepted step size."""
     nb, dim = w.shape[1], w.shape[2]
     tol = integ.tolerance
-    band = 1e-9 * tol * integ.length_scale
+    band = CONTACT_BAND * tol * integ.length_scale
     t = t0
     while t < t1:
         hh = min(h, t1 - t)
@@ -1091,7 +1095,7 @@ class _Ref:
         tr, ph, bd = self.tree, self.phys, self.bodies
         tol = self.integ.tolerance
         nb = X.shape[0]
-        band = 1e-9 * tol * self.integ.length_scale
+        band = CONTACT_BAND * tol * self.integ.length_scale
 
         def grad_at(tt):
             """The gradient at time ``tt`` (0 in the tracking phase, ``tau0 < 0``)."""
