@@ -69,7 +69,7 @@ import numpy as np
 from mrinav import laws
 from mrinav.config import ConfigError
 from mrinav.constants import BLOOD, Fluid
-from mrinav.jit import jit_law, njit, refresh_cache
+from mrinav.jit import jit_law, njit, njit_kernel_inline, refresh_cache
 from mrinav.nav.body import Body
 from mrinav.nav.dynamics import (BodyParams, _clamp_at, _norm, _pair_forces, _project_at, _separate, body_params,
                                    wall_table)
@@ -271,7 +271,7 @@ def swarm_reset(mask, sw, ss):
         ss.lost[b] = 0.0
 
 
-@njit
+@njit_kernel_inline
 def radial_distance(pos, b, i, sg, starts, dirs, radial):
     """Distance of body ``[b, i]`` from the axis of segment ``sg`` [m] (its radial offset
     written into the scratch ``radial [dim]``)."""
@@ -316,7 +316,7 @@ def _merge_pair(b, i, j, sw, state, ss):
     ss.merges[b] += 1
 
 
-@njit
+@njit_kernel_inline
 def _clamp_body(b, i, state, tree, a, radial):
     """Keep body ``[b, i]`` (radius ``a`` [m]) inside the lumen of its segment (the body
     step's clamp, :func:`mrinav.nav.dynamics._clamp_at`, without inertia; ``radial [dim]``:
@@ -424,7 +424,7 @@ def _merge_all(b, sw, tree, mdir, state, ss, radial):
                     changed = True
 
 
-@njit
+@njit_kernel_inline
 def _any_force(f):
     """Whether any entry of ``f`` is nonzero (or NaN)."""
     for i in range(f.shape[0]):
@@ -434,7 +434,7 @@ def _any_force(f):
     return False
 
 
-@njit
+@njit_kernel_inline
 def _distance(pos, b, i, j):
     """Centre distance of bodies ``[b, i]`` and ``[b, j]`` [m]."""
     r2 = 0.0
@@ -444,7 +444,7 @@ def _distance(pos, b, i, j):
     return math.sqrt(r2)
 
 
-@njit
+@njit_kernel_inline
 def _any_pair(pos, status, b, cutoff):
     """Whether two bodies of environment ``b`` in the tree are apart by more than 0 and
     less than ``cutoff`` [m] (the pairs :func:`mrinav.nav.dynamics._pair_forces` sums)."""
@@ -476,6 +476,7 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
     seg = state.seg
     nb, dim = pos.shape[1], pos.shape[2]
     radial = np.empty(dim)
+    bodies = env_bodies(ss, b)     # views of the rows: merges update them in place
     a_u = sw.unit_radius
     frac = sw.drift_fraction
     t = 0.0
@@ -486,7 +487,6 @@ def pair_drift(b, tr, sw, tree, phys, mdir, state, ss, f, v):
             for k in range(dim):
                 f[i, k] = 0.0
                 v[i, k] = 0.0
-        bodies = env_bodies(ss, b)
         _pair_forces(pos, status, b, bodies, mdir, sw.dipole_cutoff, f)
         if not _any_force(f) and not _any_pair(pos, status, b, sw.dipole_cutoff):
             break
