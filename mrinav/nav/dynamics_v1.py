@@ -4,7 +4,7 @@ The forces are those of :mod:`mrinav.nav.dynamics` (the laws of :mod:`mrinav.law
 force ``M_s V_m G(t)``, buoyant weight, dipole pairs within the plan's cutoff, drag
 ``6πηa f(Re)/W(λ, Re)`` with the body's drag factors along and across B0, Faxén's
 correction, the quasi-steady pulsatile factor). What changes is the geometry at a junction
-and the time integration (docs/physics.md §6.7–§6.9).
+and the time integration (docs/physics.md §4, "The navigated body, version 1").
 
 **Geometry** (:func:`junction_arrays`). The lumen is the union of every segment's cylinder
 (``0 ≤ s ≤ L``, radius ``R``; the root closed at its inlet, a leaf open beyond its outlet)
@@ -77,8 +77,8 @@ _faxen_pipe = jit_law(laws.faxen_correction_pipe)
 _faxen_chan = jit_law(laws.faxen_correction_channel)
 _dip_force = jit_law(laws.dipole_force_coeffs)
 
-#: Default relative error target of the within-cycle state (chosen from the convergence
-#: study, docs/physics.md §6.9).
+#: Default local error target of the within-cycle state (provisional: the convergence study,
+#: ``mrinav bench env --convergence``, has not yet been run at full size).
 DEFAULT_TOLERANCE = 1e-4
 #: Allowed range of ``tolerance``.
 TOLERANCE_RANGE = (1e-10, 1e-1)
