@@ -228,6 +228,11 @@ class AggregateEnv(gym.Env):
         self.backend = "compiled" if backend in ("auto", "compiled") and why is None else "python"
         self.backend_reason = why
         self._stepper = MultiStep(self.method, self.particles, self._physics0) if self.backend == "compiled" else None
+        if self._stepper is not None:
+            from mrinav.dem.multistep import advance_kernel
+            from mrinav.jit import AGGREGATE_COMPILE_SECONDS, notice_if_uncached
+
+            notice_if_uncached(advance_kernel, "the aggregation loop", AGGREGATE_COMPILE_SECONDS)
         self._make_integrator = lambda: make_integrator(self.method)
         max_norm = math.sqrt(2.0 * self.dim) * self.max_gradient
         self.guard = FieldGuard(self.particles, self._physics0, self.method, self.dt, max_norm,

@@ -225,6 +225,9 @@ pjit_nav = numba.njit(cache=True, parallel=True)
 #: ``navigate_step_swarm`` comes on top of it. :data:`DEM_COMPILE_SECONDS`: the aggregation
 #: simulator's kernels (``mrinav simulate chains-80`` from an empty cache) [s].
 DEM_COMPILE_SECONDS = 60
+#: The compiled aggregation loop behind ``mrinav/Aggregate-v0`` and the size task (an
+#: empty cache: ``gym.make`` + ``reset`` + one step) [s].
+AGGREGATE_COMPILE_SECONDS = 10
 COMPILE_SECONDS: dict[str, tuple[int, str]] = {
     "navigate_reset": (60, "the navigation kernels"),
     "navigate_step_swarm": (80, "the swarm step (Navigate-swarm_injection-v0)"),

@@ -87,3 +87,18 @@ def test_readme_states_what_set_up_downloads_and_first_run_times():
     setup = text[text.index("## Set-up"):text.index("## What `mrinav demo` produces")]
     assert "PyPI" in setup and "GB" in setup and "first run" in setup.lower()
     assert "swarm_injection" in setup
+
+
+def test_the_aggregate_env_announces_its_first_compile(monkeypatch, capsys):
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+    from mrinav.dem.multistep import advance_kernel
+
+    monkeypatch.setattr(jit, "_ANNOUNCED", set())
+    monkeypatch.setattr(jit, "cache_empty", lambda kernel: kernel is advance_kernel)   # as with an empty cache
+    gym.make("mrinav/Aggregate-v0").close()
+    gym.make("mrinav/Aggregate-v0").close()    # once per process
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mrinav: compiling")]
+    assert lines == [f"mrinav: compiling the aggregation loop (first use, ~{jit.AGGREGATE_COMPILE_SECONDS} s; "
+                     "cached on disk afterwards)"]
