@@ -201,7 +201,7 @@ def test_an_episode_that_raises_fails_the_benchmark_with_one_line(tmp_path, caps
     try:
         out = tmp_path / "x.json"
         rc = main(["bench", "controllers", "--json", str(out), "--scenarios", "phantom", "--controllers", "zero",
-                   "boom", "--episodes", "3", "--chunk", "2", "--no-progress"])
+                   "boom", "--episodes", "3", "--chunk", "2", "--no-progress", "--serial"])   # registered in-process
         assert rc == 1 and not out.exists()
         err = capsys.readouterr().err.strip().splitlines()
         assert err[-1] == ("mrinav bench controllers: 2 of 4 tasks raised; the first (boom on phantom, nominal, "
@@ -299,3 +299,43 @@ def test_rl_aggregates_need_two_training_seeds():
     assert 0.7 - 1e-12 <= lo <= hi <= 0.9 + 1e-12
     sac = rows["mrinav train --algo sac --task r"]
     assert sac["metrics"] is None and "one training seed" in sac["note"]
+
+
+def test_default_benchmark_is_the_whole_ladder_on_the_pool(monkeypatch, tmp_path, capsys):
+    """`mrinav bench controllers --json F` alone: every rung, every registered controller and the
+    shipped policies, on a process pool of one process per core, slow solvers on fewer seeds."""
+    from mrinav.commands import bench_controllers as cmd
+    from mrinav.envs.scenarios import SCENARIOS
+
+    seen = {}
+
+    def fake(scenarios, controllers, episodes, seed, **kw):
+        seen.update(scenarios=scenarios, controllers=controllers, episodes=episodes, **kw)
+        raise bc.BenchTaskError("stop here", [{}])
+
+    monkeypatch.setattr(cmd, "benchmark", fake)
+    monkeypatch.setattr("os.cpu_count", lambda: 3)
+    assert main(["bench", "controllers", "--json", str(tmp_path / "b.json"), "--no-progress"]) == 1
+    assert set(seen["scenarios"]) == {"phantom", "bifurcation_heat", "tree_lookahead", "tree3d", "artery_clinical",
+                                      "arteriole_bead"} and set(seen["scenarios"]) <= set(SCENARIOS)
+    assert seen["controllers"] is None and seen["jobs"] == 3 and seen["episodes"] == bc.DEFAULT_EPISODES
+    names = bc.default_controllers()
+    assert {"nmpc", "nmpc_ipopt", "oracle", "push"} <= set(names)
+    assert any(n.startswith("rl:") for n in names)
+    assert bc.resolve_episodes(100, names, None) == {"nmpc_ipopt": 10}
+    assert bc.resolve_episodes(5, names, None) == {}
+    assert bc.resolve_episodes(100, names, {}) == {}
+
+
+def test_fewer_episodes_for_a_controller_stay_paired():
+    lines = []
+    rep, _ = bc.benchmark(["phantom"], ["zero", "push"], 4, 0, progress=False, episodes_for={"push": 2},
+                          log=lines.append)
+    assert "push: the first 2" in lines[0] and "serially" in lines[0]      # the plan, printed
+    by = {r["controller"]: r for r in rep["results"]}
+    assert by["zero"]["episodes"] == 4 and by["push"]["episodes"] == 2
+    assert rep["protocol"]["episodes_by_controller"] == {"zero": 4, "push": 2}
+    pair = rep["paired"][0]
+    assert pair["pairs"] == 2                    # the seeds both ran
+    with pytest.raises(bc.ConfigError if hasattr(bc, "ConfigError") else Exception, match="episodes-for"):
+        bc.benchmark(["phantom"], ["push"], 4, 0, progress=False, episodes_for={"push": 0})

@@ -80,7 +80,7 @@ def test_import_path_controller_runs_on_the_pool_and_dask_as_serially(tmp_path):
     name = "py:mrinav_test_outside_pkg.ctrl:make"
     settings = json.dumps({name: {"fraction": 0.8}})
     out = {}
-    runners = [("serial", []), ("pool", ["--jobs", "2"])]
+    runners = [("serial", ["--serial"]), ("pool", ["--jobs", "2"])]
     try:
         import distributed  # noqa: F401
         runners.append(("dask", ["--workers", "2"]))

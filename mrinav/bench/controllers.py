@@ -93,9 +93,17 @@ from .controllers_report import (markdown_table, output_paths, plot_decision_tim
 from .rollout import (BOLUS_TRAIN, CONTROLLER_SEED_STREAM, EVAL_SEED_BASE, _controller, controller_seed, _env, _key, _play, _scenario, boluses_for,
                       evaluation_seeds, heat_carries_over, run_episode, run_train)
 
-#: Default rungs: the existing presets (new rungs are added by name in
-#: :data:`mrinav.envs.scenarios.SCENARIOS`).
-DEFAULT_SCENARIOS = ("phantom", "tree3d", "artery_clinical", "arteriole_bead")
+#: Default rungs: the whole navigation ladder, easy to hopeless (new rungs are added by name
+#: in :data:`mrinav.envs.scenarios.SCENARIOS`; the swarm presets ``phantom_swarm`` and
+#: ``swarm_injection`` are run by name).
+DEFAULT_SCENARIOS = ("phantom", "bifurcation_heat", "tree_lookahead", "tree3d", "artery_clinical", "arteriole_bead")
+#: Default evaluation seeds per rung and controller (``--episodes``; bolus-train rungs: trains).
+DEFAULT_EPISODES = 100
+#: Controllers that run fewer seeds by default (``--episodes-for``; the first K of the rung's
+#: seeds, so they stay paired): ``nmpc_ipopt`` solves the NMPC's OCP by ipopt for the solver
+#: comparison, ~30 s of CPU per ``tree3d`` episode against 0.14 s for ``nmpc``
+#: (docs/controllers.md, "The default benchmark").
+SLOW_EPISODES = {"nmpc_ipopt": 10}
 
 
 # ---------------------------------------------------------------------------------------
@@ -396,20 +404,26 @@ def default_chunk(episodes: int) -> int:
     return max(1, math.ceil(int(episodes) / 4))
 
 
-def episode_specs(scenarios, controllers, conditions, seeds, *, chunk: int, boluses: dict,
+def episode_specs(scenarios, controllers, conditions, seeds, *, chunk: int | None, boluses: dict,
                   scenario_overrides: dict | None = None, controller_settings: dict | None = None,
-                  max_steps: int | None = None, applicable: dict | None = None) -> list[dict]:
+                  max_steps: int | None = None, applicable: dict | None = None,
+                  episodes_by_controller: dict | None = None) -> list[dict]:
     """The benchmark's ``bench_controllers`` task specifications: one per rung × condition ×
-    controller × chunk of ``chunk`` consecutive seeds (in that order)."""
+    controller × chunk of ``chunk`` consecutive seeds (in that order; ``chunk`` None: a
+    quarter of each cell's seeds, :func:`default_chunk`). ``episodes_by_controller``
+    ``{name: K}``: that controller runs the first K seeds only."""
     sovs, csets = scenario_overrides or {}, controller_settings or {}
+    per = episodes_by_controller or {}
     out = []
     for s in scenarios:
         for k in conditions:
             for c in controllers:
                 if applicable is not None and not applicable.get((s, c), True):
                     continue
-                for i in range(0, len(seeds), chunk):
-                    out.append({"scenario": s, "controller": c, "seeds": list(seeds[i:i + chunk]), "condition": k,
+                mine = list(seeds[:per[c]]) if c in per else list(seeds)
+                ck = default_chunk(len(mine)) if chunk is None else chunk
+                for i in range(0, len(mine), ck):
+                    out.append({"scenario": s, "controller": c, "seeds": list(mine[i:i + ck]), "condition": k,
                                 "boluses": boluses[s], "max_steps": max_steps,
                                 "scenario_overrides": dict(sovs.get(s) or {}),
                                 "controller_settings": dict(csets.get(c) or {}), "decision_times": True})
@@ -424,12 +438,32 @@ class BenchTaskError(RuntimeError):
         self.rows = rows
 
 
+def default_controllers() -> list[str]:
+    """The default benchmark's controllers: every registered controller and installed entry
+    point (privileged references last) and every shipped ``rl:`` policy (each on its rung)."""
+    from mrinav.controllers import controller_names
+
+    return expand_controllers(_default_controllers(controller_names()) + [SHIPPED])
+
+
+def resolve_episodes(episodes: int, controllers: list[str], episodes_for: dict | None) -> dict:
+    """``{controller: seeds it runs}`` for the controllers that run fewer than ``episodes``
+    (``episodes_for``: ``{name: K}``, default :data:`SLOW_EPISODES`; K ≥ 1)."""
+    from mrinav.config import ConfigError
+
+    per = dict(SLOW_EPISODES if episodes_for is None else episodes_for)
+    for name, k in per.items():
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ConfigError(f"--episodes-for {name}={k!r}: allowed an integer ≥ 1")
+    return {c: min(int(per[c]), int(episodes)) for c in controllers if c in per and per[c] < episodes}
+
+
 def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50, seed: int = 0, *,
               workers: int | None = None, max_steps: int | None = None, progress: bool = True,
               controller_settings: dict | None = None, scenario_overrides: dict | None = None,
               conditions=("nominal",), boluses: int | str = "auto", jobs: int | None = None,
               scheduler: str | None = None, client=None, chunk: int | None = None, sweep_dir=None,
-              log=None) -> tuple[dict, dict]:
+              log=None, episodes_for: dict | None = None) -> tuple[dict, dict]:
     """Run the grid through the sweep engine; returns ``(report, decision_times)``.
 
     The episodes are tasks of the kind ``bench_controllers`` (:func:`run_episode_task`), one
@@ -459,13 +493,12 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
     import tempfile
 
     from mrinav.config import ConfigError
-    from mrinav.controllers import controller_names
     from mrinav.controllers.base import NotApplicable
     from mrinav.envs.mismatch import CONDITIONS
     from mrinav.sweep import run_tasks
 
     scenarios = list(scenarios)
-    controllers = list(controllers) if controllers is not None else _default_controllers(controller_names())
+    controllers = list(controllers) if controllers is not None else default_controllers()
     controllers = expand_controllers(controllers)
     validate(scenarios, controllers, episodes, seed)
     conditions = ["nominal"] + [c for c in dict.fromkeys(conditions or ()) if c != "nominal"]
@@ -474,9 +507,11 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
             raise ConfigError(f"--conditions: {c!r}: allowed {', '.join(CONDITIONS)} or all")
     if boluses != "auto" and (int(boluses) < 1):
         raise ConfigError(f"--boluses = {boluses}: allowed 'auto' or ≥ 1")
-    chunk = default_chunk(episodes) if chunk is None else chunk
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
         raise ConfigError(f"--chunk = {chunk!r}: allowed an integer ≥ 1 (seeds per task)")
+    fewer = resolve_episodes(episodes, controllers, episodes_for)
+    cell_chunk = chunk
+    chunk = default_chunk(episodes) if chunk is None else chunk
     csets = controller_settings or {}
     sovs = scenario_overrides or {}
     seeds = evaluation_seeds(episodes, seed)
@@ -498,9 +533,15 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                                              "design": {}})
             entry["design"][s] = desc["design"]
     nbol = {s: boluses_for(s, boluses, sovs.get(s)) for s in scenarios}
-    specs = episode_specs(scenarios, controllers, conditions, seeds, chunk=chunk, boluses=nbol,
+    specs = episode_specs(scenarios, controllers, conditions, seeds, chunk=cell_chunk, boluses=nbol,
                           scenario_overrides=sovs, controller_settings=csets, max_steps=max_steps,
-                          applicable=applicable)
+                          applicable=applicable, episodes_by_controller=fewer)
+    if log is not None:       # the plan, once the input is valid
+        how = (f"a process pool of {jobs}" if jobs else f"Dask ({workers} local workers)" if workers
+               else "a Dask cluster" if (scheduler or client) else "serially, in this process")
+        log(f"mrinav bench controllers: {len(scenarios)} rungs ({', '.join(scenarios)}) x {len(controllers)} "
+            f"controllers, {episodes} seeds per rung" + "".join(f"; {c}: the first {k}" for c, k in fewer.items())
+            + f"; {len(specs)} tasks on {how}")
     runner = {"serial": True} if not (jobs or workers or scheduler or client) else {
         k: v for k, v in (("jobs", jobs), ("workers", workers), ("scheduler", scheduler), ("client", client))
         if v is not None}
@@ -551,6 +592,9 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
                      f"tuning/training seeds < {EVAL_SEED_BASE}; paired: the same seeds for every controller "
                      f"and every condition", "episodes": episodes, "max_steps": max_steps, "workers": workers,
                      "jobs": jobs, "scheduler": scheduler, "chunk": chunk,
+                     "episodes_by_controller": {c: fewer.get(c, episodes) for c in controllers},
+                     "fewer_episodes": {c: f"{k} of the rung's {episodes} seeds (the first {k}: paired with the "
+                                           f"others on those)" for c, k in fewer.items()},
                      "boluses": {s: nbol[s] for s in scenarios}, "conditions": conditions,
                      "condition_text": {k: _condition_text(k) for k in conditions},
                      "mrinav_version": _provenance()["mrinav"],
@@ -807,6 +851,7 @@ def _default_controllers(names: list[str]) -> list[str]:
 __all__ = ["KIND", "KIND_VERSION", "EVAL_SEED_BASE", "BOLUS_TRAIN", "DEFAULT_SCENARIOS", "Z95", "EpisodeTask",
            "BenchTaskError", "benchmark", "aggregate", "robustness", "paired_tests", "rl_aggregates", "PRIVILEGED_TEXT",
            "scenario_summary", "validate", "default_chunk", "controller_seed", "CONTROLLER_SEED_STREAM",
+           "DEFAULT_EPISODES", "SLOW_EPISODES", "default_controllers", "resolve_episodes",
            "episode_specs", "expand_controllers", "validate_episode_task", "run_episode_task", "run_episode",
            "run_train", "evaluation_seeds", "boluses_for", "heat_carries_over", "wilson_interval", "markdown_table",
            "robustness_table", "short_name", "plot_success", "plot_decision_times", "plot_robustness",

@@ -13,8 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-from mrinav.bench.controllers import (BOLUS_TRAIN, DEFAULT_SCENARIOS, EVAL_SEED_BASE, BenchTaskError, benchmark,
-                                      controller_catalog)
+from mrinav.bench.controllers import (BOLUS_TRAIN, DEFAULT_EPISODES, DEFAULT_SCENARIOS, EVAL_SEED_BASE,
+                                      SLOW_EPISODES, BenchTaskError, benchmark, controller_catalog)
 from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
                                              plot_success, robustness_table)
 from mrinav.config import ConfigError
@@ -58,12 +58,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "path (importable in every worker: installed or on PYTHONPATH); rl:PATH a policy "
                         "trained by `mrinav train` (a zip, a run directory or a shipped name; SB3 zips are pickles: "
                         "give only files you trust), rl:shipped every shipped policy")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per rung and controller")
+    p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                   help="episodes (bolus trains on heat rungs) per rung and controller")
+    p.add_argument("--episodes-for", nargs="+", default=None, metavar="NAME=K",
+                   help="controllers that run only the first K of the rung's seeds (still paired on those); "
+                        "default: " + ", ".join(f"{k}={v}" for k, v in SLOW_EPISODES.items())
+                        + " (slow solvers); 'none': every controller runs --episodes")
     p.add_argument("--seed", type=int, default=0, help=f"S: evaluation seeds are {EVAL_SEED_BASE} + S + i")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
                    help="run the episodes on the sweep engine's local process pool of N processes "
-                        "(without --jobs, --workers or --scheduler: serially, in this process)")
+                        "(default: one per core, os.cpu_count())")
+    g.add_argument("--serial", action="store_true",
+                   help="run the episodes serially, in this process (no pool)")
     g.add_argument("--workers", type=int, default=None, metavar="N",
                    help="run the episodes on a local Dask cluster of N single-threaded worker processes "
                         "(the sweep extra)")
@@ -136,6 +143,25 @@ def run(args) -> int:
             raise ConfigError(f"--{name} = {val}: allowed an integer in [1, 4096]")
     if args.max_steps is not None and args.max_steps < 1:
         raise ConfigError(f"--max-steps = {args.max_steps}: allowed ≥ 1")
+    episodes_for = None
+    if args.episodes_for:
+        items = _names(args.episodes_for)
+        if items == ["none"]:
+            episodes_for = {}
+        else:
+            episodes_for = {}
+            for it in items:
+                name, sep, k = it.rpartition("=")
+                try:
+                    episodes_for[name] = int(k)
+                except ValueError:
+                    name, sep = "", ""
+                if not sep or not name or episodes_for.get(name, 0) < 1:
+                    raise ConfigError(f"--episodes-for {it!r}: allowed NAME=K with K an integer ≥ 1, or none")
+    jobs = args.jobs
+    if not (jobs or args.workers or args.scheduler or args.serial):
+        import os
+        jobs = os.cpu_count() or 1
     conditions = _names(args.conditions)
     if "all" in conditions:
         from mrinav.envs.mismatch import CONDITIONS
@@ -151,7 +177,7 @@ def run(args) -> int:
 
     try:
         report, times = benchmark(scenarios, controllers, args.episodes, args.seed, workers=args.workers,
-                                  jobs=args.jobs, scheduler=args.scheduler, chunk=args.chunk,
+                                  jobs=jobs, scheduler=args.scheduler, chunk=args.chunk, episodes_for=episodes_for,
                                   sweep_dir=args.sweep_dir, max_steps=args.max_steps,
                                   progress=not args.no_progress, controller_settings=settings,
                                   conditions=conditions, boluses=boluses, log=log)
