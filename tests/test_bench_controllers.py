@@ -337,5 +337,6 @@ def test_fewer_episodes_for_a_controller_stay_paired():
     assert rep["protocol"]["episodes_by_controller"] == {"zero": 4, "push": 2}
     pair = rep["paired"][0]
     assert pair["pairs"] == 2                    # the seeds both ran
+    assert pair["best_non_privileged"] == "zero"   # push ran fewer seeds: not the reference
     with pytest.raises(bc.ConfigError if hasattr(bc, "ConfigError") else Exception, match="episodes-for"):
         bc.benchmark(["phantom"], ["push"], 4, 0, progress=False, episodes_for={"push": 0})

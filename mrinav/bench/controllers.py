@@ -35,7 +35,8 @@ exact sign (McNemar) test (:func:`mrinav.stats.paired_outcomes`), Holm's adjustm
 cell's pairs (``p_holm``), and on bolus-train rungs the same test clustered by train
 (``trains``: trains where one controller won more boluses than the other;
 :func:`mrinav.stats.cluster_sign_test`). ``best_non_privileged`` names the cell's best
-non-privileged controller (highest success rate; the first in table order on ties) and each
+non-privileged controller (highest success rate among those that ran every seed of the
+cell; the first in table order on ties) and each
 row says whether it involves it (``vs_best``), so the comparison against the best is a filter.
 
 **Controllers' seeds.** The controller is reset with a seed of its own
@@ -739,7 +740,8 @@ def paired_tests(report: dict) -> list[dict]:
         cells.setdefault((r["scenario"], r["condition"]), []).append(r)
     rows: list[dict] = []
     for (s, k), rs in cells.items():
-        free = [r for r in rs if not r["privileged"]]
+        full = max(r["episodes"] for r in rs)      # a controller on fewer seeds is not the reference
+        free = [r for r in rs if not r["privileged"] and r["episodes"] == full]
         best = max(free, key=lambda r: r["success_rate"])["controller"] if free else None   # first on ties
         trains = any(r["episodes"] > r["trains"] for r in rs)
         cell_rows = []

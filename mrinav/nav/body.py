@@ -224,7 +224,8 @@ def crossing_bound(b: Body, tree, flow, scanner, route: list[int], *, start_axia
     reachable if the body is on the target side (the divider plane of
     :func:`mrinav.nav.vessels.divider_geometry`) when it reaches the junction. Pushing at full
     toward the target side from the true start is the best a controller can do for this
-    crossing (up to the axial speed along the path), so the share is an upper bound; the
+    crossing (up to the axial speed along the path), so the share approximates an upper
+    bound (within the simplifications below, not a strict one); the
     zero command's share (``chance``) is the lower reference. Not modelled: the flow's
     pulsation (mean flow), the Faxén correction and the imaging latency (the controller is
     granted the true start). Later junctions: the same push from anywhere in the child's
