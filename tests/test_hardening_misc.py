@@ -102,3 +102,19 @@ def test_the_aggregate_env_announces_its_first_compile(monkeypatch, capsys):
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mrinav: compiling")]
     assert lines == [f"mrinav: compiling the aggregation loop (first use, ~{jit.AGGREGATE_COMPILE_SECONDS} s; "
                      "cached on disk afterwards)"]
+
+
+def test_the_v1_ids_announce_their_first_compile(monkeypatch, capsys):
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+
+    monkeypatch.setattr(jit, "_ANNOUNCED", set())
+    monkeypatch.setattr(jit, "will_compile", lambda kernel, sig: True)   # as with an empty cache
+    env = gym.make("mrinav/Navigate-v1")
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    env.close()
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mrinav: compiling")]
+    assert "mrinav: compiling the v1 motion kernels (Navigate-*-v1) (first use, ~100 s; cached on disk afterwards)" \
+        in lines
