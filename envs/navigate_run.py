@@ -76,18 +76,22 @@ def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = Non
 
 
 def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, scanner: str | None = None,
-                max_steps: int | None = None, frames: int = 60, progress: bool = True, body=None) -> dict:
+                max_steps: int | None = None, frames: int = 60, progress: bool = True, body=None,
+                fluid=None) -> dict:
     """Run one episode; write ``episode.png``, ``episode.gif`` and ``summary.json`` into ``out``.
 
     ``body``: a preset name, a :class:`mrinav.nav.body.Body` or a dict replacing the scenario's
-    body (e.g. from :func:`mrinav.nav.bridge.bodies_from_run`). Returns the summary dict.
+    body (e.g. from :func:`mrinav.nav.bridge.bodies_from_run`); ``fluid``: the carrier
+    (:func:`mrinav.fluids.fluid`; default whole blood). Returns the summary dict.
     """
     from .scenarios import make_scenario
 
-    scn = make_scenario(scenario, scanner=scanner, body=body)   # validates before anything is written
+    scn = make_scenario(scenario, scanner=scanner, body=body, fluid=fluid)   # validates before anything is written
     summary, hist, target = play_episode(scn, policy, seed=seed, max_steps=max_steps, progress=progress,
                                          desc=f"{scenario}/{policy}")
     summary["scenario"] = scenario
+    summary["fluid"] = {"name": scn.fluid.name, "viscosity_pa_s": scn.fluid.viscosity,
+                        "density_kg_m3": scn.fluid.density}
     write_episode(scn, hist, target, out, frames=frames)
     from mrinav.io import atomic_write_json
     atomic_write_json(Path(out) / "summary.json", summary)

@@ -117,3 +117,22 @@ def test_env_in_water_differs_from_blood_and_is_deterministic():
     assert np.array_equal(b, c)
     assert not np.array_equal(a, b)
     assert math.isfinite(float(np.abs(b).max()))
+
+
+def test_navigate_cli_takes_a_fluid(tmp_path, capsys):
+    import json
+
+    from mrinav.cli import main
+
+    out = tmp_path / "water"
+    assert main(["navigate", "--out", str(out), "--no-progress", "--frames", "2", "--max-steps", "5",
+                 "--fluid", '{"name": "glycerol_water", "mass_fraction": 0.5, "temperature": "20 degC"}']) == 0
+    fl = json.loads((out / "summary.json").read_text())["fluid"]
+    assert fl["name"] == "glycerol_water_0.5"
+    assert fl["viscosity_pa_s"] == pytest.approx(fluids.glycerol_water_viscosity(0.5), rel=1e-12)
+    for bad in ("honey", "{not json"):
+        target = tmp_path / f"bad{len(bad)}"
+        assert main(["navigate", "--out", str(target), "--no-progress", "--fluid", bad]) == 2
+        assert not target.exists()
+        err = capsys.readouterr().err.strip()
+        assert "fluid" in err and "\n" not in err

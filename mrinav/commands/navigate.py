@@ -26,6 +26,10 @@ def register(sub) -> None:
     g.add_argument("--body-from", default=None, metavar="RUN_DIR",
                    help="use the largest agglomerate of a `mrinav simulate` run (its trajectory.npz; RPY drag, "
                         "anisotropic about the run's B0)")
+    p.add_argument("--fluid", default=None,
+                   help="carrier fluid: blood (default), plasma, water (20 °C), or a JSON dict such as "
+                        "'{\"name\": \"glycerol_water\", \"mass_fraction\": 0.6, \"temperature\": \"20 degC\"}' "
+                        "(mrinav.fluids.fluid)")
     p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: the scenario's)")
     p.add_argument("--frames", type=int, default=60, help="largest number of GIF frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -50,11 +54,20 @@ def run(args) -> int:
         body = bodies_from_run(args.body_from)[0]
         print(f"body: {body.name}, a_h = {body.hydrodynamic_radius:.3g} m, drag factors along / across B0 "
               f"{body.drag_along_field:.3f} / {body.drag_across_field:.3f}")
-    make_scenario(args.scenario, scanner=args.scanner, body=body)   # validates before anything is written
+    fluid = args.fluid
+    if fluid is not None and fluid.lstrip().startswith("{"):
+        import json
+
+        try:
+            fluid = json.loads(fluid)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"--fluid {args.fluid!r}: not a JSON dict ({e.msg})") from None
+    make_scenario(args.scenario, scanner=args.scanner, body=body, fluid=fluid)   # validates before anything is written
     run_dir = claim_run_dir(args.out, "navigate", overwrite=args.overwrite)
     run_dir.start()
     summary = run_episode(args.scenario, args.policy, args.out, seed=args.seed, scanner=args.scanner,
-                          max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress, body=body)
+                          max_steps=args.max_steps, frames=args.frames, progress=not args.no_progress, body=body,
+                          fluid=fluid)
     run_dir.finish()
     print(f"{args.scenario} / {args.policy}: success={summary['success']} steps={summary['steps']} "
           f"t={summary['sim_time_s']:.2f} s final_segment={summary['final_segment']} "
