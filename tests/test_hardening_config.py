@@ -136,11 +136,9 @@ _values = st.one_of(
     st.dictionaries(st.text(max_size=5), st.integers(), max_size=2))
 
 
-@pytest.mark.parametrize("cls", DEFAULTED, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", [c for c in DEFAULTED if c.model_fields], ids=lambda c: c.__name__)
 def test_property_any_field_value_loads_or_is_one_config_error_line(cls):
     fields = sorted(cls.model_fields)
-    if not fields:
-        pytest.skip("no fields")
 
     @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
     @given(name=st.sampled_from(fields + ["no_such_field"]), value=_values)
