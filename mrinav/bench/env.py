@@ -13,6 +13,11 @@ Throughput, all measured in one run with the same loop (``step`` with precompute
 Reduced body against the simulator: ``reduced_body`` (one composite sphere,
 :func:`mrinav.bench.reduced.compare_reduced_body`) and ``reduced_agglomerate`` (a list, one
 entry per multi-sphere shape, :func:`mrinav.bench.reduced.compare_reduced_agglomerate`).
+
+``--convergence``: the v1 body motion's outcome convergence against its tolerance instead
+(:mod:`mrinav.bench.convergence`: every v1 task id × controller × paired seed at several
+tolerances against a 100× tighter reference, on the sweep engine's process pool; JSON and a
+figure next to it).
 """
 
 from __future__ import annotations
@@ -37,15 +42,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "mrinav/Navigate-v1,mrinav/Navigate-tree_lookahead-v1); each timed single and vector")
     p.add_argument("--convergence", action="store_true",
                    help="the v1 convergence study instead of the throughput (mrinav.bench.convergence)")
-    p.add_argument("--tasks", default="phantom,tree3d,artery_clinical,arteriole_bead,bifurcation_heat,tree_lookahead,"
-                                      "phantom_swarm",
-                   help="--convergence: scenarios whose v1 ids are studied")
-    p.add_argument("--controllers", default="zero,push,nmpc", help="--convergence: controllers")
+    p.add_argument("--tasks", default=None,
+                   help="--convergence: scenarios (or their v1 ids) studied, comma-separated (default: every v1 "
+                        "task id, mrinav._registration.task_ids(1))")
+    p.add_argument("--controllers", default="zero,push,nmpc,ppo",
+                   help="--convergence: controllers (ppo: the shipped PPO policy of the task, where one exists)")
     p.add_argument("--tolerances", default="1e-2,1e-3,1e-4", help="--convergence: studied tolerances")
     p.add_argument("--reference", type=float, default=None,
                    help="--convergence: reference tolerance (default: 100x tighter than the tightest studied)")
     p.add_argument("--seeds", type=int, default=400, help="--convergence: paired seeds per task and controller")
-    p.add_argument("--nmpc-seeds", type=int, default=None, help="--convergence: seeds for nmpc (default --seeds)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="--convergence: S, the seeds are 10000 + S + i (the evaluation seeds; training < 10000)")
+    p.add_argument("--nmpc-seeds", type=int, default=None,
+                   help="--convergence: seeds for nmpc (the first K of --seeds; default --seeds)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="--convergence: time limit in cycles (default: each task's own)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                   help="--convergence: the sweep engine's process pool of N processes (default: one per usable CPU)")
+    g.add_argument("--serial", action="store_true", help="--convergence: run in this process (no pool)")
+    p.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="--convergence: seeds per task of the sweep engine (default 25)")
+    p.add_argument("--sweep-dir", default=None, metavar="DIR",
+                   help="--convergence: keep the task folders in DIR (a rerun reuses finished tasks); default: a "
+                        "temporary folder")
+    p.add_argument("--no-progress", action="store_true", help="--convergence: no progress bar")
     p.add_argument("--figure", default=None, help="--convergence: figure path (default: next to --json, .png)")
 
 
@@ -194,36 +215,83 @@ def run(args) -> int:
 
 
 def _run_convergence(args) -> int:
+    import sys
     from pathlib import Path
 
-    from mrinav._registration import NO_V1, TASK_STEPS
-    from mrinav.bench.convergence import plot, study
+    from mrinav._registration import NO_V1, TASK_STEPS, task_ids
+    from mrinav.bench.convergence import CHUNK, plot, study
     from mrinav.config import ConfigError
-    from mrinav.io import atomic_write_json
+    from mrinav.controllers import get_factory
+    from mrinav.io import atomic_write_json, check_out_path
     from mrinav.nav.dynamics_v1 import TOLERANCE_RANGE
+    from mrinav.sweep.engine import default_jobs
 
-    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
-    bad = [t for t in tasks if t not in TASK_STEPS or t in NO_V1]
-    if bad:
-        raise ConfigError(f"--tasks: {bad[0]!r} has no v1 id; allowed "
-                          f"{', '.join(t for t in TASK_STEPS if t not in NO_V1)}")
+    allowed = [t for t in TASK_STEPS if t not in NO_V1]
+    if args.tasks is None:
+        tasks = [t[len("mrinav/Navigate-"):-len("-v1")] for t in task_ids(1)]
+    else:
+        tasks = []
+        for t in (x.strip() for x in args.tasks.split(",") if x.strip()):
+            if t.startswith("mrinav/Navigate-") and t.endswith("-v1"):
+                t = t[len("mrinav/Navigate-"):-len("-v1")]
+            tasks.append(t)
+    bad = [t for t in tasks if t not in allowed]
+    if bad or not tasks:
+        raise ConfigError(f"--tasks: {bad[0] if bad else args.tasks!r} has no v1 id; allowed {', '.join(allowed)}")
     try:
         tols = tuple(float(x) for x in args.tolerances.split(",") if x.strip())
     except ValueError:
         raise ConfigError(f"--tolerances = {args.tolerances!r}: allowed comma-separated numbers") from None
     lo, hi = TOLERANCE_RANGE
+    if not tols:
+        raise ConfigError(f"--tolerances = {args.tolerances!r}: allowed comma-separated numbers in [{lo:g}, {hi:g}]")
     ref = min(tols) / 100.0 if args.reference is None else args.reference
-    if not tols or any(not lo <= t <= hi for t in (*tols, ref)):
+    if any(not lo <= t <= hi for t in (*tols, ref)):
         raise ConfigError(f"--tolerances / --reference: allowed range [{lo:g}, {hi:g}] (reference {ref:g})")
+    if ref >= min(tols):
+        raise ConfigError(f"--reference = {ref:g}: allowed below the tightest studied tolerance {min(tols):g}")
     if args.seeds < 1:
         raise ConfigError(f"--seeds = {args.seeds}: allowed ≥ 1")
-    ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    by = {"nmpc": args.nmpc_seeds} if args.nmpc_seeds is not None else None
-    res = study(tasks, ctrls, tols, args.seeds, reference=ref, seeds_by_controller=by)
+    if args.seed < 0:
+        raise ConfigError(f"--seed = {args.seed}: allowed ≥ 0 (seeds are 10000 + seed + i)")
+    if args.nmpc_seeds is not None and args.nmpc_seeds < 1:
+        raise ConfigError(f"--nmpc-seeds = {args.nmpc_seeds}: allowed ≥ 1")
+    if args.max_steps is not None and not 1 <= args.max_steps <= 1_000_000:
+        raise ConfigError(f"--max-steps = {args.max_steps}: allowed an integer in [1, 1000000]")
+    for name in ("jobs", "chunk"):
+        val = getattr(args, name)
+        if val is not None and not 1 <= val <= 4096:
+            raise ConfigError(f"--{name} = {val}: allowed an integer in [1, 4096]")
+    ctrls = tuple(dict.fromkeys(c.strip() for c in args.controllers.split(",") if c.strip()))
+    if not ctrls:
+        raise ConfigError("--controllers: at least one controller")
+    for c in ctrls:
+        if c != "ppo":
+            get_factory(c)          # an unknown name: one line naming the registered ones
+    out = Path(args.json).expanduser()
+    if out.is_dir():
+        raise ConfigError(f"--json {args.json}: is a folder; give the output file, e.g. {args.json}/conv.json")
+    check_out_path(out.parent, "--json")
+    by = {"nmpc": min(args.nmpc_seeds, args.seeds)} if args.nmpc_seeds is not None else None
+    jobs = None if args.serial else (args.jobs or default_jobs())
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    res = study(tasks, ctrls, tols, args.seeds, seed0=10_000 + args.seed, reference=ref, seeds_by_controller=by,
+                jobs=jobs, chunk=args.chunk or CHUNK, max_steps=args.max_steps, sweep_dir=args.sweep_dir,
+                bar=not args.no_progress, log=log)
     res["command"] = {k: getattr(args, k) for k in ("tasks", "controllers", "tolerances", "reference", "seeds",
-                                                     "nmpc_seeds")}
-    atomic_write_json(args.json, res)
-    fig = args.figure or str(Path(args.json).with_suffix(".png"))
+                                                     "seed", "nmpc_seeds", "max_steps", "jobs", "serial", "chunk",
+                                                     "sweep_dir")}
+    res["command"]["tasks"] = ",".join(tasks)
+    atomic_write_json(str(out), res)
+    fig = args.figure or str(out.with_suffix(".png"))
     plot(res, fig)
-    print(f"wrote {args.json} and {fig}")
+    ch = res["choice"]
+    verdict = (f"{ch['tolerance']:g}" if ch["tolerance"] is not None else
+               f"undecided (no row for {', '.join(ch['missing'])})" if ch["missing"] else
+               "none of the studied tolerances")
+    print(f"default-tolerance rule: {ch['rule']}: {verdict}")
+    print(f"wrote {out} and {fig}")
     return 0

@@ -56,8 +56,9 @@ __all__ = ["TaskKind", "register_task_kind", "get_kind", "kind_names", "KIND_MOD
 #: Modules that register task kinds when imported (imported on the first look-up):
 #: ``simulate``, ``steerability``, ``navigate`` and ``train`` (:mod:`mrinav.sweep.kinds`),
 #: ``bench_controllers`` (the controller benchmark's episodes, :mod:`mrinav.bench.controllers`),
-#: ``aggregation`` (the size and break-up studies, :mod:`mrinav.aggregation`).
-KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.bench.controllers"]
+#: ``aggregation`` (the size and break-up studies, :mod:`mrinav.aggregation`),
+#: ``bench_convergence`` (the v1 convergence study's seeds, :mod:`mrinav.bench.convergence`).
+KIND_MODULES: list[str] = ["mrinav.sweep.kinds", "mrinav.bench.controllers", "mrinav.bench.convergence"]
 
 RunFn = Callable[[dict, "int | None", Any], dict]
 ValidateFn = Callable[[dict], dict]
