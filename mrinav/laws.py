@@ -840,3 +840,292 @@ def chain_break_pieces(n):
     (:data:`CHAIN_BREAK_FRACTION`: the middle bond; integer arithmetic)."""
     first = n // 2
     return first, n - first
+
+
+# =======================================================================================
+# Magnetic field sources next to the scanner and a sphere at a plane wall — section owned
+# by the gradient sources (mrinav.nav.sources) and the bead-on-a-wall plant
+# (mrinav.nav.bead_wall); docs/physics.md §7 and §8. Same rules as above: arithmetic and
+# np.sqrt/np.log/np.exp/np.abs/np.maximum/np.minimum only, no branch on a value, loops of
+# a fixed count.
+# =======================================================================================
+
+#: Iterations of Bulirsch's algorithm in :func:`cel`: it converges quadratically (as the
+#: arithmetic–geometric mean), to round-off within 6–10 iterations for ``k_c`` down to 1e-16;
+#: the extra iterations leave the result unchanged (tested against quadrature).
+CEL_ITERATIONS = 12
+
+
+def cel(kc, p, c, s, iterations=CEL_ITERATIONS):
+    """Bulirsch's generalised complete elliptic integral ``C(k_c, p, c, s)`` [-].
+
+    ``C = ∫₀^{π/2} (c cos²φ + s sin²φ) / ((cos²φ + p sin²φ) √(cos²φ + k_c² sin²φ)) dφ``
+    (Bulirsch, Numer. Math. 13, 1969), evaluated by his AGM-type iteration for ``p > 0`` as
+    given by Derby & Olbert ("Cylindrical magnets and ideal solenoids", Am. J. Phys. 78, 229,
+    2010), with a fixed number of iterations so that it evaluates on arrays, in numba and on
+    casadi symbols. ``K(k) = C(k_c, 1, 1, 1)``, ``E(k) = C(k_c, 1, 1, k_c²)`` and
+    ``(K − E)/k² = C(k_c, 1, 0, 1)`` with ``k_c = √(1 − k²)``. Requires ``k_c ≠ 0``, ``p > 0``.
+    """
+    k = np.abs(kc)
+    pp = np.sqrt(p)
+    ss = s / pp
+    em = 1.0
+    f = c
+    cc = c + ss / pp
+    g = k / pp
+    ss = 2.0 * (ss + f * g)
+    pp = g + pp
+    em = k + em
+    kk = k
+    for _ in range(iterations):
+        k = 2.0 * np.sqrt(kk)
+        kk = k * em
+        f = cc
+        cc = cc + ss / pp
+        g = kk / pp
+        ss = 2.0 * (ss + f * g)
+        pp = g + pp
+        em = k + em
+    return 0.5 * PI * (ss + cc * em) / (em * (em + pp))
+
+
+def current_loop_field(rho, z, radius, current):
+    """Field ``(B_ρ, B_z)`` [T] of a circular loop of ``radius`` R [m] carrying ``current`` I
+    [A] (``N`` turns: pass ``N I``), at cylindrical coordinates ``ρ`` [m] (≥ 0) and ``z`` [m]
+    from its centre along its axis (the Biot–Savart law; e.g. Jackson, *Classical
+    Electrodynamics*, 3rd ed., §5.5), with ``Q² = (R + ρ)² + z²``, ``q² = (R − ρ)² + z²``,
+    ``k² = 4Rρ/Q²``::
+
+        B_z = μ0 I/(2π Q) [K + (R² − ρ² − z²)/q² E]
+        B_ρ = μ0 I z/(π Q) · R [E/q² − 2 D/Q²],   D = (K − E)/k²
+
+    The second line is the usual ``μ0 I z/(2π ρ Q) [−K + (R² + ρ² + z²)/q² E]`` with the
+    ``1/ρ`` divided out analytically, so it is regular on the axis (``B_ρ = 0`` there).
+    Singular on the wire (``ρ = R, z = 0``). Positive ``I`` circulates counter-clockwise
+    about +z (field +z at the centre, ``μ0 I/(2R)``).
+    """
+    qp2 = (radius + rho) * (radius + rho) + z * z
+    qm2 = (radius - rho) * (radius - rho) + z * z
+    kc = np.sqrt(qm2 / qp2)
+    kk = cel(kc, 1.0, 1.0, 1.0)
+    ee = cel(kc, 1.0, 1.0, kc * kc)
+    dd = cel(kc, 1.0, 0.0, 1.0)
+    q = np.sqrt(qp2)
+    c = 2.0 * MU0_OVER_4PI * current          # μ0 I / (2π)
+    b_z = c / q * (kk + (radius * radius - rho * rho - z * z) / qm2 * ee)
+    b_rho = 2.0 * c * z / q * radius * (ee / qm2 - 2.0 * dd / qp2)
+    return b_rho, b_z
+
+
+def current_loop_axial_field(z, radius, current):
+    """On-axis field of a current loop ``B_z = μ0 I R² / (2 (R² + z²)^{3/2})`` [T]."""
+    r2 = radius * radius + z * z
+    return 2.0 * PI * MU0_OVER_4PI * current * radius * radius / (r2 * np.sqrt(r2))
+
+
+#: Half-separation over radius of a Maxwell (anti-Helmholtz) pair: √3/2, the spacing at
+#: which the third axial derivative of the gradient vanishes (Maxwell, *A Treatise on
+#: Electricity and Magnetism*, 1873, §715).
+MAXWELL_HALF_SPACING = 0.8660254037844386
+
+
+def maxwell_pair_field(rho, z, radius, half_separation, ampere_turns):
+    """Field ``(B_ρ, B_z)`` [T] of two coaxial loops of ``radius`` R [m] at ``z = ±h``
+    (``half_separation`` h [m]) carrying opposite currents, ``+N I`` at ``+h`` and ``−N I``
+    at ``−h`` (``ampere_turns`` N I [A]): zero field at the centre, a gradient
+    ``∂B_z/∂z > 0`` there (:func:`maxwell_pair_centre_gradient`). Exact (elliptic
+    integrals, :func:`current_loop_field`)."""
+    br_p, bz_p = current_loop_field(rho, z - half_separation, radius, ampere_turns)
+    br_m, bz_m = current_loop_field(rho, z + half_separation, radius, ampere_turns)
+    return br_p - br_m, bz_p - bz_m
+
+
+def maxwell_pair_centre_gradient(radius, half_separation, ampere_turns):
+    """Axial gradient at the centre of a Maxwell pair ``∂B_z/∂z = 3 μ0 N I R² h / (R² + h²)^{5/2}``
+    [T/m] (the derivative of :func:`current_loop_axial_field` at ``z = ∓h``, twice); at
+    ``h = (√3/2) R`` it is ``(48√3/49√7) μ0 N I / R² = 0.6413 μ0 N I / R²``. Near the centre
+    the field is linear, ``B ≈ G (−x/2, −y/2, z)``."""
+    r2 = radius * radius + half_separation * half_separation
+    return (3.0 * 4.0 * PI * MU0_OVER_4PI * ampere_turns * radius * radius * half_separation
+            / (r2 * r2 * np.sqrt(r2)))
+
+
+def cylinder_magnet_field(rho, z, radius, half_length, magnetization):
+    """Field ``(B_ρ, B_z)`` [T] of a cylinder of ``radius`` a [m] and length ``2b``
+    (``half_length`` b [m]) uniformly magnetised along its axis (``magnetization`` M [A/m];
+    remanence ``B_r = μ0 M``), at ``ρ ≥ 0``, ``z`` [m] from its centre — the field of an ideal
+    solenoid of surface current M (Derby & Olbert, Am. J. Phys. 78, 229, 2010, Eqs. 3–4;
+    Caciagli, Baars, Philipse & Kuipers, J. Magn. Magn. Mater. 456, 423, 2018), with
+    ``z± = z ± b``, ``α± = a/√(z±² + (ρ + a)²)``, ``β± = z± α±/a``, ``γ = (a − ρ)/(a + ρ)``,
+    ``k± = √((z±² + (a − ρ)²)/(z±² + (a + ρ)²))`` and :func:`cel`::
+
+        B_ρ = (μ0 M/π) [α₊ C(k₊, 1, 1, −1) − α₋ C(k₋, 1, 1, −1)]
+        B_z = (μ0 M/π) a/(a + ρ) [β₊ C(k₊, γ², 1, γ) − β₋ C(k₋, γ², 1, γ)]
+
+    Valid inside and outside; singular on the two rims. ``ρ = a`` exactly (``γ = 0``) is
+    outside the algorithm's ``p > 0``: callers evaluate there a relative 1e-9 off it
+    (:mod:`mrinav.nav.sources`). On the axis it is :func:`cylinder_magnet_axial_field`.
+    """
+    b0 = 4.0 * MU0_OVER_4PI * magnetization     # μ0 M / π
+    gam = (radius - rho) / (radius + rho)
+    zp = z + half_length
+    zm = z - half_length
+    dp = np.sqrt(zp * zp + (rho + radius) * (rho + radius))
+    dm = np.sqrt(zm * zm + (rho + radius) * (rho + radius))
+    kp = np.sqrt(zp * zp + (radius - rho) * (radius - rho)) / dp
+    km = np.sqrt(zm * zm + (radius - rho) * (radius - rho)) / dm
+    b_rho = b0 * radius * (cel(kp, 1.0, 1.0, -1.0) / dp - cel(km, 1.0, 1.0, -1.0) / dm)
+    b_z = b0 * radius / (radius + rho) * (zp / dp * cel(kp, gam * gam, 1.0, gam)
+                                          - zm / dm * cel(km, gam * gam, 1.0, gam))
+    return b_rho, b_z
+
+
+def cylinder_magnet_axial_field(z, radius, half_length, magnetization):
+    """On-axis field of an axially magnetised cylinder [T]:
+    ``B_z = (μ0 M/2) [(z + b)/√((z + b)² + a²) − (z − b)/√((z − b)² + a²)]`` (``z`` from its
+    centre; outside, ``z > b``, the familiar ``(B_r/2)[(d + L)/√((d + L)² + a²) − d/√(d² + a²)]``
+    with ``d = z − b`` the distance to the face and ``L = 2b``)."""
+    zp = z + half_length
+    zm = z - half_length
+    return (2.0 * PI * MU0_OVER_4PI * magnetization
+            * (zp / np.sqrt(zp * zp + radius * radius) - zm / np.sqrt(zm * zm + radius * radius)))
+
+
+def dipole_gradient_coeffs(r, m_rhat):
+    """Gradient ``G_ij = ∂B_i/∂x_j`` of a point dipole's field (:func:`dipole_field_coeffs`) at
+    distance ``r`` [m] (``m_rhat`` = m·r̂ [A·m²]) as coefficients of
+    ``G = c_d (m·r̂)(I − 5 r̂r̂ᵀ) + c_d (m r̂ᵀ + r̂ mᵀ)``: returns ``c_d = 3μ0/(4π r⁴)`` and
+    ``c_d (m·r̂)`` [T/(m·A·m²), T/m]. Symmetric and traceless. The field outside a uniformly
+    magnetised sphere is exactly that of the dipole ``m = M V`` at its centre."""
+    inv_r = 1.0 / r
+    c = 3.0 * MU0_OVER_4PI * inv_r * inv_r * inv_r * inv_r
+    return c, c * m_rhat
+
+
+def aligned_moment_force(moment_norm, field_norm, field_gradient_along):
+    """Force ``F = ∇(m·B) = (m·∇)B`` [N] on a moment that follows the local field
+    (``m = |m| B̂``, a superparamagnetic bead) in a curl-free field: ``(B̂·∇)B = ∇|B|``, so
+    ``F = |m| ∇|B|``. Pass ``field_gradient_along`` = ``Gᵀ B`` [T²/m] component-wise
+    (``G_ij = ∂B_i/∂x_j``); returns ``|m| (GᵀB)/|B|`` (a tiny floor keeps ``|B| = 0`` finite).
+    ``moment_norm`` from :func:`capped_linear_moment` (linear-then-saturated)."""
+    return moment_norm * field_gradient_along / np.maximum(field_norm, 1e-300)
+
+
+# ---------------------------------------------------------------------------------------
+# A sphere at a plane wall: Stokes resistance, gravity and buoyancy, contact
+# ---------------------------------------------------------------------------------------
+
+#: Terms of Brenner's series kept by default (:func:`brenner_normal_resistance`): for a gap
+#: ``h/a`` ≥ 1e-3 the truncated tail is below 1e-9 of the sum (tested against 4× the terms).
+BRENNER_TERMS = 400
+
+
+def brenner_normal_resistance(gap_ratio, terms=BRENNER_TERMS):
+    """Drag on a sphere moving normal to a plane wall over Stokes' ``6πηaU`` [-], exact in
+    Stokes flow (Brenner, Chem. Eng. Sci. 16, 242, 1961, Eq. 2.19):
+
+    ``λ = (4/3) sinh α Σ_{n≥1} n(n+1)/((2n − 1)(2n + 3)) [(2 sinh(2n+1)α + (2n+1) sinh 2α) /
+    (4 sinh²(n + ½)α − (2n+1)² sinh² α) − 1]``, ``cosh α = z/a = 1 + h/a``
+
+    (``gap_ratio`` = h/a, the surface gap over the radius, > 0). Each bracket is evaluated
+    divided through by ``e^{(2n+1)α}`` so that nothing overflows. λ → 1 + (9/8)(a/z) far
+    from the wall (Lorentz) and → a/h at contact (:func:`cox_brenner_normal_resistance`).
+    """
+    x = 1.0 + gap_ratio
+    alpha = np.log(x + np.sqrt(x * x - 1.0))
+    sh = np.sqrt(x * x - 1.0)                  # sinh α
+    sh2a = 2.0 * sh * x                        # sinh 2α
+    acc = 0.0
+    for k in range(terms):
+        n = k + 1.0
+        nn = 2.0 * n + 1.0
+        e1 = np.exp(-nn * alpha)
+        e2 = e1 * e1
+        den = 1.0 + e2 - 2.0 * e1 - nn * nn * sh * sh * e1
+        num_minus_den = -2.0 * e2 + nn * sh2a * e1 + 2.0 * e1 + nn * nn * sh * sh * e1
+        acc = acc + n * (n + 1.0) / ((2.0 * n - 1.0) * (2.0 * n + 3.0)) * num_minus_den / den
+    return 4.0 / 3.0 * sh * acc
+
+
+def cox_brenner_normal_resistance(gap_ratio):
+    """Small-gap asymptote of :func:`brenner_normal_resistance`,
+    ``λ ≈ (a/h)[1 + (1/5)(h/a) ln(a/h) + 0.971 (h/a)]`` [-] (Cox & Brenner, Chem. Eng. Sci.
+    22, 1753, 1967)."""
+    return (1.0 + 0.2 * gap_ratio * np.log(1.0 / gap_ratio) + 0.971 * gap_ratio) / gap_ratio
+
+
+def faxen_parallel_resistance(gap_ratio):
+    """Drag on a sphere translating parallel to a plane wall over ``6πηaU`` far from it [-]:
+    ``1 / (1 − (9/16)x + (1/8)x³ − (45/256)x⁴ − (1/16)x⁵)``, ``x = a/z = 1/(1 + h/a)``
+    (Faxén's reflection result, as quoted by Goldman, Cox & Brenner, Chem. Eng. Sci. 22,
+    637, 1967)."""
+    x = 1.0 / (1.0 + gap_ratio)
+    return 1.0 / (1.0 - 9.0 / 16.0 * x + x**3 / 8.0 - 45.0 / 256.0 * x**4 - x**5 / 16.0)
+
+
+#: Goldman, Cox & Brenner (1967) lubrication coefficients ``(c, d)`` of a sphere near a plane
+#: wall, ``f = c ln(h/a) + d`` per motion (the small-gap forms of their Part I, "Motion
+#: through a quiescent fluid"):
+#: force of translation, torque of translation, force of rotation, torque of rotation.
+#: Lorentz reciprocity ties the two couplings: 6 × (2/15, 0.2526) = 8 × (1/10, 0.1895).
+GCB_LUBRICATION = ((-8.0 / 15.0, 0.9588), (-1.0 / 10.0, 0.1895), (-2.0 / 15.0, 0.2526), (-2.0 / 5.0, 0.3817))
+
+
+#: Gap band ``(h/a)`` over which :func:`gcb_parallel_resistances` passes from the
+#: lubrication asymptotes to the far-field reflections.
+GCB_JOIN = (0.05, 0.5)
+
+
+def gcb_parallel_resistances(gap_ratio):
+    """Stokes resistance of a sphere moving parallel to a plane wall, normalised [-]:
+    ``(f_tt, f_rt, f_tr, f_rr)`` with (``v`` the velocity parallel to the wall, ``ω`` the
+    angular velocity about an axis parallel to it, ``n̂`` the wall normal into the fluid)
+
+        F = −6πηa [f_tt v − f_tr (a ω × n̂)]
+        T = −8πηa² [f_rr a ω − f_rt (n̂ × v)]
+
+    (``a ω × n̂ = v`` is rolling without slip on the wall). Small gaps ``h/a`` use the
+    lubrication asymptotes of Goldman, Cox & Brenner (1967), :data:`GCB_LUBRICATION`
+    (``f_tt = −(8/15) ln(h/a) + 0.9588`` …); far from the wall the reflection results
+    ``f_tt`` = :func:`faxen_parallel_resistance`, ``f_rr = 1 + (5/16)x³``, ``f_tr = (1/8)x⁴``,
+    ``f_rt = (3/32)x⁴`` (``x = a/z``). The two are joined by a quintic smoothstep in
+    ``ln(h/a)`` between ``h/a`` = :data:`GCB_JOIN` — an interpolation, not a result of either
+    paper: in the join (0.05 < h/a < 0.5) the values carry an error of order 10 %
+    (docs/physics.md §8). Both couplings are positive: a sphere translating near a wall turns
+    in the rolling sense, and one turning in the rolling sense is pushed forward.
+    """
+    lh = np.log(gap_ratio)
+    x = 1.0 / (1.0 + gap_ratio)
+    (c0, d0), (c1, d1), (c2, d2), (c3, d3) = GCB_LUBRICATION
+    lo, hi = np.log(GCB_JOIN[0]), np.log(GCB_JOIN[1])
+    u = np.minimum(np.maximum((lh - lo) / (hi - lo), 0.0), 1.0)
+    w = u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+    f_tt = (1.0 - w) * (c0 * lh + d0) + w * faxen_parallel_resistance(gap_ratio)
+    f_rt = (1.0 - w) * (c1 * lh + d1) + w * (3.0 / 32.0 * x**4)
+    f_tr = (1.0 - w) * (c2 * lh + d2) + w * (x**4 / 8.0)
+    f_rr = (1.0 - w) * (c3 * lh + d3) + w * (1.0 + 5.0 / 16.0 * x**3)
+    return f_tt, f_rt, f_tr, f_rr
+
+
+
+def rolling_acceleration(buoyant_weight_along, mass, added_mass, moment_of_inertia, radius):
+    """Acceleration [m/s²] of a sphere rolling without slip down a slope with no drag:
+    ``F_∥ / (m + m_a + I/a²)`` (``buoyant_weight_along`` F_∥ [N] the weight minus buoyancy
+    along the slope, ``mass`` m, ``added_mass`` m_a [kg], ``moment_of_inertia`` I [kg·m²],
+    ``radius`` a [m]). A solid sphere in vacuum: ``(5/7) g sin θ``."""
+    return buoyant_weight_along / (mass + added_mass + moment_of_inertia / (radius * radius))
+
+
+def sliding_acceleration(buoyant_weight_along, buoyant_weight_normal, friction, mass, added_mass):
+    """Acceleration [m/s²] of a sphere sliding down a slope (Coulomb friction ``μ``, no drag):
+    ``(F_∥ − μ F_⊥)/(m + m_a)``; in vacuum ``g (sin θ − μ cos θ)``."""
+    return (buoyant_weight_along - friction * buoyant_weight_normal) / (mass + added_mass)
+
+
+def rolling_friction_limit(mass, added_mass, moment_of_inertia, radius):
+    """Smallest Coulomb coefficient at which a sphere rolls down a slope without slipping,
+    as a multiple of ``tan θ`` [-]: ``μ ≥ tan θ · (I/a²)/(m + m_a + I/a²)`` (buoyancy, which
+    scales the along- and normal loads alike, cancels); a solid sphere in vacuum rolls for
+    ``μ ≥ (2/7) tan θ``, i.e. slides for ``tan θ > (7/2) μ``."""
+    inertia = moment_of_inertia / (radius * radius)
+    return inertia / (mass + added_mass + inertia)

@@ -1,0 +1,491 @@
+"""Magnetic gradient sources next to the MRI scanner: a static gradient, a Maxwell coil pair and
+a permanent magnet.
+
+The scanner (:mod:`mrinav.nav.scanner`) plays a commanded gradient in a tracking/propulsion
+cycle. The sources here are what in-vitro set-ups use instead: a gradient held constant (a
+gradient coil or an electromagnet driven by direct current — no duty cycle; imaging, if any,
+by a separate tracker), a Maxwell (anti-Helmholtz) pair of coils, and a permanent magnet (a
+uniformly magnetised sphere or an axially magnetised cylinder). Each is a validated record
+(:class:`StaticGradient`, :class:`MaxwellPair`, :class:`PermanentMagnet`) with the same
+methods:
+
+- ``field(points)`` — the flux density ``B`` [T] at ``points`` [..., 3] (m), including the
+  record's uniform ``bias_field`` (e.g. a scanner's B0 when a coil insert sits in the bore);
+- ``gradient(points)`` — the tensor ``G_ij = ∂B_i/∂x_j`` [T/m] [..., 3, 3] (symmetric and
+  traceless in the current-free region);
+- ``force(points, saturation_moment, moment_coefficient=None)`` — the force [N] on a
+  superparamagnetic bead whose moment follows the local field, ``F = ∇(m·B) = |m| ∇|B|``
+  (:func:`mrinav.laws.aligned_moment_force`), with ``|m|`` the linear-then-saturated moment
+  ``min(c |B|, m_sat)`` (:func:`mrinav.laws.capped_linear_moment`; ``moment_coefficient``
+  c [A·m²/T], None: always saturated);
+- ``params()`` — the :class:`SourceParams` record the compiled kernels read
+  (:func:`field_gradient` is the kernel, :func:`field_gradient_ref` its NumPy twin).
+
+The formulas are in :mod:`mrinav.laws` (:func:`~mrinav.laws.current_loop_field` — the exact
+loop field by Bulirsch's complete elliptic integral :func:`~mrinav.laws.cel` —,
+:func:`~mrinav.laws.maxwell_pair_field`, :func:`~mrinav.laws.cylinder_magnet_field` (Derby &
+Olbert 2010), :func:`~mrinav.laws.dipole_field_coeffs` for the sphere). The gradient of the
+loop and cylinder fields is their central difference with a step of 1e-5 of the source's
+size (truncation error ~ (step/distance)², below 1e-8 at a tenth of the size from the
+source); the static gradient, the linear Maxwell pair and the sphere have it in closed form.
+All quantities SI; docs/physics.md §7.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple
+
+import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from mrinav import laws
+from mrinav.config import ConfigError, Quantity, Record, load
+from mrinav.dem.model import scanner_gradient
+from mrinav.dem.scene import Vector
+from mrinav.jit import jit_law, njit
+
+#: Source kinds in :class:`SourceParams` (``kind``).
+STATIC, MAXWELL_EXACT, MAXWELL_LINEAR, SPHERE, CYLINDER = 0, 1, 2, 3, 4
+#: Central-difference step of the loop and cylinder gradients, in units of the source's size.
+GRADIENT_STEP = 1e-5
+#: A point closer than this (relative to the cylinder radius) to the cylinder's side line
+#: ``ρ = a`` is evaluated this far off it (the elliptic algorithm needs ``ρ ≠ a``; the field is
+#: continuous there outside the magnet).
+RIM_OFFSET = 1e-9
+
+
+class SourceParams(NamedTuple):
+    """A source as the compiled kernels read it (SI, floats; :meth:`StaticGradient.params` …)."""
+
+    kind: int               #: STATIC, MAXWELL_EXACT, MAXWELL_LINEAR, SPHERE or CYLINDER
+    centre: np.ndarray      #: [3] centre of the source [m]
+    axis: np.ndarray        #: [3] unit axis (coil axis, magnetisation direction) [-]
+    bias: np.ndarray        #: [3] uniform bias field [T]
+    tensor: np.ndarray      #: [3, 3] constant gradient tensor [T/m] (STATIC, MAXWELL_LINEAR)
+    size: float             #: coil or magnet radius [m]
+    half_length: float      #: half-separation (pair) or half-length (cylinder) [m]
+    strength: float         #: ampere-turns N I [A] (pair) or magnetisation M [A/m] (magnets)
+
+
+def _finite_vector(v, name: str, nonzero: bool = False):
+    arr = np.asarray(v, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {tuple(v)}")
+    if nonzero and float(np.linalg.norm(arr)) == 0.0:
+        raise ValueError(f"{name} must be a non-zero vector")
+    return v
+
+
+def _unit(v) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    return a / np.linalg.norm(a)
+
+
+class _Source(Record):
+    """Common fields and methods of the sources."""
+
+    centre: Vector = (0.0, 0.0, 0.0)
+    """Centre of the source [m] (coil pair midpoint, magnet centre, static-gradient origin)."""
+    axis: Vector = (0.0, 0.0, 1.0)
+    """Axis [-] (normalised): coil axis, magnetisation direction, or a static gradient's field
+    direction (the main field's, B0)."""
+    bias_field: Vector = (0.0, 0.0, 0.0)
+    """Uniform field added to the source's [T] (e.g. a scanner's B0 around a coil insert)."""
+    source: str = ""
+    """Where the numbers come from."""
+
+    @field_validator("centre", "bias_field")
+    @classmethod
+    def _finite(cls, v, info):
+        return _finite_vector(v, info.field_name)
+
+    @field_validator("axis")
+    @classmethod
+    def _axis(cls, v):
+        return _finite_vector(v, "axis", nonzero=True)
+
+    # -- the public NumPy interface ------------------------------------------------------
+    def field(self, points) -> np.ndarray:
+        """Flux density ``B`` [T] at ``points`` [..., 3] (m)."""
+        b, _ = field_gradient_ref(self.params(), self._points(points))
+        return b
+
+    def gradient(self, points) -> np.ndarray:
+        """Gradient tensor ``G_ij = ∂B_i/∂x_j`` [T/m] at ``points`` [..., 3] (m); [..., 3, 3]."""
+        _, g = field_gradient_ref(self.params(), self._points(points))
+        return g
+
+    def force(self, points, saturation_moment: float, moment_coefficient: float | None = None) -> np.ndarray:
+        """Force [N] on a bead whose moment follows the local field, at ``points`` [..., 3] (m).
+
+        ``saturation_moment`` ``M_s V_m`` [A·m²] (> 0); ``moment_coefficient`` c [A·m²/T] of the
+        linear range ``m = c B`` (:func:`mrinav.laws.induced_moment_coefficient`), None for a
+        bead saturated everywhere. ``F = |m| ∇|B|`` (module docstring).
+        """
+        ms = _positive(saturation_moment, "saturation_moment", "A·m²")
+        c = None if moment_coefficient is None else _positive(moment_coefficient, "moment_coefficient", "A·m²/T")
+        b, g = field_gradient_ref(self.params(), self._points(points))
+        return bead_force_ref(b, g, ms, c)
+
+    def _points(self, points) -> np.ndarray:
+        p = np.asarray(points, dtype=float)
+        if p.shape[-1:] != (3,):
+            raise ConfigError(f"points: expected an array [..., 3] of positions [m], got shape {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ConfigError("points: positions must be finite")
+        self._check_outside(p)
+        return p
+
+    def _check_outside(self, p: np.ndarray) -> None:
+        """Refuse points where the source's field is not defined (inside a magnet, on a coil)."""
+
+    def params(self) -> SourceParams:   # pragma: no cover - every source overrides it
+        raise NotImplementedError
+
+
+def _positive(v, name: str, unit: str) -> float:
+    if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0.0):
+        raise ConfigError(f"{name} = {v!r}: allowed range (0, inf) {unit}")
+    return float(v)
+
+
+class StaticGradient(_Source):
+    """A constant gradient: the field ``B(x) = B_bias + |B_a| â + G (x − x_c)`` with the
+    Maxwellian tensor ``G`` of a gradient coil set (:func:`mrinav.dem.model.scanner_gradient`:
+    ``∇(B·â) = gradient`` and the concomitant terms), held without a duty cycle. A gradient
+    coil driven by direct current, or the linear part of a Maxwell pair. The force on a
+    saturated bead along ``â`` is ``M_s V_m · gradient`` at the centre, exactly the scanner's
+    force at duty 1 (docs/physics.md §7). ``max_gradient`` bounds commanded gradients."""
+
+    gradient_vector: Vector = (0.0, 0.0, 0.0)
+    """The gradient ∇(B·â) of the field component along the axis [T/m] (the scanner's
+    channels G_x, G_y, G_z for an axis along z)."""
+    axial_field: Quantity = Field(0.0, ge=0.0, le=20.0)
+    """Field along the axis at the centre |B_a| [T] (a scanner's B0; 0 for a coil pair alone),
+    added to ``bias_field``."""
+    max_gradient: Quantity = Field(1.0, gt=0.0, le=100.0)
+    """Largest gradient per axis [T/m] a command may set (:meth:`commanded`)."""
+
+    @field_validator("gradient_vector")
+    @classmethod
+    def _grad(cls, v):
+        return _finite_vector(v, "gradient_vector")
+
+    @model_validator(mode="after")
+    def _within_max(self):
+        g = np.abs(np.asarray(self.gradient_vector, dtype=float))
+        if float(g.max()) > self.max_gradient:
+            raise ValueError(f"gradient_vector {tuple(self.gradient_vector)} T/m exceeds max_gradient = "
+                             f"{self.max_gradient:g} T/m on an axis")
+        return self
+
+    @property
+    def tensor(self) -> np.ndarray:
+        """The gradient tensor [3, 3] [T/m] (symmetric, traceless)."""
+        return scanner_gradient(self.gradient_vector, _unit(self.axis))
+
+    def commanded(self, action) -> "StaticGradient":
+        """The same source with the gradient ``a · max_gradient`` per axis for a normalised
+        command ``a ∈ [−1, 1]³`` (clipped), as the scanner maps actions."""
+        a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise ConfigError(f"action = {action!r}: expected 3 finite numbers in [-1, 1]")
+        return self.with_(gradient_vector=tuple(float(x) for x in a * self.max_gradient))
+
+    def params(self) -> SourceParams:
+        bias = np.asarray(self.bias_field, dtype=float) + self.axial_field * _unit(self.axis)
+        return SourceParams(STATIC, np.asarray(self.centre, dtype=float), _unit(self.axis), bias,
+                            np.ascontiguousarray(self.tensor), 0.0, 0.0, 0.0)
+
+
+class MaxwellPair(_Source):
+    """Two coaxial circular coils of ``turns`` turns carrying opposite currents (anti-Helmholtz):
+    zero field at the centre and an axial gradient ``∂B_z/∂z`` there
+    (:func:`mrinav.laws.maxwell_pair_centre_gradient`; ``0.6413 μ0 N I/R²`` at the Maxwell
+    spacing). ``model = "exact"`` evaluates the loops' exact field (elliptic integrals),
+    ``"linear"`` the linear field about the centre ``B = G (−x/2, −y/2, z)`` (local
+    coordinates, z along ``axis``). The coil at ``+h`` along ``axis`` carries ``+I``."""
+
+    radius: Quantity = Field(..., gt=0.0, le=10.0)
+    """Coil radius R [m]."""
+    half_separation: Quantity | None = Field(None, gt=0.0, le=10.0)
+    """Half the distance between the coils h [m]; None: the Maxwell spacing (√3/2) R."""
+    current: Quantity = Field(..., ge=-1e5, le=1e5)
+    """Current I [A] in each turn (sign: see the class docstring)."""
+    turns: int = Field(1, ge=1, le=1_000_000)
+    """Turns N per coil."""
+    model: Literal["exact", "linear"] = "exact"
+    """Field model: the exact loop field or its linearisation about the centre."""
+
+    @property
+    def spacing(self) -> float:
+        """Half-separation h [m] in use."""
+        return float(self.half_separation if self.half_separation is not None
+                     else laws.MAXWELL_HALF_SPACING * self.radius)
+
+    @property
+    def centre_gradient(self) -> float:
+        """Axial gradient ∂B_z/∂z at the centre [T/m] (closed form)."""
+        return float(laws.maxwell_pair_centre_gradient(self.radius, self.spacing, self.current * self.turns))
+
+    @classmethod
+    def for_gradient(cls, gradient: float, radius: float, turns: int = 1, **fields) -> "MaxwellPair":
+        """The pair at the Maxwell spacing whose centre gradient is ``gradient`` [T/m]."""
+        unit = float(laws.maxwell_pair_centre_gradient(radius, laws.MAXWELL_HALF_SPACING * radius, 1.0))
+        return load(cls, dict(radius=radius, current=float(gradient) / (unit * turns), turns=turns, **fields))
+
+    def _check_outside(self, p: np.ndarray) -> None:
+        if self.model == "linear":
+            return
+        local = _local(p, np.asarray(self.centre, dtype=float), _unit(self.axis))
+        for zc in (self.spacing, -self.spacing):
+            d = np.hypot(local[0] - self.radius, local[1] - zc)
+            if np.any(d < 1e-6 * self.radius):
+                i = int(np.argmin(d))
+                raise ConfigError(f"points: position {np.reshape(p, (-1, 3))[i].tolist()} m lies on a coil "
+                                  "winding (the field of a thin loop is singular there)")
+
+    def params(self) -> SourceParams:
+        axis = _unit(self.axis)
+        g = self.centre_gradient
+        tensor = g * (np.outer(axis, axis) - 0.5 * (np.eye(3) - np.outer(axis, axis)))
+        return SourceParams(MAXWELL_LINEAR if self.model == "linear" else MAXWELL_EXACT,
+                            np.asarray(self.centre, dtype=float), axis, np.asarray(self.bias_field, dtype=float),
+                            np.ascontiguousarray(tensor), float(self.radius), self.spacing,
+                            float(self.current * self.turns))
+
+
+class PermanentMagnet(_Source):
+    """A permanent magnet uniformly magnetised along ``axis``: a sphere (outside, exactly the
+    field of the dipole ``m = M V`` at its centre) or a cylinder of ``radius`` and ``length``
+    magnetised along its axis (Derby & Olbert 2010: :func:`mrinav.laws.cylinder_magnet_field`).
+    ``magnetization`` M = B_r/μ0 (sintered NdFeB grade N42: B_r ≈ 1.3 T, M ≈ 1.03e6 A/m;
+    vendor data sheets). The field is evaluated outside the magnet only."""
+
+    shape: Literal["sphere", "cylinder"] = "cylinder"
+    """Magnet shape."""
+    radius: Quantity = Field(..., gt=0.0, le=1.0)
+    """Sphere or cylinder radius [m]."""
+    length: Quantity | None = Field(None, gt=0.0, le=2.0)
+    """Cylinder length [m] (required for a cylinder, not allowed for a sphere)."""
+    magnetization: Quantity = Field(..., gt=0.0, le=2e6)
+    """Magnetisation M [A/m] (remanence B_r = μ0 M)."""
+
+    @model_validator(mode="after")
+    def _length(self):
+        if self.shape == "cylinder" and self.length is None:
+            raise ValueError("length: a cylinder needs its length [m]")
+        if self.shape == "sphere" and self.length is not None:
+            raise ValueError("length: a sphere has no length (give radius only)")
+        return self
+
+    @classmethod
+    def from_remanence(cls, remanence: float, **fields) -> "PermanentMagnet":
+        """The magnet of remanence ``B_r`` [T] (M = B_r/μ0)."""
+        return load(cls, dict(magnetization=float(remanence) / (4.0 * math.pi * laws.MU0_OVER_4PI), **fields))
+
+    @property
+    def moment(self) -> float:
+        """Total moment M V [A·m²] (the far field's dipole)."""
+        v = (4.0 / 3.0 * math.pi * self.radius**3 if self.shape == "sphere"
+             else math.pi * self.radius**2 * self.length)
+        return float(self.magnetization * v)
+
+    def _check_outside(self, p: np.ndarray) -> None:
+        local = _local(p, np.asarray(self.centre, dtype=float), _unit(self.axis))
+        if self.shape == "sphere":
+            inside = np.hypot(local[0], local[1]) <= self.radius
+        else:
+            inside = (local[0] <= self.radius) & (np.abs(local[1]) <= 0.5 * self.length)
+        if np.any(inside):
+            i = int(np.flatnonzero(np.reshape(inside, -1))[0])
+            raise ConfigError(f"points: position {np.reshape(p, (-1, 3))[i].tolist()} m is inside the magnet "
+                              "(the field is evaluated outside it only)")
+
+    def params(self) -> SourceParams:
+        half = 0.5 * float(self.length) if self.shape == "cylinder" else 0.0
+        return SourceParams(CYLINDER if self.shape == "cylinder" else SPHERE, np.asarray(self.centre, dtype=float),
+                            _unit(self.axis), np.asarray(self.bias_field, dtype=float), np.zeros((3, 3)),
+                            float(self.radius), half, float(self.magnetization))
+
+
+#: Source kinds by name for :func:`source`.
+SOURCES = {"static": StaticGradient, "maxwell_pair": MaxwellPair, "permanent_magnet": PermanentMagnet}
+
+
+def source(spec) -> StaticGradient | MaxwellPair | PermanentMagnet:
+    """A source from a record or a dict with ``kind`` (``static``, ``maxwell_pair``,
+    ``permanent_magnet``) and the record's fields; one-line :class:`ConfigError` otherwise."""
+    if isinstance(spec, (StaticGradient, MaxwellPair, PermanentMagnet)):
+        return spec
+    if not isinstance(spec, dict):
+        raise ConfigError(f"source = {spec!r}: expected a source record or a dict with 'kind' "
+                          f"({', '.join(SOURCES)})")
+    d = dict(spec)
+    kind = d.pop("kind", None)
+    if kind not in SOURCES:
+        raise ConfigError(f"source kind = {kind!r}: allowed {', '.join(SOURCES)}")
+    return load(SOURCES[kind], d)
+
+
+def _local(p: np.ndarray, centre: np.ndarray, axis: np.ndarray):
+    """(ρ, z) of points about a centre and unit axis."""
+    d = p - centre
+    z = d @ axis
+    r = d - z[..., None] * axis
+    return np.sqrt(np.sum(r * r, axis=-1)), z
+
+
+# ---------------------------------------------------------------------------------------
+# Field and gradient: NumPy reference
+# ---------------------------------------------------------------------------------------
+
+
+def _axisymmetric_ref(sp: SourceParams, p: np.ndarray) -> np.ndarray:
+    """Field [..., 3] of the loop-pair or cylinder source (without bias) at points ``p``."""
+    d = p - sp.centre
+    z = d @ sp.axis
+    rv = d - z[..., None] * sp.axis
+    rho = np.sqrt(np.sum(rv * rv, axis=-1))
+    safe = np.where(rho > 0.0, rho, 1.0)
+    rhat = np.where((rho > 0.0)[..., None], rv / safe[..., None], 0.0)
+    if sp.kind == MAXWELL_EXACT:
+        b_rho, b_z = laws.maxwell_pair_field(rho, z, sp.size, sp.half_length, sp.strength)
+    else:
+        near = np.abs(rho - sp.size) < RIM_OFFSET * sp.size
+        rho_e = np.where(near, sp.size * (1.0 + RIM_OFFSET), rho)
+        b_rho, b_z = laws.cylinder_magnet_field(rho_e, z, sp.size, sp.half_length, sp.strength)
+    return b_rho[..., None] * rhat + b_z[..., None] * sp.axis
+
+
+def field_gradient_ref(sp: SourceParams, points) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy reference of :func:`field_gradient`: ``(B [..., 3] T, G [..., 3, 3] T/m)`` at
+    ``points`` [..., 3] (m), ``G_ij = ∂B_i/∂x_j``."""
+    p = np.asarray(points, dtype=float)
+    shape = p.shape[:-1]
+    if sp.kind in (STATIC, MAXWELL_LINEAR):
+        b = sp.bias + (p - sp.centre) @ sp.tensor.T
+        return b, np.broadcast_to(sp.tensor, shape + (3, 3)).copy()
+    if sp.kind == SPHERE:
+        m = sp.strength * 4.0 / 3.0 * math.pi * sp.size**3 * sp.axis
+        d = p - sp.centre
+        r = np.sqrt(np.sum(d * d, axis=-1))
+        rh = d / r[..., None]
+        m_r = rh @ m
+        c_r, c_m = laws.dipole_field_coeffs(r, m_r)
+        b = sp.bias + c_r[..., None] * rh + c_m[..., None] * m
+        c, cm = laws.dipole_gradient_coeffs(r, m_r)
+        eye = np.eye(3)
+        rr = rh[..., :, None] * rh[..., None, :]
+        g = (cm[..., None, None] * (eye - 5.0 * rr)
+             + c[..., None, None] * (m[:, None] * rh[..., None, :] + rh[..., :, None] * m[None, :]))
+        return b, g
+    b = sp.bias + _axisymmetric_ref(sp, p)
+    h = GRADIENT_STEP * sp.size
+    g = np.empty(shape + (3, 3))
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        g[..., :, j] = (_axisymmetric_ref(sp, p + e) - _axisymmetric_ref(sp, p - e)) / (2.0 * h)
+    return b, g
+
+
+def bead_force_ref(b, g, saturation_moment: float, moment_coefficient: float | None) -> np.ndarray:
+    """Force [N] ``|m| ∇|B|`` from the field ``b`` [..., 3] and gradient ``g`` [..., 3, 3]
+    (NumPy; :func:`mrinav.laws.aligned_moment_force`)."""
+    bn = np.sqrt(np.sum(b * b, axis=-1))
+    m = (np.full_like(bn, saturation_moment) if moment_coefficient is None
+         else laws.capped_linear_moment(bn, moment_coefficient, saturation_moment))
+    gtb = np.einsum("...ij,...i->...j", g, b)
+    return laws.aligned_moment_force(m[..., None], bn[..., None], gtb)
+
+
+# ---------------------------------------------------------------------------------------
+# Field and gradient: compiled kernel
+# ---------------------------------------------------------------------------------------
+
+_loop = jit_law(laws.current_loop_field)
+_cyl = jit_law(laws.cylinder_magnet_field)
+_dip_field = jit_law(laws.dipole_field_coeffs)
+_dip_grad = jit_law(laws.dipole_gradient_coeffs)
+
+
+@njit
+def _axisym(sp, x0, x1, x2, out):
+    """Field of the loop-pair or cylinder source (no bias) at (x0, x1, x2) into ``out [3]``."""
+    d0, d1, d2 = x0 - sp.centre[0], x1 - sp.centre[1], x2 - sp.centre[2]
+    z = d0 * sp.axis[0] + d1 * sp.axis[1] + d2 * sp.axis[2]
+    r0, r1, r2 = d0 - z * sp.axis[0], d1 - z * sp.axis[1], d2 - z * sp.axis[2]
+    rho = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    if sp.kind == MAXWELL_EXACT:
+        bp_r, bp_z = _loop(rho, z - sp.half_length, sp.size, sp.strength)
+        bm_r, bm_z = _loop(rho, z + sp.half_length, sp.size, sp.strength)
+        b_rho, b_z = bp_r - bm_r, bp_z - bm_z
+    else:
+        rho_e = sp.size * (1.0 + RIM_OFFSET) if abs(rho - sp.size) < RIM_OFFSET * sp.size else rho
+        b_rho, b_z = _cyl(rho_e, z, sp.size, sp.half_length, sp.strength)
+    if rho > 0.0:
+        out[0] = b_rho * r0 / rho + b_z * sp.axis[0]
+        out[1] = b_rho * r1 / rho + b_z * sp.axis[1]
+        out[2] = b_rho * r2 / rho + b_z * sp.axis[2]
+    else:
+        out[0] = b_z * sp.axis[0]
+        out[1] = b_z * sp.axis[1]
+        out[2] = b_z * sp.axis[2]
+
+
+@njit
+def field_gradient(sp, x, b, g, scratch):
+    """Field ``b [3]`` [T] and gradient ``g [3, 3]`` [T/m] of source ``sp`` (:class:`SourceParams`)
+    at the point ``x [3]`` [m]; ``scratch [2, 3]``. The kernel of :func:`field_gradient_ref`."""
+    kind = sp.kind
+    if kind == STATIC or kind == MAXWELL_LINEAR:
+        for i in range(3):
+            acc = sp.bias[i]
+            for j in range(3):
+                acc += sp.tensor[i, j] * (x[j] - sp.centre[j])
+                g[i, j] = sp.tensor[i, j]
+            b[i] = acc
+        return
+    if kind == SPHERE:
+        ms = sp.strength * 4.0 / 3.0 * math.pi * sp.size * sp.size * sp.size
+        d0, d1, d2 = x[0] - sp.centre[0], x[1] - sp.centre[1], x[2] - sp.centre[2]
+        r = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        rh = (d0 / r, d1 / r, d2 / r)
+        m_r = ms * (rh[0] * sp.axis[0] + rh[1] * sp.axis[1] + rh[2] * sp.axis[2])
+        c_r, c_m = _dip_field(r, m_r)
+        c, cm = _dip_grad(r, m_r)
+        for i in range(3):
+            b[i] = sp.bias[i] + c_r * rh[i] + c_m * ms * sp.axis[i]
+            for j in range(3):
+                dij = 1.0 if i == j else 0.0
+                g[i, j] = cm * (dij - 5.0 * rh[i] * rh[j]) + c * ms * (sp.axis[i] * rh[j] + rh[i] * sp.axis[j])
+        return
+    _axisym(sp, x[0], x[1], x[2], b)
+    for i in range(3):
+        b[i] += sp.bias[i]
+    h = GRADIENT_STEP * sp.size
+    for j in range(3):
+        e0 = h if j == 0 else 0.0
+        e1 = h if j == 1 else 0.0
+        e2 = h if j == 2 else 0.0
+        _axisym(sp, x[0] + e0, x[1] + e1, x[2] + e2, scratch[0])
+        _axisym(sp, x[0] - e0, x[1] - e1, x[2] - e2, scratch[1])
+        for i in range(3):
+            g[i, j] = (scratch[0, i] - scratch[1, i]) / (2.0 * h)
+
+
+_capped = jit_law(laws.capped_linear_moment)
+_aligned = jit_law(laws.aligned_moment_force)
+
+
+@njit
+def bead_force(b, g, saturation_moment, moment_coefficient, out):
+    """Force ``out [3]`` [N] ``|m| ∇|B|`` from ``b [3]``, ``g [3, 3]`` (kernel of
+    :func:`bead_force_ref`; ``moment_coefficient`` ≤ 0: always saturated)."""
+    bn = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+    m = saturation_moment if moment_coefficient <= 0.0 else _capped(bn, moment_coefficient, saturation_moment)
+    for j in range(3):
+        gtb = g[0, j] * b[0] + g[1, j] * b[1] + g[2, j] * b[2]
+        out[j] = _aligned(m, bn, gtb)
