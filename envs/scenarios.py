@@ -54,6 +54,9 @@ class Scenario:
     def __post_init__(self):
         if self.gravity is None:
             self.gravity = default_gravity(self.tree.dim)
+        if self.tree.cross_section == "rectangular":
+            raise ConfigError("tree: cross_section 'rectangular': the navigation kernels assume round tubes or "
+                              "plane slits (use 'pipe' or 'channel'; the rectangular flow is in mrinav.nav.vessels)")
         a = max(b.hydrodynamic_radius for b in self.bodies)
         if a >= float(self.tree.radii.min()):
             raise ConfigError(f"body: hydrodynamic radius {a:g} m does not fit the narrowest vessel "

@@ -574,6 +574,29 @@ def poiseuille_conductance_rectangular(width, depth, length, viscosity, terms=RE
     return h**3 * w * rectangular_duct_shape_factor(w / h, terms) / (12.0 * viscosity * length)
 
 
+def rectangular_duct_flow_fraction(y_c, width, depth, terms=RECT_DUCT_TERMS):
+    """Share of the flow of a rectangular duct on the side ``y > y_c`` of a plane across its
+    width [-] (the flow divider of a micro-channel junction).
+
+    ``−w/2 ≤ y_c ≤ w/2`` [m] (``width`` w, ``depth`` h [m], as :func:`rectangular_duct_speed`).
+    The series of :func:`rectangular_duct_speed` integrated over ``y_c ≤ y ≤ w/2`` and the
+    depth: ``Σ n⁻⁴ [(w/2 − y_c) − (sinh(k w/2) − sinh(k y_c)) / (k cosh(k w/2))]``, ``k = nπ/h``,
+    over the same sum at ``y_c = −w/2`` (n odd). The hyperbolic ratios are written with
+    non-positive exponents so that no term overflows.
+    """
+    num = 0.0
+    den = 0.0
+    for k in range(terms):
+        n = 2.0 * k + 1.0
+        kk = n * PI / depth
+        e = np.exp(-kk * width)
+        tanh_half = (1.0 - e) / (1.0 + e)                                        # tanh(k w/2)
+        sinh_ratio = (np.exp(kk * y_c - 0.5 * kk * width) - np.exp(-kk * y_c - 0.5 * kk * width)) / (1.0 + e)
+        num = num + ((0.5 * width - y_c) - (tanh_half - sinh_ratio) / kk) / n**4
+        den = den + (width - 2.0 * tanh_half / kk) / n**4
+    return num / den
+
+
 def faxen_correction_pipe(mean_speed, radius_ratio):
     """Faxén correction ``(a²/6)∇²u`` of a sphere's speed in tube Poiseuille flow [m/s].
 

@@ -12,6 +12,14 @@ Cross-sections (``cross_section``):
   profile ``u = 2v̄(1 − (r/R)²)``.
 - ``"channel"`` (2-D only): plane slits of width ``2R`` and depth ``depth`` (the source
   paper's 2-D setting), profile ``u = 1.5 v̄ (1 − (y/R)²)``.
+- ``"rectangular"`` (2-D and planar 3-D): micro-channels of width ``2R`` and depth ``depth``
+  with the no-slip walls of all four sides: the series solution of laminar duct flow for
+  the profile (:func:`mrinav.laws.rectangular_duct_speed`), the conductance
+  (:func:`mrinav.laws.poiseuille_conductance_rectangular`) and the flow divider
+  (:func:`mrinav.laws.rectangular_duct_flow_fraction`). The depth runs along z: a 3-D tree
+  must lie in a plane of constant z (its nodes' z is mid-depth); a 2-D tree is the
+  mid-depth plane. The navigation kernels assume round tubes or slits and refuse these
+  trees (envs.scenarios); the geometry and the flow are complete.
 
 Flow (:func:`solve_flow`): nodal pressures from Kirchhoff's law with Poiseuille
 conductances, with a given inlet flow or inlet pressure and outlet pressures at the leaves.
@@ -42,7 +50,7 @@ from mrinav import laws
 from mrinav.config import ConfigError
 from mrinav.constants import BLOOD, PAPER_VESSELS, TYPICAL_VESSELS, Fluid
 
-CrossSection = Literal["pipe", "channel"]
+CrossSection = Literal["pipe", "channel", "rectangular"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -61,10 +69,10 @@ class VesselTree:
     edges : int array [S, 2]
         (from node, to node) of each segment, directed from the root to the leaves.
     radii : array [S] m
-        Lumen radius of each segment (half-width for ``channel``).
-    cross_section : "pipe" or "channel"
+        Lumen radius of each segment (half-width for ``channel`` and ``rectangular``).
+    cross_section : "pipe", "channel" or "rectangular"
     depth : float m
-        Depth of a ``channel`` tree (ignored for pipes).
+        Depth of a ``channel`` or ``rectangular`` tree (ignored for pipes).
     inlet_flow : float or None m³/s
         Suggested operating inlet flow (generators from vessel classes set it).
     name : str
@@ -104,10 +112,17 @@ class VesselTree:
             raise ConfigError(f"edges: node index out of range [0, {k - 1}]")
         if radii.shape != (s,) or not np.all(radii > 0) or not np.all(np.isfinite(radii)):
             raise ConfigError(f"radii: need {s} finite values > 0")
-        if self.cross_section not in ("pipe", "channel"):
-            raise ConfigError(f"cross_section = {self.cross_section!r}: allowed 'pipe', 'channel'")
+        if self.cross_section not in ("pipe", "channel", "rectangular"):
+            raise ConfigError(f"cross_section = {self.cross_section!r}: allowed 'pipe', 'channel', 'rectangular'")
         if self.cross_section == "channel" and nodes.shape[1] != 2:
             raise ConfigError("cross_section = 'channel': allowed only for 2-D trees")
+        if self.cross_section != "pipe" and not (math.isfinite(self.depth) and self.depth > 0):
+            raise ConfigError(f"depth = {self.depth!r} m: allowed range (0, inf) for cross_section "
+                              f"{self.cross_section!r}")
+        if self.cross_section == "rectangular" and nodes.shape[1] == 3 and np.ptp(nodes[:, 2]) > 1e-12 * max(
+                float(np.ptp(nodes[:, 0]) + np.ptp(nodes[:, 1])), 1e-300):
+            raise ConfigError("cross_section = 'rectangular': a 3-D tree must lie in a plane of constant z "
+                              "(the depth runs along z)")
         starts, ends = nodes[edges[:, 0]], nodes[edges[:, 1]]
         vec = ends - starts
         lengths = np.linalg.norm(vec, axis=1)
@@ -191,9 +206,12 @@ class VesselTree:
         return 2.0 * self.radii * self.depth
 
     def conductance(self, viscosity: float) -> np.ndarray:
-        """Poiseuille conductance of each segment [S] m³/(s·Pa)."""
+        """Poiseuille conductance of each segment [S] m³/(s·Pa) (the series solution for
+        ``rectangular``)."""
         if self.cross_section == "pipe":
             return laws.poiseuille_conductance_pipe(self.radii, self.lengths, viscosity)
+        if self.cross_section == "rectangular":
+            return laws.poiseuille_conductance_rectangular(2.0 * self.radii, self.depth, self.lengths, viscosity)
         return laws.poiseuille_conductance_channel(self.radii, self.lengths, viscosity, self.depth)
 
 
@@ -523,7 +541,8 @@ def womersley_numbers(tree: VesselTree, flow: NetworkFlow) -> np.ndarray:
 class Location:
     """Where points are: ``segment [P]`` (−1 outside every lumen), axial coordinate
     ``axial [P]`` m from the segment start, radial offset ``radial [P, dim]`` m from the
-    axis, ``xi [P]`` = |radial| / R, and ``inside [P]``."""
+    axis, ``xi [P]`` = |radial| / R (``rectangular``: of its in-plane part, across the width),
+    and ``inside [P]``."""
 
     segment: np.ndarray
     axial: np.ndarray
@@ -551,10 +570,17 @@ def locate(tree: VesselTree, points) -> Location:
     rel = pts[:, None, :] - tree.starts[None]                                    # [P, S, d]
     s = np.einsum("psd,sd->ps", rel, tree.directions)
     sc = np.clip(s, 0.0, tree.lengths[None])
-    dist = np.linalg.norm(rel - sc[..., None] * tree.directions[None], axis=2) / tree.radii[None]
+    off = rel - sc[..., None] * tree.directions[None]
+    if tree.cross_section == "rectangular" and tree.dim == 3:
+        # a box: in-plane half-width R, depth h along z
+        dist = np.maximum(np.linalg.norm(off[..., :2], axis=2) / tree.radii[None],
+                          np.abs(off[..., 2]) / (0.5 * tree.depth))
+    else:
+        dist = np.linalg.norm(off, axis=2) / tree.radii[None]
     seg = np.argmin(dist, axis=1)
     ax, radial = project(tree, pts, seg)
-    xi = np.linalg.norm(radial, axis=1) / tree.radii[seg]
+    lateral = radial[:, :2] if tree.cross_section == "rectangular" else radial
+    xi = np.linalg.norm(lateral, axis=1) / tree.radii[seg]
     inside = (dist[np.arange(pts.shape[0]), seg] <= 1.0)
     return Location(np.where(inside, seg, -1), ax, radial, xi, inside)
 
@@ -573,10 +599,19 @@ def wall_distance(tree: VesselTree, points) -> np.ndarray:
     return tree.radii[seg] - d[np.arange(pts.shape[0]), seg]
 
 
-def profile_speed(tree: VesselTree, mean_speed, xi):
-    """Axial Poiseuille speed at ``xi = r/R`` for this tree's cross-section [m/s]."""
+def profile_speed(tree: VesselTree, mean_speed, xi, zeta=0.0, radius=None):
+    """Axial Poiseuille speed at ``xi = r/R`` for this tree's cross-section [m/s].
+
+    ``rectangular`` trees: ``xi`` = y/R across the width, ``zeta`` [m] the offset from mid-depth
+    and ``radius`` R [m] the half-width (required: the profile depends on the aspect ratio).
+    """
     if tree.cross_section == "pipe":
         return laws.poiseuille_pipe_speed(xi, 0.0, mean_speed, 2.0)
+    if tree.cross_section == "rectangular":
+        if radius is None:
+            raise ConfigError("profile_speed: a rectangular tree needs the segment half-width (radius=)")
+        r = np.asarray(radius, dtype=float)
+        return laws.rectangular_duct_speed(np.asarray(xi) * r, zeta, mean_speed, 2.0 * r, tree.depth)
     return laws.poiseuille_channel_speed(xi, mean_speed, 2.0)
 
 
@@ -587,18 +622,28 @@ def flow_velocity(tree: VesselTree, flow: NetworkFlow, points, t: float = 0.0) -
     """
     loc = locate(tree, points)
     seg = np.where(loc.segment >= 0, loc.segment, 0)
-    speed = profile_speed(tree, flow.mean_speeds[seg] * flow.pulse_factor(t), loc.xi)
+    xi = np.minimum(loc.xi, 1.0)
+    if tree.cross_section == "rectangular":
+        zeta = loc.radial[:, 2] if tree.dim == 3 else 0.0
+        zeta = np.clip(zeta, -0.5 * tree.depth, 0.5 * tree.depth)
+        speed = profile_speed(tree, flow.mean_speeds[seg] * flow.pulse_factor(t), xi, zeta, tree.radii[seg])
+    else:
+        speed = profile_speed(tree, flow.mean_speeds[seg] * flow.pulse_factor(t), loc.xi)
     speed = np.where(loc.inside, speed, 0.0)
     return speed[:, None] * tree.directions[seg]
 
 
-def divider_fraction(xi_c, cross_section: CrossSection = "pipe"):
+def divider_fraction(xi_c, cross_section: CrossSection = "pipe", aspect: float = 1.0):
     """Share of a Poiseuille flow on the side ``x > ξ_c R`` of a plane through the lumen [-].
 
     Pipe: ``∫_{ξc}^1 (1−ξ²)^{3/2} dξ / (3π/8)`` (the profile integrated over the chord);
-    channel: ``∫_{ξc}^1 (1−ξ²) dξ / (4/3)``.
+    channel: ``∫_{ξc}^1 (1−ξ²) dξ / (4/3)``; rectangular: the series solution integrated
+    over ``y > ξ_c w/2`` (:func:`mrinav.laws.rectangular_duct_flow_fraction`) with
+    ``aspect`` = width / depth [-].
     """
     x = np.clip(np.asarray(xi_c, dtype=float), -1.0, 1.0)
+    if cross_section == "rectangular":
+        return laws.rectangular_duct_flow_fraction(0.5 * aspect * x, float(aspect), 1.0)
     if cross_section == "channel":
         return (2.0 / 3.0 - x + x**3 / 3.0) / (4.0 / 3.0)
     w = np.sqrt(1.0 - x * x)
@@ -640,9 +685,10 @@ def divider_geometry(tree: VesselTree, flow: NetworkFlow) -> Dividers:
         q = flow.flows[c0] / (flow.flows[c0] + flow.flows[c1])
         share[p] = q
         lo, hi = -1.0, 1.0
+        aspect = 2.0 * float(tree.radii[p]) / tree.depth
         for _ in range(60):  # divider_fraction decreases in ξ_c
             mid = 0.5 * (lo + hi)
-            if divider_fraction(mid, tree.cross_section) > q:
+            if divider_fraction(mid, tree.cross_section, aspect) > q:
                 lo = mid
             else:
                 hi = mid
