@@ -164,3 +164,31 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, needle):
     assert main(["bench", "env", "--convergence", "--json", str(f), "--serial", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and "\n" not in err and not f.exists()
+
+
+def test_bench_controllers_runs_the_v1_tasks(tmp_path):
+    f = tmp_path / "b.json"
+    assert main(["bench", "controllers", "--json", str(f), "--scenarios", "tree_lookahead", "--controllers", "zero",
+                 "--episodes", "2", "--max-steps", "2", "--serial", "--no-plots", "--no-progress", "--version", "v1",
+                 "--tolerance", "1e-3"]) == 0
+    r = json.loads(f.read_text())
+    assert r["results"][0]["scenario_overrides"] == {"physics": "v1", "tolerance": 1e-3}
+    assert r["protocol"]["physics"] == {"version": "v1", "task_ids": ["mrinav/Navigate-tree_lookahead-v1"],
+                                        "tolerance": 1e-3}
+    # the episode ran the v1 motion at that tolerance, not v0's
+    e = r["episodes"][0]
+    v1 = rollout.run_episode("tree_lookahead", "zero", e["seed"], max_steps=2,
+                             scenario_overrides={"physics": "v1", "tolerance": 1e-3})
+    v0 = rollout.run_episode("tree_lookahead", "zero", e["seed"], max_steps=2)
+    assert e["tracking_error_rms_m"] == v1["tracking_error_rms_m"] != v0["tracking_error_rms_m"]
+    assert e["return"] == v1["return"]
+
+
+@pytest.mark.parametrize("argv,needle", [(["--tolerance", "1e-3"], "--tolerance"),
+                                         (["--version", "v1", "--scenarios", "swarm_injection"], "swarm_injection"),
+                                         (["--version", "v1", "--tolerance", "1.0"], "tolerance")])
+def test_bench_controllers_version_bad_input(tmp_path, capsys, argv, needle):
+    f = tmp_path / "b.json"
+    assert main(["bench", "controllers", "--json", str(f), "--serial", "--episodes", "1", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err and not f.exists()

@@ -83,6 +83,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the engine's task folders in DIR (a rerun reuses finished tasks; on a cluster of "
                         "several hosts a folder every worker can write); default: a temporary folder")
     p.add_argument("--max-steps", type=int, default=None, help="time limit in cycles (default: each scenario's)")
+    p.add_argument("--version", choices=("v0", "v1"), default="v0",
+                   help="physics version of the rungs: v0 (the tasks mrinav/Navigate-<scenario>-v0) or v1 (the tasks "
+                        "mrinav/Navigate-<scenario>-v1: mrinav.nav.dynamics_v1; controllers built from the v1 scenario)")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="--version v1: the v1 integrator's tolerance (default: dynamics_v1.DEFAULT_TOLERANCE)")
     p.add_argument("--settings", default=None, metavar="JSON",
                    help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
     p.add_argument("--conditions", nargs="+", default=["nominal"],
@@ -172,6 +177,20 @@ def run(args) -> int:
             boluses = int(boluses)
         except ValueError:
             raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
+    overrides = None
+    if args.tolerance is not None and args.version != "v1":
+        raise ConfigError(f"--tolerance = {args.tolerance:g}: applies only with --version v1")
+    if args.version == "v1":
+        from mrinav._registration import NO_V1
+        from mrinav.envs.scenarios import check_physics
+
+        bad = [s for s in scenarios if s in NO_V1]
+        if bad:
+            raise ConfigError(f"--scenarios: {bad[0]!r} has no v1 task (--version v1)")
+        check_physics("v1", args.tolerance)          # one line naming the range
+        ov = {"physics": "v1"} if args.tolerance is None else {"physics": "v1", "tolerance": float(args.tolerance)}
+        overrides = {s: dict(ov) for s in scenarios}
+
     def log(msg: str) -> None:      # the engine's few lines: finished tasks reused, Dask address, worker deaths
         print(msg, file=sys.stderr, flush=True)
 
@@ -180,13 +199,19 @@ def run(args) -> int:
                                   jobs=jobs, scheduler=args.scheduler, chunk=args.chunk, episodes_for=episodes_for,
                                   sweep_dir=args.sweep_dir, max_steps=args.max_steps,
                                   progress=not args.no_progress, controller_settings=settings,
-                                  conditions=conditions, boluses=boluses, log=log)
+                                  conditions=conditions, boluses=boluses, log=log, scenario_overrides=overrides)
     except BenchTaskError as err:
         tb = (err.rows[0].get("error") or {}).get("traceback")
         if tb:
             print(tb.rstrip(), file=sys.stderr)
         print(f"mrinav bench controllers: {err}", file=sys.stderr)
         return 1
+    from mrinav.nav.dynamics_v1 import DEFAULT_TOLERANCE
+
+    report["protocol"]["physics"] = {"version": args.version, "task_ids": [
+        f"mrinav/Navigate-{s}-{args.version}" for s in scenarios],
+        "tolerance": (args.tolerance if args.tolerance is not None else DEFAULT_TOLERANCE) if args.version == "v1"
+        else None}
     paths = output_paths(args.json)
     if "robustness" not in report:
         paths.pop("robustness_plot")
