@@ -230,6 +230,23 @@ class _LateralFeedback(Controller):
 
     def on_reset(self, seed):
         self._key = None
+        self.restart_segment()
+
+    def restart_segment(self) -> None:
+        """Reset the dynamic state that restarts with every new segment (none here)."""
+
+    def _segment_error(self, observation):
+        """(normalised error [dim], drift [m/s] [dim]) as :meth:`_error`, or None; restarts
+        the dynamic state (:meth:`restart_segment`) when the segment changes."""
+        out = self._error(observation)
+        if out is None:
+            self._key = None
+            return None
+        e, drift, key = out
+        if key != self._key:               # new segment: restart the dynamic state
+            self._key = key
+            self.restart_segment()
+        return e, drift
 
     def _error(self, observation):
         """(normalised error ref − y [dim] in units of b, drift [m/s] [dim], segment key) or None."""
@@ -392,25 +409,17 @@ class PidController(_LateralFeedback):
     def design(self) -> dict:
         return dict(self.design_numbers)
 
-    def on_reset(self, seed):
-        super().on_reset(seed)
+    def restart_segment(self):
         d = self.knowledge.dim
         self._int = np.zeros(d)
         self._prev_y = None
         self._deriv = np.zeros(d)
 
     def command(self, observation):
-        d = self.knowledge.dim
-        out = self._error(observation)
+        out = self._segment_error(observation)
         if out is None:
-            self._key = None
-            return np.zeros(d)
-        e, _, key = out
-        if key != self._key:               # new segment: restart the dynamic state
-            self._key = key
-            self._int = np.zeros(d)
-            self._prev_y = None
-            self._deriv = np.zeros(d)
+            return np.zeros(self.knowledge.dim)
+        e, _ = out
         g = self.design_numbers
         y = -e                              # position relative to the reference, units of b
         if self._prev_y is not None and g["td_cycles"] > 0:
@@ -517,20 +526,14 @@ class LqrController(_LateralFeedback):
     def design(self) -> dict:
         return dict(self.design_numbers)
 
-    def on_reset(self, seed):
-        super().on_reset(seed)
+    def restart_segment(self):
         self._sum = np.zeros(self.knowledge.dim)
 
     def command(self, observation):
-        d = self.knowledge.dim
-        out = self._error(observation)
+        out = self._segment_error(observation)
         if out is None:
-            self._key = None
-            return np.zeros(d)
-        e, drift, key = out
-        if key != self._key:
-            self._key = key
-            self._sum = np.zeros(d)
+            return np.zeros(self.knowledge.dim)
+        e, drift = out
         K = self.design_numbers["K"]
         x = -e
         u = -K[0] * x - (K[1] * self._sum if len(K) > 1 else 0.0)

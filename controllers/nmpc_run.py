@@ -16,6 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
+from mrinav.envs.navigate import NavigateEnv
+from mrinav.envs.render import _figure, draw_tree
+from mrinav.envs.scenarios import make_scenario
+from mrinav.io import atomic_path, atomic_write_json
+from mrinav.viz.plotting import atomic_savefig
+
+from . import nmpc as _nmpc  # noqa: F401  (registers nmpc)
+from .base import make_controller
+
 
 def _plan_path(core) -> np.ndarray | None:
     """The last solve's predicted positions [N + 1, dim] (now, then each stage) up to the
@@ -40,14 +49,6 @@ def run_nmpc_episode(out: str | Path, *, scenario: str = "tree_lookahead", seed:
                      settings: dict | None = None) -> dict:
     """Run one episode; write ``nmpc.png``, ``nmpc.gif`` and ``summary.json``; return the summary."""
     from PIL import Image
-
-    from mrinav.envs.navigate import NavigateEnv
-    from mrinav.envs.scenarios import make_scenario
-    from mrinav.io import atomic_path, atomic_write_json
-    from mrinav.viz.plotting import atomic_savefig
-
-    from .base import make_controller
-    from . import nmpc as _nmpc  # noqa: F401  (registers nmpc)
 
     scn = make_scenario(scenario)
     t_build = time.perf_counter()
@@ -116,18 +117,23 @@ def run_nmpc_episode(out: str | Path, *, scenario: str = "tree_lookahead", seed:
     return summary
 
 
-def nmpc_frame(scn, history: list[dict], target: int, plan) -> np.ndarray:
-    """One rgb_array frame: tree, true and estimated paths so far, the current predicted path."""
-    from mrinav.envs.render import _figure, draw_tree
-
-    fig = _figure()
-    ax = fig.add_axes([0.1, 0.12, 0.85, 0.8])
+def _draw_paths(ax, scn, history: list[dict], target: int, lw: tuple[float, float], true_label: str) -> np.ndarray:
+    """Draw the tree (target segment and route marked) and the true and Kalman-estimated
+    paths of the first body so far on ``ax``; returns the true path [n, dim] in mm."""
     tree = scn.tree
     draw_tree(ax, tree, target, tree.route(target))
     pos = np.array([h["pos"][0] for h in history]) * 1e3
     est = np.array([h["est"][0] for h in history]) * 1e3
-    ax.plot(pos[:, 0], pos[:, 1], color="tab:blue", lw=1.0, label="true")
-    ax.plot(est[:, 0], est[:, 1], color="tab:orange", lw=0.8, ls="--", label="Kalman estimate")
+    ax.plot(pos[:, 0], pos[:, 1], color="tab:blue", lw=lw[0], label=true_label)
+    ax.plot(est[:, 0], est[:, 1], color="tab:orange", lw=lw[1], ls="--", label="Kalman estimate")
+    return pos
+
+
+def nmpc_frame(scn, history: list[dict], target: int, plan) -> np.ndarray:
+    """One rgb_array frame: tree, true and estimated paths so far, the current predicted path."""
+    fig = _figure()
+    ax = fig.add_axes([0.1, 0.12, 0.85, 0.8])
+    pos = _draw_paths(ax, scn, history, target, lw=(1.0, 0.8), true_label="true")
     ax.plot(pos[-1, 0], pos[-1, 1], "o", color="tab:blue", ms=4)
     if plan is not None:
         ax.plot(plan[:, 0] * 1e3, plan[:, 1] * 1e3, color="tab:purple", lw=0.9, ls=":", label="NMPC prediction")
@@ -142,16 +148,9 @@ def nmpc_frame(scn, history: list[dict], target: int, plan) -> np.ndarray:
 def nmpc_figure(scn, history: list[dict], target: int, rec: dict):
     """Three panels: the tree with the true, estimated and latency-compensated paths and
     some predicted paths; the played gradient; the heating budget per axis."""
-    from mrinav.envs.render import _figure, draw_tree
-
     fig = _figure(figsize=(12, 4.4), dpi=110)
     ax = fig.add_axes([0.05, 0.12, 0.42, 0.8])
-    tree = scn.tree
-    draw_tree(ax, tree, target, tree.route(target))
-    pos = np.array([h["pos"][0] for h in history]) * 1e3
-    est = np.array([h["est"][0] for h in history]) * 1e3
-    ax.plot(pos[:, 0], pos[:, 1], color="tab:blue", lw=1.2, label="true path")
-    ax.plot(est[:, 0], est[:, 1], color="tab:orange", lw=0.9, ls="--", label="Kalman estimate")
+    pos = _draw_paths(ax, scn, history, target, lw=(1.2, 0.9), true_label="true path")
     bel = np.array([b for b in rec["belief"] if b is not None]) * 1e3
     if len(bel):
         ax.plot(bel[:, 0], bel[:, 1], color="tab:purple", lw=0.9, label="NMPC estimate (latency-compensated)")

@@ -6,6 +6,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
+
+from mrinav.config import ConfigError
+from mrinav.io import atomic_path, atomic_write_json
+from mrinav.viz.plotting import atomic_savefig
+
+from .navigate import NavigateEnv
+from .policies import POLICIES
+from .render import NavigationRenderer, episode_figure
+from .scenarios import make_scenario
 
 
 def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = None, progress: bool = False,
@@ -17,13 +27,7 @@ def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = Non
     [T/m], tracking error [m], scanner, body, feasibility, plan), the environment's per-cycle
     history and the target leaf. Used by :func:`run_episode` and the sweep kind ``navigate``.
     """
-    from tqdm import tqdm
-
-    from .navigate import NavigateEnv
-    from .policies import POLICIES
-
     if policy not in POLICIES:
-        from mrinav.config import ConfigError
         raise ConfigError(f"policy = {policy!r}: allowed {', '.join(POLICIES)}")
     env = NavigateEnv(scn)
     limit = int(max_steps or scn.max_episode_steps)
@@ -84,8 +88,6 @@ def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, s
     body (e.g. from :func:`mrinav.nav.bridge.bodies_from_run`); ``fluid``: the carrier
     (:func:`mrinav.fluids.fluid`; default whole blood). Returns the summary dict.
     """
-    from .scenarios import make_scenario
-
     scn = make_scenario(scenario, scanner=scanner, body=body, fluid=fluid)   # validates before anything is written
     summary, hist, target = play_episode(scn, policy, seed=seed, max_steps=max_steps, progress=progress,
                                          desc=f"{scenario}/{policy}")
@@ -93,7 +95,6 @@ def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, s
     summary["fluid"] = {"name": scn.fluid.name, "viscosity_pa_s": scn.fluid.viscosity,
                         "density_kg_m3": scn.fluid.density}
     write_episode(scn, hist, target, out, frames=frames)
-    from mrinav.io import atomic_write_json
     atomic_write_json(Path(out) / "summary.json", summary)
     return summary
 
@@ -101,11 +102,6 @@ def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, s
 def write_episode(scn, hist: list, target: int, out: str | Path, *, frames: int = 60) -> list[str]:
     """Write ``episode.png`` (tree, paths, gradients) and ``episode.gif`` of a played episode."""
     from PIL import Image
-
-    from mrinav.io import atomic_path
-    from mrinav.viz.plotting import atomic_savefig
-
-    from .render import NavigationRenderer, episode_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,14 +29,23 @@ Definitions (docs/aggregation.md §1)
 
 from __future__ import annotations
 
+import difflib
 import math
 import time
+from dataclasses import replace as _replace
 from typing import Any
 
 import numpy as np
 
 from mrinav import laws
 from mrinav.analysis import clusters
+from mrinav.config import ConfigError
+from mrinav.constants import K_B
+from mrinav.dem.guard import check_state, check_step
+from mrinav.dem.integrators import make_integrator
+from mrinav.dem.model import State
+from mrinav.dem.scene import load_scene
+from mrinav.dem.simulate import prepare
 
 __all__ = ["DEFAULTS", "chain_positions", "hexagonal_positions", "cuboctahedron_positions",
            "fcc_cluster_positions",
@@ -168,9 +177,6 @@ def _fluid(c: dict) -> dict:
 def scales_of(scene) -> dict:
     """``{F_dd, F_vdw, Lambda, t_mag, moment, viscosity, radius, Gamma}`` of a scene (its plan's
     characteristic scales; SI)."""
-    from mrinav.dem.simulate import prepare
-
-    from mrinav.constants import K_B
 
     sc = prepare(scene).plan.scales
     a = sc["radius_median_m"]
@@ -186,7 +192,6 @@ def scales_of(scene) -> dict:
 
 def breakup_scene(config: dict, seed: int = 0, rate: float = 0.0):
     """The scene of :func:`breakup_run` (with flow rate ``rate`` [1/s])."""
-    from mrinav.dem.scene import load_scene
 
     c = _cfg(config)
     flow = c["flow"]
@@ -225,10 +230,6 @@ def breakup_scene(config: dict, seed: int = 0, rate: float = 0.0):
 def _stepper(scene, guard: bool = True):
     """(prepared scene, integrator, state, dt) for a scene, as mrinav simulate starts it
     (``guard=False``: the plan's step without the guard's check, see :func:`thermal_run`)."""
-    from mrinav.dem.guard import check_step
-    from mrinav.dem.integrators import make_integrator
-    from mrinav.dem.model import State
-    from mrinav.dem.simulate import prepare
 
     prep = prepare(scene)
     plan = prep.plan
@@ -273,7 +274,6 @@ def breakup_run(config: dict, seed: int = 0) -> dict:
         mn = float(c["mason"])
         rate = mn / s["t_mag"]
     scene = breakup_scene(c, seed, rate)
-    from mrinav.dem.model import State
 
     prep, integ, state, dt = _stepper(scene)
     # start at the softened contacts' equilibrium spacing 2a − ξ (the scene must not
@@ -290,11 +290,9 @@ def breakup_run(config: dict, seed: int = 0) -> dict:
     n_steps = int(math.ceil(t_end / dt))
     radii = prep.particles.radius
     physics = prep.plan.physics
-    from mrinav.dem.guard import check_state
 
     wall0 = time.perf_counter()
     # settle the structure in the field without flow (contacts at their equilibrium overlap)
-    from dataclasses import replace as _replace
     still = physics.replace(flow=_replace(physics.flow, rate=0.0))
     n_relax = int(math.ceil(float(c.get("relax_tmag", 5.0)) * s["t_mag"] / dt))
     for _ in range(n_relax):
@@ -481,7 +479,6 @@ def size_stats(sizes: np.ndarray) -> dict:
 def size_scene(config: dict, seed: int = 0, rate: float = 0.0):
     """The scene of :func:`size_run`: ``count`` spheres placed at random (no overlap, gap
     ≥ 0.2 a) in a square (2-D) or cube at area/volume fraction ``phi``."""
-    from mrinav.dem.scene import load_scene
 
     c = _cfg(config)
     dim = int(c["dim"])
@@ -547,8 +544,6 @@ def size_run(config: dict, seed: int = 0) -> dict:
 
 
 def _cloud_run(c: dict, scene, s: dict, rate: float, seed: int, guard: bool = True) -> dict:
-    from mrinav.dem.guard import check_state
-
     prep, integ, state, dt = _stepper(scene, guard)
     t_unit = s["t_mag"] if c.get("time_unit", "t_mag") == "t_mag" else float(c["time_unit_s"])
     t_end = float(c["t_tmag"]) * t_unit
@@ -601,7 +596,6 @@ def thermal_run(config: dict, seed: int = 0) -> dict:
     moments, and its step would be ~100× smaller than needed. The state is still checked
     (non-finite values, overlaps) every 500 steps.
     """
-    from mrinav.constants import K_B
 
     c = _cfg({"dim": 3, "field_axis": (1.0, 0.0, 0.0), "brownian": True, "pipe": 12.0,
               "magnetization": "linear", **config})
@@ -617,11 +611,9 @@ def thermal_run(config: dict, seed: int = 0) -> dict:
         raise ValueError(f"Gamma = {gamma}: needs a saturated moment; lower Gamma")
     kt = K_B * scene.forces.temperature
     tau_d = 6.0 * math.pi * s["viscosity"] * s["radius"] ** 3 / kt
-    from mrinav.dem.simulate import prepare
     sc = prepare(scene).plan.scales
     step = float(c.get("brownian_step", 0.05))
     dt = min(step * step * tau_d / 2.0, 0.5 * float(sc.get("contact_time_soft_s", math.inf)))
-    from mrinav.dem.scene import load_scene
     scene = load_scene(scene, integrator={"dt": dt})
     c["time_unit"] = "tau_D"
     c["time_unit_s"] = tau_d
@@ -633,7 +625,6 @@ def thermal_run(config: dict, seed: int = 0) -> dict:
 
 
 def _saturation_moment(scene):
-    from mrinav.dem.simulate import prepare
     return prepare(scene).particles.saturation_moment
 
 
@@ -698,8 +689,6 @@ _THRESHOLD_ARGS = ("guess", "rel_width", "max_runs", "max_mason")
 
 
 def _positive(spec: dict, key: str, lo: float = 0.0, hi: float = math.inf, closed_lo: bool = False) -> None:
-    from mrinav.config import ConfigError
-
     if key not in spec or spec[key] is None:
         return
     v = spec[key]
@@ -717,9 +706,6 @@ def validate_aggregation_task(spec: dict) -> dict:
     :func:`size_run`, :func:`thermal_run`, :func:`breakup_run`, :func:`breakup_threshold`
     with :data:`DEFAULTS` filled in), an optional ``seed``, and optional ``case`` / ``label``
     notes for the analysis. A misspelt or missing key is refused naming it."""
-    import difflib
-
-    from mrinav.config import ConfigError
 
     s = dict(spec)
     study = s.pop("study", None)

@@ -35,11 +35,17 @@ import math
 import os
 import statistics
 import time
+import warnings
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
-from .rollout import controller_seed
+from mrinav.config import ConfigError
+from mrinav.io import atomic_write_text
+from mrinav.stats import wilson_interval
+
+from .rollout import controller_seed, evaluation_seeds
 
 MODEL = "agg_size_law"
 
@@ -82,8 +88,6 @@ def run_episode(scenario, controller: str, seed: int, settings: dict | None = No
 
 def summarise(episodes: list[dict]) -> dict:
     """One row from a controller's episodes (keys as the controller benchmark's where meaningful)."""
-    from mrinav.stats import wilson_interval
-
     n = len(episodes)
     k = sum(e["success"] for e in episodes)
     lo, hi = wilson_interval(k, n)
@@ -129,22 +133,18 @@ def paired(by_controller: dict[str, list[dict]], model: str = MODEL) -> list[dic
 SPEED_IDS = ("mrinav/Aggregate-size-v0", "mrinav/Aggregate-size-v1")
 
 
-def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 10) -> dict:
-    """Wall time per env step of ``env_id`` with ``backend="compiled"`` and ``"python"``.
+def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 10, **make_kwargs) -> dict:
+    """Wall time per env step of ``env_id`` with ``backend="compiled"`` and ``"python"``
+    (both made with ``make_kwargs`` too, e.g. ``brownian=True``).
 
     Both envs in this process, seeded alike, warmed up; then ``rounds`` interleaved rounds
     (compiled, python, …) of ``steps`` seeded random actions (the compiled rounds cycle them
     ``repeat`` times, so that a round lasts tens of ms). Returns the medians [s], every
     round, ``speedup`` (python / compiled), the median time of the step's Brownian draws
     alone [s] and the largest position difference after 10 identical steps [radii]."""
-    import warnings
-
-    import gymnasium as gym
-    import mrinav  # noqa: F401
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)     # v0 has a newer version
-        envs = {b: gym.make(env_id, backend=b) for b in ("compiled", "python")}
+        envs = {b: gym.make(env_id, backend=b, **make_kwargs) for b in ("compiled", "python")}
     rng = np.random.default_rng(0)
     space = envs["compiled"].action_space
     actions = [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(steps)]
@@ -193,7 +193,6 @@ def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 1
 def benchmark(controllers=None, episodes: int = 20, seed: int = 0, scenario: str = "size",
               keep_episodes: bool = False, speed_rounds: int = 5) -> dict:
     """Run every controller over the same seeds; returns the report (JSON-ready)."""
-    from mrinav.bench.rollout import evaluation_seeds
     from mrinav.controllers.aggregation import AGGREGATION_CONTROLLERS, aggregate_scenario
 
     names = list(controllers or AGGREGATION_CONTROLLERS)
@@ -265,9 +264,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from mrinav.config import ConfigError
-    from mrinav.io import atomic_write_text
-
     if not 1 <= args.episodes <= 100000:
         raise ConfigError(f"--episodes = {args.episodes}: allowed range [1, 100000]")
     if not 0 <= args.speed_rounds <= 1000:

@@ -76,7 +76,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import shutil
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Iterable
@@ -85,9 +87,12 @@ import annotated_types as at
 import numpy as np
 from pydantic import Field
 
-from mrinav.config import Record
+from mrinav.config import ConfigError, Record, load
 from mrinav.stats import (Z95, bootstrap_ci, cluster_bootstrap_ci, cluster_sign_test, holm, paired_outcomes,
                           rl_aggregate_metrics, sign_test, wilson_interval)
+from mrinav.sweep import run_tasks
+from mrinav.sweep.provenance import environment
+from mrinav.sweep.registry import register_task_kind
 
 from .controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness, plot_success,
                                  robustness_table, short_name)
@@ -159,8 +164,6 @@ def _policy_digest(controller: str) -> str | None:
     """SHA-256 of an ``rl:`` policy's zip and record (so a retrained file is a new task)."""
     if not controller.startswith("rl:"):
         return None
-    import hashlib
-
     from mrinav.rl.policy import resolve_path
 
     z = resolve_path(controller[3:])
@@ -178,7 +181,6 @@ def validate_episode_task(spec: dict) -> dict:
     ``--sweep-dir`` after the factory's module file or the package version changed runs the
     task anew), an ``rl:`` policy its ``policy_sha256``. One-line
     :class:`~mrinav.config.ConfigError` naming the field otherwise."""
-    from mrinav.config import ConfigError, load
     from mrinav.controllers import get_factory
     from mrinav.controllers.base import NotApplicable
     from mrinav.envs.mismatch import CONDITIONS
@@ -261,8 +263,6 @@ def run_episode_task(spec: dict, seed: int | None, task_dir) -> dict:
 
 
 def _register_kind() -> None:
-    from mrinav.sweep.registry import register_task_kind
-
     register_task_kind(KIND, run_episode_task, validate_episode_task, uses_seed=False, version=KIND_VERSION,
                        description="controller-benchmark episodes: scenario x controller x seed(s) [x condition]")
 
@@ -379,7 +379,6 @@ def aggregate(episodes: list[dict], decision_ms: Iterable[float] | None = None) 
 
 def validate(scenarios: list[str], controllers: list[str], episodes: int, seed: int) -> None:
     """Raise :class:`mrinav.config.ConfigError` naming the allowed values on bad input."""
-    from mrinav.config import ConfigError
     from mrinav.controllers import get_factory
     from mrinav.envs.scenarios import SCENARIOS
 
@@ -450,8 +449,6 @@ def default_controllers() -> list[str]:
 def resolve_episodes(episodes: int, controllers: list[str], episodes_for: dict | None) -> dict:
     """``{controller: seeds it runs}`` for the controllers that run fewer than ``episodes``
     (``episodes_for``: ``{name: K}``, default :data:`SLOW_EPISODES`; K ≥ 1)."""
-    from mrinav.config import ConfigError
-
     per = dict(SLOW_EPISODES if episodes_for is None else episodes_for)
     for name, k in per.items():
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
@@ -490,13 +487,8 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
     Raises :class:`~mrinav.config.ConfigError` for bad input before any episode runs, and
     :class:`BenchTaskError` if episodes raised.
     """
-    import shutil
-    import tempfile
-
-    from mrinav.config import ConfigError
     from mrinav.controllers.base import NotApplicable
     from mrinav.envs.mismatch import CONDITIONS
-    from mrinav.sweep import run_tasks
 
     scenarios = list(scenarios)
     controllers = list(controllers) if controllers is not None else default_controllers()
@@ -653,8 +645,6 @@ def controller_provenance(controller: str, settings: dict | None) -> dict:
 
 
 def _provenance() -> dict:
-    from mrinav.sweep.provenance import environment
-
     return dict(environment())
 
 

@@ -106,6 +106,27 @@ def _series_style(j: int, n: int) -> dict:
     return {"color": cmap(j % cmap.N), "fmt": "o" if j < 10 else "s"}
 
 
+def _success_bars(ax, rows: list, ctrls: list, groups: list, match, **style) -> None:
+    """One error-bar series per controller of ``ctrls`` on ``ax``: at x position ``i`` (group
+    ``groups[i]``, the bars of a group side by side) the success rate of the first row ``r``
+    of ``rows`` with ``match(r, controller, group)``, with its Wilson 95 % interval; a
+    controller privileged in any row of ``rows`` is labelled with a dagger."""
+    width = 0.8 / max(len(ctrls), 1)
+    for j, c in enumerate(ctrls):
+        xs, ys, lo, hi = [], [], [], []
+        for i, g in enumerate(groups):
+            r = next((r for r in rows if match(r, c, g)), None)
+            if r is None:
+                continue
+            xs.append(i - 0.4 + width * (j + 0.5))
+            ys.append(r["success_rate"])
+            lo.append(r["success_rate"] - r["success_ci"][0])
+            hi.append(r["success_ci"][1] - r["success_rate"])
+        priv = any(r["privileged"] for r in rows if r["controller"] == c)
+        ax.errorbar(xs, ys, yerr=[lo, hi], label=short_name(c) + (" †" if priv else ""),
+                    **style, **_series_style(j, len(ctrls)))
+
+
 def plot_success(report: dict, path) -> None:
     """Success rate with Wilson 95 % intervals per rung and controller."""
     from mrinav.viz.plotting import atomic_savefig, new_figure
@@ -113,21 +134,9 @@ def plot_success(report: dict, path) -> None:
     scn = [s["name"] for s in report["scenarios"]]
     ctrls = list(dict.fromkeys(r["controller"] for r in report["results"]))
     fig, ax = new_figure(figsize=(1.6 + 1.5 * len(scn), 4.0))
-    width = 0.8 / max(len(ctrls), 1)
-    for j, c in enumerate(ctrls):
-        xs, ys, lo, hi = [], [], [], []
-        for i, s in enumerate(scn):
-            r = next((r for r in report["results"] if r["scenario"] == s and r["controller"] == c
-                      and r.get("condition", "nominal") == "nominal"), None)
-            if r is None:
-                continue
-            xs.append(i - 0.4 + width * (j + 0.5))
-            ys.append(r["success_rate"])
-            lo.append(r["success_rate"] - r["success_ci"][0])
-            hi.append(r["success_ci"][1] - r["success_rate"])
-        priv = any(r["privileged"] for r in report["results"] if r["controller"] == c)
-        ax.errorbar(xs, ys, yerr=[lo, hi], capsize=3, label=short_name(c) + (" †" if priv else ""),
-                    **_series_style(j, len(ctrls)))
+    _success_bars(ax, report["results"], ctrls, scn,
+                  lambda r, c, s: r["scenario"] == s and r["controller"] == c
+                  and r.get("condition", "nominal") == "nominal", capsize=3)
     ax.set_xticks(range(len(scn)))
     ax.set_xticklabels([f"{s['name']}\n(travel/R {s['feasibility_ratio']:.2g})" for s in report["scenarios"]],
                        fontsize=8)
@@ -172,20 +181,9 @@ def plot_robustness(report: dict, path) -> None:
     axes = fig.subplots(len(scn), 1, squeeze=False)[:, 0]
     for ax, s in zip(axes, scn):
         ctrls = list(dict.fromkeys(r["controller"] for r in rows if r["scenario"] == s))
-        width = 0.8 / max(len(ctrls), 1)
-        for j, c in enumerate(ctrls):
-            xs, ys, lo, hi = [], [], [], []
-            for i, k in enumerate(conds):
-                r = next((r for r in rows if (r["scenario"], r["controller"], r["condition"]) == (s, c, k)), None)
-                if r is None:
-                    continue
-                xs.append(i - 0.4 + width * (j + 0.5))
-                ys.append(r["success_rate"])
-                lo.append(r["success_rate"] - r["success_ci"][0])
-                hi.append(r["success_ci"][1] - r["success_rate"])
-            priv = any(r["privileged"] for r in rows if r["controller"] == c)
-            ax.errorbar(xs, ys, yerr=[lo, hi], ms=3, capsize=2, label=short_name(c) + (" †" if priv else ""),
-                        **_series_style(j, len(ctrls)))
+        _success_bars(ax, rows, ctrls, conds,
+                      lambda r, c, k, s=s: (r["scenario"], r["controller"], r["condition"]) == (s, c, k),
+                      ms=3, capsize=2)
         ax.set_xticks(range(len(conds)))
         ax.set_xticklabels(conds, fontsize=8)
         ax.set_ylim(-0.05, 1.05)

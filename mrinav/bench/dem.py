@@ -49,12 +49,15 @@ import os
 import platform
 import time
 
+import numba
 import numpy as np
 
+from mrinav import laws
 from mrinav.constants import MAGNETITE
-from mrinav.dem import Particles, Physics, State
+from mrinav.dem import Particles, Physics, State, compute_forces, kernels
 from mrinav.dem.guard import StepRefused, check_state, check_step
 from mrinav.dem.integrators import make_integrator
+from mrinav.io import atomic_write_json
 
 BENCH_TERMS = frozenset({"field", "dipole", "contact_normal", "contact_tangential", "drag"})
 
@@ -141,10 +144,7 @@ def _time_steps(it, state, particles, physics, dt, block_s, blocks, variants=(Tr
     Returns ``({variant: seconds_per_step}, steps_timed_per_variant, state of the first)``;
     every variant advances its own copy of the state with its own integrator.
     """
-    from mrinav.dem import kernels
-    from mrinav.dem.integrators import make_integrator as _make
-
-    its = {v: (it if k == 0 else _make(it.name, "numba")) for k, v in enumerate(variants)}
+    its = {v: (it if k == 0 else make_integrator(it.name, "numba")) for k, v in enumerate(variants)}
     states = {v: state.copy() for v in variants}
     per_block = None
     try:
@@ -227,7 +227,6 @@ def cutoff_error(quick: bool, seed: int) -> list:
     Scene of the throughput sweep (3-D, 1 % volume fraction, saturated along B0), N = 2000
     (quick: 1000); relative RMS error of the dipole force and torque over all particles.
     """
-    from mrinav.dem import compute_forces
     a = 100e-9
     n = 1000 if quick else 2000
     p = Particles.from_material(np.full(n, a), MAGNETITE)
@@ -253,7 +252,6 @@ def magnetization_error(seed: int) -> list:
     softened Newton–Euler method), then dipole + field forces with each magnetisation model
     at |B0| = 3 T, 0.3 T, 0.03 T; relative RMS error of the force against ``mutual``.
     """
-    from mrinav.dem import compute_forces
     p, s, ph = accuracy_scene(27, seed)
     st, _, _, _ = _run_to("newton_euler", 1e-3, p, s, ph, 10e-6, 1.0)
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x * x, axis=1))))  # noqa: E731
@@ -404,7 +402,6 @@ def contact_overlap(p, ph, scale) -> float:
     """Equilibrium overlap ξ/a of two touching spheres under the sustained contact load
     (head-to-tail dipole plus van der Waals at contact, as :func:`mrinav.dem.plan.make_plan`
     computes it) for a contact softening ``scale``."""
-    from mrinav import laws
     a = float(np.median(p.radius))
     m = float(np.max(p.saturation_moment))
     f = 6.0 * laws.MU0_OVER_4PI * m * m / (2.0 * a) ** 4 if "dipole" in ph.terms else 0.0
@@ -435,7 +432,6 @@ def accuracy(quick: bool, seed: int, only_methods=None) -> tuple[list, dict]:
     field = ph.B0 / np.linalg.norm(ph.B0)
     rows = []
     ref = {}
-    from mrinav import laws
     from mrinav.dem import plan as _plan
     gam = laws.stokes_drag(1.0, 200e-9, ph.viscosity)
     tau_m = float(laws.momentum_relaxation_time(p.mass[0], gam))
@@ -641,9 +637,6 @@ def _safe(fn):
 
 def run(args) -> int:
     """Run the benchmark and write ``args.json``; returns 0."""
-    import numba
-    from mrinav.io import atomic_write_json
-
     if args.threads:
         numba.set_num_threads(args.threads)
     parts = set(args.only or ("throughput", "cutoff", "accuracy", "stability"))

@@ -24,9 +24,19 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+import warnings
+from pathlib import Path
 
+import gymnasium as gym
+import numba
 import numpy as np
+
+from mrinav._registration import NO_V1, TASK_STEPS, task_ids
+from mrinav.config import ConfigError
+from mrinav.io import atomic_write_json, check_out_path
+from mrinav.sweep.engine import default_jobs
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -113,10 +123,6 @@ def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
 def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print) -> dict:
     """Steps per second of each env id (single, and vector at ``sizes``) and of CartPole-v1,
     in one run (medians of ``repeats``)."""
-    import gymnasium as gym
-
-    import mrinav  # noqa: F401  (registration)
-
     rng = np.random.default_rng(0)
     out: dict = {"ids": {}}
     cp = gym.make("CartPole-v1")
@@ -140,7 +146,6 @@ def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, p
             row["vector"].append(r)
             progress(f"vector {env_id} x{n}: {r['steps_per_s']:.3g} env-steps/s")
         out["ids"][env_id] = row
-    import numba
     out["conditions"] = {"numba_threads": numba.get_num_threads(),
                          "note": "machine shared with other jobs; medians of repeats in one run"}
     return out
@@ -149,14 +154,8 @@ def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, p
 def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: int = 5, seconds: float = 0.5,
                parallel: bool = False, progress=print) -> dict:
     """Steps per second of the single and vector environments and of CartPole-v1."""
-    import gymnasium as gym
-
-    import mrinav  # noqa: F401  (registration)
-
     rng = np.random.default_rng(0)
     out: dict = {"scenario": scenario}
-    import warnings
-
     warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)   # v0 on purpose
     env = gym.make("mrinav/Navigate-v0", scenario=scenario)
     d = env.action_space.shape[0]
@@ -181,16 +180,12 @@ def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: 
         progress(f"vector CartPole-v1 x{n}: {r['steps_per_s']:.3g} env-steps/s")
     if not parallel:
         del out["vector_parallel"]
-    import numba
     out["conditions"] = {"numba_threads": numba.get_num_threads(),
                          "note": "machine shared with other jobs; medians of repeats in one run"}
     return out
 
 
 def run(args) -> int:
-    from mrinav.config import ConfigError
-    from mrinav.io import atomic_write_json
-
     try:
         sizes = tuple(int(s) for s in args.sizes.split(",") if s.strip())
     except ValueError:
@@ -215,16 +210,9 @@ def run(args) -> int:
 
 
 def _run_convergence(args) -> int:
-    import sys
-    from pathlib import Path
-
-    from mrinav._registration import NO_V1, TASK_STEPS, task_ids
     from mrinav.bench.convergence import CHUNK, plot, study
-    from mrinav.config import ConfigError
     from mrinav.controllers import get_factory
-    from mrinav.io import atomic_write_json, check_out_path
     from mrinav.nav.dynamics_v1 import TOLERANCE_RANGE
-    from mrinav.sweep.engine import default_jobs
 
     allowed = [t for t in TASK_STEPS if t not in NO_V1]
     if args.tasks is None:

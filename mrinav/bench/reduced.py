@@ -49,17 +49,23 @@ import time
 
 import numpy as np
 
+from mrinav import laws
+from mrinav.constants import BLOOD, COMPOSITE_50
+from mrinav.dem import Flow, Particles, Physics, State, Walls
+from mrinav.dem.guard import stable_step
+from mrinav.dem.integrators import Overdamped
+from mrinav.dem.rigid import RigidOverdamped
+from mrinav.nav import vessels
+from mrinav.nav.body import single_bead
+from mrinav.nav.bridge import body_from_agglomerate
+from mrinav.nav.dynamics import _substep_ref, body_params, motion_plan
+from mrinav.nav.scanner import scanner as make_scanner
+
 
 def compare_reduced_body(radius: float = 50e-6, pipe_diameter: float = 1e-3, length: float = 10e-3,
                          mean_speed: float = 5e-3, gradient: float = 0.005, start_offset: float = -0.3e-3,
                          steps_per_second: int = 4000, progress=print) -> dict:
     """Run both models over one segment; returns the JSON-ready comparison (SI units)."""
-    from mrinav.nav.body import single_bead
-    from mrinav.constants import COMPOSITE_50
-    from mrinav.dem import Particles, State
-    from mrinav.dem.guard import stable_step
-    from mrinav.dem.integrators import Overdamped
-
     t_wall = time.perf_counter()
     R = 0.5 * pipe_diameter
     # --- simulator -------------------------------------------------------------------
@@ -96,9 +102,6 @@ def _pipe_physics(gradient, mean_speed, pipe_diameter, terms=("field",)):
     """DEM physics of the comparisons: B0 = 3 T ẑ, ``∂Bz/∂y = ∂By/∂z = G`` (curl-free),
     Poiseuille pipe flow along x, the force terms ``terms`` (no walls, no gravity); blood, as
     the navigation's default fluid."""
-    from mrinav.constants import BLOOD
-    from mrinav.dem import Flow, Physics, Walls
-
     grad = np.zeros((3, 3))
     grad[2, 1] = gradient
     grad[1, 2] = gradient
@@ -146,12 +149,6 @@ def compare_reduced_agglomerate(shape: str = "compact13", sphere_radius: float =
     Returns the JSON-ready comparison (SI units), keys as :func:`compare_reduced_body` plus
     the body's properties.
     """
-    from mrinav import laws
-    from mrinav.nav.bridge import body_from_agglomerate
-    from mrinav.constants import BLOOD, COMPOSITE_50
-    from mrinav.dem import Particles, State
-    from mrinav.dem.rigid import RigidOverdamped
-
     t_wall = time.perf_counter()
     R = 0.5 * pipe_diameter
     local = agglomerate_shape(shape, sphere_radius)
@@ -230,10 +227,6 @@ def _reduced_variants(b, dem_t, dem_p, start_offset, pipe_diameter, length, mean
                       progress, label) -> dict:
     """Run the navigation's body step for body ``b`` (matched and navigation variants) in a
     one-segment pipe and compare with the simulator trajectory ``(dem_t, dem_p)``."""
-    from mrinav.nav import vessels
-    from mrinav.nav.dynamics import _substep_ref, body_params, motion_plan
-    from mrinav.nav.scanner import scanner as make_scanner
-
     R = 0.5 * pipe_diameter
     tree = vessels.murray_tree(0, R, length, dim=3)
     flow = vessels.solve_flow(tree, inlet_flow=mean_speed * math.pi * R * R)
