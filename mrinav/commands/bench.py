@@ -14,6 +14,7 @@ TARGETS = {
     "dem": ("mrinav.bench.dem", "aggregation simulator: throughput, run time vs error, stability"),
     "env": ("mrinav.bench.env", "environments: steps/s single and vectorised, reduced-body error"),
     "aggregate": ("mrinav.bench.aggregate", "size regulation (Aggregate-size-v0): controllers on paired seeds, Wilson CIs"),
+    "bolus": ("mrinav.bench.bolus", "bolus outlet fractions: N bodies, flow-weighted entry, one held gradient, Wilson CIs"),
 }
 
 
