@@ -1152,3 +1152,21 @@ def rolling_friction_limit(mass, added_mass, moment_of_inertia, radius):
     ``μ ≥ (2/7) tan θ``, i.e. slides for ``tan θ > (7/2) μ``."""
     inertia = moment_of_inertia / (radius * radius)
     return inertia / (mass + added_mass + inertia)
+
+
+def jeffery_spin_resistance(gap_ratio, terms=BRENNER_TERMS):
+    """Torque on a sphere spinning about the wall normal over Stokes' ``8πηa³Ω`` [-], exact in
+    Stokes flow (Jeffery, Proc. London Math. Soc. 14, 327, 1915):
+    ``Σ_{n≥1} (sinh α / sinh nα)³``, ``cosh α = 1 + h/a``; → ζ(3) = 1.202 at contact and
+    1 + (1/8)(a/z)³ far away. Each ratio is evaluated as
+    ``e^{−(n−1)α}(1 − e^{−2α})/(1 − e^{−2nα})``."""
+    x = 1.0 + gap_ratio
+    alpha = np.log(x + np.sqrt(x * x - 1.0))
+    e2 = np.exp(-2.0 * alpha)
+    acc = 0.0
+    for k in range(terms):
+        n = k + 1.0
+        r = np.exp(-(n - 1.0) * alpha) * (1.0 - e2) / (1.0 - np.exp(-2.0 * n * alpha))
+        acc = acc + r * r * r
+    return acc
+

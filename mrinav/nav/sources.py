@@ -140,6 +140,11 @@ class _Source(Record):
     def _check_outside(self, p: np.ndarray) -> None:
         """Refuse points where the source's field is not defined (inside a magnet, on a coil)."""
 
+    def touches(self, points, clearance: float) -> np.ndarray:
+        """Whether a sphere of radius ``clearance`` [m] centred at each of ``points`` [..., 3]
+        reaches the source's body (a magnet, a coil winding; a static gradient has none)."""
+        return np.zeros(np.asarray(points).shape[:-1], dtype=bool)
+
     def params(self) -> SourceParams:   # pragma: no cover - every source overrides it
         raise NotImplementedError
 
@@ -246,6 +251,11 @@ class MaxwellPair(_Source):
                 raise ConfigError(f"points: position {np.reshape(p, (-1, 3))[i].tolist()} m lies on a coil "
                                   "winding (the field of a thin loop is singular there)")
 
+    def touches(self, points, clearance: float) -> np.ndarray:
+        local = _local(np.asarray(points, dtype=float), np.asarray(self.centre, dtype=float), _unit(self.axis))
+        return ((np.hypot(local[0] - self.radius, local[1] - self.spacing) < clearance)
+                | (np.hypot(local[0] - self.radius, local[1] + self.spacing) < clearance))
+
     def params(self) -> SourceParams:
         axis = _unit(self.axis)
         g = self.centre_gradient
@@ -302,6 +312,15 @@ class PermanentMagnet(_Source):
             i = int(np.flatnonzero(np.reshape(inside, -1))[0])
             raise ConfigError(f"points: position {np.reshape(p, (-1, 3))[i].tolist()} m is inside the magnet "
                               "(the field is evaluated outside it only)")
+
+    def touches(self, points, clearance: float) -> np.ndarray:
+        rho, z = _local(np.asarray(points, dtype=float), np.asarray(self.centre, dtype=float), _unit(self.axis))
+        if self.shape == "sphere":
+            return np.hypot(rho, z) < self.radius + clearance
+        # distance from the solid cylinder
+        dr = np.maximum(rho - self.radius, 0.0)
+        dz = np.maximum(np.abs(z) - 0.5 * self.length, 0.0)
+        return np.hypot(dr, dz) < clearance
 
     def params(self) -> SourceParams:
         half = 0.5 * float(self.length) if self.shape == "cylinder" else 0.0
@@ -475,6 +494,28 @@ def field_gradient(sp, x, b, g, scratch):
         for i in range(3):
             g[i, j] = (scratch[0, i] - scratch[1, i]) / (2.0 * h)
 
+
+def clear_of(sp, x, clearance):
+    """Whether a sphere of radius ``clearance`` [m] at ``x [3]`` [m] stays clear of the body of
+    source ``sp`` (:class:`SourceParams`): outside a magnet, off a coil winding (scalar
+    arithmetic: runs in Python and compiled, :data:`clear_of_kernel`)."""
+    if sp.kind == STATIC or sp.kind == MAXWELL_LINEAR:
+        return True
+    d0, d1, d2 = x[0] - sp.centre[0], x[1] - sp.centre[1], x[2] - sp.centre[2]
+    z = d0 * sp.axis[0] + d1 * sp.axis[1] + d2 * sp.axis[2]
+    r0, r1, r2 = d0 - z * sp.axis[0], d1 - z * sp.axis[1], d2 - z * sp.axis[2]
+    rho = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    if sp.kind == SPHERE:
+        return math.sqrt(rho * rho + z * z) >= sp.size + clearance
+    if sp.kind == CYLINDER:
+        dr = max(rho - sp.size, 0.0)
+        dz = max(abs(z) - sp.half_length, 0.0)
+        return math.sqrt(dr * dr + dz * dz) >= clearance
+    return (math.hypot(rho - sp.size, z - sp.half_length) >= clearance
+            and math.hypot(rho - sp.size, z + sp.half_length) >= clearance)
+
+
+clear_of_kernel = njit(clear_of)
 
 _capped = jit_law(laws.capped_linear_moment)
 _aligned = jit_law(laws.aligned_moment_force)
