@@ -30,13 +30,18 @@ import numpy as np
 __all__ = [
     "bond_pairs", "cluster_labels", "clusters", "cluster_summary", "chain_statistics",
     "AgglomerateProperties", "agglomerate_properties", "hydrodynamic_radius",
-    "radius_of_gyration", "principal_axis", "agglomerates", "HYDRODYNAMIC_METHODS",
+    "radius_of_gyration", "principal_axis", "agglomerates", "HYDRODYNAMIC_METHODS", "positions_3d",
 ]
 
 
-def _as_positions(positions) -> np.ndarray:
+def positions_3d(positions, bad_shape=None) -> np.ndarray:
+    """Sphere centres [N, 2] or [N, 3] as a float array [N, 3] (z = 0 added in 2-D), in the
+    units given. Another shape raises ``bad_shape(shape)`` (an exception; default a
+    ValueError naming the shape)."""
     p = np.asarray(positions, dtype=float)
     if p.ndim != 2 or p.shape[1] not in (2, 3):
+        if bad_shape is not None:
+            raise bad_shape(p.shape)
         raise ValueError(f"positions must have shape [N, 2] or [N, 3], got {p.shape}")
     if p.shape[1] == 2:
         p = np.column_stack([p, np.zeros(len(p))])
@@ -73,7 +78,7 @@ def bond_pairs(positions, radii, tol: float = 0.05) -> np.ndarray:
     pairs : int array [P, 2]
         Index pairs ``i < j``, sorted lexicographically.
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     a = _as_radii(radii, n)
     if n < 2:
@@ -143,7 +148,7 @@ def cluster_labels(n: int, pairs: np.ndarray) -> np.ndarray:
 
 def clusters(positions, radii, tol: float = 0.05) -> np.ndarray:
     """Cluster label per sphere (connected components of the bond graph), int [N]."""
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     return cluster_labels(len(p), bond_pairs(p, radii, tol))
 
 
@@ -163,7 +168,7 @@ def radius_of_gyration(positions, radii) -> float:
     the spheres' own moments (3/5 a²) are included, so one sphere gives ``Rg = √(3/5) a``.
     Overlaps of softened contacts are ignored (volumes add).
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     a = _as_radii(radii, len(p))
     v = _volumes(a)
     c = (v[:, None] * p).sum(axis=0) / v.sum()
@@ -181,7 +186,7 @@ def principal_axis(positions) -> tuple[np.ndarray, np.ndarray]:
     extents : array [3]
         Square roots of the eigenvalues, largest first [m].
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     q = p - p.mean(axis=0)
     s = q.T @ q / max(len(p), 1)
     w, v = np.linalg.eigh(s)
@@ -220,7 +225,7 @@ def hydrodynamic_radius(positions, radii, method: str = "kirkwood") -> float:
     and grows as ``N / (2 ln N)`` for long straight chains (slender-body scaling). Pairs
     closer than ``a_i + a_j`` (softened-contact overlaps) use ``r_ij`` as it is.
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     a = _as_radii(radii, n)
     if method not in HYDRODYNAMIC_METHODS:
@@ -301,7 +306,7 @@ def agglomerate_properties(positions, radii, magnetic_volumes, hydrodynamics: st
     -------
     AgglomerateProperties
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     if n == 0:
         raise ValueError("an agglomerate needs at least one sphere")
@@ -374,7 +379,7 @@ def cluster_summary(positions, radii, field_direction=None, tol: float = 0.05,
     linear chains of ≥ 3 spheres, else None), ``center`` [3] and, if ``magnetic_volumes`` is
     given, ``properties`` (:func:`agglomerate_properties` as a dict).
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     a = _as_radii(radii, n)
     pairs = bond_pairs(p, a, tol)
@@ -451,7 +456,7 @@ def chain_statistics(positions, radii, field_direction=None, tol: float = 0.05) 
         (mean signed in-plane tilt of chains whose centre has y > 0 / y < 0; opposite signs
         indicate the shear of a flow symmetric about y = 0; None if no such chains).
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     recs = cluster_summary(p, radii, field_direction, tol)
     chains = [r for r in recs if r["size"] >= 2]
@@ -496,7 +501,7 @@ def agglomerates(positions, radii, magnetic_volumes, tol: float = 0.05,
     min_size : int
         Smallest cluster size reported.
     """
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     n = len(p)
     a = _as_radii(radii, n)
     vm = np.broadcast_to(np.asarray(magnetic_volumes, dtype=float), (n,))

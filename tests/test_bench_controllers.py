@@ -7,8 +7,10 @@ import pytest
 
 from mrinav.bench import controllers as bc
 from mrinav.cli import main
-from mrinav.controllers import Controller, register_controller, unregister_controller
+from mrinav.controllers import Controller
 from mrinav.nav.scanner import SCANNERS
+
+from controller_helpers import temporary_controller
 
 RESULT_KEYS = {"scenario", "controller", "episodes", "successes", "success_rate", "success_ci", "time_to_target_s",
                "gradient_rms_T_per_m", "derated_fraction", "tracking_error_rms_m", "decision_ms_median",
@@ -41,11 +43,8 @@ class Spy(Controller):
 @pytest.fixture
 def spy():
     Spy.calls = []
-    register_controller("spy", Spy, replace=True)
-    bc._controller.cache_clear()
-    yield Spy
-    unregister_controller("spy")
-    bc._controller.cache_clear()
+    with temporary_controller("spy", Spy):
+        yield Spy
 
 
 def test_controller_receives_the_observation_only(spy):
@@ -197,8 +196,7 @@ class Boom(Controller):
 
 
 def test_an_episode_that_raises_fails_the_benchmark_with_one_line(tmp_path, capsys):
-    register_controller("boom", Boom, replace=True)
-    try:
+    with temporary_controller("boom", Boom):
         out = tmp_path / "x.json"
         rc = main(["bench", "controllers", "--json", str(out), "--scenarios", "phantom", "--controllers", "zero",
                    "boom", "--episodes", "3", "--chunk", "2", "--no-progress", "--serial"])   # registered in-process
@@ -207,9 +205,6 @@ def test_an_episode_that_raises_fails_the_benchmark_with_one_line(tmp_path, caps
         assert err[-1] == ("mrinav bench controllers: 2 of 4 tasks raised; the first (boom on phantom, nominal, "
                            "seeds 10000–10001): FloatingPointError: boom: the third decision fails")
         assert any("Traceback" in line for line in err[:-1])     # the task's traceback above it
-    finally:
-        unregister_controller("boom")
-        bc._controller.cache_clear()
 
 
 def test_episodes_do_not_depend_on_the_chunking():

@@ -9,8 +9,9 @@ from mrinav.bench import convergence as cv
 from mrinav.bench import rollout
 from mrinav.cli import main
 from mrinav.config import ConfigError
-from mrinav.controllers import register_controller, unregister_controller
 from mrinav.controllers.baselines import ZeroController
+
+from controller_helpers import temporary_controller
 
 
 def _rec(outcome, arrival=None, path=0.0, cpu=10.0, steps=5, seed=0):
@@ -101,11 +102,8 @@ class _Watch(ZeroController):
 @pytest.fixture
 def watch():
     _Watch.seen = []
-    register_controller("watch", _Watch, replace=True)
-    rollout._controller.cache_clear()
-    yield _Watch
-    unregister_controller("watch")
-    rollout._controller.cache_clear()
+    with temporary_controller("watch", _Watch):
+        yield _Watch
 
 
 def test_controller_sees_the_read_only_observation_only(watch):

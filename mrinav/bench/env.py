@@ -80,6 +80,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--figure", default=None, help="--convergence: figure path (default: next to --json, .png)")
 
 
+def _timed_repeats(loop, seconds: float, repeats: int, warmup: int, n0: int, n_max: int) -> tuple[int, list]:
+    """Calibrate and time ``loop(n)`` (the seconds ``n`` iterations take): one warm-up call
+    of ``warmup`` iterations, then ``n`` doubled from ``n0`` (up to ``n_max``) until a call
+    lasts at least a fifth of ``seconds`` and scaled to last about ``seconds`` (at least
+    ``n0``); returns ``(n, [iterations per second of each of the repeats])``."""
+    loop(warmup)
+    n = n0
+    while loop(n) < 0.2 * seconds and n < n_max:
+        n *= 2
+    n = max(n0, int(n * seconds / max(loop(n), 1e-9)))
+    return n, [n / loop(n) for _ in range(repeats)]
+
+
 def _time_single(env, actions, seconds: float, repeats: int) -> dict:
     env.reset(seed=0)
     n_act = len(actions)
@@ -92,12 +105,7 @@ def _time_single(env, actions, seconds: float, repeats: int) -> dict:
                 env.reset()
         return time.perf_counter() - t0
 
-    loop(200)
-    n = 1000
-    while loop(n) < 0.2 * seconds and n < 10_000_000:
-        n *= 2
-    n = max(1000, int(n * seconds / max(loop(n), 1e-9)))
-    rates = [n / loop(n) for _ in range(repeats)]
+    n, rates = _timed_repeats(loop, seconds, repeats, warmup=200, n0=1000, n_max=10_000_000)
     return {"steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
 
 
@@ -111,12 +119,8 @@ def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
             venv.step(actions[i % len(actions)])
         return time.perf_counter() - t0
 
-    loop(3)
-    n = 5
-    while loop(n) < 0.2 * seconds and n < 1_000_000:
-        n *= 2
-    n = max(5, int(n * seconds / max(loop(n), 1e-9)))
-    rates = [n * n_env / loop(n) for _ in range(repeats)]
+    n, steps = _timed_repeats(loop, seconds, repeats, warmup=3, n0=5, n_max=1_000_000)
+    rates = [n_env * r for r in steps]
     return {"num_envs": n_env, "steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
 
 

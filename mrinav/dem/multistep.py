@@ -70,6 +70,7 @@ from mrinav.dem.compiled_laws import (stokes as law_stokes, rot_drag as law_rot_
 from mrinav.dem.kernels_body import one_body_kernel, overdamped_update, drag_exact_update
 from mrinav.dem.magnetics import susceptibility
 from mrinav.dem.model import ContactHistory, Particles, Physics, State
+from mrinav.dem.neighbors import max_displacement2
 from mrinav.dem.terms import BROWNIAN, DRAG, MOBILITY_TERMS, TermSwitches, ordered, switches
 
 DIPOLE = "dipole"
@@ -316,17 +317,6 @@ def build_pairs(pos, rc2, start, index):
 
 
 @(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
-def _moved2(pos, ref):
-    """Largest squared displacement [m²] of a sphere since ``ref``."""
-    m = 0.0
-    for i in range(pos.shape[0]):
-        d = (pos[i, 0] - ref[i, 0]) ** 2 + (pos[i, 1] - ref[i, 1]) ** 2 + (pos[i, 2] - ref[i, 2]) ** 2
-        if d > m:
-            m = d
-    return m
-
-
-@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
 def _linear_flow(pos, i, vbar, code, rate, u, w):
     """Velocity ``u`` [3] m/s and rotation ``w`` [3] rad/s of the linear flow ``code``
     (:data:`LINEAR_FLOWS`) at sphere ``i`` (twin: :meth:`mrinav.dem.model.Flow.velocity`,
@@ -466,7 +456,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
         vbar = par.mean_speed
         if par.pulse_amp != 0.0:          # the flow's v̄(t) at the start of the step
             vbar = law_pulsatile(par.flow_mean, par.pulse_amp, par.pulse_freq, t)
-        if use_list and (builds == 0 or _moved2(pos, ref) > par.half_skin2):
+        if use_list and (builds == 0 or max_displacement2(pos, ref) > par.half_skin2):
             listed = build_pairs(pos, par.list_cutoff2, start, index)
             if listed < 0:
                 status = LIST_CAPACITY
@@ -856,7 +846,7 @@ class MultiStep:
 
 refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws", "mrinav.dem.kernels",
                           "mrinav.dem.kernels_magnetic", "mrinav.dem.kernels_pairs",
-                          "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body"))
+                          "mrinav.dem.kernels_contacts", "mrinav.dem.kernels_body", "mrinav.dem.neighbors"))
 
 __all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "LINEAR_FLOWS", "OK", "NON_FINITE", "CAPACITY", "LIST_CAPACITY", "NOT_CONVERGED", "SKIN",
            "MUTUAL_TOLERANCE", "MUTUAL_MAX_ITERATIONS", "mutual_moments",

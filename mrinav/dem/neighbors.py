@@ -182,7 +182,7 @@ class NeighborList:
         skin = self.skin * cutoff
         if (self.cutoff == cutoff and not self.all_pairs and self.reference is not None
                 and self.reference.shape == positions.shape):
-            disp = _max_disp2(positions, self.reference)
+            disp = max_displacement2(positions, self.reference)
             if disp <= (0.5 * skin) ** 2:
                 return False
         self.all_pairs = False
@@ -220,7 +220,9 @@ class NeighborList:
 
 
 @jit
-def _max_disp2(a, b):
+def max_displacement2(a, b):
+    """Largest squared distance [m²] between the rows of ``a`` and ``b`` [N, 3] m (how far a
+    sphere moved since the list's reference positions)."""
     m = 0.0
     for i in range(a.shape[0]):
         d = (a[i, 0] - b[i, 0]) ** 2 + (a[i, 1] - b[i, 1]) ** 2 + (a[i, 2] - b[i, 2]) ** 2

@@ -73,6 +73,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BeforeValidator, Field, field_validator
 
+from mrinav.analysis import positions_3d
 from mrinav.config import QUANTITY, ConfigError, Quantity, Record, load, load_toml, parse_quantity
 from mrinav.constants import FLUIDS, G_ACC, MATERIALS, T_BODY, VDW_MIN_GAP, Material
 from mrinav.dem.guard import coincident_message, coincident_pair
@@ -138,6 +139,14 @@ def _check_range(name: str, v: float, lo: float, hi: float, lo_open=True, hi_ope
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
         raise ValueError(f"{name} {v!r} outside the allowed range {lb}{lo:g}, {hi:g}{rb}{unit}")
+
+
+def _auto_or_range(name: str, v, lo: float, hi: float, unit: str = ""):
+    """``v`` unchanged if it is ``"auto"`` or in ``(lo, hi]`` (ValueError naming the field
+    and the range otherwise)."""
+    if v != "auto":
+        _check_range(name, v, lo, hi, unit=unit)
+    return v
 
 
 # ---------------------------------------------------------------------------------------
@@ -220,9 +229,7 @@ class PlacementSpec(Record):
     @field_validator("spacing")
     @classmethod
     def _spacing(cls, v):
-        if v != "auto":
-            _check_range("spacing", v, 0.0, 1.0, unit=" m")
-        return v
+        return _auto_or_range("spacing", v, 0.0, 1.0, unit=" m")
 
 
 class FluidSpec(Record):
@@ -370,9 +377,7 @@ class ForcesSpec(Record):
     @field_validator("contact_stiffness_scale")
     @classmethod
     def _scale(cls, v):
-        if v != "auto":
-            _check_range("contact_stiffness_scale", v, 0.0, 1.0)
-        return v
+        return _auto_or_range("contact_stiffness_scale", v, 0.0, 1.0)
 
 
 class IntegratorSpec(Record):
@@ -414,9 +419,7 @@ class IntegratorSpec(Record):
     @field_validator("dt")
     @classmethod
     def _dt(cls, v):
-        if v != "auto":
-            _check_range("dt", v, 0.0, 1.0, unit=" s")
-        return v
+        return _auto_or_range("dt", v, 0.0, 1.0, unit=" s")
 
 
 class OutputSpec(Record):
@@ -739,12 +742,8 @@ def _read_positions_file(path: str) -> np.ndarray:
         raise
     except Exception as err:  # noqa: BLE001 - any reader failure is a config error
         raise ConfigError(f"placement.file = {path!r}: cannot read positions ({err})") from None
-    arr = np.asarray(arr, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
-        raise ConfigError(f"placement.file = {path!r}: needs an array [N, 2] or [N, 3], got {arr.shape}")
-    if arr.shape[1] == 2:
-        arr = np.column_stack([arr, np.zeros(len(arr))])
-    return arr
+    return positions_3d(arr, lambda shape: ConfigError(
+        f"placement.file = {path!r}: needs an array [N, 2] or [N, 3], got {shape}"))
 
 
 def initial_positions(scene: Scene, radii: np.ndarray,

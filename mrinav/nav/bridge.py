@@ -9,12 +9,17 @@ largest agglomerates of a ``mrinav simulate`` run directory.
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 
+from mrinav.analysis import _as_radii, agglomerate_properties, clusters, positions_3d
 from mrinav.config import ConfigError, load
 from mrinav.constants import COMPOSITE_50, Material
+from mrinav.dem.scene import load_scene, scene_material
+from mrinav.hydrodynamics import rigid_mobility
 from mrinav.nav.body import Body
 
 PI = math.pi
@@ -48,13 +53,11 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     (:mod:`mrinav.bench.reduced`), the RPY radius reproduces a compact 13-sphere cluster's
     lateral drift to 0.1 %; Kirkwood's is 8 % smaller and overestimates the drift by 8 %.
     """
-    from mrinav.analysis import _as_positions, _as_radii, agglomerate_properties
-
     if hydrodynamics not in ("auto", "rpy", "kirkwood"):
         raise ConfigError(f"hydrodynamics = {hydrodynamics!r}: allowed auto, rpy, kirkwood")
     if field_direction is not None and hydrodynamics == "kirkwood":
         raise ConfigError("field_direction needs hydrodynamics = 'rpy' or 'auto' (got 'kirkwood')")
-    p = _as_positions(positions)
+    p = positions_3d(positions)
     if hydrodynamics == "auto":
         hydrodynamics = "rpy" if len(p) <= RPY_MAX_SPHERES else "kirkwood"
     anisotropic = field_direction is not None and hydrodynamics == "rpy"
@@ -64,8 +67,6 @@ def body_from_agglomerate(positions, radii, magnetic_volumes, material: Material
     a_h = props.hydrodynamic_radius
     k_par = k_perp = 1.0
     if anisotropic:
-        from mrinav.hydrodynamics import rigid_mobility
-
         bh = np.asarray(field_direction, dtype=float).reshape(-1)
         if bh.shape != (3,) or not np.isfinite(bh).all() or np.linalg.norm(bh) == 0:
             raise ConfigError(f"field_direction = {field_direction!r}: allowed a non-zero 3-vector")
@@ -99,13 +100,6 @@ def bodies_from_run(run_dir, count: int = 1, min_size: int = 1, frame: int = -1,
     ConfigError
         No ``trajectory.npz`` in ``run_dir``, or fewer agglomerates than asked for.
     """
-    import json
-    from pathlib import Path
-
-    from mrinav.analysis import clusters
-    from mrinav.dem.scene import load_scene
-    from mrinav.dem.scene import scene_material
-
     path = Path(run_dir) / "trajectory.npz"
     if not path.exists():
         raise ConfigError(f"run_dir = {str(run_dir)!r}: no trajectory.npz there (the output of mrinav simulate)")
