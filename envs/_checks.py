@@ -62,6 +62,20 @@ def check_actions(actions, shape: tuple[int, ...], where: str, batched: bool = F
     return finite_actions(a, where, batched=batched)
 
 
+def check_float_actions(actions, shape: tuple[int, ...], where: str, batched: bool = False) -> np.ndarray:
+    """:func:`check_actions` for a caller that copies the result into its own float64 buffer
+    (the navigation environments): a floating-point NumPy array of ``shape`` passes with
+    the same checks but unconverted (float32 as it is); anything else goes through
+    :func:`check_actions`, whose messages it shares."""
+    if type(actions) is np.ndarray and actions.dtype.kind == "f" and actions.shape == shape:
+        if actions.size <= SMALL:
+            if all(map(math.isfinite, actions.ravel().tolist())):
+                return actions
+        elif np.isfinite(actions).all():
+            return actions
+    return check_actions(actions, shape, where, batched=batched)
+
+
 def check_no_options(options, where: str) -> None:
     """``reset(options=...)`` of an environment that takes none: ``None`` or ``{}``, else a
     one-line ``ValueError`` naming the first key."""

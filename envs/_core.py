@@ -1,12 +1,17 @@
 """The batched navigation core shared by the single and the vector environment.
 
 :class:`NavigateCore` holds the state of ``B`` environments as arrays and advances all of
-them with one compiled call (:func:`navigate_step`): scanner limits
-(:func:`mrinav.nav.scanner.gradient_pulses`), the cycle's measurement (:func:`mrinav.nav.tracking.measure_one`),
-the body motion (:func:`mrinav.nav.dynamics.advance_cycle`), the Kalman filter
-(:func:`mrinav.nav.tracking.tracker_step`), then observation and reward. The single
-environment is this core at ``B = 1``; the vector environment is the same core at
-``B = num_envs`` — there is one physics implementation.
+them with one compiled call per step: :func:`navigate_step` (the v0 motion),
+:func:`navigate_step_v1` (the v1 motion) or :func:`navigate_step_swarm` (bodies that merge
+and break), one function per core path. Each runs the same phases, the shared ones as
+common kernels: scanner limits and the cycle's measurement (:func:`_step_inputs`:
+:func:`mrinav.nav.scanner.gradient_pulses`, :func:`mrinav.nav.tracking.measure_one`), the
+path's body motion, the Kalman filter and the cycle counters (:func:`_step_filter`), route
+progress and reward, the observations (:func:`_observe_batch`), then the task ladder's
+appended columns and the history rows (:func:`_step_tail`). The single environment is this
+core at ``B = 1``; the vector environment is the same core at ``B = num_envs`` — there is one
+physics implementation. :func:`navigate_step_parallel` and :func:`navigate_step_v1_parallel`
+run the same step on chunks of environments in a ``prange`` (identical results).
 
 Random numbers: every environment has a 64-bit ``key`` (drawn from its ``np_random`` when
 it is seeded) and an episode counter; reset draws (start offsets, random targets) and
@@ -24,20 +29,24 @@ Kernel arguments are named records (named tuples): the constants of a scenario a
 :class:`~mrinav.nav.tracking.KFModel`, :class:`~mrinav.nav.tracking.KFIso`,
 :class:`~mrinav.nav.tracking.MeasurementNoise`, :class:`~mrinav.nav.tracking.Prior`, and
 :class:`Route`, :class:`Start`, :class:`Scales` here), the batch state is one
-:class:`CoreState`, so the step is ``navigate_step(actions, params, state)``. A kernel reads
-``p.tree.radii`` or ``p.phys.viscosity``: numba compiles a field read of a named tuple to
-the value itself (no lookup, no reference count), so the records cost nothing inside the
-compiled code; the hot kernels bind the arrays they use to locals at entry, by name.
+:class:`CoreState`, the step's work arrays one :class:`Scratch` and what it writes besides
+the state one :class:`StepOptions`, so the step is ``navigate_step(actions, params, state,
+scratch, opts)``. A kernel reads ``p.tree.radii`` or ``p.phys.viscosity``: numba compiles a
+field read of a named tuple to the value itself (no lookup, no reference count), so the
+records cost nothing inside the compiled code; the hot kernels bind the arrays they use to
+locals at entry, by name.
 
 At the Python boundary they would cost: numba's dispatcher types every argument on every
 call, and the fingerprint of a named tuple includes its field names (≈ 0.3 µs per field
 against ≈ 0.1 µs for a bare array argument, measured), which at ≈ 60 fields would add
 several µs to a single-environment step. :class:`NavigateCore` therefore calls the compiled
 step through :class:`mrinav.jit.Bound`: the overload for its (fixed) argument objects is
-resolved once, then its entry point is called directly, so a step costs less dispatch than
-the former 57 positional arguments did. This is why the core's params, state arrays and
-the action/mask buffers are fixed objects for the core's lifetime (assigning another array
-to a state attribute raises; write into it instead).
+resolved once, then its entry point is called directly. What remains is the unboxing of
+the arguments' arrays, several times cheaper in an entry compiled without numba's
+reference counting (:data:`mrinav.jit.njit_kernel`), which the v0 and v1 steps are: they
+allocate nothing (their scratch is the core's :class:`Scratch`). This is why the core's
+params, state arrays, scratch and the action/mask buffers are fixed objects for the core's
+lifetime (assigning another array to a state attribute raises; write into it instead).
 """
 
 from __future__ import annotations
@@ -58,7 +67,7 @@ from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_p
 from .ladder import extras as ladder_extras, reset_ladder
 from .layout import ObservationLayout
 from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
-                                 measure_one, measure_ref, tracker_batch, tracker_batch_iso, tracker_step_ref)
+                                 measure_one, measure_ref, tracker_batch_iso, tracker_step_ref)
 
 #: Reward weights: success/wrong-branch bonus per body, effort penalty per mean a².
 TERMINAL_REWARD = 10.0
@@ -437,49 +446,83 @@ def _progress_batch(params, state):
         terminated[b] = done
 
 
+class Scratch(NamedTuple):
+    """Work arrays of a core's compiled step, allocated once with the core
+    (:func:`new_scratch`), so that a step allocates nothing (its entry is then compiled
+    without numba's reference counting, which makes a call's argument unboxing several
+    times cheaper: docs/environments.md, Benchmark). The step zeroes the motion scratch
+    at its start, as fresh arrays were before."""
+
+    zs: np.ndarray          #: [B, nb, dim] the cycle's measurements [m]
+    oks: np.ndarray         #: [B, nb] bool: measurement valid
+    every: np.ndarray       #: [B] bool, all True (the "every environment" mask)
+    a: np.ndarray           #: [dim] the clipped command
+    forces: np.ndarray      #: [nb, dim] v0 motion
+    radial: np.ndarray      #: [dim] v0 motion
+    g: np.ndarray           #: [dim] the gradient at a sub-step (both motions)
+    f2: np.ndarray          #: [nb, dim] swarm pair drift
+    v2: np.ndarray          #: [nb, dim] swarm pair drift
+    w: np.ndarray           #: [V1_NWORK, nb, dim] v1 stage rows (:mod:`mrinav.nav.dynamics_v1`)
+    u: np.ndarray           #: [dim] v1 flow velocity
+    nrm: np.ndarray         #: [dim] v1 wall normal
+    wseg: np.ndarray        #: int64 [8] v1 junction weights' segments
+    wval: np.ndarray        #: [8] v1 junction weights
+    coef: np.ndarray        #: [3] v1 pulse coefficients
+    knots: np.ndarray       #: [2 dim + 2] v1 propulsion-phase knots
+
+
+def new_scratch(num_envs: int, n_bodies: int, dim: int) -> Scratch:
+    """The :class:`Scratch` of a core of ``num_envs`` environments."""
+    B, nb, d = int(num_envs), int(n_bodies), int(dim)
+    return Scratch(zs=np.zeros((B, nb, d)), oks=np.zeros((B, nb), dtype=np.bool_), every=np.ones(B, dtype=np.bool_),
+                   a=np.zeros(d), forces=np.zeros((nb, d)), radial=np.zeros(d), g=np.zeros(d), f2=np.zeros((nb, d)),
+                   v2=np.zeros((nb, d)), w=np.zeros((V1_NWORK, nb, d)), u=np.zeros(d), nrm=np.zeros(d),
+                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2))
+
+
 @njit
-def navigate_step(actions, params, state):
-    """Advance all ``B`` environments by one MRI cycle, in place: scanner limits, the
-    cycle's measurement, body motion, Kalman filter, reward parts ``state.parts [B, 3]``
-    (progress, terminal, effort), ``state.terminated [B]`` and observations ``state.obs
-    [B, n]``. ``actions [B, dim]``; ``params``: :class:`CoreParams`; ``state``:
-    :class:`CoreState`.
-
-    Each phase is one call over the whole batch (a compiled call per environment would
-    pass dozens of arrays, whose reference counting costs more than the arithmetic). The
-    phases run in kernels compiled without reference counting (:data:`mrinav.jit.njit_kernel`);
-    this function allocates their scratch (and runs the general filter, which allocates)."""
-    nbatch, nb, dim = state.pos.shape
-    zs = np.empty((nbatch, nb, dim))
-    oks = np.empty((nbatch, nb), dtype=np.bool_)
-    _step_motion(actions, params, state, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim), np.zeros(dim))
-    s = state
-    if params.kf_iso.cycle_time > 0.0:   # per-axis model: the 2 × 2 block filter (same results)
-        tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
-                          params.kf_iso, s.x_est, s.P_est)
-    else:
-        tracker_batch(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks, params.kf,
-                      s.x_est, s.P_est)
-    _step_outcome(params, state, np.ones(nbatch, dtype=np.bool_))
+def _new_scratch(num_envs, n_bodies, dim):
+    """:func:`new_scratch` inside compiled code (the parallel drivers' per-chunk scratch)."""
+    B, nb, d = num_envs, n_bodies, dim
+    return Scratch(zs=np.zeros((B, nb, d)), oks=np.zeros((B, nb), dtype=np.bool_), every=np.ones(B, dtype=np.bool_),
+                   a=np.zeros(d), forces=np.zeros((nb, d)), radial=np.zeros(d), g=np.zeros(d), f2=np.zeros((nb, d)),
+                   v2=np.zeros((nb, d)), w=np.zeros((V1_NWORK, nb, d)), u=np.zeros(d), nrm=np.zeros(d),
+                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2))
 
 
-@njit_kernel
-def _step_motion(actions, params, state, zs, oks, a, forces, radial, g):
-    """Scanner limits, the effort part of the reward, the cycle's measurements (``zs [B, nb,
-    dim]``, ``oks [B, nb]``, out) and the body motion of every environment. Scratch: ``a
-    [dim]``, ``forces [nb, dim]``, ``radial [dim]``, ``g [dim]``."""
-    _step_inputs(actions, params, state, zs, oks, a)
-    s, p = state, params
-    advance_kernel(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, p.bodies, p.phys, p.wtab,
-                   p.gvec, p.mdir, s.impulse, forces, radial, g)
+class StepOptions(NamedTuple):
+    """What a core's step writes besides the state: the task ladder's appended observation
+    columns (:func:`_ladder_extras_batch`) and the history rows (:func:`snapshot_width`)."""
+
+    heat_obs: bool          #: append the remaining heat budget per axis
+    route_obs: bool         #: append the divider after the next one, per body
+    snap: np.ndarray        #: [Bs, width] float64: environment ``b < Bs`` writes its row (Bs = 0: none)
+
+
+def snapshot_width(dim: int, n_bodies: int) -> int:
+    """Length of a history row: time, true positions, estimated positions, their covariance
+    blocks, the clipped command, the gradient plateau, the segments (:func:`snapshot_fields`)."""
+    return 1 + 2 * n_bodies * dim + n_bodies * dim * dim + 2 * dim + n_bodies
+
+
+def snapshot_fields(row: np.ndarray, dim: int, n_bodies: int) -> dict:
+    """A history row (:class:`StepOptions`.snap) as the environment's history entry: ``t`` [s],
+    ``pos``, ``est`` [nb, dim] [m], ``cov`` [nb, dim, dim] [m²], ``action`` [dim],
+    ``gradient`` [dim] [T/m], ``segment`` [nb] int64 (new arrays)."""
+    nb, d = n_bodies, dim
+    o1, o2, o3 = 1 + nb * d, 1 + 2 * nb * d, 1 + 2 * nb * d + nb * d * d
+    return {"t": float(row[0]), "pos": row[1:o1].reshape(nb, d), "est": row[o1:o2].reshape(nb, d),
+            "cov": row[o2:o3].reshape(nb, d, d), "action": row[o3:o3 + d].copy(),
+            "gradient": row[o3 + d:o3 + 2 * d].copy(), "segment": row[o3 + 2 * d:].astype(np.int64)}
 
 
 @njit_kernel_inline
-def _step_inputs(actions, params, state, zs, oks, a):
-    """The part of a step before the body motion: scanner limits, the effort part of the
-    reward, the cycle's measurements (``zs``, ``oks``, out); scratch ``a [dim]``."""
+def _step_inputs(actions, params, state, scratch):
+    """The part of a step before the body motion (every core path): scanner limits, the
+    effort part of the reward, the cycle's measurements (``scratch.zs``, ``scratch.oks``)."""
     pos, status, parts, last_action = state.pos, state.status, state.parts, state.last_action
     keys, episode, k = state.keys, state.episode, state.k
+    zs, oks, a = scratch.zs, scratch.oks, scratch.a
     noise_std, p_drop = params.noise.std, params.noise.dropout
     nbatch, nb, dim = pos.shape
     for b in range(nbatch):
@@ -500,6 +543,80 @@ def _step_inputs(actions, params, state, zs, oks, a):
             oks[b, i] = ok and status[b, i] == 0
 
 
+@njit_kernel_inline
+def _step_filter(params, state, scratch):
+    """After the body motion (every core path): the Kalman filter of every body on the
+    cycle's measurements and inputs, then the cycle counters. The filter runs on its 2 × 2
+    block form (:func:`mrinav.nav.tracking.tracker_batch_iso`; the model has the per-axis
+    structure, which :class:`NavigateCore` checks)."""
+    s = state
+    tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, scratch.zs,
+                          scratch.oks, params.kf_iso, s.x_est, s.P_est)
+    for b in range(s.k.shape[0]):
+        s.k[b] += 1
+
+
+@njit_kernel_inline
+def _step_tail(params, state, opts, every):
+    """The end of a step (every core path), after the observations: the task ladder's
+    appended columns and the history rows."""
+    if opts.heat_obs or opts.route_obs:
+        _ladder_extras_batch(every, params, state, opts.heat_obs, opts.route_obs)
+    snap = opts.snap
+    pos, x_est, P_est = state.pos, state.x_est, state.P_est
+    nb, dim = pos.shape[1], pos.shape[2]
+    for b in range(min(snap.shape[0], pos.shape[0])):
+        snap[b, 0] = state.time[b]
+        o = 1
+        for i in range(nb):
+            for k in range(dim):
+                snap[b, o] = pos[b, i, k]
+                o += 1
+        for i in range(nb):
+            for k in range(dim):
+                snap[b, o] = x_est[b, i, k]
+                o += 1
+        for i in range(nb):
+            for k in range(dim):
+                for j in range(dim):
+                    snap[b, o] = P_est[b, i, k, j]
+                    o += 1
+        for k in range(dim):
+            snap[b, o] = state.last_action[b, k]
+            snap[b, o + dim] = state.peak[b, k]
+            o += 1
+        o += dim
+        for i in range(nb):
+            snap[b, o] = state.seg[b, i]
+            o += 1
+
+
+@njit_kernel
+def navigate_step(actions, params, state, scratch, opts):
+    """Advance all ``B`` environments by one MRI cycle, in place (the v0 motion): scanner
+    limits, the cycle's measurement, body motion (:func:`mrinav.nav.dynamics.advance_kernel`),
+    Kalman filter, reward parts ``state.parts [B, 3]`` (progress, terminal, effort),
+    ``state.terminated [B]``, observations ``state.obs [B, n]``, then what ``opts`` asks
+    (:class:`StepOptions`). ``actions [B, dim]``; ``params``: :class:`CoreParams`;
+    ``state``: :class:`CoreState`; ``scratch``: :class:`Scratch`.
+
+    Each phase is one loop over the whole batch; the phases shared by every core path
+    (:func:`_step_inputs`, :func:`_step_filter`, :func:`_progress_batch`,
+    :func:`_observe_batch`, :func:`_step_tail`) are inlined. Nothing is allocated (the
+    entry is compiled without reference counting, :data:`mrinav.jit.njit_kernel`)."""
+    s, p = state, params
+    scratch.forces[...] = 0.0
+    scratch.radial[...] = 0.0
+    scratch.g[...] = 0.0
+    _step_inputs(actions, p, s, scratch)
+    advance_kernel(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, p.bodies, p.phys, p.wtab,
+                   p.gvec, p.mdir, s.impulse, scratch.forces, scratch.radial, scratch.g)
+    _step_filter(p, s, scratch)
+    _progress_batch(p, s)
+    _observe_batch(scratch.every, p, s)
+    _step_tail(p, s, opts, scratch.every)
+
+
 class MotionV1(NamedTuple):
     """The v1 body motion of a scenario (:mod:`mrinav.nav.dynamics_v1`; built by
     :func:`mrinav.envs.navigate.core_params` for ``physics = "v1"``)."""
@@ -514,54 +631,28 @@ class MotionV1(NamedTuple):
 MOTION_V1: dict = {}
 
 
-@njit
-def navigate_step_v1(actions, params, motion, state, counters):
+@njit_kernel
+def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
     """:func:`navigate_step` with the v1 body motion (:func:`mrinav.nav.dynamics_v1.advance_kernel_v1`;
     ``motion``: :class:`MotionV1`; ``counters`` int64 [B, 3]: accepted steps, rejected steps,
     located events, added to)."""
-    nbatch, nb, dim = state.pos.shape
-    zs = np.empty((nbatch, nb, dim))
-    oks = np.empty((nbatch, nb), dtype=np.bool_)
-    _step_motion_v1(actions, params, motion, state, counters, zs, oks, np.zeros(dim), np.zeros((V1_NWORK, nb, dim)),
-                    np.zeros(dim), np.zeros(dim), np.zeros(dim), np.zeros(8, dtype=np.int64), np.zeros(8), np.zeros(3),
-                    np.zeros(2 * dim + 2))
-    s = state
-    if params.kf_iso.cycle_time > 0.0:
-        tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
-                          params.kf_iso, s.x_est, s.P_est)
-    else:
-        tracker_batch(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks, params.kf,
-                      s.x_est, s.P_est)
-    _step_outcome(params, state, np.ones(nbatch, dtype=np.bool_))
-
-
-@njit_kernel
-def _step_motion_v1(actions, params, motion, state, counters, zs, oks, a, w, g, u, nrm, wseg, wval, coef, knots):
-    """:func:`_step_motion` with the v1 body motion (scratch as :func:`mrinav.nav.dynamics_v1.advance_kernel_v1`)."""
-    _step_inputs(actions, params, state, zs, oks, a)
-    s, p = state, params
-    advance_kernel_v1(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, motion.junc, p.bodies,
-                      motion.phys, p.wtab, p.gvec, p.mdir, motion.integ, s.impulse, counters, w, g, u, nrm, wseg, wval,
-                      coef, knots)
-
-
-@njit
-def navigate_step_extras(actions, params, state, every, heat_obs, route_obs):
-    """:func:`navigate_step`, then the task ladder's appended observation columns
-    (:func:`_ladder_extras_batch`) in the same compiled call."""
-    navigate_step(actions, params, state)
-    _ladder_extras_batch(every, params, state, heat_obs, route_obs)
-
-
-@njit_kernel
-def _step_outcome(params, state, all_envs):
-    """After the filter: cycle counters, route progress, rewards, termination and the
-    observations of every environment (``all_envs``: True [B])."""
-    k = state.k
-    for b in range(k.shape[0]):
-        k[b] += 1
-    _progress_batch(params, state)
-    _observe_batch(all_envs, params, state)
+    s, p, m, sc = state, params, motion, scratch
+    sc.w[...] = 0.0
+    sc.g[...] = 0.0
+    sc.u[...] = 0.0
+    sc.nrm[...] = 0.0
+    sc.wseg[...] = 0
+    sc.wval[...] = 0.0
+    sc.coef[...] = 0.0
+    sc.knots[...] = 0.0
+    _step_inputs(actions, p, s, sc)
+    advance_kernel_v1(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, m.junc, p.bodies,
+                      m.phys, p.wtab, p.gvec, p.mdir, m.integ, s.impulse, counters, sc.w, sc.g, sc.u, sc.nrm, sc.wseg,
+                      sc.wval, sc.coef, sc.knots)
+    _step_filter(p, s, sc)
+    _progress_batch(p, s)
+    _observe_batch(sc.every, p, s)
+    _step_tail(p, s, opts, sc.every)
 
 
 @njit
@@ -579,30 +670,68 @@ def _chunk(state, lo, hi):
 
 
 @njit
-def navigate_step_parallel(actions, params, state):
+def _params_of(dim, n_bodies, latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf, kf_iso,
+               noise, prior, route, start, scales):
+    """:class:`CoreParams` from its fields (inside a parallel loop, see :func:`_step_chunks`)."""
+    return CoreParams(dim=dim, n_bodies=n_bodies, latency=latency, privileged=privileged, scanner=scanner,
+                      cycle=cycle, tree=tree, bodies=bodies, phys=phys, wtab=wtab, gvec=gvec, mdir=mdir, kf=kf,
+                      kf_iso=kf_iso, noise=noise, prior=prior, route=route, start=start, scales=scales)
+
+
+@njit
+def navigate_step_parallel(actions, params, state, opts):
     """:func:`navigate_step` on chunks of environments in parallel (identical results)."""
     p = params
-    _step_chunks(actions, state, dim=p.dim, n_bodies=p.n_bodies, latency=p.latency, privileged=p.privileged,
-                 scanner=p.scanner, cycle=p.cycle, tree=p.tree, bodies=p.bodies, phys=p.phys, wtab=p.wtab,
-                 gvec=p.gvec, mdir=p.mdir, kf=p.kf, kf_iso=p.kf_iso, noise=p.noise, prior=p.prior, route=p.route,
-                 start=p.start, scales=p.scales)
+    _step_chunks(actions, state, opts.heat_obs, opts.route_obs, opts.snap, dim=p.dim, n_bodies=p.n_bodies,
+                 latency=p.latency, privileged=p.privileged, scanner=p.scanner, cycle=p.cycle, tree=p.tree,
+                 bodies=p.bodies, phys=p.phys, wtab=p.wtab, gvec=p.gvec, mdir=p.mdir, kf=p.kf, kf_iso=p.kf_iso,
+                 noise=p.noise, prior=p.prior, route=p.route, start=p.start, scales=p.scales)
 
 
 @pjit_nav
-def _step_chunks(actions, state, dim, n_bodies, latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec,
-                 mdir, kf, kf_iso, noise, prior, route, start, scales):
+def _step_chunks(actions, state, heat_obs, route_obs, snap, dim, n_bodies, latency, privileged, scanner, cycle, tree,
+                 bodies, phys, wtab, gvec, mdir, kf, kf_iso, noise, prior, route, start, scales):
     """The ``prange`` of :func:`navigate_step_parallel`. numba hands the variables of a
     parallel loop to its worker function one tuple level deep, so a nested record
     (:class:`CoreParams` holds records) cannot enter the loop: its fields come in one by one
-    (by keyword) and the record is rebuilt inside."""
+    (by keyword) and the record is rebuilt inside. Every chunk has its own scratch."""
     nbatch = state.pos.shape[0]
     nchunks = min(nbatch, 16)
     for c in numba.prange(nchunks):
         lo, hi = c * nbatch // nchunks, (c + 1) * nbatch // nchunks
-        p = CoreParams(dim=dim, n_bodies=n_bodies, latency=latency, privileged=privileged, scanner=scanner,
-                       cycle=cycle, tree=tree, bodies=bodies, phys=phys, wtab=wtab, gvec=gvec, mdir=mdir, kf=kf,
-                       kf_iso=kf_iso, noise=noise, prior=prior, route=route, start=start, scales=scales)
-        navigate_step(actions[lo:hi], p, _chunk(state, lo, hi))
+        p = _params_of(dim, n_bodies, latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf,
+                       kf_iso, noise, prior, route, start, scales)
+        navigate_step(actions[lo:hi], p, _chunk(state, lo, hi), _new_scratch(hi - lo, n_bodies, dim),
+                      StepOptions(heat_obs=heat_obs, route_obs=route_obs, snap=snap[min(lo, snap.shape[0]):
+                                                                                   min(hi, snap.shape[0])]))
+
+
+@njit
+def navigate_step_v1_parallel(actions, params, motion, state, counters, opts):
+    """:func:`navigate_step_v1` on chunks of environments in parallel (identical results)."""
+    p = params
+    _step_chunks_v1(actions, state, counters, motion.junc, motion.phys, motion.integ, opts.heat_obs, opts.route_obs,
+                    opts.snap, dim=p.dim, n_bodies=p.n_bodies, latency=p.latency, privileged=p.privileged,
+                    scanner=p.scanner, cycle=p.cycle, tree=p.tree, bodies=p.bodies, phys=p.phys, wtab=p.wtab,
+                    gvec=p.gvec, mdir=p.mdir, kf=p.kf, kf_iso=p.kf_iso, noise=p.noise, prior=p.prior, route=p.route,
+                    start=p.start, scales=p.scales)
+
+
+@pjit_nav
+def _step_chunks_v1(actions, state, counters, junc, mphys, integ, heat_obs, route_obs, snap, dim, n_bodies, latency,
+                    privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf, kf_iso, noise, prior, route,
+                    start, scales):
+    """The ``prange`` of :func:`navigate_step_v1_parallel` (as :func:`_step_chunks`)."""
+    nbatch = state.pos.shape[0]
+    nchunks = min(nbatch, 16)
+    for c in numba.prange(nchunks):
+        lo, hi = c * nbatch // nchunks, (c + 1) * nbatch // nchunks
+        p = _params_of(dim, n_bodies, latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf,
+                       kf_iso, noise, prior, route, start, scales)
+        navigate_step_v1(actions[lo:hi], p, MotionV1(junc=junc, phys=mphys, integ=integ), _chunk(state, lo, hi),
+                         counters[lo:hi], _new_scratch(hi - lo, n_bodies, dim),
+                         StepOptions(heat_obs=heat_obs, route_obs=route_obs, snap=snap[min(lo, snap.shape[0]):
+                                                                                      min(hi, snap.shape[0])]))
 
 
 #: Serial driver (default) and a parallel one (``prange`` over chunks of environments;
@@ -720,65 +849,35 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
 
 
 @njit
-def navigate_step_swarm(actions, params, sw, state, ss):
+def navigate_step_swarm(actions, params, sw, state, ss, scratch, opts):
     """:func:`navigate_step` with per-environment bodies that merge and break
     (:mod:`mrinav.nav.swarm`; ``sw``: :class:`~mrinav.nav.swarm.SwarmParams`, ``ss``:
     :class:`~mrinav.nav.swarm.SwarmState`). Rewards weight every body by its magnetic
     volume (its units over the units injected): progress and the terminal part sum to the
-    delivered minus the lost fraction of the dose."""
-    nbatch, nb, dim = state.pos.shape
-    zs = np.empty((nbatch, nb, dim))
-    oks = np.empty((nbatch, nb), dtype=np.bool_)
-    _swarm_motion(actions, params, sw, state, ss, zs, oks, np.zeros(dim), np.zeros((nb, dim)), np.zeros(dim),
-                  np.zeros(dim), np.zeros((nb, dim)), np.zeros((nb, dim)))
-    s = state
-    if params.kf_iso.cycle_time > 0.0:
-        tracker_batch_iso(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks,
-                          params.kf_iso, s.x_est, s.P_est)
-    else:
-        tracker_batch(s.x_lag, s.P_lag, s.zbuf, s.okbuf, s.ubuf, s.k, params.latency, s.impulse, zs, oks, params.kf,
-                      s.x_est, s.P_est)
-    for b in range(nbatch):
-        s.k[b] += 1
-    _swarm_progress(params, sw, state, ss)
-    all_envs = np.ones(nbatch, dtype=np.bool_)
-    _observe_batch(all_envs, params, state)
-    swarm_observe(all_envs, params, sw, state, ss)
-
-
-@njit
-def _swarm_motion(actions, params, sw, state, ss, zs, oks, a, forces, radial, g, f2, v2):
-    """As :func:`_step_motion`, environment by environment with its own body rows (the body
-    step without pair forces: ``params.phys.dipole_cutoff`` is 0 on a swarm core), then the
-    cycle's dipole-pair drift, merges and breaks (:func:`mrinav.nav.swarm.swarm_events`).
-    Scratch ``f2``, ``v2`` [nb, dim]."""
-    pos, status, parts, last_action = state.pos, state.status, state.parts, state.last_action
-    keys, episode, k = state.keys, state.episode, state.k
-    noise_std, p_drop = params.noise.std, params.noise.dropout
-    nbatch, nb, dim = pos.shape
-    p, s = params, state
-    for b in range(nbatch):
-        e = 0.0
-        for j in range(dim):
-            a[j] = min(1.0, max(-1.0, actions[b, j]))
-            last_action[b, j] = a[j]
-            e += a[j] * a[j]
-        gradient_pulses(a, params.scanner, state.rms[b], state.peak[b], state.ramp[b])
-        parts[b, 0] = 0.0
-        parts[b, 1] = 0.0
-        parts[b, 2] = -EFFORT_WEIGHT * e / dim
-        cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
-        for i in range(nb):
-            key = keys[b] ^ (np.uint64(i) << np.uint64(56))
-            ok = measure_one(pos[b, i], key, cnt, noise_std, p_drop, zs[b, i])
-            oks[b, i] = ok and status[b, i] == 0
+    delivered minus the lost fraction of the dose. The body motion runs environment by
+    environment with its own body rows (without pair forces: ``params.phys.dipole_cutoff``
+    is 0 on a swarm core), then the cycle's dipole-pair drift, merges and breaks
+    (:func:`mrinav.nav.swarm.swarm_events`)."""
+    s, p, sc = state, params, scratch
+    sc.forces[...] = 0.0
+    sc.radial[...] = 0.0
+    sc.g[...] = 0.0
+    sc.f2[...] = 0.0
+    sc.v2[...] = 0.0
+    _step_inputs(actions, p, s, sc)
+    for b in range(s.pos.shape[0]):
         record_rho0(b, state, p.tree, ss)
         lo, hi = b, b + 1
         advance_kernel(s.pos[lo:hi], s.vel[lo:hi], s.seg[lo:hi], s.status[lo:hi], s.time[lo:hi], s.peak[lo:hi],
                        s.ramp[lo:hi], p.cycle, p.tree, env_bodies(ss, b), p.phys, ss.wtab[b], p.gvec, p.mdir,
-                       s.impulse[lo:hi], forces, radial, g)
+                       s.impulse[lo:hi], sc.forces, sc.radial, sc.g)
         swarm_events(b, p.cycle.repetition_time, _pulse_factor(s.time[b], p.phys), sw, p.tree, p.phys, p.mdir, state,
-                     ss, f2, v2)
+                     ss, sc.f2, sc.v2)
+    _step_filter(p, s, sc)
+    _swarm_progress(p, sw, s, ss)
+    _observe_batch(sc.every, p, s)
+    swarm_observe(sc.every, p, sw, s, ss)
+    _step_tail(p, s, opts, sc.every)
 
 
 @njit
@@ -863,13 +962,16 @@ class NavigateCore:
 
     #: attributes bound into the compiled calls (fixed after construction)
     _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index", "swarm",
-                                              "swarm_state", "motion", "counters"}
+                                              "swarm_state", "motion", "counters", "scratch", "opts", "snap"}
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
-                 parallel: bool = False, ladder=None, swarm=None):
+                 parallel: bool = False, ladder=None, swarm=None, snapshots: bool = False):
         if swarm is None and id(params) in SWARM_PARAMS and SWARM_PARAMS[id(params)] is params:
             raise ValueError("NavigateCore: these params are of a swarm scenario (bodies merge and break); pass "
                              "swarm=mrinav.envs.navigate.swarm_core_params(scenario)")
+        if not params.kf_iso.cycle_time > 0.0:
+            raise ValueError("NavigateCore: params.kf must have the per-axis structure of "
+                             "mrinav.nav.tracking.kf_model (params.kf_iso = isotropic_params(kf) with cycle_time > 0)")
         self.p = params
         #: the scenario's :class:`~mrinav.envs.ladder.LadderOptions` (rung-only behaviour, in
         #: NumPy after the compiled calls) or None
@@ -886,36 +988,43 @@ class NavigateCore:
         self._actions = np.zeros((B, params.dim))
         self._mask = np.zeros(B, dtype=np.bool_)
         self._reset = Bound(navigate_reset, self._mask, self.random_target, self.target_index, params, self.state)
+        #: the step's work arrays (:class:`Scratch`)
+        self.scratch = new_scratch(B, params.n_bodies, params.dim)
+        #: the history rows the step writes (``snapshots``: [B, :func:`snapshot_width`], else
+        #: [0, width]: none); :meth:`snapshot` reads one
+        self.snap = np.zeros((B if snapshots else 0, snapshot_width(params.dim, params.n_bodies)))
+        heat = route = False
         self._extras = None
-        extras_args = None
         if ladder is not None and ladder.obs_size(params.dim, params.n_bodies) > 0:
-            extras_args = (np.ones(B, dtype=np.bool_), bool(ladder.heat_obs), bool(ladder.route_obs))
-            self._extras = Bound(_ladder_extras_batch, extras_args[0], params, self.state, *extras_args[1:])
+            heat, route = bool(ladder.heat_obs), bool(ladder.route_obs)
+            self._extras = Bound(_ladder_extras_batch, self.scratch.every, params, self.state, heat, route)
+        #: what the step writes besides the state (:class:`StepOptions`)
+        self.opts = StepOptions(heat_obs=heat, route_obs=route, snap=self.snap)
         entry = MOTION_V1.get(id(params))
         #: the :class:`MotionV1` record of a v1 scenario (None: the v0 motion)
         self.motion = entry[1] if entry is not None and entry[0] is params else None
         #: v1 integrator counters per environment [B, 3] (accepted steps, rejected steps, events)
         self.counters = np.zeros((B, 3), dtype=np.int64)
+        # one compiled call per step on every path: motion, filter, reward, observation, the
+        # ladder's columns and the history rows (the serial and the parallel driver)
         if self.motion is not None:
             if swarm is not None:
                 raise ValueError("NavigateCore: the v1 motion does not run swarm scenarios")
             self.swarm_state = None
-            # serial driver only (the parallel chunks rebuild CoreParams field by field)
-            self._extras_v1 = extras_args is not None
-            self._step = self._step_parallel = Bound(navigate_step_v1, self._actions, params, self.motion,
-                                                     self.state, self.counters)
+            self._step = Bound(navigate_step_v1, self._actions, params, self.motion, self.state, self.counters,
+                               self.scratch, self.opts)
+            self._step_parallel = Bound(navigate_step_v1_parallel, self._actions, params, self.motion, self.state,
+                                        self.counters, self.opts)
         elif swarm is None:
             self.swarm_state = None
-            self._step = Bound(navigate_step, self._actions, params, self.state)
-            if extras_args is not None:     # the step and the ladder's columns in one compiled call
-                self._step_extras = Bound(navigate_step_extras, self._actions, params, self.state, *extras_args)
-            self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state)
+            self._step = Bound(navigate_step, self._actions, params, self.state, self.scratch, self.opts)
+            self._step_parallel = Bound(navigate_step_parallel, self._actions, params, self.state, self.opts)
         else:
             from mrinav.nav.swarm import new_swarm_state
 
             self.swarm_state = new_swarm_state(B, params.n_bodies, params.tree.lens.shape[0], params.wtab.shape[2])
             self._step = self._step_parallel = Bound(navigate_step_swarm, self._actions, params, swarm, self.state,
-                                                     self.swarm_state)
+                                                     self.swarm_state, self.scratch, self.opts)
             self._swarm_reset = Bound(swarm_reset_observe, self._mask, params, swarm, self.state, self.swarm_state)
             self._swarm_observe = Bound(swarm_observe, self._mask, params, swarm, self.state, self.swarm_state)
         self._ready = True
@@ -949,22 +1058,15 @@ class NavigateCore:
         self._advance()
 
     def _advance(self) -> None:
-        if self.motion is not None:     # the v1 motion: serial step, then the ladder's columns
-            self._step()
-            if self._extras is not None:
-                self._extras()
-            return
         if self.parallel and self.num_envs >= PARALLEL_MIN_ENVS and numba.get_num_threads() > 1:
             self._step_parallel()
-            if self._extras is not None:
-                self._extras()
-        elif self._extras is None:
-            self._step()
-        elif self.swarm is None:
-            self._step_extras()     # navigate_step and the ladder's columns in one call
         else:
             self._step()
-            self._extras()
+
+    def snapshot(self, b: int = 0) -> dict:
+        """Environment ``b``'s history entry after the last step (:func:`snapshot_fields`;
+        needs ``snapshots=True``)."""
+        return snapshot_fields(self.snap[b], self.p.dim, self.p.n_bodies)
 
     def write_extras(self) -> None:
         """Rewrite the task ladder's appended observation columns of every environment from

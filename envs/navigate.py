@@ -13,9 +13,10 @@ from mrinav.nav import vessels
 from mrinav.nav.dynamics import body_params, wall_table
 from mrinav.nav.tracking import KFModel, MeasurementNoise, Prior, isotropic_params, kf_model
 
-from ._checks import check_actions
+from ._checks import check_float_actions
 from ._core import (EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, CoreParams, NavigateCore, Scales, Start,
-                    _observe_batch, observation_layout, route_tables)
+                    _observe_batch, observation_layout, route_tables, snapshot_fields)
+from .layout import ObservationLayout
 from .scenarios import Scenario, apply_overrides, resolve_scenario
 
 
@@ -49,7 +50,7 @@ def core_params(scn: Scenario, privileged: bool = False, world=None) -> CorePara
     mdir[-1] = 1.0  # B0 along the last axis (the bore axis z in 3-D; in 2-D the in-plane y axis)
     kf = kf_model(d, scn.scanner.repetition_time, scn.mobility(), scn.tracking.process_noise,
                   scn.tracking.noise_std)
-    r0, l0 = float(tree.radii[tree.root]), float(tree.lengths[tree.root])
+    r0, l0, v0 = observation_scales(scn)
     bodies = body_params(real.bodies, scn.fluid)
     trk, real_trk = scn.tracking, real.tracking
     params = CoreParams(
@@ -62,7 +63,7 @@ def core_params(scn: Scenario, privileged: bool = False, world=None) -> CorePara
         prior=Prior(position_std=float(trk.initial_position_std), velocity_std=float(trk.initial_velocity_std)),
         route=route_tables(tree),
         start=Start(axial=float(scn.start_axial), spacing=float(scn.start_spacing), spread=float(scn.start_spread)),
-        scales=Scales(root_radius=r0, root_length=l0, reference_speed=float(flow.mean_speeds[tree.root]),
+        scales=Scales(root_radius=r0, root_length=l0, reference_speed=v0,
                       arrival_fraction=float(scn.arrival_fraction)))
     if scn.swarm is not None:
         from ._core import SWARM_PARAMS
@@ -73,6 +74,38 @@ def core_params(scn: Scenario, privileged: bool = False, world=None) -> CorePara
 
         MOTION_V1[id(params)] = (params, motion_v1(scn, params))
     return params
+
+
+def observation_scales(scn: Scenario) -> tuple[float, float, float]:
+    """The observation's scales of a scenario: the root segment's radius R0 [m], length L0 [m]
+    and mean flow speed v0 [m/s] (of the nominal flow)."""
+    tree = scn.tree
+    return float(tree.radii[tree.root]), float(tree.lengths[tree.root]), float(scn.flow.mean_speeds[tree.root])
+
+
+#: Arguments of the navigation environments that are not scenario overrides (the
+#: environment's own, and the vector and SB3 envs').
+ENV_ARGUMENTS = ("privileged", "render_mode", "progress_weight", "terminal_reward", "effort_weight", "world",
+                 "num_envs", "max_episode_steps", "parallel", "render_envs")
+
+
+def layout_of(env_id: str, **kwargs: Any) -> ObservationLayout:
+    """The :class:`~mrinav.envs.layout.ObservationLayout` of ``gym.make(env_id, **kwargs)``
+    (a navigation id), from its registration and the arguments, without building the
+    environment (no compiled code runs); equal to that environment's ``observation_layout``."""
+    import gymnasium as gym
+
+    spec = gym.spec(env_id)
+    if not str(spec.entry_point).startswith("mrinav.envs.navigate:"):
+        raise ValueError(f"layout_of: {env_id!r} is not a navigation id (mrinav/Navigate-*)")
+    kw = {**spec.kwargs, **kwargs}
+    scenario = kw.pop("scenario", "phantom")
+    privileged = bool(kw.pop("privileged", False))
+    for k in ENV_ARGUMENTS:
+        kw.pop(k, None)
+    scn = resolve_scenario(scenario, kw)
+    return ObservationLayout.build(scn.tree.dim, len(scn.bodies), privileged, scn.ladder, scn.swarm,
+                                   observation_scales(scn))
 
 
 def motion_v1(scn: Scenario, params: CoreParams):
@@ -388,14 +421,19 @@ class NavigateEnv(gym.Env):
         self.params = core_params(self.scenario, self.privileged, world)
         rnd, ti = _target_index(self.scenario)
         self.swarm = swarm_core_params(self.scenario)
-        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder, swarm=self.swarm)
+        self.core = NavigateCore(self.params, 1, rnd, ti, ladder=self.scenario.ladder, swarm=self.swarm,
+                                 snapshots=True)
         self._base = (self.params, self.core)
         self._body_cores: dict = {}       # per-episode body (reset option) → (params, core)
         self._episode_body = None
         d = self.params.dim
         self.action_space = spaces.Box(-1.0, 1.0, (d,), dtype=np.float32)
+        self._action_shape = (d,)
+        self._leaves = self.params.route.leaves.tolist()
         #: names, slices and units of the observation's fields (:class:`mrinav.envs.ObservationLayout`)
         self.observation_layout = observation_layout(self.params, self.scenario.ladder, self.scenario.swarm)
+        # this instance's metadata carries the layout (gymnasium's wrappers forward metadata)
+        self.metadata = {**type(self).metadata, "observation_layout": self.observation_layout}
         n = self.observation_layout.size
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self._history: list[dict] = []
@@ -423,10 +461,12 @@ class NavigateEnv(gym.Env):
 
     def step(self, action):
         c = self.core
-        c.step_one(check_actions(action, self.action_space.shape, "Navigate-v0.step"))
+        c.step_one(check_float_actions(action, self._action_shape, "Navigate-v0.step"))
         parts = (c.parts[0] if self._w is None else c.parts[0] * self._w).tolist()
         reward = parts[0] + parts[1] + parts[2]      # as NumPy's sum of three: left to right
-        self._history.append(self._snapshot())
+        # the step wrote this cycle's history row (a core built with snapshots=True); a dict on reading
+        snap = c.snap
+        self._history.append(snap[0].copy() if snap.shape[0] and self.swarm is None else self._snapshot())
         if self.render_mode == "human":
             self.render()
         return c.obs[0].copy(), reward, bool(c.terminated[0]), False, self._info(parts)
@@ -445,7 +485,8 @@ class NavigateEnv(gym.Env):
                 rnd, ti = _target_index(scn)
                 if len(self._body_cores) >= 4:
                     self._body_cores.pop(next(iter(self._body_cores)))
-                self._body_cores[key] = (params, NavigateCore(params, 1, rnd, ti, ladder=scn.ladder), scn)
+                self._body_cores[key] = (params, NavigateCore(params, 1, rnd, ti, ladder=scn.ladder,
+                                                              snapshots=True), scn)
             params, core, _ = self._body_cores[key]
         if core is not self.core:
             for name, arr in core.state._asdict().items():
@@ -469,12 +510,12 @@ class NavigateEnv(gym.Env):
 
     def _info(self, parts=None) -> dict:
         c = self.core
-        info = {"segment": c.seg[0].copy(), "target_segment": int(self.params.route.leaves[c.target_idx[0]]),
-                "success": bool((c.decided[0] == 1).all()), "sim_time_s": float(c.time[0]),
+        # decided is −1, 0 or 1 per body: all arrived ⇔ the smallest is 1
+        info = {"segment": c.seg[0].copy(), "target_segment": self._leaves[c.target_idx.item(0)],
+                "success": min(c.decided[0].tolist()) == 1, "sim_time_s": c.time.item(0),
                 "gradient_T_per_m": c.peak[0].copy()}
         if parts is not None:
-            info.update(reward_progress=float(parts[0]), reward_terminal=float(parts[1]),
-                        reward_effort=float(parts[2]))
+            info["reward_progress"], info["reward_terminal"], info["reward_effort"] = parts
         if self.swarm is not None:
             ss = c.swarm_state
             info.update(success=bool(ss.delivered[0] >= self.scenario.swarm.success_fraction - 1e-12),
@@ -496,8 +537,16 @@ class NavigateEnv(gym.Env):
 
     @property
     def history(self) -> list[dict]:
-        """Per-cycle snapshots of the current episode (true and estimated positions, command)."""
-        return self._history
+        """Per-cycle snapshots of the current episode (true and estimated positions, command):
+        ``t`` [s], ``pos``, ``est`` [nb, dim] [m], ``cov`` [nb, dim, dim] [m²], ``action``,
+        ``gradient`` [dim] [T/m], ``segment`` [nb] (a swarm task adds ``units``, ``events``,
+        ``status``)."""
+        h, d, nb = self._history, self.params.dim, self.params.n_bodies
+        for i in range(len(h) - 1, -1, -1):     # the rows the steps recorded since the last read
+            if isinstance(h[i], dict):
+                break
+            h[i] = snapshot_fields(h[i], d, nb)
+        return h
 
     def render(self):
         """``rgb_array``: the frame [H, W, 3] uint8; ``human``: update the window, None."""
@@ -509,7 +558,7 @@ class NavigateEnv(gym.Env):
         if self._renderer is None:
             self._renderer = NavigationRenderer(self.scenario, self.params.n_bodies, self.render_mode,
                                                 self.metadata["render_fps"])
-        return self._renderer.frame(self._history, int(self.params.route.leaves[self.core.target_idx[0]]))
+        return self._renderer.frame(self.history, int(self.params.route.leaves[self.core.target_idx[0]]))
 
     def close(self):
         if self._renderer is not None:

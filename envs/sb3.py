@@ -57,7 +57,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from ._checks import check_actions
+from ._checks import check_float_actions
 from ._core import OBS_BOUND, NavigateCore, observation_layout
 from .navigate import _target_index, core_params, key_from, swarm_core_params
 from .scenarios import Scenario, resolve_scenario
@@ -380,7 +380,7 @@ class NavigateSB3VecEnv(VecEnv):
 
     # -- stepping --------------------------------------------------------------------
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = check_actions(actions, (self.num_envs, *self.action_space.shape),
+        self._actions = check_float_actions(actions, (self.num_envs, *self.action_space.shape),
                                       "NavigateSB3VecEnv.step_async", batched=True)
 
     def step_wait(self):

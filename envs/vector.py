@@ -27,7 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._checks import check_actions
+from ._checks import check_float_actions
 from ._core import EFFORT_WEIGHT, OBS_BOUND, TERMINAL_REWARD, NavigateCore, observation_layout
 from .navigate import (_target_index, apply_reset_options, check_reset_options, core_params, key_from, reward_weights,
                        swarm_core_params)
@@ -68,6 +68,7 @@ class NavigateVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         #: names, slices and units of the observation's fields (:class:`mrinav.envs.ObservationLayout`)
         self.observation_layout = observation_layout(self.params, self.scenario.ladder, self.scenario.swarm)
+        self.metadata = {**type(self).metadata, "observation_layout": self.observation_layout}
         n = self.observation_layout.size
         self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -113,7 +114,7 @@ class NavigateVectorEnv(VectorEnv):
         c = self.core
         if self.prev_done.any():   # the step discarded by the autoreset must not heat the next bolus's coil
             rms_done = c.rms[self.prev_done].copy()
-        c.step(check_actions(actions, self.action_space.shape, "Navigate-v0 (vector).step", batched=True))
+        c.step(check_float_actions(actions, self.action_space.shape, "Navigate-v0 (vector).step", batched=True))
         self.steps += 1
         parts = c.parts.copy() if self._w is None else c.parts * self._w
         reward = parts.sum(axis=1)
