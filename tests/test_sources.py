@@ -286,3 +286,9 @@ def test_bad_input_is_refused_in_one_line_naming_the_field():
     with pytest.raises(ConfigError, match="points"):
         mag.field([0.0, 0.02])
     assert S.source(dict(kind="static", max_gradient="450 mT/m")).max_gradient == pytest.approx(0.45)
+    pair = S.MaxwellPair.for_gradient("443 mT/m", radius="20 mm", turns=100, centre=("1 mm", 0, 0))
+    assert pair.centre_gradient == pytest.approx(0.443, rel=1e-13) and pair.centre[0] == pytest.approx(1e-3)
+    with pytest.raises(ConfigError, match="radius"):
+        S.MaxwellPair.for_gradient(0.4, radius=-0.01)
+    mag = S.PermanentMagnet.from_remanence("1.3 T", radius="3 mm", length="6 mm")
+    assert mag.magnetization == pytest.approx(1.3 / MU0, rel=1e-12)

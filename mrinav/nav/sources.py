@@ -40,7 +40,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from mrinav import laws
-from mrinav.config import ConfigError, Quantity, Record, load
+from mrinav.config import ConfigError, Quantity, Record, load, parse_quantity
 from mrinav.dem.model import scanner_gradient
 from mrinav.dem.scene import Vector
 from mrinav.jit import jit_law, njit
@@ -236,9 +236,19 @@ class MaxwellPair(_Source):
 
     @classmethod
     def for_gradient(cls, gradient: float, radius: float, turns: int = 1, **fields) -> "MaxwellPair":
-        """The pair at the Maxwell spacing whose centre gradient is ``gradient`` [T/m]."""
-        unit = float(laws.maxwell_pair_centre_gradient(radius, laws.MAXWELL_HALF_SPACING * radius, 1.0))
-        return load(cls, dict(radius=radius, current=float(gradient) / (unit * turns), turns=turns, **fields))
+        """The pair at the Maxwell spacing whose centre gradient is ``gradient`` [T/m] (numbers
+        or unit strings: ``"443 mT/m"``, ``radius="20 mm"``)."""
+        try:
+            r = float(parse_quantity(radius, "m"))
+            g = float(parse_quantity(gradient, "T/m"))
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"for_gradient: {err}") from None
+        if not (math.isfinite(r) and 0.0 < r <= 10.0):
+            raise ConfigError(f"radius = {radius!r}: allowed range (0, 10] m")
+        if not (isinstance(turns, int) and turns >= 1):
+            raise ConfigError(f"turns = {turns!r}: allowed range [1, 1e6] (an integer)")
+        unit = float(laws.maxwell_pair_centre_gradient(r, laws.MAXWELL_HALF_SPACING * r, 1.0))
+        return load(cls, dict(radius=r, current=g / (unit * turns), turns=turns, **fields))
 
     def _check_outside(self, p: np.ndarray) -> None:
         if self.model == "linear":
@@ -293,7 +303,11 @@ class PermanentMagnet(_Source):
     @classmethod
     def from_remanence(cls, remanence: float, **fields) -> "PermanentMagnet":
         """The magnet of remanence ``B_r`` [T] (M = B_r/μ0)."""
-        return load(cls, dict(magnetization=float(remanence) / (4.0 * math.pi * laws.MU0_OVER_4PI), **fields))
+        try:
+            br = float(parse_quantity(remanence, "T"))
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"remanence: {err}") from None
+        return load(cls, dict(magnetization=br / (4.0 * math.pi * laws.MU0_OVER_4PI), **fields))
 
     @property
     def moment(self) -> float:
