@@ -177,6 +177,10 @@ class PriorKnowledge:
     """The playable command set."""
     kf: dict = field(repr=False, default_factory=dict)
     """The tracker's linear model ``F, B, H, Q, R`` (:func:`mrinav.nav.tracking.kf_model`)."""
+    mobility_range: tuple | None = None
+    """The body's mobility is known only to this range of factors on :attr:`mobility`
+    [-] (each episode's body somewhere in it; :class:`mrinav.envs.ladder.LadderOptions`
+    ``mobility_range``), or None: the nominal body is the body."""
 
     @property
     def fields(self) -> dict:
@@ -244,7 +248,8 @@ class PriorKnowledge:
                    mobility=float(p.kf.B[0, 0]),
                    target_leaf=target, route=route, gravity=np.asarray(p.gvec, dtype=float).copy(),
                    layout=observation_layout(p, getattr(scn, "ladder", None), getattr(scn, "swarm", None)),
-                   limits=CommandLimits.from_scanner(scn.scanner, p.dim, max_change), kf=dict(p.kf._asdict()))
+                   limits=CommandLimits.from_scanner(scn.scanner, p.dim, max_change), kf=dict(p.kf._asdict()),
+                   mobility_range=getattr(getattr(scn, "ladder", None), "mobility_range", None))
 
 
 @dataclass(frozen=True)
@@ -440,11 +445,11 @@ Factory = Callable[..., Controller]
 _REGISTRY: dict[str, Factory] = {}
 #: Names provided by modules that register them when imported (loaded on first use).
 LAZY_MODULES: dict[str, str] = {"nmpc": "mrinav.controllers.nmpc", "oracle": "mrinav.controllers.nmpc",
-                               "nmpc_ipopt": "mrinav.controllers.nmpc"}
+                               "nmpc_ipopt": "mrinav.controllers.nmpc", "nmpc_ekf": "mrinav.controllers.nmpc_ekf"}
 #: Names kept for table rows fed the privileged observation.
 PRIVILEGED_NAMES = ("oracle",)
 #: The order in which the baselines (:mod:`mrinav.controllers.baselines`) are listed.
-BASELINE_ORDER = ("zero", "constant", "push", "pid", "lqr", "push_oracle")
+BASELINE_ORDER = ("zero", "constant", "push", "pid", "lqr", "lookahead", "push_oracle")
 #: Name prefixes (``PREFIX:ARGUMENT``) and the modules that register their resolvers.
 PREFIX_MODULES: dict[str, str] = {"rl": "mrinav.rl.controller"}
 _PREFIXES: dict[str, Callable[[str], Factory]] = {}

@@ -1,4 +1,4 @@
-"""Baseline controllers of ``mrinav/Navigate-v0``: zero, constant, push, pid, lqr, push_oracle.
+"""Baseline controllers of ``mrinav/Navigate-v0``: zero, constant, push, pid, lqr, lookahead, push_oracle.
 
 All act on the observation only (the Kalman estimate), except ``push_oracle``, which is fed
 the privileged observation and serves as a reference row. Every command passes through the
@@ -546,9 +546,137 @@ class LqrController(_LateralFeedback):
         return sat
 
 
+# ---------------------------------------------------------------------------------------
+# Lookahead heuristic (observation only)
+# ---------------------------------------------------------------------------------------
+
+
+class LookaheadSettings(Record):
+    """Settings of :class:`LookaheadController` (those of :class:`mrinav.envs.ladder.LookaheadOracle`)."""
+
+    safety: float = Field(0.8, gt=0.0, le=1.0)
+    """Share of a segment's lateral reach the backward interval computation counts on [-]."""
+    margin: float = Field(0.1, ge=0.0, lt=1.0)
+    """Inset of the target interval [fraction of R]."""
+    gain: float = Field(0.1, gt=0.0)
+    """Lateral error [fraction of R] at which the command saturates [-]."""
+    brake: float = Field(1.0, ge=0.0, le=1.0)
+    """Command against the flow on the axis the lateral command leaves free [-]."""
+    drift_weight: float = Field(1.0, ge=0.0, le=1.0)
+    """Share of the tracker's lateral velocity extrapolation over the latency removed from
+    the estimate [-] (1: all of it; the lateral flow is zero, so that velocity is noise)."""
+
+
+class LookaheadController(Controller):
+    """A lookahead heuristic without a model or an optimiser, on the observation only.
+
+    The rule of the privileged :class:`mrinav.envs.ladder.LookaheadOracle` applied to the
+    tracker's estimate instead of the true position: per route segment, the interval of
+    lateral positions (along the route-oriented divider normal) from which the route's child
+    and the junction after it are both reachable, computed once from the vessel map, the
+    nominal flow and body and the scanner (static prior knowledge; backwards from every
+    leaf). Each cycle it locates the estimate's segment (descriptor match), learns the route
+    from the observation's divider fields (:func:`route_child`: the next divider's normal
+    and, where the rung has it, the one after), picks the interval table of a leaf that
+    agrees with the route seen so far, and drives the estimate toward its segment's
+    interval (proportional within ``gain``), braking against the flow on the free axis.
+    The lateral position it uses is the estimate without the tracker's extrapolation of its
+    lateral velocity over the latency (``drift_weight``; the flow is axial, so that velocity
+    is noise). Until the first image arrives (the first ``L + 1`` cycles: the prior at the
+    injection point) it pushes at full command toward the target side, as ``push`` does.
+    """
+
+    name = "lookahead"
+    Settings = LookaheadSettings
+
+    def prior_knowledge(self, scenario):
+        self._scenario = scenario          # the map, nominal flow, body and scanner (static)
+        return super().prior_knowledge(scenario)
+
+    def build(self):
+        from mrinav.envs.ladder import LookaheadOracle
+        from mrinav.envs.navigate import core_params
+
+        s = self.settings
+        scn = self._scenario
+        self._p = core_params(scn)
+        self._tab = LookaheadOracle(scn, self._p, safety=s.safety, margin=s.margin, gain=s.gain, brake=s.brake)
+        del self._scenario
+        self.on_reset(None)
+
+    def on_reset(self, seed):
+        self._next: dict[int, int] = {}
+        self._prev = None
+        self._k = 0
+
+    def _segment(self, v) -> int:
+        a = self.knowledge.arrays
+        r0, l0, _ = self.knowledge.scales
+        cost = np.nan_to_num(np.abs(a.dirs - v.direction).sum(axis=1) + np.abs(a.radii - v.radius) / r0
+                             + np.abs(a.lens - v.length) / l0, nan=np.inf)
+        cand = np.flatnonzero(cost <= cost.min() + 1e-4)
+        if len(cand) == 0:
+            return int(np.argmin(cost))
+        if len(cand) == 1 or self._prev is None:
+            return int(cand[0])
+        pts = a.starts[cand] + (v.axial * a.lens[cand])[:, None] * a.dirs[cand] + v.lateral[None, :]
+        dist = np.nan_to_num(np.linalg.norm(pts - self._prev, axis=1), nan=np.inf)
+        return int(cand[np.argmin(dist)])
+
+    def command(self, observation):
+        k, t = self.knowledge, self._tab
+        a, f = k.arrays, k.fields
+        self._k += 1
+        v = read_observation(observation, k)[0]
+        e = self._segment(v)
+        self._prev = a.starts[e] + v.axial * a.lens[e] * a.dirs[e] + v.lateral
+        if not v.on_route or not v.has_divider:
+            return np.zeros(k.dim)
+        c1 = route_child(a.children, a.dirs, e, v.divider_normal)
+        if c1 is None:
+            return np.zeros(k.dim)
+        self._next[e] = c1
+        if "next2_divider_normal" in f:
+            c2 = route_child(a.children, a.dirs, c1, np.asarray(observation, dtype=float)[f["next2_divider_normal"][0]])
+            if c2 is not None:
+                self._next[c1] = c2
+        rt = self._p.route
+        ok = np.ones(len(rt.leaves), dtype=bool)
+        for sg, nx in self._next.items():
+            ok &= rt.route_next[:, sg] == nx
+        if not ok.any():            # a route memory the map does not hold (a misplaced estimate)
+            self._next = {e: c1}
+            ok = rt.route_next[:, e] == c1
+            if not ok.any():
+                return np.zeros(k.dim)
+        ti = int(np.flatnonzero(ok)[0])
+        if not t.ok[ti, e]:
+            return np.zeros(k.dim)
+        nk = t.n[ti, e]
+        if self._k <= k.latency + 1:
+            # no image yet (the injection point's prior): full command toward the target side
+            return np.clip(nk / max(float(np.max(np.abs(nk))), 1e-12) - t.brake * a.dirs[e], -1.0, 1.0) \
+                * k.limits.amplitude
+        # the estimate without the tracker's lateral drift extrapolation over the latency (its
+        # lateral velocity is noise: the flow is axial; the commands' part is kept)
+        vlat = v.velocity - float(v.velocity @ a.dirs[e]) * a.dirs[e]
+        lat = v.lateral - self.settings.drift_weight * (k.latency + 1) * k.cycle_time * vlat
+        xi = float(lat @ nk) / a.radii[e]
+        lo, hi, m = t.lo[ti, e], t.hi[ti, e], t.margin
+        if hi - lo > 2 * m:
+            tgt = min(max(xi, lo + m), hi - m)
+        else:
+            tgt = 0.5 * (lo + hi)
+        u = float(np.clip((tgt - xi) / t.gain, -1.0, 1.0))
+        lat = u * nk
+        mx = float(np.max(np.abs(lat)))
+        lat = lat / mx * abs(u) if mx > 1e-9 else np.zeros(k.dim)
+        return np.clip(lat - t.brake * a.dirs[e], -1.0, 1.0) * k.limits.amplitude
+
+
 for _cls in (ZeroController, ConstantController, PushController, PidController, LqrController,
-             PushOracleController):
+             LookaheadController, PushOracleController):
     register_controller(_cls.name, _cls)
 
 #: The baselines in table order (privileged references last).
-BASELINES = ("zero", "constant", "push", "pid", "lqr", "push_oracle")
+BASELINES = ("zero", "constant", "push", "pid", "lqr", "lookahead", "push_oracle")

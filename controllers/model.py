@@ -198,7 +198,7 @@ def build_scanner_model(scanner_params: ScannerParams, dim: int) -> ScannerModel
 
 
 def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: float = 0.0,
-                  pulsatility: float | None = None):
+                  pulsatility: float | None = None, force_scale=None):
     """The environment's sub-step of one body on symbols: ``(substep, consts)``.
 
     ``substep(pos, vel, g, t, dt, geo) -> (pos, vel)`` advances the body by ``dt`` under the
@@ -206,7 +206,8 @@ def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: 
     (a dict of casadi expressions: ``start`` [dim], ``direc`` [dim], ``lat`` (list of dim − 1
     unit vectors), ``R``, ``vbar``). ``consts`` holds the scenario numbers the callers need.
     ``pulsatility`` replaces the scenario's pulsatile amplitude A (None: the scenario's; a
-    casadi symbol: a parameter).
+    casadi symbol: a parameter). ``force_scale`` (None, or a casadi symbol): a factor on the
+    magnetic force ``M_s V_m G`` (the model's mobility relative to the nominal body's).
     """
     tree = scenario.tree
     dim = tree.dim
@@ -239,7 +240,10 @@ def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: 
             w = laws.wall_factor_kdf(lam, re) if wall else 1.0
             return c_stokes * f / w
 
-        forces = moment * g + buoy * ca.DM(gvec)           # M_s V_m G + V_s(ρ_s − ρ_f) g
+        if force_scale is None:
+            forces = moment * g + buoy * ca.DM(gvec)           # M_s V_m G + V_s(ρ_s − ρ_f) g
+        else:
+            forces = moment * force_scale * g + buoy * ca.DM(gvec)
         rel = pos - start
         yz = [ca.dot(rel, e) / R for e in lat]
         symbolic = isinstance(puls, ca.SX)
@@ -425,10 +429,13 @@ class RouteModel:
     """Default pulsatile amplitude A of :meth:`param` (the model takes A as a parameter;
     0: mean flow)."""
     frequency: float
+    mobility_param: bool = False
+    """The last parameter is a factor on the magnetic force (the body's mobility relative
+    to the nominal one; :meth:`param` sets it to 1)."""
 
     @property
     def n_param(self) -> int:
-        return 2 + self.n_slots * route_slot_size(self.dim)
+        return 2 + self.n_slots * route_slot_size(self.dim) + (1 if self.mobility_param else 0)
 
     @property
     def pos_slice(self) -> slice:
@@ -481,7 +488,7 @@ class RouteModel:
             else:
                 slots.append(self.slot(None))
         a = self.pulsatility if pulsatility is None else float(pulsatility)
-        return np.concatenate([[t0, a], *slots])
+        return np.concatenate([[t0, a], *slots] + ([[1.0]] if self.mobility_param else []))
 
 
 #: Initial value of the crossing sides ``z_j`` of :class:`RouteModel` (no crossing yet).
@@ -526,7 +533,8 @@ def select_slot(slots: list[dict], sidx) -> dict:
 
 def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = None, inertial: bool | None = None,
                       pulsatility: float | None = None, clamp: bool = False, speed_eps: float = 1e-9,
-                      turn: bool = True, drift_speed: float = 1.0 / 3.0, body_index: int = 0) -> RouteModel:
+                      turn: bool = True, drift_speed: float = 1.0 / 3.0, body_index: int = 0,
+                      mobility_param: bool = False) -> RouteModel:
     """The :class:`RouteModel` of ``scenario`` with the model's own choices: ``substeps``
     (tracking, propulsion) per cycle (None: the scenario's), ``inertial`` (None: the
     scenario's plan), ``pulsatility`` (None: the scenario's A; 0: mean flow), ``clamp``
@@ -547,6 +555,8 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     calibrated against the environment's 64 + 64 sub-steps on the hard rung
     (``experiments/nmpc_model_mismatch.py``: crossing side of the second divider within
     0.03 R at 1 + 1 sub-steps, against 0.08 R at 1 and 0.05 R at 0).
+    ``mobility_param``: one more parameter, last, a factor on the magnetic force
+    (:attr:`RouteModel.mobility_param`; False: the model is exactly the one without it).
     """
     import dataclasses
 
@@ -558,8 +568,9 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     ph = scn.motion_plan()["phys"]
     a_default = float(ph.pulsatility) if pulsatility is None else float(pulsatility)
     x = ca.SX.sym("x", (2 * dim if bool(ph.inertial) else dim) + n_slots)
-    p = ca.SX.sym("p", 2 + n_slots * route_slot_size(dim))
-    substep, k = _body_substep(scn, body_index, clamp, speed_eps, p[1])
+    p = ca.SX.sym("p", 2 + n_slots * route_slot_size(dim) + (1 if mobility_param else 0))
+    substep, k = _body_substep(scn, body_index, clamp, speed_eps, p[1],
+                               force_scale=p[p.shape[0] - 1] if mobility_param else None)
     inert = k["inertial"]
     nx = (2 * dim if inert else dim) + 1 + (n_slots - 1)
     u = ca.SX.sym("u", dim)
@@ -617,7 +628,8 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     return RouteModel(dim=dim, nx=nx, inertial=bool(inert), n_slots=n_slots, cycle=cycle,
                       scanner=build_scanner_model(sc.params(), dim), tree_arrays=vessels.tree_arrays(scn.tree, scn.flow),
                       repetition_time=sc.repetition_time, hydrodynamic_radius=k["a_h"],
-                      substeps=(k["n_t"], k["n_p"]), pulsatility=a_default, frequency=k["frequency"])
+                      substeps=(k["n_t"], k["n_p"]), pulsatility=a_default, frequency=k["frequency"],
+                      mobility_param=bool(mobility_param))
 
 
 __all__ = ["CycleModel", "ScannerModel", "RouteModel", "PARAM_FIELDS", "ROUTE_SLOT_FIELDS", "Z_UNCROSSED",

@@ -96,9 +96,7 @@ class NMPC(NMPCProblem, NMPCEstimator, NMPCHeatBudget):
         if len(scenario.bodies) != 1:
             raise ValueError("NMPC: single-body scenarios only")
         self.scenario = scenario
-        self.model = build_route_model(scenario, n_slots=s.n_slots, substeps=tuple(s.model_substeps),
-                                       inertial=s.model_inertial,
-                                       speed_eps=s.speed_eps)
+        self.model = self._route_model(scenario)
         m = self.model
         self.dim, self.nx = m.dim, m.nx
         self.tr = m.repetition_time
@@ -127,6 +125,12 @@ class NMPC(NMPCProblem, NMPCEstimator, NMPCHeatBudget):
         self._param_cache: dict = {}
         self._build()
         self.reset()
+
+    def _route_model(self, scenario):
+        """The prediction model (:func:`mrinav.controllers.model.build_route_model`)."""
+        s = self.settings
+        return build_route_model(scenario, n_slots=s.n_slots, substeps=tuple(s.model_substeps),
+                                 inertial=s.model_inertial, speed_eps=s.speed_eps)
 
     # -- episode ------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:

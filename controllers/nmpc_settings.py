@@ -137,4 +137,29 @@ class NMPCSettings(Record):
         return v
 
 
-__all__ = ["NMPCSettings"]
+class EKFSettings(NMPCSettings):
+    """Settings of :class:`mrinav.controllers.nmpc_ekf.NMPCEKF`: the NMPC's and its filter's
+    (units in brackets)."""
+
+    ecg_phase: bool = True
+    """Read the flow's cardiac phase from the observation's ``cardiac_phase`` field (ECG
+    gating) where it has one; False (or without the field): the NMPC's estimate."""
+    ekf_position_std: float | None = Field(None, gt=0.0, le=1e-2)
+    """Standard deviation of the filter's position measurement (the tracker's recovered
+    filtered position) per axis [m]; None: the imaging noise of the tracking specification."""
+    ekf_process_std: float = Field(20e-6, ge=0.0, le=1e-2)
+    """Process noise of the filter's position per cycle and axis [m] (the flow model's
+    error over one cycle)."""
+    ekf_axial_fraction: float = Field(0.3, ge=0.0, le=10.0)
+    """Process noise along the vessel axis per cycle, a fraction of the cycle's modelled flow
+    displacement [-] (the flow's speed profile and pulsation are known only nominally)."""
+    ekf_junction_std: float = Field(0.1, ge=0.0, le=10.0)
+    """Extra position noise of a cycle that crosses a junction [fraction of the segment's R]."""
+    ekf_wall_fraction: float = Field(0.8, gt=0.0, le=1.0)
+    """A cycle predicted to end beyond this fraction of the free lumen radius tells nothing
+    of the mobility (the wall stops the lateral motion) [-]."""
+    ekf_theta_process_std: float = Field(0.0, ge=0.0, le=1.0)
+    """Process noise of the mobility factor per cycle [-] (0: a constant body)."""
+
+
+__all__ = ["NMPCSettings", "EKFSettings"]

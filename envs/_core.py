@@ -655,6 +655,73 @@ def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
     _step_tail(p, s, opts, sc.every)
 
 
+class BodyBank(NamedTuple):
+    """The bodies a ``mobility_range`` rung draws from (:func:`mrinav.envs.ladder.sized_bodies`):
+    one row per mobility factor of :meth:`mrinav.envs.ladder.LadderOptions.mobility_factors`."""
+
+    bodies: BodyParams          #: arrays [K, nb]
+    wtab: np.ndarray            #: [K, nb, S, N, 2] their wall-factor tables
+
+
+def body_bank(params, ladder) -> BodyBank:
+    """The :class:`BodyBank` of a core's params and its ladder's ``mobility_range``."""
+    from mrinav.nav.dynamics import wall_table
+
+    from .ladder import sized_bodies
+
+    bodies = sized_bodies(params.bodies, ladder.mobility_factors())
+    K, nb = bodies.hydrodynamic_radius.shape
+    wt = wall_table(bodies.hydrodynamic_radius.reshape(-1), params.tree.radii)
+    return BodyBank(bodies=bodies, wtab=np.ascontiguousarray(wt.reshape((K, nb) + wt.shape[1:])))
+
+
+@njit
+def navigate_step_v1_sized(actions, params, motion, bank, size_index, state, counters, scratch, opts):
+    """:func:`navigate_step_v1` with each environment's own body: row ``size_index[b]`` of
+    the :class:`BodyBank` ``bank`` (the body motion runs environment by environment with
+    that row's records, as the swarm step does; the tracker keeps the nominal mobility of
+    ``params.kf``)."""
+    s, p, m, sc = state, params, motion, scratch
+    sc.w[...] = 0.0
+    sc.g[...] = 0.0
+    sc.u[...] = 0.0
+    sc.nrm[...] = 0.0
+    sc.wseg[...] = 0
+    sc.wval[...] = 0.0
+    sc.coef[...] = 0.0
+    sc.knots[...] = 0.0
+    _step_inputs(actions, p, s, sc)
+    bb = bank.bodies
+    for b in range(s.pos.shape[0]):
+        j = size_index[b]
+        bodies = BodyParams(hydrodynamic_radius=bb.hydrodynamic_radius[j], moment=bb.moment[j],
+                            buoyant_mass=bb.buoyant_mass[j], effective_mass=bb.effective_mass[j],
+                            drag_along_field=bb.drag_along_field[j], drag_across_field=bb.drag_across_field[j])
+        lo, hi = b, b + 1
+        advance_kernel_v1(s.pos[lo:hi], s.vel[lo:hi], s.seg[lo:hi], s.status[lo:hi], s.time[lo:hi], s.peak[lo:hi],
+                          s.ramp[lo:hi], p.cycle, p.tree, m.junc, bodies, m.phys, bank.wtab[j], p.gvec, p.mdir,
+                          m.integ, s.impulse[lo:hi], counters[lo:hi], sc.w, sc.g, sc.u, sc.nrm, sc.wseg, sc.wval,
+                          sc.coef, sc.knots)
+    _step_filter(p, s, sc)
+    _progress_batch(p, s)
+    _observe_batch(sc.every, p, s)
+    _step_tail(p, s, opts, sc.every)
+
+
+@njit_kernel
+def _cardiac_batch(mask, params, state, col):
+    """Write ``sin φ, cos φ`` of the cardiac phase ``φ = 2π f t`` (float32) into columns
+    ``col, col + 1`` of the environments in ``mask`` (the ladder's ``cardiac_obs``; NumPy
+    twin :func:`mrinav.envs.ladder.cardiac_columns`)."""
+    f = params.phys.frequency
+    for b in range(state.obs.shape[0]):
+        if not mask[b]:
+            continue
+        ph = 2.0 * math.pi * f * state.time[b]
+        state.obs[b, col] = math.sin(ph)
+        state.obs[b, col + 1] = math.cos(ph)
+
+
 @njit
 def _chunk(state, lo, hi):
     """The :class:`CoreState` of environments ``lo … hi − 1`` (views)."""
@@ -962,7 +1029,8 @@ class NavigateCore:
 
     #: attributes bound into the compiled calls (fixed after construction)
     _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index", "swarm",
-                                              "swarm_state", "motion", "counters", "scratch", "opts", "snap"}
+                                              "swarm_state", "motion", "counters", "scratch", "opts", "snap",
+                                              "size_index", "bank"}
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
                  parallel: bool = False, ladder=None, swarm=None, snapshots: bool = False):
@@ -1005,9 +1073,27 @@ class NavigateCore:
         self.motion = entry[1] if entry is not None and entry[0] is params else None
         #: v1 integrator counters per environment [B, 3] (accepted steps, rejected steps, events)
         self.counters = np.zeros((B, 3), dtype=np.int64)
+        #: each environment's row of :attr:`bank` (a ``mobility_range`` rung; drawn at reset)
+        self.size_index = np.zeros(B, dtype=np.int64)
+        #: the :class:`BodyBank` of a ``mobility_range`` rung, or None (the scenario's bodies)
+        self.bank = None
+        self._cardiac = None
+        if ladder is not None and getattr(ladder, "cardiac_obs", False):
+            col = observation_layout(params, ladder, swarm)["cardiac_phase"].slice(0).start
+            self._cardiac = Bound(_cardiac_batch, self.scratch.every, params, self.state, col)
+        if ladder is not None and getattr(ladder, "mobility_range", None) is not None:
+            if self.motion is None:
+                raise ValueError("NavigateCore: a per-episode body (mobility_range) needs the v1 body motion "
+                                 "(physics = 'v1')")
+            self.bank = body_bank(params, ladder)
         # one compiled call per step on every path: motion, filter, reward, observation, the
         # ladder's columns and the history rows (the serial and the parallel driver)
-        if self.motion is not None:
+        if self.bank is not None:       # serial driver only (per-environment bodies)
+            self.swarm_state = None
+            self._step = self._step_parallel = Bound(navigate_step_v1_sized, self._actions, params, self.motion,
+                                                     self.bank, self.size_index, self.state, self.counters,
+                                                     self.scratch, self.opts)
+        elif self.motion is not None:
             if swarm is not None:
                 raise ValueError("NavigateCore: the v1 motion does not run swarm scenarios")
             self.swarm_state = None
@@ -1062,6 +1148,8 @@ class NavigateCore:
             self._step_parallel()
         else:
             self._step()
+        if self._cardiac is not None:       # the ECG-gating columns (ladder cardiac_obs)
+            self._cardiac()
 
     def snapshot(self, b: int = 0) -> dict:
         """Environment ``b``'s history entry after the last step (:func:`snapshot_fields`;
@@ -1073,6 +1161,8 @@ class NavigateCore:
         the state (:func:`_ladder_extras_batch`; no-op for scenarios without them)."""
         if self._extras is not None:
             self._extras()
+        if self._cardiac is not None:
+            self._cardiac()
 
     def observe(self, mask: np.ndarray) -> None:
         """Rewrite the observations of the environments in ``mask`` from the state."""
@@ -1087,6 +1177,8 @@ class NavigateCore:
         out = dict(self.state._asdict())
         if self.swarm_state is not None:
             out.update({"sw_" + k: v for k, v in self.swarm_state._asdict().items()})
+        if self.bank is not None:
+            out["size_index"] = self.size_index
         return out
 
     def state_copy(self) -> dict:
@@ -1113,7 +1205,18 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     z, ok = measure_ref(st["pos"].reshape(B * nb, d), keys.reshape(-1), np.repeat(cnt, nb), p.noise.std,
                         p.noise.dropout)
     z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
-    if core.motion is None:
+    if core.bank is not None:
+        m, bb = core.motion, core.bank.bodies
+        outs = []
+        for b in range(B):
+            j = int(st["size_index"][b])
+            bodies = BodyParams(*(np.ascontiguousarray(getattr(bb, f)[j]) for f in BodyParams._fields))
+            sl = slice(b, b + 1)
+            outs.append(advance_cycle_v1_ref(st["pos"][sl], st["vel"][sl], st["seg"][sl], st["status"][sl],
+                                             st["time"][sl], st["peak"][sl], st["ramp"][sl], p.cycle, p.tree, m.junc,
+                                             bodies, m.phys, core.bank.wtab[j], p.gvec, p.mdir, m.integ)[:6])
+        pos, vel, seg, status, time, impulse = (np.concatenate([o[q] for o in outs]) for q in range(6))
+    elif core.motion is None:
         pos, vel, seg, status, time, impulse = advance_cycle_ref(st["pos"], st["vel"], st["seg"], st["status"],
                                                                  st["time"], st["peak"], st["ramp"], p.cycle, p.tree,
                                                                  p.bodies, p.phys, p.wtab, p.gvec, p.mdir)
@@ -1152,6 +1255,10 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     st.update(progress=prog, decided=dec, parts=parts, terminated=np.all(dec != 0, axis=1))
     st["obs"] = observe_ref(p, st["x_est"], st["P_est"], pos, seg, a, ti)
     if core.ladder is not None:
+        if getattr(core.ladder, "cardiac_obs", False):
+            from .ladder import cardiac_columns
+
+            st["obs"] = np.hstack([st["obs"], cardiac_columns(time, p.phys.frequency)])
         st["obs"] = np.hstack([st["obs"], ladder_extras(p, core.ladder, st["x_est"], st["rms"], ti)])
     return st
 

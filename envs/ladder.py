@@ -23,9 +23,21 @@ see (their episodes and observation layout stay bit-identical):
 - **a random cardiac phase at release** (``random_cardiac_phase``): the simulation clock,
   which drives the pulsatile flow, starts each episode at a phase drawn uniformly in one
   heart period (``info["sim_time_s"]`` then counts from the phase origin).
+- **the cardiac phase in the observation** (``cardiac_obs``): ``sin φ, cos φ`` of the
+  phase ``φ = 2π f t`` of the pulsatile factor ``1 + A sin φ`` at the end of the cycle —
+  what a scanner with ECG gating knows (the time since the last R wave, with the flow
+  waveform's delay after it a fixed offset known for the patient), appended right after
+  ``last_action`` (before the heat and route columns).
+- **a body whose mobility is known only to a range** (``mobility_range``): each episode's
+  agglomerate is a compact agglomerate of the nominal one's packing and material whose
+  hydrodynamic radius is scaled by ``√f``, with the mobility factor ``f`` (Stokes mobility
+  ``∝ a_h²`` at a fixed packing) drawn uniformly on :data:`MOBILITY_GRID` equally spaced
+  values spanning the range (:func:`sized_bodies`); the tracker and every controller keep
+  the nominal body. The v1 body motion only (:func:`mrinav.envs._core.navigate_step_v1_sized`).
 
 Draws are counter-based hashes of ``(key, episode, reset counter, channel)`` like every
-other reset draw (:mod:`mrinav.envs._core`), on channels 700 + axis (heat) and 710 (phase).
+other reset draw (:mod:`mrinav.envs._core`), on channels 700 + axis (heat), 710 (phase)
+and 720 (body size).
 
 :class:`LookaheadOracle` is a rough privileged controller (reads the true state from the
 core) that pre-positions the body for the next junction; it shows what the physics of a
@@ -45,6 +57,10 @@ from mrinav.nav.tracking import hash_uniform_ref
 HEAT_CHANNEL = 700
 #: Hash channel of the cardiac phase draw.
 PHASE_CHANNEL = 710
+#: Hash channel of the body-size draw.
+SIZE_CHANNEL = 720
+#: Values of the mobility factor a ``mobility_range`` is sampled on (equally spaced, ends included).
+MOBILITY_GRID = 61
 #: Cycle-counter value of reset draws (same as :data:`mrinav.envs._core.RESET_COUNTER`).
 _RESET_COUNTER = np.uint64(0xFFFFFFFF)
 
@@ -64,10 +80,19 @@ class LadderOptions:
     random_cardiac_phase: bool = False
     """Release each bolus at a cardiac phase drawn uniformly per episode (the simulation
     clock, which drives the pulsatile flow, starts at phase/f instead of 0)."""
+    cardiac_obs: bool = False
+    """Append ``sin φ, cos φ`` of the flow's cardiac phase (the ECG-gating signal) after ``last_action``."""
+    mobility_range: tuple[float, float] | None = None
+    """Per-episode mobility factor of the body, uniform on :data:`MOBILITY_GRID` values in
+    this range [-] (None: the nominal body every episode)."""
     source: str = ""
     """Where the numbers come from."""
 
     def __post_init__(self):
+        if self.mobility_range is not None:
+            lo, hi = self.mobility_range
+            if not 0.1 <= lo <= hi <= 10.0:
+                raise ValueError(f"mobility_range = {self.mobility_range!r}: allowed 0.1 <= lo <= hi <= 10")
         if self.heat_initial is not None:
             lo, hi = self.heat_initial
             if not 0.0 <= lo <= hi <= 1.0:
@@ -80,7 +105,48 @@ class LadderOptions:
         return self.heat_initial is not None or self.inter_bolus_s is not None
 
     def obs_size(self, dim: int, n_bodies: int) -> int:
+        """Columns appended by :func:`extras` (heat and route; the cardiac columns are
+        :attr:`cardiac_size`)."""
         return (dim if self.heat_obs else 0) + (n_bodies * (dim + 2) if self.route_obs else 0)
+
+    @property
+    def cardiac_size(self) -> int:
+        """Columns of the cardiac phase (2 with ``cardiac_obs``, else 0)."""
+        return 2 if self.cardiac_obs else 0
+
+    def mobility_factors(self) -> np.ndarray:
+        """The mobility factors a reset draws from [:data:`MOBILITY_GRID`] (empty without a range)."""
+        if self.mobility_range is None:
+            return np.zeros(0)
+        lo, hi = self.mobility_range
+        return np.linspace(lo, hi, MOBILITY_GRID)
+
+
+def sized_bodies(bodies, factors) -> tuple:
+    """The kernel records of the nominal compact bodies ``bodies``
+    (:class:`mrinav.nav.dynamics.BodyParams` [nb]) at the mobility factors ``factors`` [K]:
+    hydrodynamic radius × √f, and the solid and magnetic volume with it (× f^{3/2}: the
+    moment, the buoyant mass and the effective mass, whose added mass is a volume too);
+    drag factors along and across B0 unchanged (a compact, isotropic body). Returns
+    ``BodyParams`` whose arrays are [K, nb]. Equal to :func:`mrinav.nav.dynamics.body_params`
+    of :func:`mrinav.nav.body.compact_agglomerate` at the scaled radius (tested)."""
+    from mrinav.nav.dynamics import BodyParams
+
+    f = np.asarray(factors, dtype=float)[:, None]
+    s, v = np.sqrt(f), f ** 1.5
+    return BodyParams(hydrodynamic_radius=np.ascontiguousarray(bodies.hydrodynamic_radius[None, :] * s),
+                      moment=np.ascontiguousarray(bodies.moment[None, :] * v),
+                      buoyant_mass=np.ascontiguousarray(bodies.buoyant_mass[None, :] * v),
+                      effective_mass=np.ascontiguousarray(bodies.effective_mass[None, :] * v),
+                      drag_along_field=np.ascontiguousarray(np.repeat(bodies.drag_along_field[None, :], len(f), 0)),
+                      drag_across_field=np.ascontiguousarray(np.repeat(bodies.drag_across_field[None, :], len(f), 0)))
+
+
+def cardiac_columns(time, frequency) -> np.ndarray:
+    """``[sin φ, cos φ]`` [B, 2] float32 of the cardiac phase ``φ = 2π f t`` at the clocks
+    ``time`` [B] [s] (the NumPy twin of :func:`mrinav.envs._core._cardiac_batch`)."""
+    ph = 2.0 * np.pi * float(frequency) * np.asarray(time, dtype=float)
+    return np.stack([np.sin(ph), np.cos(ph)], axis=1).astype(np.float32)
 
 
 def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
@@ -93,6 +159,10 @@ def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
         cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
         u = hash_uniform_ref(core.keys[m], cnt, np.uint64(PHASE_CHANNEL))
         core.time[m] = u / float(core.p.phys.frequency)
+    if opt.mobility_range is not None:
+        cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
+        u = hash_uniform_ref(core.keys[m], cnt, np.uint64(SIZE_CHANNEL))
+        core.size_index[m] = np.minimum((u * MOBILITY_GRID).astype(np.int64), MOBILITY_GRID - 1)
     if not opt.heat_state:
         return
     sp = core.p.scanner

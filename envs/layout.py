@@ -2,7 +2,7 @@
 
 An observation is a float32 vector: per body a block of fields describing the Kalman
 estimate and the vessel segment it lies in, then the last applied command, then the
-fields a scenario adds (the task ladder's heat budget and route lookahead, a swarm's
+fields a scenario adds (the task ladder's cardiac phase, heat budget and route lookahead, a swarm's
 per-slot visibility and dose share). :class:`ObservationLayout` names every field with its
 slices, its unit and whether it is *privileged* (the true state, appended only with
 ``privileged=True``, for oracle rows and ablations). The environment builds it
@@ -156,6 +156,11 @@ class ObservationLayout:
         fields["last_action"] = ObservationField("last_action", dim, "-", "the last applied (clipped) command, "
                                                  "a fraction of G_max per axis", False, False, (slice(o, o + dim),))
         o += dim
+        if ladder is not None and getattr(ladder, "cardiac_obs", False):
+            fields["cardiac_phase"] = ObservationField(
+                "cardiac_phase", 2, "-", "sin φ, cos φ of the flow's cardiac phase φ = 2π f t (pulsatile factor "
+                "1 + A sin φ): the ECG-gating signal", False, False, (slice(o, o + 2),), "ladder")
+            o += 2
         if ladder is not None and ladder.heat_obs:
             fields["heat_budget"] = ObservationField(
                 "heat_budget", dim, "-", "remaining coil-heating budget per axis 1 − ⟨G²⟩_τ/G_rms² in [0, 1]",

@@ -405,7 +405,63 @@ def tree_lookahead(**o) -> Scenario:
     return s
 
 
-SCENARIOS.update({"bifurcation_heat": bifurcation_heat, "tree_lookahead": tree_lookahead})
+#: Imaging of the estimation rung: latency 3 cycles (90 ms at TR 30 ms: an image is
+#: acquired, reconstructed and localised while the next ones are played) and 10 % of the
+#: images lost. Both are this rung's assumptions, chosen within the range the task asks for
+#: (2–3 cycles of latency) — no published per-frame latency or loss rate of an MR tracking
+#: sequence at this repetition time was found to cite; override ``tracking`` to vary them.
+_ESTIMATION_TRACKING = {"noise_std": 50e-6, "latency_cycles": 3, "dropout_probability": 0.10}
+#: The body's mobility is known to ±30 %: the agglomerate's size after aggregation is uncertain.
+_ESTIMATION_MOBILITY = (0.7, 1.3)
+
+
+def tree_estimation(**o) -> Scenario:
+    """Estimation rung: the hard rung's tree with late, lossy images, an unknown cardiac phase
+    read from the ECG, and a body whose mobility is known only to ±30 % (v1 body motion).
+
+    Tree, flow, pulsatility, scanner, body (nominal) and random target leaf as
+    :func:`tree_lookahead` (depth-3 Murray tree, 2 mm root at 8 cm/s, A = 0.4 at 1.2 Hz,
+    clinical 40 mT/m; sources in the block comment above). What changes:
+
+    - imaging: latency 3 cycles (90 ms) and 10 % of the images lost (``tracking``;
+      both assumptions of this rung, see :data:`_ESTIMATION_TRACKING`), noise 50 µm;
+    - the cardiac phase at release is drawn per episode (as on the other rungs) and is
+      observable: the observation carries ``sin φ, cos φ`` of the flow's phase
+      (``cardiac_phase``; :class:`mrinav.envs.ladder.LadderOptions` ``cardiac_obs``), what a
+      scanner with prospective ECG gating knows;
+    - the body: each episode's agglomerate is the nominal one (``agglomerate_300um``, the
+      tracker's and every controller's model) with its hydrodynamic radius scaled by
+      ``√f`` and its volumes with it, ``f`` uniform in [0.7, 1.3] (``mobility_range``,
+      61 values): the Stokes mobility known to ±30 % (an agglomerate's size after
+      aggregation is uncertain). :attr:`mrinav.controllers.PriorKnowledge.mobility_range`
+      states the range.
+
+    The per-episode body needs the v1 motion: the preset's default ``physics`` is ``"v1"``
+    and it has no v0 id (``mrinav/Navigate-tree_estimation-v1``).
+    """
+    from .ladder import LadderOptions
+
+    o = dict(o)
+    o.setdefault("physics", "v1")
+    tracking = {**_ESTIMATION_TRACKING, **dict(o.pop("tracking", None) or {})}
+    tree = vessels.murray_tree(3, 1e-3, 30e-3, dim=2, angle=None, length_per_radius=20.0, name="ladder_murray_d3")
+    s = _ladder_build("tree_estimation", "depth-3 Murray tree, 2 mm root at 8 cm/s, pulsatile with the phase from "
+                      "the ECG, random target, latency 3, 10 % lost images, mobility known to +-30 %, clinical "
+                      "40 mT/m", tree, o,
+                      {"target": "random", "pulsatility": _LADDER_PULSATILITY, "tracking": tracking,
+                       "max_episode_steps": TASK_STEPS["tree_estimation"]})
+    if s.physics != "v1":
+        raise ConfigError(f"physics = {s.physics!r}: tree_estimation allows 'v1' only (a per-episode body)")
+    s.ladder = LadderOptions(heat_obs=True, route_obs=True, random_cardiac_phase=True, cardiac_obs=True,
+                             mobility_range=_ESTIMATION_MOBILITY,
+                             source=_LADDER_SOURCES + "; latency 3 cycles and 10 % lost images (assumptions); "
+                             "cardiac phase from ECG gating; mobility uniform in [0.7, 1.3] x nominal (size "
+                             "after aggregation uncertain, an assumption)")
+    return s
+
+
+SCENARIOS.update({"bifurcation_heat": bifurcation_heat, "tree_lookahead": tree_lookahead,
+                  "tree_estimation": tree_estimation})
 
 
 # ---------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@
   (the task ladder): the preset fixed, ``max_episode_steps`` its own limit (in the spec,
   from :data:`TASK_STEPS`, the table the presets read their limits from).
 - ``mrinav/Navigate-v1`` and ``mrinav/Navigate-<scenario>-v1`` (every preset but the swarm
-  task, :data:`NO_V1`), registered from the same table: the same tasks with the version 1
+  task, :data:`NO_V1`; the estimation rung ``tree_estimation`` has a v1 id only, :data:`NO_V0`), registered from the same table: the same tasks with the version 1
   body motion (:mod:`mrinav.nav.dynamics_v1`: continuous junctions, error-controlled
   integration; ``gym.make(id, tolerance=...)``). The v0 ids behave exactly as before and
   emit a ``DeprecationWarning`` naming their v1 id when made.
@@ -38,7 +38,7 @@ from __future__ import annotations
 #: :data:`mrinav.envs.scenarios.SCENARIOS` read their default limit from here, and registering
 #: reads it without importing any physics (tests/test_ladder.py checks both tables name the same presets).
 TASK_STEPS = {"phantom": 400, "phantom_swarm": 400, "tree3d": 800, "artery_clinical": 200, "arteriole_bead": 100,
-              "bifurcation_heat": 120, "tree_lookahead": 150, "swarm_injection": 400}
+              "bifurcation_heat": 120, "tree_lookahead": 150, "swarm_injection": 400, "tree_estimation": 150}
 
 
 #: Mean episode return (default reward weights) at which a navigation task counts as solved.
@@ -51,6 +51,8 @@ TASK_THRESHOLDS = {"swarm_injection": 5.0}
 
 #: Scenarios without a v1 id (the swarm path keeps the v0 motion).
 NO_V1 = frozenset({"swarm_injection"})
+#: Scenarios without a v0 id (rungs that need the v1 motion: a per-episode body).
+NO_V0 = frozenset({"tree_estimation"})
 
 
 def task_id(scenario: str, version: int = 0) -> str:
@@ -59,8 +61,8 @@ def task_id(scenario: str, version: int = 0) -> str:
 
 
 def task_ids(version: int) -> list[str]:
-    """Every per-task id of a physics version (v1: all but :data:`NO_V1`)."""
-    return [task_id(n, version) for n in TASK_STEPS if version == 0 or n not in NO_V1]
+    """Every per-task id of a physics version (v0: all but :data:`NO_V0`; v1: all but :data:`NO_V1`)."""
+    return [task_id(n, version) for n in TASK_STEPS if n not in (NO_V0 if version == 0 else NO_V1)]
 
 
 def register_envs() -> None:
@@ -82,7 +84,7 @@ def register_envs() -> None:
     for name, steps in TASK_STEPS.items():
         for version in (0, 1):
             tid = task_id(name, version)
-            if (version == 1 and name in NO_V1) or tid in registry:
+            if (version == 1 and name in NO_V1) or (version == 0 and name in NO_V0) or tid in registry:
                 continue
             kwargs = {"scenario": name} if version == 0 else {"scenario": name, "physics": "v1"}
             register(id=tid, entry_point="mrinav.envs.navigate:" + ("make_task_env_v0" if version == 0 else "NavigateEnv"),

@@ -311,11 +311,11 @@ def test_default_benchmark_is_the_whole_ladder_on_the_pool(monkeypatch, tmp_path
     monkeypatch.setattr(cmd, "benchmark", fake)
     monkeypatch.setattr("os.cpu_count", lambda: 3)
     assert main(["bench", "controllers", "--json", str(tmp_path / "b.json"), "--no-progress"]) == 1
-    assert set(seen["scenarios"]) == {"phantom", "bifurcation_heat", "tree_lookahead", "tree3d", "artery_clinical",
-                                      "arteriole_bead"} and set(seen["scenarios"]) <= set(SCENARIOS)
+    assert set(seen["scenarios"]) == {"phantom", "bifurcation_heat", "tree_lookahead", "tree_estimation", "tree3d",
+                                      "artery_clinical", "arteriole_bead"} and set(seen["scenarios"]) <= set(SCENARIOS)
     assert seen["controllers"] is None and seen["jobs"] == 3 and seen["episodes"] == bc.DEFAULT_EPISODES
     names = bc.default_controllers()
-    assert {"nmpc", "nmpc_ipopt", "oracle", "push"} <= set(names)
+    assert {"nmpc", "nmpc_ipopt", "nmpc_ekf", "oracle", "push", "lookahead"} <= set(names)
     assert any(n.startswith("rl:") for n in names)
     assert bc.resolve_episodes(100, names, None) == {"nmpc_ipopt": 10}
     assert bc.resolve_episodes(5, names, None) == {}

@@ -266,11 +266,12 @@ def test_v1_ids_and_tolerance():
     import gymnasium as gym
 
     import mrinav  # noqa: F401
-    from mrinav._registration import TASK_STEPS, task_id, task_ids
+    from mrinav._registration import NO_V0, TASK_STEPS, task_id, task_ids
 
     assert "mrinav/Navigate-v1" in gym.registry
     assert task_ids(1) and all(t in gym.registry for t in task_ids(1))
-    assert len(task_ids(0)) == len(TASK_STEPS)
+    assert len(task_ids(0)) == len(TASK_STEPS) - len(NO_V0)
+    assert all(task_id(n, 0) not in gym.registry and task_id(n, 1) in gym.registry for n in NO_V0)
     env = gym.make(task_id("phantom", 1), tolerance=1e-3)
     assert env.unwrapped.core.motion is not None and env.unwrapped.core.motion.integ.tolerance == 1e-3
     obs, _ = env.reset(seed=0)

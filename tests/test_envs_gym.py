@@ -375,8 +375,10 @@ def test_reward_thresholds_registered():
     assert gym.spec("mrinav/Navigate-v0").reward_threshold == REWARD_THRESHOLD == 8.0
     from mrinav._registration import TASK_THRESHOLDS
 
+    from mrinav._registration import NO_V0
+
     for name in TASK_STEPS:
-        spec = gym.spec(task_id(name))
+        spec = gym.spec(task_id(name, 1 if name in NO_V0 else 0))
         assert spec.reward_threshold == TASK_THRESHOLDS.get(name, REWARD_THRESHOLD)
         assert spec.max_episode_steps == TASK_STEPS[name]
     assert set(TASK_THRESHOLDS) <= set(TASK_STEPS)

@@ -20,15 +20,18 @@ NEW = ("bifurcation_heat", "tree_lookahead")
 
 
 def test_every_preset_has_a_task_id_with_its_own_limit():
+    from mrinav._registration import NO_V0
+
     assert set(TASK_STEPS) == set(SCENARIOS)
     for name in SCENARIOS:
         steps = make_scenario(name).max_episode_steps
         assert TASK_STEPS[name] == steps
-        assert gym.spec(task_id(name)).max_episode_steps == steps
-        env = gym.make(task_id(name))
+        tid = task_id(name, 1 if name in NO_V0 else 0)
+        assert gym.spec(tid).max_episode_steps == steps
+        env = gym.make(tid)
         assert env.spec.max_episode_steps == steps and env.unwrapped.scenario.name == name
         env.close()
-        venv = gym.make_vec(task_id(name), num_envs=2, vectorization_mode="vector_entry_point")
+        venv = gym.make_vec(tid, num_envs=2, vectorization_mode="vector_entry_point")
         assert venv.unwrapped.max_episode_steps == steps
         venv.close()
 

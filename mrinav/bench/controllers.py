@@ -102,7 +102,8 @@ from .rollout import (BOLUS_TRAIN, CONTROLLER_SEED_STREAM, EVAL_SEED_BASE, _cont
 #: Default rungs: the whole navigation ladder, easy to hopeless (new rungs are added by name
 #: in :data:`mrinav.envs.scenarios.SCENARIOS`; the swarm presets ``phantom_swarm`` and
 #: ``swarm_injection`` are run by name).
-DEFAULT_SCENARIOS = ("phantom", "bifurcation_heat", "tree_lookahead", "tree3d", "artery_clinical", "arteriole_bead")
+DEFAULT_SCENARIOS = ("phantom", "bifurcation_heat", "tree_lookahead", "tree_estimation", "tree3d", "artery_clinical",
+                     "arteriole_bead")
 #: Default evaluation seeds per rung and controller (``--episodes``; bolus-train rungs: trains).
 DEFAULT_EPISODES = 100
 #: Controllers that run fewer seeds by default (``--episodes-for``; the first K of the rung's
