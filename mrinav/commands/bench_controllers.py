@@ -206,10 +206,12 @@ def run(args) -> int:
             print(tb.rstrip(), file=sys.stderr)
         print(f"mrinav bench controllers: {err}", file=sys.stderr)
         return 1
+    from mrinav._registration import NO_V0
     from mrinav.nav.dynamics_v1 import DEFAULT_TOLERANCE
 
+    # the rungs without a v0 task (NO_V0) run their v1 task under either version
     report["protocol"]["physics"] = {"version": args.version, "task_ids": [
-        f"mrinav/Navigate-{s}-{args.version}" for s in scenarios],
+        f"mrinav/Navigate-{s}-{'v1' if s in NO_V0 else args.version}" for s in scenarios],
         "tolerance": (args.tolerance if args.tolerance is not None else DEFAULT_TOLERANCE) if args.version == "v1"
         else None}
     paths = output_paths(args.json)
