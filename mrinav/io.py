@@ -46,6 +46,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
+@contextmanager
+def work_folder(folder: str | Path | None, prefix: str) -> Iterator[Path]:
+    """``folder`` as a Path (kept afterwards), or, if it is None, a new temporary folder
+    named ``prefix…`` that is removed when the ``with`` block ends (also on an error)."""
+    if folder is not None:
+        yield Path(folder)
+        return
+    tmp = tempfile.mkdtemp(prefix=prefix)
+    try:
+        yield Path(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:

@@ -13,6 +13,8 @@ from mrinav.envs._core import navigate_step_ref
 from mrinav.envs.policies import push_policy, zero_policy
 from mrinav.envs.sb3 import NavigateSB3VecEnv
 
+from core_helpers import reset_ended
+
 
 def test_gymnasium_check_env_no_warnings():
     from gymnasium.utils.env_checker import check_env
@@ -133,10 +135,7 @@ def test_kernel_step_equals_numpy_reference(scn, kw):
         for name in ("pos", "vel", "x_est", "P_est", "x_lag", "rms", "progress", "parts", "impulse"):
             np.testing.assert_allclose(getattr(core, name), ref[name], rtol=1e-8, atol=1e-14, err_msg=name)
         np.testing.assert_allclose(core.obs, ref["obs"], rtol=1e-5, atol=1e-6)
-        if core.terminated.any():
-            m = core.terminated.copy()
-            core.episode[m] += np.uint64(1)
-            core.reset(m)
+        reset_ended(core)
 
 
 def test_feasible_and_infeasible_presets_behave_as_the_physics_says():

@@ -15,6 +15,8 @@ from mrinav.envs.ladder import LadderOptions
 from mrinav.envs.policies import push_policy
 from mrinav.envs.scenarios import SCENARIOS, make_scenario
 
+from core_helpers import reset_ended
+
 OLD = ("phantom", "phantom_swarm", "tree3d", "artery_clinical", "arteriole_bead")
 NEW = ("bifurcation_heat", "tree_lookahead")
 
@@ -203,10 +205,7 @@ def test_new_rungs_pass_the_checkers_and_match_the_reference(name):
         for k in ("pos", "rms", "x_est"):
             np.testing.assert_allclose(getattr(core, k), ref[k], rtol=1e-8, atol=1e-14, err_msg=k)
         np.testing.assert_allclose(core.obs, ref["obs"], rtol=1e-5, atol=1e-6)
-        if core.terminated.any():
-            m = core.terminated.copy()
-            core.episode[m] += np.uint64(1)
-            core.reset(m)
+        reset_ended(core)
 
 
 @pytest.mark.parametrize("name", NEW)

@@ -76,11 +76,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import shutil
 import statistics
-import tempfile
 import time
-from pathlib import Path
 from typing import Any, Iterable
 
 import annotated_types as at
@@ -88,6 +85,7 @@ import numpy as np
 from pydantic import Field
 
 from mrinav.config import ConfigError, Record, load
+from mrinav.io import work_folder
 from mrinav.stats import (Z95, bootstrap_ci, cluster_bootstrap_ci, cluster_sign_test, holm, paired_outcomes,
                           rl_aggregate_metrics, sign_test, wilson_interval)
 from mrinav.sweep import run_tasks
@@ -539,19 +537,10 @@ def benchmark(scenarios=DEFAULT_SCENARIOS, controllers=None, episodes: int = 50,
     runner = {"serial": True} if not (jobs or workers or scheduler or client) else {
         k: v for k, v in (("jobs", jobs), ("workers", workers), ("scheduler", scheduler), ("client", client))
         if v is not None}
-    tmp = None
-    if sweep_dir is None:
-        tmp = tempfile.mkdtemp(prefix="mrinav-bench-")
-        out_dir = Path(tmp)
-    else:
-        out_dir = Path(sweep_dir)
     t0 = time.perf_counter()
-    try:
+    with work_folder(sweep_dir, "mrinav-bench-") as out_dir:    # a temporary folder unless --sweep-dir
         rows = run_tasks(KIND, specs, out_dir, progress=None if progress else False, table=None, log=log,
                          **runner) if specs else []
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
     failed = [r for r in rows if r.get("status") != "ok"]
     if failed:
         r = failed[0]
