@@ -141,6 +141,15 @@ class EKFSettings(NMPCSettings):
     """Settings of :class:`mrinav.controllers.nmpc_ekf.NMPCEKF`: the NMPC's and its filter's
     (units in brackets)."""
 
+    side_margin: float = Field(0.5, ge=0.0, le=1.0)
+    """Target distance beyond the divider [fraction of the segment radius R] (the NMPC's
+    0.15 raised: chosen on the estimation rung's development seeds 20000–20099, where
+    0.15 / 0.3 / 0.45 / 0.5 / 0.6 (with ``side_cap`` 0.45 / 0.45 / 0.7 / 0.7 / 0.8) won
+    0.66 / 0.80 / 0.86 / 0.87 / 0.87: the estimate's error after 3 cycles of latency, lost
+    images and an unknown mobility is a large part of R)."""
+    side_cap: float = Field(0.7, ge=0.0, le=1.0)
+    """Largest target distance beyond the divider [fraction of R] (the NMPC's 0.45 raised with
+    ``side_margin``)."""
     ecg_phase: bool = True
     """Read the flow's cardiac phase from the observation's ``cardiac_phase`` field (ECG
     gating) where it has one; False (or without the field): the NMPC's estimate."""
