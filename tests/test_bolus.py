@@ -170,3 +170,27 @@ def test_bench_bolus_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, 
     err = capsys.readouterr().err
     assert rc == 2 and msg in err and err.count("\n") == 1
     assert not any(tmp_path.iterdir())
+
+
+def _t_bolus(physics):
+    from mrinav.envs.bolus import run_bolus
+    from mrinav.envs.published import magnetite_bead
+    from mrinav.envs.scenarios import build_scenario
+    from mrinav.fluids import fluid
+
+    tree = J.t_junction(0.5e-3, "branch", daughters="equal", parent_length=15e-3)
+    scn = build_scenario(tree, 0.01, body=magnetite_bead(50e-6), fluid=fluid("water"), physics=physics,
+                         start_axial=0.5e-3)
+    return run_bolus(scn, 40, seed=0, max_cycles=300)
+
+
+def test_neutral_bolus_leaves_a_t_junction_v0():
+    res = _t_bolus("v0")
+    assert res.fractions["unresolved"]["count"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="the v1 motion traps bodies at a 90-degree T junction: 53 of 100 neutral "
+                   "beads still in the tree after 6 median transits (v0: none)")
+def test_neutral_bolus_leaves_a_t_junction_v1():
+    res = _t_bolus("v1")
+    assert res.fractions["unresolved"]["count"] == 0
