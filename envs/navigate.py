@@ -589,8 +589,17 @@ def ignore_v0_deprecation() -> None:
 
 def make_navigate_env_v0(scenario: str | Scenario = "phantom", **kwargs: Any) -> gym.Env:
     """Entry point of ``mrinav/Navigate-v0``: :func:`make_navigate_env` with the v0 motion and
-    a ``DeprecationWarning`` naming ``mrinav/Navigate-v1``."""
+    a ``DeprecationWarning`` naming ``mrinav/Navigate-v1``. A preset without a v0 task
+    (:data:`mrinav._registration.NO_V0`) is refused (ConfigError naming its v1 id)."""
+    from mrinav._registration import NO_V0, task_id
+
     deprecation_v0("mrinav/Navigate-v0")
+    name = scenario if isinstance(scenario, str) else getattr(scenario, "name", None)
+    if name in NO_V0:
+        from mrinav.config import ConfigError
+
+        raise ConfigError(f"scenario = {name!r}: no v0 task (it needs the v1 motion); use {task_id(name, 1)} or "
+                          "mrinav/Navigate-v1")
     return make_navigate_env(scenario, **kwargs)
 
 

@@ -43,6 +43,16 @@ def test_registration_and_options():
     assert scn.ladder.mobility_range == (0.7, 1.3) and scn.ladder.cardiac_obs
     with pytest.raises(ConfigError, match="physics"):
         make_scenario("tree_estimation", physics="v0")
+    from mrinav.envs.navigate import ignore_v0_deprecation
+
+    import warnings
+
+    with warnings.catch_warnings():
+        ignore_v0_deprecation()
+        with pytest.raises(ConfigError, match="Navigate-tree_estimation-v1"):
+            gym.make("mrinav/Navigate-v0", scenario="tree_estimation")
+    env = gym.make("mrinav/Navigate-v1", scenario="tree_estimation")
+    assert env.unwrapped.core.bank is not None
     from mrinav.controllers import PriorKnowledge
 
     assert PriorKnowledge.from_scenario(scn).mobility_range == (0.7, 1.3)
