@@ -345,6 +345,20 @@ def test_navigate_kind_matches_the_episode_runner(tmp_path):
     assert [r["result"]["policy"] for r in rows] == ["zero", "push"] and rows[1]["result"]["success"]
 
 
+def test_navigate_kind_takes_the_fluid_and_records_it(tmp_path):
+    from mrinav.sweep.kinds import validate_navigate
+
+    spec = {"scenario": "phantom", "policy": "zero", "seed": 1, "max_steps": 3,
+            "overrides": {"fluid": {"name": "glycerol_water", "mass_fraction": 0.6, "temperature": "20 degC"}}}
+    rows = run_tasks("navigate", [spec], tmp_path / "nav", serial=True, log=None)
+    assert rows[0]["status"] == "ok"
+    fl = rows[0]["result"]["fluid"]
+    assert fl["name"] == "glycerol_water_0.6" and fl["viscosity_pa_s"] == pytest.approx(0.0109, rel=0.01)
+    with pytest.raises(ConfigError, match="fluid") as e:
+        validate_navigate({"scenario": "phantom", "overrides": {"fluid": "honey"}})
+    assert "\n" not in str(e.value)
+
+
 def test_simulate_kind_writes_the_run_into_its_task_folder(tmp_path):
     spec = tmp_path / "sim.toml"
     spec.write_text('kind = "simulate"\n[base]\nscene = "three-particles"\n'

@@ -206,7 +206,8 @@ class NavigateTask(Record):
     """Time limit in cycles (default: the scenario's)."""
     overrides: dict[str, Any] = Field(default_factory=dict)
     """Scenario options (scanner, body, n_bodies, tracking, target, substeps, pulsatility,
-    inertial, arrival_fraction, max_episode_steps)."""
+    inertial, arrival_fraction, max_episode_steps, fluid — a name or a table of
+    :func:`mrinav.fluids.fluid`, physics, tolerance)."""
     render: bool = False
     """Write ``episode.png`` and ``episode.gif`` into the task folder."""
 
@@ -233,6 +234,8 @@ def run_navigate(spec: dict, seed: int | None, task_dir) -> dict:
     scn = make_scenario(spec["scenario"], **spec["overrides"])
     summary, hist, target = play_episode(scn, spec["policy"], seed=int(seed), max_steps=spec["max_steps"])
     summary["scenario"] = spec["scenario"]
+    summary["fluid"] = {"name": scn.fluid.name, "viscosity_pa_s": scn.fluid.viscosity,
+                        "density_kg_m3": scn.fluid.density}
     for k in ("scanner", "body", "plan"):
         summary.pop(k, None)
     if spec["render"]:
