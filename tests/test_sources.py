@@ -277,7 +277,7 @@ def test_bad_input_is_refused_in_one_line_naming_the_field():
         with pytest.raises(ConfigError) as err:
             S.source(spec)
         msg = str(err.value)
-        assert word in msg and "\n" not in msg, msg
+        assert word in msg and "\n" not in msg and not msg.startswith(" = "), msg
     mag = S.PermanentMagnet(radius=0.005, length=0.01, magnetization=1e6)
     with pytest.raises(ConfigError, match="inside the magnet"):
         mag.field([[0.0, 0.0, 0.02], [0.001, 0.0, 0.001]])

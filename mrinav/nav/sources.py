@@ -37,7 +37,7 @@ import math
 from typing import Literal, NamedTuple
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, field_validator
 
 from mrinav import laws
 from mrinav.config import ConfigError, Quantity, Record, load, parse_quantity
@@ -177,13 +177,13 @@ class StaticGradient(_Source):
     def _grad(cls, v):
         return _finite_vector(v, "gradient_vector")
 
-    @model_validator(mode="after")
-    def _within_max(self):
-        g = np.abs(np.asarray(self.gradient_vector, dtype=float))
-        if float(g.max()) > self.max_gradient:
-            raise ValueError(f"gradient_vector {tuple(self.gradient_vector)} T/m exceeds max_gradient = "
-                             f"{self.max_gradient:g} T/m on an axis")
-        return self
+    @field_validator("max_gradient")
+    @classmethod
+    def _within_max(cls, v, info):
+        gv = info.data.get("gradient_vector")
+        if gv is not None and float(np.max(np.abs(np.asarray(gv, dtype=float)))) > v:
+            raise ValueError(f"gradient_vector {tuple(gv)} T/m exceeds max_gradient = {v:g} T/m on an axis")
+        return v
 
     @property
     def tensor(self) -> np.ndarray:
@@ -292,13 +292,15 @@ class PermanentMagnet(_Source):
     magnetization: Quantity = Field(..., gt=0.0, le=2e6)
     """Magnetisation M [A/m] (remanence B_r = μ0 M)."""
 
-    @model_validator(mode="after")
-    def _length(self):
-        if self.shape == "cylinder" and self.length is None:
-            raise ValueError("length: a cylinder needs its length [m]")
-        if self.shape == "sphere" and self.length is not None:
-            raise ValueError("length: a sphere has no length (give radius only)")
-        return self
+    @field_validator("length")
+    @classmethod
+    def _length(cls, v, info):
+        shape = info.data.get("shape")
+        if shape == "cylinder" and v is None:
+            raise ValueError("a cylinder needs its length [m]")
+        if shape == "sphere" and v is not None:
+            raise ValueError("a sphere has no length (give radius only)")
+        return v
 
     @classmethod
     def from_remanence(cls, remanence: float, **fields) -> "PermanentMagnet":
