@@ -142,10 +142,11 @@ def test_cli_writes_json_and_figure(tmp_path):
     f = tmp_path / "conv.json"
     assert main(["bench", "env", "--convergence", "--json", str(f), "--tasks", "mrinav/Navigate-phantom-v1",
                  "--controllers", "zero,ppo", "--tolerances", "1e-2", "--seeds", "2", "--max-steps", "2",
-                 "--serial", "--no-progress"]) == 0
+                 "--seeds-for", "ppo=1", "--serial", "--no-progress"]) == 0
     r = json.loads(f.read_text())
     rows = r["tasks"]["mrinav/Navigate-phantom-v1"]
     assert set(rows) == {"zero", "rl:ppo_phantom"} and rows["zero"]["0.01"]["seeds"] == 2
+    assert rows["rl:ppo_phantom"]["0.01"]["seeds"] == 1 and r["seeds_by_controller"] == {"zero": 2, "ppo": 1}
     for key in ("reference_tolerance", "tolerances", "seed0", "tasks", "command", "choice", "run", "skipped"):
         assert key in r
     assert r["choice"]["missing"] == ["mrinav/Navigate-phantom-v1 push", "mrinav/Navigate-phantom-v1 nmpc"]
@@ -156,7 +157,8 @@ def test_cli_writes_json_and_figure(tmp_path):
                                          (["--tolerances", "1e-2,abc"], "--tolerances"),
                                          (["--tolerances", "1e-2", "--reference", "1e-1"], "--reference"),
                                          (["--seeds", "0"], "--seeds"),
-                                         (["--controllers", "nosuch"], "nosuch")])
+                                         (["--controllers", "nosuch"], "nosuch"),
+                                         (["--controllers", "zero", "--seeds-for", "push=3"], "--seeds-for")])
 def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, needle):
     f = tmp_path / "c.json"
     assert main(["bench", "env", "--convergence", "--json", str(f), "--serial", *argv]) == 2

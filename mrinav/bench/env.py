@@ -65,6 +65,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="--convergence: S, the seeds are 10000 + S + i (the evaluation seeds; training < 10000)")
     p.add_argument("--nmpc-seeds", type=int, default=None,
                    help="--convergence: seeds for nmpc (the first K of --seeds; default --seeds)")
+    p.add_argument("--seeds-for", nargs="+", default=None, metavar="NAME=K",
+                   help="--convergence: controllers that run only the first K of the seeds (still paired on those), "
+                        "e.g. ppo=100")
     p.add_argument("--max-steps", type=int, default=None,
                    help="--convergence: time limit in cycles (default: each task's own)")
     g = p.add_mutually_exclusive_group()
@@ -264,7 +267,13 @@ def _run_convergence(args) -> int:
     if out.is_dir():
         raise ConfigError(f"--json {args.json}: is a folder; give the output file, e.g. {args.json}/conv.json")
     check_out_path(out.parent, "--json")
-    by = {"nmpc": min(args.nmpc_seeds, args.seeds)} if args.nmpc_seeds is not None else None
+    by = {"nmpc": min(args.nmpc_seeds, args.seeds)} if args.nmpc_seeds is not None else {}
+    for item in (x.strip() for v in (args.seeds_for or []) for x in v.split(",") if x.strip()):
+        name, sep, k = item.rpartition("=")
+        if not sep or name not in ctrls or not k.isdigit() or int(k) < 1:
+            raise ConfigError(f"--seeds-for {item!r}: allowed NAME=K with NAME one of --controllers "
+                              f"({', '.join(ctrls)}) and K an integer ≥ 1")
+        by[name] = min(int(k), args.seeds)
     jobs = None if args.serial else (args.jobs or default_jobs())
 
     def log(msg: str) -> None:
@@ -274,7 +283,7 @@ def _run_convergence(args) -> int:
                 jobs=jobs, chunk=args.chunk or CHUNK, max_steps=args.max_steps, sweep_dir=args.sweep_dir,
                 bar=not args.no_progress, log=log)
     res["command"] = {k: getattr(args, k) for k in ("tasks", "controllers", "tolerances", "reference", "seeds",
-                                                     "seed", "nmpc_seeds", "max_steps", "jobs", "serial", "chunk",
+                                                     "seed", "nmpc_seeds", "seeds_for", "max_steps", "jobs", "serial", "chunk",
                                                      "sweep_dir")}
     res["command"]["tasks"] = ",".join(tasks)
     atomic_write_json(str(out), res)
