@@ -69,6 +69,11 @@ def test_choose_tolerance_is_the_loosest_meeting_every_row():
     gap = {k: v for k, v in good.items() if k[1] != "nmpc" or k[0] != "A"}
     ch = cv.choose_tolerance(_report(gap))
     assert ch["tolerance"] is None and ch["missing"] == ["A nmpc"]
+    rep = _report(gap)                                # the NMPC refused task A: not required there
+    rep["tasks"]["mrinav/Navigate-A-v1"] = rep["tasks"].pop("A")
+    rep["skipped"] = [{"scenario": "A", "controller": "nmpc", "reason": "ValueError: single-body scenarios only"}]
+    ch = cv.choose_tolerance(rep)
+    assert ch["tolerance"] == 1e-2 and ch["missing"] == []
 
 
 def test_ppo_resolves_to_the_shipped_policy_of_the_task():

@@ -285,14 +285,16 @@ def choose_tolerance(report: dict, required=REQUIRED, agreement_min: float = AGR
                      arrival_max: float = ARRIVAL_DIFF_MAX) -> dict:
     """The loosest studied tolerance at which every ``required`` controller on every task of
     ``report`` has ``agreement`` ≥ ``agreement_min`` and ``arrival_diff_median`` ≤
-    ``arrival_max`` (None arrivals count as met: no seed arrived in both runs). Returns
+    ``arrival_max`` (None arrivals count as met: no seed arrived in both runs; a controller
+    that refused a task, ``report["skipped"]``, is not required there). Returns
     ``{"tolerance": float or None, "rule", "failing": {tolerance key: [task controller: why]},
     "missing": [task controller pairs without a row]}``."""
     failing: dict = {}
     missing = []
+    refused = {(f"mrinav/Navigate-{k['scenario']}-v1", k["controller"]) for k in report.get("skipped", [])}
     for task, rows in report["tasks"].items():
         for c in required:
-            if c not in rows:
+            if c not in rows and (task, c) not in refused:
                 missing.append(f"{task} {c}")
     for tol in sorted(report["tolerances"], reverse=True):
         key = tol_key(tol)
