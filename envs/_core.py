@@ -63,8 +63,9 @@ from mrinav.nav.dynamics_v1 import _NWORK as V1_NWORK
 from mrinav.nav.dynamics_v1 import Integrator, JunctionArrays, advance_cycle_v1_ref, advance_kernel_v1
 from mrinav.nav.swarm import (DEAD, env_bodies, record_rho0, swarm_events, swarm_events_ref, swarm_reset)
 from mrinav.jit import Bound, jit_law, njit, njit_kernel, njit_kernel_inline, pjit_nav, refresh_cache
-from mrinav.nav.scanner import Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref, heat_remaining
-from .ladder import extras as ladder_extras, reset_ladder
+from mrinav.nav.scanner import (Cycle, ScannerParams, gradient_pulses, gradient_pulses_ref, heat_cooled, heat_of_load,
+                                heat_remaining)
+from .ladder import HEAT_CHANNEL, PHASE_CHANNEL, draw_body_sizes, extras as ladder_extras
 from .layout import ObservationLayout
 from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
                                  measure_one, measure_ref, tracker_batch_iso, tracker_step_ref)
@@ -469,6 +470,7 @@ class Scratch(NamedTuple):
     wval: np.ndarray        #: [8] v1 junction weights
     coef: np.ndarray        #: [3] v1 pulse coefficients
     knots: np.ndarray       #: [2 dim + 2] v1 propulsion-phase knots
+    r3: np.ndarray          #: [5, 3] reset: lateral offset, basis vectors, the heat before the reset
 
 
 def new_scratch(num_envs: int, n_bodies: int, dim: int) -> Scratch:
@@ -477,7 +479,8 @@ def new_scratch(num_envs: int, n_bodies: int, dim: int) -> Scratch:
     return Scratch(zs=np.zeros((B, nb, d)), oks=np.zeros((B, nb), dtype=np.bool_), every=np.ones(B, dtype=np.bool_),
                    a=np.zeros(d), forces=np.zeros((nb, d)), radial=np.zeros(d), g=np.zeros(d), f2=np.zeros((nb, d)),
                    v2=np.zeros((nb, d)), w=np.zeros((V1_NWORK, nb, d)), u=np.zeros(d), nrm=np.zeros(d),
-                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2))
+                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2),
+                   r3=np.zeros((5, 3)))
 
 
 @njit
@@ -487,7 +490,8 @@ def _new_scratch(num_envs, n_bodies, dim):
     return Scratch(zs=np.zeros((B, nb, d)), oks=np.zeros((B, nb), dtype=np.bool_), every=np.ones(B, dtype=np.bool_),
                    a=np.zeros(d), forces=np.zeros((nb, d)), radial=np.zeros(d), g=np.zeros(d), f2=np.zeros((nb, d)),
                    v2=np.zeros((nb, d)), w=np.zeros((V1_NWORK, nb, d)), u=np.zeros(d), nrm=np.zeros(d),
-                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2))
+                   wseg=np.zeros(8, dtype=np.int64), wval=np.zeros(8), coef=np.zeros(3), knots=np.zeros(2 * d + 2),
+                   r3=np.zeros((5, 3)))
 
 
 class StepOptions(NamedTuple):
@@ -809,11 +813,42 @@ def _step_chunks_v1(actions, state, counters, junc, mphys, integ, heat_obs, rout
 PARALLEL_MIN_ENVS = 256
 
 
-@njit
-def navigate_reset(mask, random_target, fixed_target, params, state):
+class LadderReset(NamedTuple):
+    """The task ladder's reset rules of a core (:class:`~mrinav.envs.ladder.LadderOptions`;
+    :func:`ladder_reset_of`), applied by :func:`navigate_reset` (NumPy twin:
+    :func:`mrinav.envs.ladder.reset_ladder`)."""
+
+    random_phase: bool      #: the clock starts at a cardiac phase drawn per episode
+    frequency: float        #: heart rate [Hz]
+    heat_initial: bool      #: episode 0 starts at a drawn heat state
+    heat_lo: float          #: its range, fractions of G_rms² [-]
+    heat_hi: float
+    inter_bolus: bool       #: later episodes start from the last one's heat, cooled
+    inter_bolus_s: float    #: for this long [s]
+
+
+def ladder_reset_of(params: CoreParams, ladder) -> LadderReset:
+    """The :class:`LadderReset` of a core's ``ladder`` options (None: no rule)."""
+    lo, hi = (0.0, 0.0) if ladder is None or ladder.heat_initial is None else ladder.heat_initial
+    return LadderReset(random_phase=bool(ladder is not None and ladder.random_cardiac_phase),
+                       frequency=float(params.phys.frequency),
+                       heat_initial=bool(ladder is not None and ladder.heat_initial is not None),
+                       heat_lo=float(lo), heat_hi=float(hi),
+                       inter_bolus=bool(ladder is not None and ladder.inter_bolus_s is not None),
+                       inter_bolus_s=0.0 if ladder is None or ladder.inter_bolus_s is None else float(ladder.inter_bolus_s))
+
+
+_heat_of_load = jit_law(heat_of_load)
+_heat_cooled = jit_law(heat_cooled)
+
+
+@njit_kernel
+def navigate_reset(mask, random_target, fixed_target, params, state, lad, scratch):
     """Reset the environments where ``mask`` is True (episode counters already set): the
     target (drawn if ``random_target``, else the leaf index ``fixed_target``), the bodies
-    at the start, the filter prior, and the observations."""
+    at the start, the filter prior, the observations, then the task ladder's rules
+    (``lad``: :class:`LadderReset`; the ladder's observation columns are the caller's).
+    Allocates nothing (scratch rows of ``scratch.r3``)."""
     starts, dirs, radii, vmean, parent = (params.tree.starts, params.tree.dirs, params.tree.radii,
                                           params.tree.vmean, params.tree.parent)
     root = 0
@@ -829,6 +864,8 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
     last_action, target_idx, progress, decided = state.last_action, state.target_idx, state.progress, state.decided
     nbatch, nb, dim = pos.shape
     n = 2 * dim
+    r3 = scratch.r3
+    off, e1, t, e2, old = r3[0, :dim], r3[1, :dim], r3[2], r3[3], r3[4, :dim]
     for b in range(nbatch):
         if not mask[b]:
             continue
@@ -836,6 +873,7 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
         time[b] = 0.0
         k[b] = 0
         for j in range(dim):
+            old[j] = rms[b, j]
             rms[b, j] = 0.0
             last_action[b, j] = 0.0
         if random_target:
@@ -848,7 +886,7 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
             ax = start.axial + i * start.spacing
             spread = start.spread * max(radii[root] - a, 0.0)
             # uniform in the lateral disc (3-D) or segment (2-D) of radius ``spread``
-            off = np.zeros(dim)
+            off[:] = 0.0
             if dim == 2:
                 u = hash_uniform(keys[b], cnt, np.uint64(10 + i))
                 off[1] = (2.0 * u - 1.0) * spread
@@ -862,13 +900,13 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
             # the general construction: components normal to the axis)
             for kk in range(dim):
                 pos[b, i, kk] = starts[root, kk] + ax * dirs[root, kk]
-            e1 = np.zeros(dim)
+            e1[:] = 0.0
             if dim == 2:
                 e1[0], e1[1] = -dirs[root, 1], dirs[root, 0]
                 for kk in range(dim):
                     pos[b, i, kk] += off[1] * e1[kk]
             else:
-                t = np.zeros(3)
+                t[:] = 0.0
                 if abs(dirs[root, 2]) < 0.9:
                     t[2] = 1.0
                 else:
@@ -879,7 +917,7 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
                 nn = math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
                 for kk in range(3):
                     e1[kk] /= nn
-                e2 = np.zeros(3)
+                e2[:] = 0.0
                 e2[0] = dirs[root, 1] * e1[2] - dirs[root, 2] * e1[1]
                 e2[1] = dirs[root, 2] * e1[0] - dirs[root, 0] * e1[2]
                 e2[2] = dirs[root, 0] * e1[1] - dirs[root, 1] * e1[0]
@@ -901,11 +939,25 @@ def navigate_reset(mask, random_target, fixed_target, params, state):
                 x_lag[b, i, dim + kk] = vmean[root] * dirs[root, kk]
                 P_lag[b, i, kk, kk] = prior.position_std ** 2
                 P_lag[b, i, dim + kk, dim + kk] = prior.velocity_std ** 2
-            x_est[b, i] = x_lag[b, i]
-            P_est[b, i] = P_lag[b, i]
+            for kk in range(n):
+                x_est[b, i, kk] = x_lag[b, i, kk]
+                for jj in range(n):
+                    P_est[b, i, kk, jj] = P_lag[b, i, kk, jj]
             zbuf[b, i] = 0.0
             okbuf[b, i] = False
             ubuf[b, i] = 0.0
+        # the task ladder: the clock's cardiac phase, the coil's heat state
+        if lad.random_phase:
+            time[b] = hash_uniform(keys[b], cnt, np.uint64(PHASE_CHANNEL)) / lad.frequency
+        if lad.heat_initial or lad.inter_bolus:
+            for j in range(dim):
+                h = 0.0
+                if lad.heat_initial:
+                    u = hash_uniform(keys[b], cnt, np.uint64(HEAT_CHANNEL + j))
+                    h = _heat_of_load(lad.heat_lo + (lad.heat_hi - lad.heat_lo) * u, params.scanner.rms_gradient)
+                if lad.inter_bolus and episode[b] != 0:
+                    h = _heat_cooled(old[j], lad.inter_bolus_s, params.scanner.thermal_time_constant)
+                rms[b, j] = h
     _observe_batch(mask, params, state)
 
 
@@ -1055,9 +1107,10 @@ class NavigateCore:
         self.__dict__.update(self.state._asdict())
         self._actions = np.zeros((B, params.dim))
         self._mask = np.zeros(B, dtype=np.bool_)
-        self._reset = Bound(navigate_reset, self._mask, self.random_target, self.target_index, params, self.state)
         #: the step's work arrays (:class:`Scratch`)
         self.scratch = new_scratch(B, params.n_bodies, params.dim)
+        self._reset = Bound(navigate_reset, self._mask, self.random_target, self.target_index, params, self.state,
+                            ladder_reset_of(params, ladder), self.scratch)
         #: the history rows the step writes (``snapshots``: [B, :func:`snapshot_width`], else
         #: [0, width]: none); :meth:`snapshot` reads one
         self.snap = np.zeros((B if snapshots else 0, snapshot_width(params.dim, params.n_bodies)))
@@ -1123,14 +1176,13 @@ class NavigateCore:
 
     def reset(self, mask: np.ndarray) -> None:
         """Reset the environments in ``mask`` (keys and episode counters set by the caller)."""
-        rms_before = self.rms.copy() if self.ladder is not None else None
         self._mask[...] = mask
-        self._reset()
+        self._reset()       # with the task ladder's heat and phase rules
         if self.swarm is not None:
             self._swarm_reset()
-        if self.ladder is not None:
-            reset_ladder(self, mask, rms_before)
-            self.write_extras()
+        if self.bank is not None:
+            draw_body_sizes(self, mask)
+        self.write_extras()
 
     def step(self, actions: np.ndarray) -> None:
         """One MRI cycle for every environment (results in ``obs``, ``parts``, ``terminated``)."""

@@ -149,8 +149,22 @@ def cardiac_columns(time, frequency) -> np.ndarray:
     return np.stack([np.sin(ph), np.cos(ph)], axis=1).astype(np.float32)
 
 
+def draw_body_sizes(core, mask: np.ndarray) -> None:
+    """The body-size draw of a ``mobility_range`` rung at a reset: each environment's row of
+    the core's body bank (``core.size_index``) for the environments in ``mask``."""
+    opt = core.ladder
+    m = np.asarray(mask, dtype=bool)
+    if opt is None or opt.mobility_range is None or not m.any():
+        return
+    cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
+    u = hash_uniform_ref(core.keys[m], cnt, np.uint64(SIZE_CHANNEL))
+    core.size_index[m] = np.minimum((u * MOBILITY_GRID).astype(np.int64), MOBILITY_GRID - 1)
+
+
 def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
-    """Set the heat state (and cardiac phase) of the environments in ``mask`` after a reset."""
+    """Set the heat state (and cardiac phase, and body size) of the environments in ``mask``
+    after a reset (the NumPy twin of the ladder's rules in :func:`mrinav.envs._core.navigate_reset`,
+    with :func:`draw_body_sizes`)."""
     opt = core.ladder
     m = np.asarray(mask, dtype=bool)
     if opt is None or not m.any():
@@ -159,10 +173,7 @@ def reset_ladder(core, mask: np.ndarray, rms_before: np.ndarray) -> None:
         cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
         u = hash_uniform_ref(core.keys[m], cnt, np.uint64(PHASE_CHANNEL))
         core.time[m] = u / float(core.p.phys.frequency)
-    if opt.mobility_range is not None:
-        cnt = (core.episode[m].astype(np.uint64) << np.uint64(32)) | _RESET_COUNTER
-        u = hash_uniform_ref(core.keys[m], cnt, np.uint64(SIZE_CHANNEL))
-        core.size_index[m] = np.minimum((u * MOBILITY_GRID).astype(np.int64), MOBILITY_GRID - 1)
+    draw_body_sizes(core, m)
     if not opt.heat_state:
         return
     sp = core.p.scanner

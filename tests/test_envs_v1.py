@@ -140,3 +140,35 @@ def test_layout_through_the_env_and_the_spec():
     venv = gym.make_vec("mrinav/Navigate-v1", num_envs=2, vectorization_mode="vector_entry_point")
     assert venv.metadata["observation_layout"] == venv.observation_layout == layout_of("mrinav/Navigate-v1")
     assert type(env.metadata) is dict and "observation_layout" not in type(env.unwrapped).metadata
+
+
+@pytest.mark.parametrize("scenario", ["tree_lookahead", "bifurcation_heat", "tree_estimation"])
+def test_compiled_ladder_reset_equals_its_numpy_twin(scenario):
+    """navigate_reset's ladder rules (cardiac phase, heat carried between boluses) against
+    mrinav.envs.ladder.reset_ladder applied after a reset without them."""
+    from mrinav.envs._core import LadderReset, NavigateCore, navigate_reset
+    from mrinav.envs.ladder import reset_ladder
+    from mrinav.envs.navigate import core_params
+    from mrinav.envs.scenarios import make_scenario
+
+    scn = make_scenario(scenario)
+    p = core_params(scn)
+    a, b = (NavigateCore(p, 6, True, 0, ladder=scn.ladder) for _ in range(2))
+    none = LadderReset(False, 1.0, False, 0.0, 0.0, False, 0.0)
+    rng = np.random.default_rng(0)
+    for episode in range(3):
+        for c in (a, b):
+            c.keys[:] = np.arange(6, dtype=np.uint64) * np.uint64(7919) + np.uint64(13)
+            c.episode[:] = np.uint64(episode)
+            c.rms[:] = rng.uniform(0, 1, c.rms.shape)[0] * p.scanner.rms_gradient ** 2 if episode else 0.0
+        b.rms[:] = a.rms
+        mask = np.array([True, False, True, True, False, True])
+        a.reset(mask)
+        before = b.rms.copy()
+        b._mask[...] = mask
+        navigate_reset(b._mask, b.random_target, b.target_index, p, b.state, none, b.scratch)
+        reset_ladder(b, mask, before)
+        b.write_extras()
+        for name in ("time", "rms", "pos", "x_est", "obs", "size_index"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert scn.ladder.random_cardiac_phase or scn.ladder.heat_state
