@@ -190,6 +190,59 @@ def test_constant_force_drift_is_exact():
     assert out[5][0, 0] <= 12                         # steps: the travel limit, not the tolerance
 
 
+def _relaxation_exact(x0, w0, lam, u, knots, forces):
+    """Closed form of ``ẋ = v``, ``v̇ = λ(u − v) + f(t)`` with ``f`` linear between ``knots``
+    (values ``forces`` there) and ``u`` constant: ``w = v − u`` relaxes to the force's
+    terminal speed (exact exponentials on each linear piece). Returns (x, v) at the last knot."""
+    x, w = x0, w0
+    for k in range(len(knots) - 1):
+        s = knots[k + 1] - knots[k]
+        fa, f1 = forces[k], (forces[k + 1] - forces[k]) / s
+        e = -math.expm1(-lam * s)                       # 1 − e^{−λs}
+        x += u * s + w0_int(w, fa, f1, lam, s, e)
+        w = w * (1.0 - e) + fa * e / lam + f1 * (s / lam - e / lam**2)
+    return x, w + u
+
+
+def w0_int(w, fa, f1, lam, s, e):
+    """∫0^s w dt of one linear piece (see :func:`_relaxation_exact`)."""
+    return w * e / lam + fa * (s - e / lam) / lam + f1 * (s * s / (2 * lam) - (s - e / lam) / lam**2)
+
+
+@pytest.mark.parametrize("ref", [False, True])
+def test_inertial_relaxation_is_exact(ref):
+    """Inertial motion on the axis of a straight pipe (constant flow speed, a drag that does
+    not depend on the speed) under a ramped axial force, from rest: the velocity relaxes to
+    the flow plus the force's terminal speed, a closed form (exponentials on each linear
+    piece of the trapezoid). The exponential stages reproduce it to round-off at a loose
+    tolerance, in a few steps per piece (the travel limit, not the relaxation, sets them)."""
+    p, junc, phys, integ = _setup("phantom", tolerance=1e-2)
+    assert phys.inertial
+    phys = phys._replace(finite_re=False, wall=False)
+    p = p._replace(gvec=np.zeros(2))
+    assert abs(p.mdir[0]) < 1e-12                         # the force along x is across B0
+    from mrinav import laws
+
+    a, R, vm = p.bodies.hydrodynamic_radius[0], p.tree.radii[0], p.tree.vmean[0]
+    u = 2 * vm + laws.faxen_correction_pipe(vm, a / R)
+    lam = laws.stokes_drag(1.0, a, phys.viscosity) * p.bodies.drag_across_field[0] / p.bodies.effective_mass[0]
+    tr, duty = p.cycle.repetition_time, p.cycle.duty_cycle
+    tt, tp = (1 - duty) * tr, duty * tr
+    peak, ramp = np.array([[0.03, 0.0]]), np.array([[3e-3, 0.0]])
+    fm = p.bodies.moment[0] * peak[0, 0] / p.bodies.effective_mass[0]
+    knots = [0.0, tt, tt + ramp[0, 0], tt + tp - ramp[0, 0], tr]
+    forces = [0.0, 0.0, fm, fm, 0.0]
+    x0 = 3e-3
+    st = (np.array([[[x0, 0.0]]]), np.zeros((1, 1, 2)), np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int64),
+          np.zeros(1))
+    out = _run(p, junc, phys, integ, st, peak, ramp, ref=ref)
+    xe, ve = _relaxation_exact(x0, -u, lam, u, knots, forces)
+    assert lam * tt > 3 and abs(xe - x0 - u * tr) > 0.01 * R      # a real relaxation and a real force
+    np.testing.assert_allclose(out[0][0, 0], [xe, 0.0], rtol=0, atol=1e-12 * R)
+    np.testing.assert_allclose(out[1][0, 0], [ve, 0.0], rtol=0, atol=1e-12 * vm)
+    assert out[5][0, 0] <= 8 and out[5][0, 1] == 0          # 4 pieces; no rejected step
+
+
 def test_ramped_force_converges_with_tolerance():
     """Tolerance monotonicity: over cycles with ramps, pulsatility, a junction and wall
     contact, the distance to a reference 1000× tighter shrinks with the tolerance and stays

@@ -33,24 +33,33 @@ child follows the divider side. Crossing a leaf's end plane, located inside the 
 body leaves the tree (status 1) and stops there.
 
 **Integration.** A cycle is split at the knots of the gradient waveform (tracking phase,
-ramps, plateau: :func:`mrinav.nav.scanner.pulse_knots`); each smooth piece is integrated by
-the embedded Bogacki–Shampine 3(2) pair (Bogacki & Shampine 1989, Appl. Math. Lett. 2, 321;
-the scheme of MATLAB's ``ode23``/SciPy's ``RK23``) with local extrapolation, the step chosen
-so that the embedded error estimate stays below ``tolerance`` in units of the root's lumen
-radius (position) and of the tree's largest mean speed (velocity), and at most half the
-narrowest lumen radius of travel per step. Where the model allows a closed form — overdamped
-drift under a constant force in a steady Poiseuille field, where the radial motion is linear
-and the axial one a cubic in time — the third-order scheme reproduces it exactly (its error
-estimate is zero and the step grows to the travel limit; tested against the closed form). There is no fixed cap
-on the number of steps. Events are located on the step's cubic Hermite interpolant by
-bisection: wall contact (the step is cut at contact; from there the outward normal
-component of the velocity — overdamped — or of the velocity and the acceleration — inertial,
-where the impact is inelastic — is removed while the body presses on the wall, and the
-position is returned to the wall after every step, a correction of the order of the local
-error) and the outlet crossing. Overdamped motion is ``dx/dt = u(x, t) + C⁻¹F`` (the drag's
-Reynolds-number fixed point iterated to convergence); inertial motion is
-``m_eff dv/dt = F + C(u − v)``. Bodies of one environment are one system (dipole pair forces
-couple them); overlapping bodies are separated after each step as in version 0.
+ramps, plateau: :func:`mrinav.nav.scanner.pulse_knots`); the force is linear in time on
+each piece. Inertial motion, ``m_eff dv/dt = F + C(u − v)``, is integrated by an
+exponential Runge–Kutta method (Hochbruck & Ostermann 2005, SIAM J. Numer. Anal. 43, 1069;
+three stages, stiff order 3, :func:`_stages_etd`): the drag's linear relaxation, with the
+drag coefficient of the step's start, is solved exactly (φ-functions of ``−h c K/m_eff``)
+and the rest explicitly, so the relaxation time limits no step, and the relaxation to a
+terminal velocity under a constant or ramped force in uniform flow is exact (tested
+against the closed form). Overdamped motion, ``dx/dt = u(x, t) + C⁻¹F`` (the Reynolds
+fixed point iterated to convergence), is integrated by the embedded Bogacki–Shampine 3(2)
+pair (Bogacki & Shampine 1989, Appl. Math. Lett. 2, 321; MATLAB's ``ode23``, SciPy's
+``RK23``) with local extrapolation; under a constant force in a steady Poiseuille field,
+where the radial motion is linear and the axial one a cubic in time, it reproduces the
+closed form exactly (tested). Both schemes have an embedded error estimate; the step is
+chosen so that it stays below ``tolerance`` in units of the root's lumen radius (position)
+and, for the velocity, of the larger of the tree's largest mean speed and the root radius
+× the drag's relaxation rate (a velocity error δv moves the body by δv/λ before it
+relaxes). A step travels at most half the narrowest lumen radius beyond the interior of
+its segment (the part away from junction blends and zones), so no step crosses a
+junction region unseen. There is no fixed cap on the number of steps. Events are located
+on the step's cubic Hermite interpolant by bisection: wall contact (the wall is sampled
+every travel limit along the step; the step is cut at contact; from there the outward
+normal component of the velocity — overdamped — or of the velocity and the acceleration
+— inertial, where the impact is inelastic — is removed while the body presses on the
+wall, and the position is returned to the wall after every step, a correction of the
+order of the local error) and the outlet crossing. Bodies of one environment are one
+system (dipole pair forces couple them); overlapping bodies are separated after each
+step as in version 0.
 
 :func:`advance_cycle_v1` is the compiled kernel, :func:`advance_cycle_v1_ref` its NumPy
 reference twin (the readable definition; tests compare them).
@@ -86,6 +95,8 @@ TOLERANCE_RANGE = (1e-10, 1e-1)
 INERTIAL_FRACTION = 1e-3
 #: Bisection iterations of the event location (θ to 2^-52 of the step).
 EVENT_ITERATIONS = 52
+#: Most wall samples on a step's interpolant (one per ``step_length`` of its chord).
+EVENT_SAMPLES = 16
 #: Reynolds fixed point: iterations at most and the relative change that ends it.
 RE_ITERATIONS, RE_RTOL = 60, 1e-14
 #: A body within this × tolerance × the length scale of a wall at the start of a step is in
@@ -96,8 +107,13 @@ CONTACT_BAND = 1e-2
 CONTACT_RTOL = 1e-9
 #: Below ``exp(−ξ²)`` of this ξ a child's scalar weight is 0 (e^-36 ≈ 2e-16).
 XI_CUT = 6.0
-#: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag].
-_NWORK = 17
+#: Below this |z| the φ-functions of the exponential stages are summed as their Taylor series.
+PHI_SERIES = 0.5
+#: Taylor coefficients 1/(j + 3)! of φ3, j = 0 … 12 (Horner from the last).
+_PHI3_TAYLOR = tuple(1.0 / math.factorial(j + 3) for j in range(13))
+#: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag,
+#: position error, velocity error, relaxation rates (across, along the field)].
+_NWORK = 20
 
 
 class JunctionArrays(NamedTuple):
@@ -115,8 +131,9 @@ class Integrator(NamedTuple):
 
     tolerance: float        #: local error target (``length_scale`` for position, ``speed_scale`` for velocity) [-]
     length_scale: float     #: position error unit [m] (the root's lumen radius)
-    speed_scale: float      #: velocity error unit [m/s] (the tree's largest mean speed)
-    step_length: float      #: largest travel per step [m] (half the narrowest lumen radius)
+    speed_scale: float      #: velocity error unit [m/s] (the tree's largest mean speed; inertial: at least
+                            #: ``length_scale`` × the drag's relaxation rate)
+    step_length: float      #: largest travel per step beyond a segment's interior [m] (half the narrowest lumen radius)
 
 
 def integrator(tree, tolerance: float = DEFAULT_TOLERANCE) -> Integrator:
@@ -418,10 +435,12 @@ def _drag(speed, i, a, wseg, wval, nw, tree, phys, wtab):
 
 @njit_kernel_inline
 def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg,
-         wval, band):
+         wval, store_rates):
     """Time derivative of the state in rows ``mx`` (positions) and ``mv`` (velocities) of
     ``w`` at time ``t`` (environment ``b``; ``g [dim]`` the gradient at ``t``), written into
-    rows ``mkx``, ``mkv``. Row ``14`` holds the forces (scratch)."""
+    rows ``mkx``, ``mkv``. Row ``14`` holds the forces (scratch). Inertial, with
+    ``store_rates``: the relaxation rates ``c k_⊥/m_eff``, ``c k_∥/m_eff`` [1/s] of the drag
+    at this state into row 19 (0 for a body that has left)."""
     nb, dim = w.shape[1], w.shape[2]
     pf = _pulse_factor(t, phys)
     pipe = phys.pipe
@@ -459,6 +478,9 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
             for k in range(dim):
                 w[mkx, i, k] = 0.0
                 w[mkv, i, k] = 0.0
+            if store_rates:
+                w[19, i, 0] = 0.0
+                w[19, i, 1] = 0.0
             continue
         lab = seg[b, i]
         a = bodies.hydrodynamic_radius[i]
@@ -483,6 +505,9 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                 rel2 += d * d
             c = _drag(math.sqrt(rel2), i, a, wseg, wval, nw, tree, phys, wtab)
             mass = bodies.effective_mass[i]
+            if store_rates:
+                w[19, i, 0] = c * k_perp / mass
+                w[19, i, 1] = c * k_par / mass
             um = 0.0
             for k in range(dim):
                 um += (u[k] - w[mv, i, k]) * mdir[k]
@@ -578,13 +603,27 @@ def _relabel(w, m, i, lab, tree, junc):
 
 
 @njit_kernel_inline
-def _hermite(w, i, th, h, dim, out_row):
+def _hermite(w, i, th, h, dim, out_row, end_row):
     """Cubic Hermite interpolant of the position between rows 0 (start) and 12 (end), slopes
-    rows 4 and 7, at fraction ``th``, written into ``w[out_row, i]``."""
+    rows 4 and ``end_row``, at fraction ``th``, written into ``w[out_row, i]``."""
     t2, t3 = th * th, th * th * th
     h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1.0, t3 - 2 * t2 + th, 3 * t2 - 2 * t3, t3 - t2
     for k in range(dim):
-        w[out_row, i, k] = h00 * w[0, i, k] + h10 * h * w[4, i, k] + h01 * w[12, i, k] + h11 * h * w[7, i, k]
+        w[out_row, i, k] = (h00 * w[0, i, k] + h10 * h * w[4, i, k] + h01 * w[12, i, k]
+                            + h11 * h * w[end_row, i, k])
+
+
+@njit_kernel_inline
+def _free_travel(w, m, i, lab, tree, junc):
+    """Axial distance [m] of ``w[m, i]`` from the ends of segment ``lab``'s interior, the part
+    away from its junctions (0 inside a blend or a junction zone): the interior reaches from
+    ``max(ℓ_p, zone_p)`` after its start (0 at the root) to ``max(ℓ, zone)`` before its end
+    (its outlet for a leaf)."""
+    p = tree.parent[lab]
+    s, _r = _proj(w, m, i, lab, tree.starts, tree.dirs)
+    lo = max(junc.blend[p], junc.zone[p]) if p >= 0 else 0.0
+    hi = tree.lens[lab] - (0.0 if junc.leaf[lab] else max(junc.blend[lab], junc.zone[lab]))
+    return max(0.0, min(s - lo, hi - s))
 
 
 @njit_kernel_inline
@@ -625,31 +664,163 @@ def _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodi
         tq = t + _BS_C[q] * hh
         _gradient(peak, ramp, b, tp, tau0, tq - t0, g)
         _rhs(tq, w, mx, mx + 1, 4 + q, 8 + q, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm,
-             wseg, wval, band)
+             wseg, wval, q == 0)
 
+
+@njit_kernel_inline
+def _phis(z):
+    """``(φ1, φ2, φ3)(z)`` for ``z ≤ 0``, ``φ_k(z) = Σ_j z^j/(j + k)!`` (``φ1 = (e^z − 1)/z``,
+    ``φ_{k+1} = (φ_k − 1/k!)/z``): Taylor series of φ3 for ``|z| <`` :data:`PHI_SERIES`, then
+    upward; else from ``expm1`` downward."""
+    if z > -PHI_SERIES:
+        p3 = _PHI3_TAYLOR[12]
+        for j in range(11, -1, -1):
+            p3 = p3 * z + _PHI3_TAYLOR[j]
+        p2 = 0.5 + z * p3
+        return 1.0 + z * p2, p2, p3
+    p1 = math.expm1(z) / z
+    p2 = (p1 - 1.0) / z
+    return p1, p2, (p2 - 0.5) / z
+
+
+@njit_kernel_inline
+def _remainder(w, rk, rs, i, mdir):
+    """Rows ``rk`` (x- and v-derivative, rows ``rk`` and ``rk + 4``) of body ``i`` become the
+    remainder ``N = f − L y`` of the stage state in rows ``rs``/``rs + 1``: ``N_x = ẋ − v``,
+    ``N_v = v̇ + A v`` (``A``: the frozen relaxation, rates in row 19)."""
+    dim = w.shape[2]
+    lp, la = w[19, i, 0], w[19, i, 1]
+    ve = 0.0
+    for k in range(dim):
+        ve += w[rs + 1, i, k] * mdir[k]
+    for k in range(dim):
+        v = w[rs + 1, i, k]
+        w[rk, i, k] -= v
+        w[rk + 4, i, k] += lp * v + (la - lp) * ve * mdir[k]
+
+
+@njit_kernel
+def _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
+                nrm, wseg, wval, q_first, q_last):
+    """Stages ``q_first … q_last`` of an exponential Runge–Kutta step of size ``hh`` from
+    ``t`` for the inertial motion: ``y = (x, v)``, ``y' = L y + N(t, y)`` with ``L = [[0, I],
+    [0, −A]]``, ``A = c K/m_eff`` the drag's linear relaxation frozen at the step's start
+    (rates ``c k_∥/m_eff`` along the field, ``c k_⊥/m_eff`` across it) and ``N = f − L y``
+    the rest. The method is the three-stage one of stiff order 3 of Hochbruck & Ostermann
+    (2005, SIAM J. Numer. Anal. 43, 1069), ``c = (0, 1/3, 2/3)``, ``a32 = 4/3 φ2(2Z/3)``,
+    ``b = (φ1 − 3/2 φ2, 0, 3/2 φ2)``, ``Z = hL``, in increment form; it is exact when ``N``
+    is constant or linear in time along the step (the relaxation to a terminal velocity
+    under a constant or ramped force):
+
+    - stage 0: ``f(y0)`` into rows 4/8, the rates into row 19, ``N1`` into rows 7/11;
+    - stage 1: ``Y2 = y0 + h/3 φ1(Z/3) f(y0)`` (rows 2/3), its ``N2`` into rows 5/9;
+    - stage 2: ``Y3 = y0 + 2h/3 φ1(2Z/3) f(y0) + 4h/3 φ2(2Z/3) (N2 − N1)``, ``N3`` into rows 6/10;
+    - stage 3 (no evaluation): ``y1 = y0 + h φ1(Z) f(y0) + 3h/2 φ2(Z) (N3 − N1)`` into rows
+      12/13, and its difference to the embedded second-order solution ``y0 + h φ1(Z) f(y0)
+      + 3h φ2(Z) (N2 − N1)``, ``3h/2 φ2(Z) (N3 − 2 N2 + N1)``, into rows 17/18.
+
+    ``φ_k(hL)`` acts on ``(p_x, p_v)`` as ``(p_x/k! + h φ_{k+1}(−hA) p_v, φ_k(−hA) p_v)``."""
+    nb, dim = w.shape[1], w.shape[2]
+    for q in range(q_first, q_last + 1):
+        if q == 0:
+            _gradient(peak, ramp, b, tp, tau0, t - t0, g)
+            _rhs(t, w, 0, 1, 4, 8, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg, wval,
+                 True)
+            for i in range(nb):
+                for k in range(dim):
+                    w[7, i, k] = w[4, i, k]
+                    w[11, i, k] = w[8, i, k]
+                _remainder(w, 7, 0, i, mdir)
+            continue
+        hq = hh * (1.0 / 3.0 if q == 1 else (2.0 / 3.0 if q == 2 else 1.0))
+        for i in range(nb):
+            lp, la = w[19, i, 0], w[19, i, 1]
+            p1p, p2p, p3p = _phis(-hq * lp)
+            p1a, p2a, p3a = p1p, p2p, p3p
+            if la != lp:
+                p1a, p2a, p3a = _phis(-hq * la)
+            # components along the field: of f(y0)_v, of the remainder differences
+            ke, de, ee = 0.0, 0.0, 0.0
+            for k in range(dim):
+                ke += w[8, i, k] * mdir[k]
+                if q == 2:
+                    de += (w[9, i, k] - w[11, i, k]) * mdir[k]
+                elif q == 3:
+                    de += (w[10, i, k] - w[11, i, k]) * mdir[k]
+                    ee += (w[10, i, k] - 2.0 * w[9, i, k] + w[11, i, k]) * mdir[k]
+            for k in range(dim):
+                kv = w[8, i, k]
+                f1 = p1p * kv + (p1a - p1p) * ke * mdir[k]       # φ1(−hA) v̇0
+                f2 = p2p * kv + (p2a - p2p) * ke * mdir[k]       # φ2(−hA) v̇0
+                xq = w[0, i, k] + hq * (w[4, i, k] + hq * f2)
+                vq = w[1, i, k] + hq * f1
+                if q == 1:
+                    w[2, i, k] = xq
+                    w[3, i, k] = vq
+                    continue
+                if q == 2:
+                    dx, dv = w[5, i, k] - w[7, i, k], w[9, i, k] - w[11, i, k]
+                    c2, cn = 4.0 / 3.0 * hh, hq
+                else:
+                    dx, dv = w[6, i, k] - w[7, i, k], w[10, i, k] - w[11, i, k]
+                    c2, cn = 1.5 * hh, hh
+                d2 = p2p * dv + (p2a - p2p) * de * mdir[k]       # φ2(−hA) ΔN_v
+                d3 = p3p * dv + (p3a - p3p) * de * mdir[k]       # φ3(−hA) ΔN_v
+                xq += c2 * (0.5 * dx + cn * d3)
+                vq += c2 * d2
+                if q == 2:
+                    w[2, i, k] = xq
+                    w[3, i, k] = vq
+                    continue
+                w[12, i, k] = xq
+                w[13, i, k] = vq
+                ex = w[6, i, k] - 2.0 * w[5, i, k] + w[7, i, k]
+                ev = w[10, i, k] - 2.0 * w[9, i, k] + w[11, i, k]
+                e2 = p2p * ev + (p2a - p2p) * ee * mdir[k]
+                e3 = p3p * ev + (p3a - p3p) * ee * mdir[k]
+                w[17, i, k] = 1.5 * hh * (0.5 * ex + hh * e3)
+                w[18, i, k] = 1.5 * hh * e2
+        if q < 3:
+            _gradient(peak, ramp, b, tp, tau0, t + hq - t0, g)
+            _rhs(t + hq, w, 2, 3, 4 + q, 8 + q, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
+                 nrm, wseg, wval, False)
+            for i in range(nb):
+                _remainder(w, 4 + q, 2, i, mdir)
 
 @njit_kernel
 def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
                      integ, g, u, nrm, wseg, wval, coef, h, counters):
     """Integrate environment ``b`` from ``t0`` to ``t1`` [s] (a smooth piece of the cycle;
     ``tau0`` the propulsion-phase time at ``t0``, negative in the tracking phase). State in
-    rows 0 (positions) and 1 (velocities) of ``w``. Returns the last accepted step size."""
+    rows 0 (positions) and 1 (velocities) of ``w``. Inertial: the exponential stages
+    (:func:`_stages_etd`); overdamped: Bogacki–Shampine (:func:`_stages`). Returns the last
+    accepted step size."""
     nb, dim = w.shape[1], w.shape[2]
     tol = integ.tolerance
     band = CONTACT_BAND * tol * integ.length_scale
+    inertial = phys.inertial
+    end_row = 13 if inertial else 7
+    sx = 1.0 / (tol * integ.length_scale)
     t = t0
     while t < t1:
         hh = min(h, t1 - t)
         if (t1 - t) - hh < 1e-9 * (t1 - t0):
             hh = t1 - t
+        # the piece's end shortened the proposed step: if nothing else does, the next piece
+        # starts from the proposal, not from the shortened step
+        end_cut = hh < h
         for i in range(nb):     # contact at the start of the step
             w[16, i, 0] = 0.0
             if status[b, i] == 0 and _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc,
                                            nrm) >= -band:
                 w[16, i, 0] = 1.0
-        _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
-                u, nrm, wseg, wval, band, 0, 0)
-        # travel limit per step
+        if inertial:
+            _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                        mdir, g, u, nrm, wseg, wval, 0, 0)
+        else:
+            _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
+                    u, nrm, wseg, wval, band, 0, 0)
+        # travel limit per step: half the narrowest radius beyond the segment's interior
         for i in range(nb):
             if status[b, i] != 0:
                 continue
@@ -657,48 +828,61 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             for k in range(dim):
                 vv += w[4, i, k] * w[4, i, k]
             vv = math.sqrt(vv)
-            if vv * hh > integ.step_length:
-                hh = integ.step_length / vv
+            lim = integ.step_length + _free_travel(w, 0, i, seg[b, i], tree, junc)
+            if vv * hh > lim:
+                hh = lim / vv
+                end_cut = False
         while True:
-            _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
-                    g, u, nrm, wseg, wval, band, 1, 3)
             err = 0.0
-            for i in range(nb):
-                if status[b, i] != 0:
-                    continue
-                sx = 1.0 / (tol * integ.length_scale)
-                sv = 1.0 / (tol * integ.speed_scale)
-                for k in range(dim):
-                    ex = hh * (_BS_E[0] * w[4, i, k] + _BS_E[1] * w[5, i, k] + _BS_E[2] * w[6, i, k]
-                               + _BS_E[3] * w[7, i, k])
-                    err = max(err, abs(ex) * sx)
-                    if phys.inertial:
-                        ev = hh * (_BS_E[0] * w[8, i, k] + _BS_E[1] * w[9, i, k] + _BS_E[2] * w[10, i, k]
-                                   + _BS_E[3] * w[11, i, k])
-                        err = max(err, abs(ev) * sv)
+            if inertial:
+                _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                            mdir, g, u, nrm, wseg, wval, 1, 3)
+                for i in range(nb):
+                    if status[b, i] != 0:
+                        continue
+                    # a velocity error δv moves the body by δv/λ before it relaxes: its unit is
+                    # the larger of the speed scale and the length scale × the slower rate λ
+                    svi = 1.0 / (tol * max(integ.speed_scale, integ.length_scale * min(w[19, i, 0], w[19, i, 1])))
+                    for k in range(dim):
+                        err = max(err, abs(w[17, i, k]) * sx, abs(w[18, i, k]) * svi)
+            else:
+                _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                        mdir, g, u, nrm, wseg, wval, band, 1, 3)
+                for i in range(nb):
+                    if status[b, i] != 0:
+                        continue
+                    for k in range(dim):
+                        ex = hh * (_BS_E[0] * w[4, i, k] + _BS_E[1] * w[5, i, k] + _BS_E[2] * w[6, i, k]
+                                   + _BS_E[3] * w[7, i, k])
+                        err = max(err, abs(ex) * sx)
             fac = 5.0 if err <= 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             if err <= 1.0 or hh <= 1e-14 * max(t1, 1e-300):
                 counters[b, 0] += 1
                 break
             counters[b, 1] += 1
+            end_cut = False
             hh = hh * fac
-        h_next = hh * fac
-        th_ev, who, what = _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band)
+        h_next = max(hh * fac, h) if end_cut else hh * fac
+        th_ev, who, what = _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, integ.step_length)
         if who >= 0 and th_ev < 1.0:
-            # redo the step up to the event (k1 is still in rows 4/8); the state of the
+            # redo the step up to the event (stage 0 is still in its rows); the state of the
             # shortened step is built without evaluating its end derivative
             hh = hh * th_ev
-            _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
-                    g, u, nrm, wseg, wval, band, 1, 2)
-            for i in range(nb):
-                for k in range(dim):
-                    x = w[0, i, k]
-                    v = w[1, i, k]
-                    for r in range(3):
-                        x += (_BS_A[3][r] * hh) * w[4 + r, i, k]
-                        v += (_BS_A[3][r] * hh) * w[8 + r, i, k]
-                    w[12, i, k] = x
-                    w[13, i, k] = v
+            if inertial:
+                _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                            mdir, g, u, nrm, wseg, wval, 1, 3)
+            else:
+                _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                        mdir, g, u, nrm, wseg, wval, band, 1, 2)
+                for i in range(nb):
+                    for k in range(dim):
+                        x = w[0, i, k]
+                        v = w[1, i, k]
+                        for r in range(3):
+                            x += (_BS_A[3][r] * hh) * w[4 + r, i, k]
+                            v += (_BS_A[3][r] * hh) * w[8 + r, i, k]
+                        w[12, i, k] = x
+                        w[13, i, k] = v
             counters[b, 2] += 1
             h_next = max(hh, 1e-6 * (t1 - t0))
             cut = True
@@ -711,9 +895,11 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
 
 
 @njit_kernel
-def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band):
-    """The earliest event inside the accepted step (rows 0 → 12, slopes rows 4 and 7): wall
-    contact (1) or outlet crossing (2). Returns (fraction of the step, body, kind); body −1: none."""
+def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, step_length):
+    """The earliest event inside the accepted step (rows 0 → 12, slopes rows 4 and
+    ``end_row``): wall contact (1) or outlet crossing (2). The wall is sampled on the step's
+    interpolant every ``step_length`` of the chord (at its end for a short step) and the
+    first crossing is bisected. Returns (fraction of the step, body, kind); body −1: none."""
     nb, dim = w.shape[1], w.shape[2]
     th_ev, who, what = 2.0, -1, 0
     for i in range(nb):
@@ -722,18 +908,33 @@ def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band):
         lab = seg[b, i]
         a = bodies.hydrodynamic_radius[i]
         phi0 = _wall(w, 0, i, lab, a, tree, junc, nrm)
-        phi1 = _wall(w, 12, i, lab, a, tree, junc, nrm)
-        if phi0 < -band and phi1 > band:
-            lo, hi = 0.0, 1.0
-            for _ in range(EVENT_ITERATIONS):
-                mid = 0.5 * (lo + hi)
-                _hermite(w, i, mid, hh, dim, 15)
-                if _wall(w, 15, i, lab, a, tree, junc, nrm) > 0.0:
-                    hi = mid
+        if phi0 < -band:
+            ch = 0.0
+            for k in range(dim):
+                ch += (w[12, i, k] - w[0, i, k]) ** 2
+            ns = min(EVENT_SAMPLES, max(1, int(math.ceil(math.sqrt(ch) / step_length))))
+            lo, hi = 0.0, 2.0
+            for q in range(1, ns + 1):
+                th = q / ns
+                if q == ns:
+                    phi1 = _wall(w, 12, i, lab, a, tree, junc, nrm)
                 else:
-                    lo = mid
-            if hi < th_ev:
-                th_ev, who, what = hi, i, 1
+                    _hermite(w, i, th, hh, dim, 15, end_row)
+                    phi1 = _wall(w, 15, i, lab, a, tree, junc, nrm)
+                if phi1 > band:
+                    hi = th
+                    break
+                lo = th
+            if hi <= 1.0:
+                for _ in range(EVENT_ITERATIONS):
+                    mid = 0.5 * (lo + hi)
+                    _hermite(w, i, mid, hh, dim, 15, end_row)
+                    if _wall(w, 15, i, lab, a, tree, junc, nrm) > 0.0:
+                        hi = mid
+                    else:
+                        lo = mid
+                if hi < th_ev:
+                    th_ev, who, what = hi, i, 1
         endlab = _relabel(w, 12, i, lab, tree, junc)
         if junc.leaf[endlab]:
             s1, _r = _proj(w, 12, i, endlab, tree.starts, tree.dirs)
@@ -741,7 +942,7 @@ def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band):
                 lo, hi = 0.0, 1.0
                 for _ in range(EVENT_ITERATIONS):
                     mid = 0.5 * (lo + hi)
-                    _hermite(w, i, mid, hh, dim, 15)
+                    _hermite(w, i, mid, hh, dim, 15, end_row)
                     if _proj(w, 15, i, endlab, tree.starts, tree.dirs)[0] > tree.lens[endlab]:
                         hi = mid
                     else:
@@ -1020,9 +1221,10 @@ class _Ref:
         return laws.stokes_drag(1.0, a, ph.viscosity) * f / wf
 
     def rhs(self, t, X, V, g, seg, status, contact_at_start):
-        """(dX/dt, dV/dt, V_used) of the bodies at time ``t`` with gradient ``g``; a body in
-        contact at the step's start (``contact_at_start [nb]``) has the wall's outward
-        components removed throughout the step."""
+        """(dX/dt, dV/dt, V_used, rates) of the bodies at time ``t`` with gradient ``g``; a
+        body in contact at the step's start (``contact_at_start [nb]``) has the wall's
+        outward components removed throughout the step. ``rates [nb, 2]``: inertial, the
+        drag's relaxation rates ``c k_⊥/m_eff``, ``c k_∥/m_eff`` [1/s] (0 for a body that has left)."""
         bd, ph, tr = self.bodies, self.phys, self.tree
         nb = X.shape[0]
         F = bd.moment[:, None] * g[None, :] + bd.buoyant_mass[:, None] * self.gvec[None, :]
@@ -1044,6 +1246,7 @@ class _Ref:
                     F[j] -= f
         pf = float(_pulse_factor_ref(t, ph))
         dX, dV, Vout = np.zeros_like(X), np.zeros_like(X), V.copy()
+        rates = np.zeros((nb, 2))
         for i in range(nb):
             if status[i] != 0:
                 continue
@@ -1060,6 +1263,7 @@ class _Ref:
             n = self.wall(X[i], seg[i], a)[1] if contact else np.zeros_like(X[i])
             if ph.inertial:
                 c = self.drag(float(np.linalg.norm(V[i] - u)), i, a, weights)
+                rates[i] = c * k_perp / bd.effective_mass[i], c * k_par / bd.effective_mass[i]
                 um = (u - V[i]) @ self.mdir
                 acc = (F[i] + c * k_perp * (u - V[i]) + c * (k_par - k_perp) * um * self.mdir) / bd.effective_mass[i]
                 dx = V[i].copy()
@@ -1087,9 +1291,70 @@ class _Ref:
                     v = v - vn * n
                 dX[i] = v
                 Vout[i] = v
-        return dX, dV, Vout
+        return dX, dV, Vout, rates
 
     # -- the integrator ------------------------------------------------------------
+    def free_travel(self, x, lab):
+        """Axial distance of ``x`` from the ends of ``lab``'s interior (away from its junctions)."""
+        t, jn = self.tree, self.junc
+        p = t.parent[lab]
+        s = self.proj(x, lab)[0]
+        lo = max(jn.blend[p], jn.zone[p]) if p >= 0 else 0.0
+        hi = t.lens[lab] - (0.0 if jn.leaf[lab] else max(jn.blend[lab], jn.zone[lab]))
+        return max(0.0, min(s - lo, hi - s))
+
+    def etd(self, t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag):
+        """One exponential Runge–Kutta step (the kernel's :func:`_stages_etd`): returns
+        ``(X1, V1, error_x, error_v)``."""
+        e = self.mdir
+
+        def along(v):
+            return (v @ e)[:, None] * e[None, :]
+
+        def relax(v):          # A v
+            return rates[:, 0:1] * v + (rates[:, 1:2] - rates[:, 0:1]) * along(v)
+
+        def phi(hq):           # φ1, φ2, φ3 of −hq·rate, [nb, 3] across and along the field
+            return (np.array([_phis_ref(-hq * r) for r in rates[:, 0]]),
+                    np.array([_phis_ref(-hq * r) for r in rates[:, 1]]))
+
+        def apply(P, k, v):    # φ_{k+1}(−hq A) v
+            return P[0][:, k:k + 1] * v + (P[1][:, k:k + 1] - P[0][:, k:k + 1]) * along(v)
+
+        n1x, n1v = k1x - V, k1v + relax(V)
+        h1 = hh * (1.0 / 3.0)
+        P = phi(h1)
+        X2, V2 = X + h1 * (k1x + h1 * apply(P, 1, k1v)), V + h1 * apply(P, 0, k1v)
+        f2x, f2v, _, _ = self.rhs(t + h1, X2, V2, grad_at(t + h1), seg, status, cflag)
+        n2x, n2v = f2x - V2, f2v + relax(V2)
+        h2 = hh * (2.0 / 3.0)
+        P = phi(h2)
+        dx, dv = n2x - n1x, n2v - n1v
+        X3 = X + h2 * (k1x + h2 * apply(P, 1, k1v)) + 4.0 / 3.0 * hh * (0.5 * dx + h2 * apply(P, 2, dv))
+        V3 = V + h2 * apply(P, 0, k1v) + 4.0 / 3.0 * hh * apply(P, 1, dv)
+        f3x, f3v, _, _ = self.rhs(t + h2, X3, V3, grad_at(t + h2), seg, status, cflag)
+        n3x, n3v = f3x - V3, f3v + relax(V3)
+        P = phi(hh)
+        dx, dv = n3x - n1x, n3v - n1v
+        ex, ev = n3x - 2.0 * n2x + n1x, n3v - 2.0 * n2v + n1v
+        X1 = X + hh * (k1x + hh * apply(P, 1, k1v)) + 1.5 * hh * (0.5 * dx + hh * apply(P, 2, dv))
+        V1 = V + hh * apply(P, 0, k1v) + 1.5 * hh * apply(P, 1, dv)
+        return X1, V1, 1.5 * hh * (0.5 * ex + hh * apply(P, 2, ev)), 1.5 * hh * apply(P, 1, ev)
+
+    def bs3(self, t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag, last=True):
+        """One Bogacki–Shampine step: ``(X1, V1, k4x, error_x)`` (without ``last``: the
+        third-order state from the first three stages only, ``k4x``/error None)."""
+        k2x, k2v, _, _ = self.rhs(t + 0.5 * hh, X + 0.5 * hh * k1x, V + 0.5 * hh * k1v, grad_at(t + 0.5 * hh),
+                                  seg, status, cflag)
+        k3x, k3v, _, _ = self.rhs(t + 0.75 * hh, X + 0.75 * hh * k2x, V + 0.75 * hh * k2v, grad_at(t + 0.75 * hh),
+                                  seg, status, cflag)
+        X1 = X + (2 / 9 * hh) * k1x + (1 / 3 * hh) * k2x + (4 / 9 * hh) * k3x
+        V1 = V + (2 / 9 * hh) * k1v + (1 / 3 * hh) * k2v + (4 / 9 * hh) * k3v
+        if not last:
+            return X1, V1, None, None
+        k4x, k4v, V1, _ = self.rhs(t + hh, X1, V1, grad_at(t + hh), seg, status, cflag)
+        return X1, V1, k4x, hh * (-5 / 72 * k1x + 1 / 12 * k2x + 1 / 9 * k3x - 1 / 8 * k4x)
+
     def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters):
         """Integrate from ``t0`` to ``t1`` (one smooth piece); returns (X, V, h)."""
         tr, ph, bd = self.tree, self.phys, self.bodies
@@ -1109,61 +1374,70 @@ class _Ref:
             hh = min(h, t1 - t)
             if (t1 - t) - hh < 1e-9 * (t1 - t0):
                 hh = t1 - t
+            end_cut = hh < h        # shortened by the piece's end only: the next step from h
             cflag = np.array([status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0] >= -band
                               for i in range(nb)])
-            k1x, k1v, V = self.rhs(t, X, V, grad_at(t), seg, status, cflag)
+            k1x, k1v, V, rates = self.rhs(t, X, V, grad_at(t), seg, status, cflag)
             act = status == 0
             for i in range(nb):
                 if act[i]:
                     vv = float(np.linalg.norm(k1x[i]))
-                    lim = self.integ.step_length
+                    lim = self.integ.step_length + self.free_travel(X[i], seg[i])
                     if vv * hh > lim:
                         hh = lim / vv
+                        end_cut = False
             while True:
-                k2x, k2v, _ = self.rhs(t + 0.5 * hh, X + 0.5 * hh * k1x, V + 0.5 * hh * k1v, grad_at(t + 0.5 * hh),
-                                       seg, status, cflag)
-                k3x, k3v, _ = self.rhs(t + 0.75 * hh, X + 0.75 * hh * k2x, V + 0.75 * hh * k2v,
-                                       grad_at(t + 0.75 * hh), seg, status, cflag)
-                X1 = X + (2 / 9 * hh) * k1x + (1 / 3 * hh) * k2x + (4 / 9 * hh) * k3x
-                V1 = V + (2 / 9 * hh) * k1v + (1 / 3 * hh) * k2v + (4 / 9 * hh) * k3v
-                k4x, k4v, V1 = self.rhs(t + hh, X1, V1, grad_at(t + hh), seg, status, cflag)
-                ex = hh * (-5 / 72 * k1x + 1 / 12 * k2x + 1 / 9 * k3x - 1 / 8 * k4x)
-                ev = hh * (-5 / 72 * k1v + 1 / 12 * k2v + 1 / 9 * k3v - 1 / 8 * k4v)
+                if ph.inertial:
+                    X1, V1, ex, ev = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag)
+                    slope1 = V1
+                else:
+                    X1, V1, slope1, ex = self.bs3(t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag)
                 err = 0.0
                 for i in range(nb):
                     if act[i]:
                         err = max(err, float(np.max(np.abs(ex[i]))) / (tol * self.integ.length_scale))
-                        if ph.inertial:
-                            err = max(err, float(np.max(np.abs(ev[i]))) / (tol * self.integ.speed_scale))
+                        if ph.inertial:     # velocity unit: max(speed scale, length scale × slower rate)
+                            unit = max(self.integ.speed_scale, self.integ.length_scale * float(np.min(rates[i])))
+                            err = max(err, float(np.max(np.abs(ev[i]))) / (tol * unit))
                 fac = 5.0 if err <= 0 else min(5.0, max(0.2, 0.9 * err ** (-1 / 3)))
                 if err <= 1.0 or hh <= 1e-14 * max(t1, 1e-300):
                     counters[0] += 1
                     break
                 counters[1] += 1
+                end_cut = False
                 hh = hh * fac
-            h_next = hh * fac
+            h_next = max(hh * fac, h) if end_cut else hh * fac
 
             def herm(i, th):
                 t2, t3 = th * th, th ** 3
                 return ((2 * t3 - 3 * t2 + 1) * X[i] + (t3 - 2 * t2 + th) * hh * k1x[i] + (3 * t2 - 2 * t3) * X1[i]
-                        + (t3 - t2) * hh * k4x[i])
+                        + (t3 - t2) * hh * slope1[i])
 
             th_ev, who, what = 2.0, -1, 0
             for i in range(nb):
                 if not act[i]:
                     continue
                 lab, a = seg[i], bd.hydrodynamic_radius[i]
-                phi0, phi1 = self.wall(X[i], lab, a)[0], self.wall(X1[i], lab, a)[0]
-                if phi0 < -band and phi1 > band:
-                    lo, hi = 0.0, 1.0
-                    for _ in range(EVENT_ITERATIONS):
-                        mid = 0.5 * (lo + hi)
-                        if self.wall(herm(i, mid), lab, a)[0] > 0:
-                            hi = mid
-                        else:
-                            lo = mid
-                    if hi < th_ev:
-                        th_ev, who, what = hi, i, 1
+                if self.wall(X[i], lab, a)[0] < -band:
+                    # samples every step_length of the chord, the first crossing bisected
+                    ns = min(EVENT_SAMPLES, max(1, math.ceil(float(np.linalg.norm(X1[i] - X[i]))
+                                                             / self.integ.step_length)))
+                    lo, hi = 0.0, 2.0
+                    for q in range(1, ns + 1):
+                        th = q / ns
+                        if self.wall(X1[i] if q == ns else herm(i, th), lab, a)[0] > band:
+                            hi = th
+                            break
+                        lo = th
+                    if hi <= 1.0:
+                        for _ in range(EVENT_ITERATIONS):
+                            mid = 0.5 * (lo + hi)
+                            if self.wall(herm(i, mid), lab, a)[0] > 0:
+                                hi = mid
+                            else:
+                                lo = mid
+                        if hi < th_ev:
+                            th_ev, who, what = hi, i, 1
                 endlab = self.relabel(X1[i], lab)
                 if self.junc.leaf[endlab] and self.proj(X1[i], endlab)[0] > tr.lens[endlab]:
                     lo, hi = 0.0, 1.0
@@ -1177,12 +1451,10 @@ class _Ref:
                         th_ev, who, what = hi, i, 2
             if who >= 0 and th_ev < 1.0:
                 hh = hh * th_ev
-                k2x, k2v, _ = self.rhs(t + 0.5 * hh, X + 0.5 * hh * k1x, V + 0.5 * hh * k1v, grad_at(t + 0.5 * hh),
-                                       seg, status, cflag)
-                k3x, k3v, _ = self.rhs(t + 0.75 * hh, X + 0.75 * hh * k2x, V + 0.75 * hh * k2v,
-                                       grad_at(t + 0.75 * hh), seg, status, cflag)
-                X1 = X + (2 / 9 * hh) * k1x + (1 / 3 * hh) * k2x + (4 / 9 * hh) * k3x
-                V1 = V + (2 / 9 * hh) * k1v + (1 / 3 * hh) * k2v + (4 / 9 * hh) * k3v  # overdamped: the drift at t
+                if ph.inertial:
+                    X1, V1, _, _ = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag)
+                else:   # the drift at t (no end evaluation)
+                    X1, V1, _, _ = self.bs3(t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag, last=False)
                 counters[2] += 1
                 h_next = max(hh, 1e-6 * (t1 - t0))
                 cut = True
@@ -1219,6 +1491,19 @@ class _Ref:
             t = t + hh if cut else t1
             h = h_next
         return X, V, h
+
+
+def _phis_ref(z):
+    """``(φ1, φ2, φ3)(z)``, ``z ≤ 0`` (the kernel's :func:`_phis`)."""
+    if z > -PHI_SERIES:
+        p3 = _PHI3_TAYLOR[12]
+        for j in range(11, -1, -1):
+            p3 = p3 * z + _PHI3_TAYLOR[j]
+        p2 = 0.5 + z * p3
+        return 1.0 + z * p2, p2, p3
+    p1 = math.expm1(z) / z
+    p2 = (p1 - 1.0) / z
+    return p1, p2, (p2 - 0.5) / z
 
 
 def _pulse_factor_ref(t, phys):
