@@ -196,10 +196,8 @@ class NMPCEKF(NMPC):
             sg = self._segment_of(pos, out["route"][0])
             if sg not in self.route_next:
                 return None
-            route = [sg]
-            while len(route) < s.n_slots and route[-1] in self.route_next:
-                route.append(self.route_next[route[-1]])
-            if len(route) < 2:
+            route = self._route_ahead(sg)
+            if route is None:
                 return None
             out = {**out, "route": route, "pos": pos, "past": [(j, self.sent[j]) for j in range(mm, self.k)]}
             out["sigma"] = max(self._pos_std, float(np.sqrt(np.max(np.diag(self.ekf.P)[:self.dim]))))

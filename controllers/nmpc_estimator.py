@@ -165,12 +165,18 @@ class NMPCEstimator:
                 sg = self._segment_of(pos, sg)
                 if sg not in self.route_next:      # the start is in a segment without a known divider
                     return None
-        route = [sg]
-        while len(route) < s.n_slots and route[-1] in self.route_next:
-            route.append(self.route_next[route[-1]])
-        if len(route) < 2:
+        route = self._route_ahead(sg)
+        if route is None:
             return None
         return {"route": route, "pos": pos, "past": past, "sigma": sigma, "margin_scale": scale}
+
+    def _route_ahead(self, sg: int):
+        """The OCP's route from segment ``sg``: at most ``n_slots`` segments along the learnt
+        route; ``None`` when no divider lies ahead (fewer than two segments)."""
+        route = [sg]
+        while len(route) < self.settings.n_slots and route[-1] in self.route_next:
+            route.append(self.route_next[route[-1]])
+        return route if len(route) >= 2 else None
 
     def pulse_model(self) -> tuple[float, float]:
         """(amplitude A, time offset φ/(2π f) [s]) of the model's pulsatile factor

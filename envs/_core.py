@@ -635,12 +635,9 @@ class MotionV1(NamedTuple):
 MOTION_V1: dict = {}
 
 
-@njit_kernel
-def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
-    """:func:`navigate_step` with the v1 body motion (:func:`mrinav.nav.dynamics_v1.advance_kernel_v1`;
-    ``motion``: :class:`MotionV1`; ``counters`` int64 [B, 3]: accepted steps, rejected steps,
-    located events, added to)."""
-    s, p, m, sc = state, params, motion, scratch
+@njit_kernel_inline
+def _clear_v1_scratch(sc):
+    """Zero the v1 motion's work arrays of a :class:`Scratch` before a step."""
     sc.w[...] = 0.0
     sc.g[...] = 0.0
     sc.u[...] = 0.0
@@ -649,6 +646,15 @@ def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
     sc.wval[...] = 0.0
     sc.coef[...] = 0.0
     sc.knots[...] = 0.0
+
+
+@njit_kernel
+def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
+    """:func:`navigate_step` with the v1 body motion (:func:`mrinav.nav.dynamics_v1.advance_kernel_v1`;
+    ``motion``: :class:`MotionV1`; ``counters`` int64 [B, 3]: accepted steps, rejected steps,
+    located events, added to)."""
+    s, p, m, sc = state, params, motion, scratch
+    _clear_v1_scratch(sc)
     _step_inputs(actions, p, s, sc)
     advance_kernel_v1(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, m.junc, p.bodies,
                       m.phys, p.wtab, p.gvec, p.mdir, m.integ, s.impulse, counters, sc.w, sc.g, sc.u, sc.nrm, sc.wseg,
@@ -686,14 +692,7 @@ def navigate_step_v1_sized(actions, params, motion, bank, size_index, state, cou
     that row's records, as the swarm step does; the tracker keeps the nominal mobility of
     ``params.kf``)."""
     s, p, m, sc = state, params, motion, scratch
-    sc.w[...] = 0.0
-    sc.g[...] = 0.0
-    sc.u[...] = 0.0
-    sc.nrm[...] = 0.0
-    sc.wseg[...] = 0
-    sc.wval[...] = 0.0
-    sc.coef[...] = 0.0
-    sc.knots[...] = 0.0
+    _clear_v1_scratch(sc)
     _step_inputs(actions, p, s, sc)
     bb = bank.bodies
     for b in range(s.pos.shape[0]):
