@@ -17,6 +17,7 @@ from mrinav.constants import MAGNETITE
 from mrinav.dem import Particles, Physics, compute_forces
 from mrinav.dem import kernels as K
 from mrinav.dem.model import ContactHistory
+from mrinav.dem.kernels_pairs import uniform_work
 from mrinav.dem.neighbors import NeighborList
 
 from dem_states import moving_state
@@ -130,8 +131,9 @@ def test_equal_moment_kernels_serial_and_parallel_builds_agree_bitwise(kernel):
         fb = np.empty((bounds.size - 1, n, 3))
         eb = np.zeros((bounds.size - 1, 2))
         nc = np.zeros(n, dtype=np.int64)
+        extra = (uniform_work(bounds.size - 1),) if kernel == "pair_kernel_uniform" else ()
         build(s.positions, m, np.full(n, A), nl.start, nl.index, third, bounds, (12 * A) ** 2,
-              True, fb, eb, nc)
+              True, fb, eb, nc, *extra)
         ref = np.zeros((n, 3))
         K.reduce_buffers.serial(bounds, fb, ref)
         K.reduce_into_first.parallel(bounds, fb)
@@ -157,8 +159,9 @@ def test_blocked_kernel_equals_row_kernel():
         fb = np.empty((2, n, 3))
         eb = np.zeros((2, 2))
         nc = np.zeros(n, dtype=np.int64)
+        extra = (uniform_work(2),) if third is False else ()
         kern(pos, m, np.full(n, A), nl.start, nl.index, third, bounds, (12 * A) ** 2, True,
-             fb, eb, nc)
+             fb, eb, nc, *extra)
         f = np.zeros((n, 3))
         K.reduce_buffers.serial(bounds, fb, f)
         res.append((f, eb.sum(), nc))

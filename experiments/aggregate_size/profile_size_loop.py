@@ -45,9 +45,9 @@ def _median_time(fn, reps: int, rounds: int) -> float:
 
 
 @numba.njit
-def _time_pair(reps, pos, m0, rad, start, index, bounds, rc2, fbuf, ebuf, ncont):
+def _time_pair(reps, pos, m0, rad, start, index, bounds, rc2, fbuf, ebuf, ncont, work):
     for _ in range(reps):
-        ms._pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, rc2, False, fbuf, ebuf, ncont)
+        ms._pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, rc2, False, fbuf, ebuf, ncont, work)
 
 
 @numba.njit
@@ -153,7 +153,7 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
         # per simulator step pieces (first call compiles the harness)
         for name, fn in (
             ("pair_kernel", lambda: _time_pair(reps, pos, m0, sp.radius, scr.start, scr.index, scr.bounds,
-                                                par.dipole_cutoff2, scr.fbuf, scr.ebuf, scr.ncont)),
+                                                par.dipole_cutoff2, scr.fbuf, scr.ebuf, scr.ncont, scr.pair_work)),
             ("contacts", lambda: _time_contacts(reps, pos, vel, om, sp.radius, sp.mass, sp.youngs_modulus,
                                                 sp.poisson_ratio, scr.start, scr.index, scr.ncont, scr.offs, hp, hz,
                                                 scr.pairs_b, scr.zeta_p, scr.zeta_b, scr.slip, scr.fc, scr.tci,

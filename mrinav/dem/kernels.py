@@ -41,7 +41,7 @@ from mrinav.dem.model import ContactHistory, ForceResult, Particles, Physics, St
 from mrinav.dem.terms import MAGNETIC_TERMS, PAIR_TERMS, POTENTIAL_TERMS, REGISTRY, TERMS, switches
 from mrinav.dem.neighbors import NeighborList
 from mrinav.dem.kernels_magnetic import (external_moments, dipole_field_kernel, reduce_buffers, reduce_into_first)
-from mrinav.dem.kernels_pairs import (pair_kernel, pair_kernel_uniform, pair_kernel_blocked)
+from mrinav.dem.kernels_pairs import (pair_kernel, pair_kernel_uniform, pair_kernel_blocked, uniform_work)
 from mrinav.dem.kernels_contacts import (collect_contacts, offsets, rows_equal, contact_kernel, scatter_contacts, wall_kernel)
 from mrinav.dem.kernels_body import (one_body_kernel)
 
@@ -214,6 +214,18 @@ def moments_numba(positions, particles: Particles, physics: Physics, warm=None,
     return out
 
 
+_UNIFORM_WORK: dict = {}
+
+
+def _uniform_work(chunks: int) -> np.ndarray:
+    """The work array of :func:`pair_kernel_uniform` for ``chunks`` chunks (kept per count:
+    the kernel overwrites it before reading)."""
+    w = _UNIFORM_WORK.get(chunks)
+    if w is None:
+        w = _UNIFORM_WORK[chunks] = uniform_work(chunks)
+    return w
+
+
 def compute_forces_numba(state: State, particles: Particles, physics: Physics, *,
                          per_term: bool = False, energies: bool = False, damping: bool = True,
                          neighbors: NeighborList | None = None, moments=None) -> ForceResult:
@@ -302,7 +314,7 @@ def compute_forces_numba(state: State, particles: Particles, physics: Physics, *
                 fbuf = np.empty((nch, n, 3))
             if nl.all_pairs:
                 pair_kernel_uniform(n, pos, mom[0].copy(), a, nl.start, nl.index, True,
-                                     bounds, rc_dip2, energies, fbuf, ebuf, ncont)
+                                     bounds, rc_dip2, energies, fbuf, ebuf, ncont, _uniform_work(nch))
             else:
                 pair_kernel_blocked(n, pos, mom[0].copy(), a, nl.start, nl.index, nl.rows(),
                                      bounds, rc_dip2, energies, fbuf, ebuf, ncont)

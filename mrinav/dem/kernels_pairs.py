@@ -134,9 +134,18 @@ def pair_kernel(pos, mom, rad, ham, start, index, all_pairs, bounds, do_dip, rc_
         ebuf[c, 1] = ev
 
 
+#: rows of the work array of :func:`pair_kernel_uniform` per chunk (pair vector x, y, z, d², d, m·n)
+UNIFORM_WORK_ROWS = 6
+
+
+def uniform_work(chunks: int, block: int = 256) -> np.ndarray:
+    """A work array for :func:`pair_kernel_uniform`: ``[chunks, UNIFORM_WORK_ROWS, block]``."""
+    return np.zeros((max(int(chunks), 1), UNIFORM_WORK_ROWS, int(block)))
+
+
 @dual(fastmath=FAST, min_items=2000)
 def pair_kernel_uniform(pos, mom, rad, start, index, all_pairs, bounds, rc_dip2, want_e,
-                         fbuf, ebuf, ncont):
+                         fbuf, ebuf, ncont, work):
     """Dipole forces of equal moments ``mom`` [3] (saturated in a uniform field), no torque.
 
     The case of the throughput target: with ``m_i = m_j = m`` the pair force
@@ -144,6 +153,16 @@ def pair_kernel_uniform(pos, mom, rad, start, index, all_pairs, bounds, rc_dip2,
     ``laws.dipole_force_coeffs``), so no moment is loaded per pair, and there are no body
     torques (saturated moments, :mod:`mrinav.dem.magnetics`) and no vdW. Chunk c
     accumulates into fbuf[c]; contact counts per row go to ncont as in :func:`pair_kernel`.
+
+    The pairs of a chunk (rows ``i`` in order, ``j`` as listed or ``j > i`` for all pairs)
+    are taken in blocks of ``work.shape[2]`` pairs (``work`` [chunks, 6, block], one slice
+    per chunk): gather the pair vectors; evaluate the law on the block (a loop without
+    branches or gathers, which the compiler vectorises: the square root and division of
+    several pairs at a time); then add the forces in the order of a plain row loop — ``+F``
+    summed for the row in registers and carried across blocks until the row ends, ``−F`` to
+    each j as it comes — so the sums, the energy and the counts are those of the row loop
+    bit for bit, whatever the block length. Pairs at or beyond the dipole cutoff are
+    evaluated but not added.
     """
     n = pos.shape[0]
     mx = mom[0]
@@ -152,56 +171,103 @@ def pair_kernel_uniform(pos, mom, rad, start, index, all_pairs, bounds, rc_dip2,
     mm = mx * mx + my * my + mz * mz
     for c in prange(bounds.size - 1):
         fb = fbuf[c]
+        wk = work[c]
+        bx = wk[0]
+        by = wk[1]
+        bz = wk[2]
+        b2 = wk[3]
+        bd = wk[4]
+        bm = wk[5]
+        nb = bx.shape[0]
         for i in range(bounds[c], n):
             fb[i, 0] = 0.0
             fb[i, 1] = 0.0
             fb[i, 2] = 0.0
         ed = 0.0
-        for i in range(bounds[c], bounds[c + 1]):
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            nc = 0
-            ai = rad[i]
-            pix = pos[i, 0]
-            piy = pos[i, 1]
-            piz = pos[i, 2]
-            lo = i + 1 if all_pairs else start[i]
+        i_end = bounds[c + 1]
+        # the walk's position: row i, pair q of the row's [q, hi)
+        i = bounds[c]
+        q = 0
+        hi = 0
+        if i < i_end:
+            q = i + 1 if all_pairs else start[i]
             hi = n if all_pairs else start[i + 1]
-            for q in range(lo, hi):
-                j = q if all_pairs else index[q]
-                rx = pix - pos[j, 0]
-                ry = piy - pos[j, 1]
-                rz = piz - pos[j, 2]
-                d2 = rx * rx + ry * ry + rz * rz
-                s = ai + rad[j]
-                if d2 < s * s:
-                    nc += 1
-                if d2 >= rc_dip2:
-                    continue
-                d = math.sqrt(d2)
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        nc = 0
+        while i < i_end:
+            # gather: the next block of pairs from (i, q)
+            k = 0
+            gi = i
+            gq = q
+            ghi = hi
+            while k < nb and gi < i_end:
+                if gq < ghi:
+                    j = gq if all_pairs else index[gq]
+                    rx = pos[gi, 0] - pos[j, 0]
+                    ry = pos[gi, 1] - pos[j, 1]
+                    rz = pos[gi, 2] - pos[j, 2]
+                    bx[k] = rx
+                    by[k] = ry
+                    bz[k] = rz
+                    b2[k] = rx * rx + ry * ry + rz * rz
+                    k += 1
+                    gq += 1
+                else:
+                    gi += 1
+                    if gi < i_end:
+                        gq = gi + 1 if all_pairs else start[gi]
+                        ghi = n if all_pairs else start[gi + 1]
+            # the law on the block
+            for t in range(k):
+                d = math.sqrt(b2[t])
                 inv_d = 1.0 / d
-                nx = rx * inv_d
-                ny = ry * inv_d
-                nz = rz * inv_d
+                nx = bx[t] * inv_d
+                ny = by[t] * inv_d
+                nz = bz[t] * inv_d
                 mr = mx * nx + my * ny + mz * nz
                 c_mj, c_mi, c_r = law_dip_force(d, mr, mr, mm)
                 cm = c_mj + c_mi
-                gx = cm * mx + c_r * nx
-                gy = cm * my + c_r * ny
-                gz = cm * mz + c_r * nz
-                if want_e:
-                    ed += law_dip_energy(d, mr, mr, mm)
-                fx += gx
-                fy += gy
-                fz += gz
-                fb[j, 0] -= gx
-                fb[j, 1] -= gy
-                fb[j, 2] -= gz
-            fb[i, 0] += fx
-            fb[i, 1] += fy
-            fb[i, 2] += fz
-            ncont[i] = nc
+                bx[t] = cm * mx + c_r * nx
+                by[t] = cm * my + c_r * ny
+                bz[t] = cm * mz + c_r * nz
+                bd[t] = d
+                bm[t] = mr
+            # add in the row loop's order; a finished row is written (also an empty one)
+            t = 0
+            while i < i_end:
+                if q < hi:
+                    if t == k:
+                        break                   # the row goes on in the next block
+                    j = q if all_pairs else index[q]
+                    s = rad[i] + rad[j]
+                    if b2[t] < s * s:
+                        nc += 1
+                    if not b2[t] >= rc_dip2:
+                        if want_e:
+                            ed += law_dip_energy(bd[t], bm[t], bm[t], mm)
+                        sx += bx[t]
+                        sy += by[t]
+                        sz += bz[t]
+                        fb[j, 0] -= bx[t]
+                        fb[j, 1] -= by[t]
+                        fb[j, 2] -= bz[t]
+                    t += 1
+                    q += 1
+                else:
+                    fb[i, 0] += sx
+                    fb[i, 1] += sy
+                    fb[i, 2] += sz
+                    ncont[i] = nc
+                    sx = 0.0
+                    sy = 0.0
+                    sz = 0.0
+                    nc = 0
+                    i += 1
+                    if i < i_end:
+                        q = i + 1 if all_pairs else start[i]
+                        hi = n if all_pairs else start[i + 1]
         ebuf[c, 0] = ed
         ebuf[c, 1] = 0.0
 

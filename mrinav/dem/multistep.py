@@ -61,7 +61,7 @@ from mrinav.jit import OPTIONS, Bound, jit, refresh_cache
 from mrinav.dem.kernels import _merge_history, FAST_PATHS, WALL_CODES, flow_code
 from mrinav.dem.kernels_magnetic import external_moments, dipole_field_kernel
 from mrinav.dem.compiled_laws import sat_scale as law_sat_scale
-from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform
+from mrinav.dem.kernels_pairs import pair_kernel, pair_kernel_uniform, uniform_work
 from mrinav.dem.kernels_contacts import (collect_contacts, offsets, rows_equal, contact_kernel,
                                          scatter_contacts, wall_kernel)
 from mrinav.dem.compiled_laws import (stokes as law_stokes, rot_drag as law_rot_drag, pulsatile as law_pulsatile,
@@ -266,6 +266,7 @@ class Scratch(NamedTuple):
     wf: np.ndarray          #: the linear flow's rotation Ω0 at a sphere [3] rad/s
     bext: np.ndarray        #: external field at each sphere [N, 3] T (mutual induction)
     bdip: np.ndarray        #: dipole field at each sphere [1, N, 3] T (mutual induction)
+    pair_work: np.ndarray   #: the equal-moment pair kernel's blocks [1, 6, block]
 
     @classmethod
     def allocate(cls, n: int, kmax: int, list_capacity: int = 0) -> "Scratch":
@@ -279,7 +280,7 @@ class Scratch(NamedTuple):
                    z3(n), z3(n), z3(n), z3(n), z3(n), np.zeros(3), z3(0),
                    np.zeros((km, 2), np.int64), z3(km), z3(km), z3(km), z3(km), z3(km), z3(km),
                    np.zeros(km), np.zeros(km), z3(n), z3(n), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros(3),
-                   z3(n), np.zeros((1, n, 3)))
+                   z3(n), np.zeros((1, n, 3)), uniform_work(1))
 
 
 @(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
@@ -492,7 +493,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                 m0[1] = mom[0, 1]
                 m0[2] = mom[0, 2]
                 _pair_kernel_uniform(pos, m0, rad, start, index, all_pairs, bounds, par.dipole_cutoff2,
-                                     False, fbuf, ebuf, ncont)
+                                     False, fbuf, ebuf, ncont, scr.pair_work)
             else:
                 _pair_kernel(pos, mom, rad, hamaker, start, index, all_pairs, bounds, on.dipole,
                              par.dipole_cutoff2, on.vdw, par.vdw_cutoff, par.vdw_min_gap,
