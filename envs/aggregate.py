@@ -300,9 +300,10 @@ class AggregateEnv(gym.Env):
         dt = self.dt / k
         if self._stepper is not None:
             from mrinav.dem.multistep import NON_FINITE
-            if self._stepper.brownian:        # the same draws, in the same order, as the Python path
-                self._stepper.draw_noise(self._noise_rng, steps)
-            st, status, max_overlap, _ = self._stepper.advance(self.state, steps, dt, b0, grad)
+            # the loop draws the Brownian numbers from the generator: the same draws, in the
+            # same order, as the Python path
+            st, status, max_overlap, _ = self._stepper.advance(self.state, steps, dt, b0, grad,
+                                                               rng=self._noise_rng)
             if status == NON_FINITE:
                 return None, (f"state after a step from t = {st.t:.3g} s is not finite ({self.method}, "
                               f"dt = {dt}): rule 'non-finite'; reduce the time step")

@@ -91,3 +91,58 @@ def test_non_finite_state_is_reported_not_returned():
     st, status, _, taken = MultiStep(pr.plan.integrator, pr.particles, ph).advance(State.at_rest(x), 10, pr.plan.dt)
     assert status == NON_FINITE and taken == 0
     assert np.all(np.isfinite(st.positions))
+
+
+def test_loop_draws_equal_numpy_draws_bitwise():
+    """draw_normals (numba's Generator support) gives NumPy's standard normal numbers and
+    leaves the generator in NumPy's state, over enough numbers to take the ziggurat's rare
+    branches; the loop drawing as it goes equals the loop fed draw_noise, generator included."""
+    from mrinav.dem.multistep import draw_normals
+
+    for seed in (0, 1, 12345):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        out = np.zeros((2, 50_000, 3))
+        draw_normals(a, out)
+        np.testing.assert_array_equal(out, b.standard_normal(out.shape))
+        assert a.bit_generator.state == b.bit_generator.state
+        assert (np.abs(out) > 3.6).any()                 # the tail beyond the ziggurat's base
+    pr = prepare("size-regulation")
+    ph = pr.plan.physics.with_terms(set(pr.plan.physics.terms) | {"brownian"})
+    st0 = State.at_rest(pr.positions)
+    res = []
+    for inside in (False, True):
+        ms = MultiStep(pr.plan.integrator, pr.particles, ph)
+        g = np.random.default_rng(7)
+        st = st0
+        for _ in range(3):
+            if inside:
+                st, status, _, _ = ms.advance(st, 40, pr.plan.dt, rng=g)
+            else:
+                ms.draw_noise(g, 40)
+                st, status, _, _ = ms.advance(st, 40, pr.plan.dt)
+            assert status == 0
+        res.append((st.positions, st.omegas, g.bit_generator.state))
+    np.testing.assert_array_equal(res[0][0], res[1][0])
+    np.testing.assert_array_equal(res[0][1], res[1][1])
+    assert res[0][2] == res[1][2]
+    assert np.abs(res[0][0] - st0.positions).max() > 0
+
+
+def test_loop_draws_leave_the_generator_as_draw_noise_on_early_stop():
+    """A call stopped by a non-finite state leaves the generator where draw_noise would."""
+    pr = prepare("size-regulation")
+    ph = pr.plan.physics.with_terms(set(pr.plan.physics.terms) | {"brownian"})
+    x = pr.positions.copy()
+    x[1] = x[0]                                         # coincident: non-finite forces
+    states = []
+    for inside in (False, True):
+        ms = MultiStep(pr.plan.integrator, pr.particles, ph)
+        g = np.random.default_rng(3)
+        if inside:
+            _, status, _, taken = ms.advance(State.at_rest(x), 25, pr.plan.dt, rng=g)
+        else:
+            ms.draw_noise(g, 25)
+            _, status, _, taken = ms.advance(State.at_rest(x), 25, pr.plan.dt)
+        assert status == NON_FINITE and taken < 25
+        states.append(g.bit_generator.state)
+    assert states[0] == states[1]

@@ -5,9 +5,10 @@ Usage: ``python experiments/aggregate_size/profile_size_loop.py [ROUNDS] [--id I
 Both backends of the id in this process, seeded alike and stepped into a state with
 contacts (20 random actions). Then, in ``ROUNDS`` interleaved rounds (medians reported):
 
-* the compiled env step and its parts: the Brownian draws (``MultiStep.draw_noise``), the
-  loop call (``MultiStep.advance``, the draws already made) and the rest of the step
-  (tracking, clusters, observation);
+* the compiled env step and its parts: the loop call with its Brownian draws
+  (``MultiStep.advance(..., rng=)``), the rest of the step (tracking, clusters, observation);
+  the draws alone as NumPy makes them (``MultiStep.draw_noise``) and as the loop makes them
+  (:func:`mrinav.dem.multistep.draw_normals`, 250 calls in a compiled harness);
 * inside the loop, per simulator step, each compiled piece timed alone on the loop's own
   state and buffers by a compiled harness that calls it many times: the pair kernel, the
   contact collection and history merge, the contact kernel and scatter, the one-body term,
@@ -48,6 +49,12 @@ def _median_time(fn, reps: int, rounds: int) -> float:
 def _time_pair(reps, pos, m0, rad, start, index, bounds, rc2, fbuf, ebuf, ncont, work):
     for _ in range(reps):
         ms._pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, rc2, False, fbuf, ebuf, ncont, work)
+
+
+@numba.njit
+def _time_draws(reps, rng, out):
+    for _ in range(reps):
+        ms.draw_normals(rng, out)
 
 
 @numba.njit
@@ -119,17 +126,22 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
 
     b0, grad = u._command(actions[0])
     state0 = u.state
-    st.draw_noise(np.random.default_rng(1), spa)
+    g = np.random.default_rng(1)
 
     def advance():
-        st.advance(state0, spa, u.dt, b0, grad)
+        st.advance(state0, spa, u.dt, b0, grad, rng=g)
 
     def draws():
-        st.draw_noise(np.random.default_rng(1), spa)
+        st.draw_noise(g, spa)
+
+    step_noise = np.zeros((2, st.particles.n, 3))
+
+    def draws_in_loop():
+        _time_draws(spa, g, step_noise)
 
     # the loop's own state after one call (contacts, moments) for the per-piece harness
-    st.draw_noise(np.random.default_rng(1), spa)
-    new, *_ = st.advance(state0, spa, u.dt, b0, grad)
+    new, *_ = st.advance(state0, spa, u.dt, b0, grad, rng=g)
+    draws_in_loop()
     ph = st.physics.replace(B0=b0, gradient=grad)
     from mrinav.dem.kernels_magnetic import external_moments
     mom = np.zeros((st.particles.n, 3))
@@ -142,7 +154,7 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
     vel, om = new.velocities.copy(), new.omegas.copy()
     reps = 2000
     pieces = {}
-    times = {k: [] for k in ("env_compiled", "env_python", "draws", "advance")}
+    times = {k: [] for k in ("env_compiled", "env_python", "draws", "advance", "draws_in_loop")}
     piece_rounds = {k: [] for k in ("pair_kernel", "contacts", "update_and_noise", "finite_and_copies")}
     hp, hz = new.contacts.pairs.copy(), new.contacts.zeta.copy()
     for r in range(rounds):
@@ -150,6 +162,7 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
         times["env_python"].append(env_round(envs["python"], 1))
         times["draws"].append(_median_time(draws, 50, 1))
         times["advance"].append(_median_time(advance, 20, 1))
+        times["draws_in_loop"].append(_median_time(draws_in_loop, 50, 1))
         # per simulator step pieces (first call compiles the harness)
         for name, fn in (
             ("pair_kernel", lambda: _time_pair(reps, pos, m0, sp.radius, scr.start, scr.index, scr.bounds,
@@ -187,8 +200,9 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
     return {"env": env_id, "rounds": rounds, "n": int(st.particles.n), "steps_per_action": spa,
             "contacts_in_state": contacts, "median_s_per_env_step": med,
             "speedup": med["env_python"] / med["env_compiled"],
-            "rest_of_compiled_env_step_s": med["env_compiled"] - med["draws"] - med["advance"],
-            "loop_s_per_sim_step": med["advance"] / spa, "draws_s_per_sim_step": med["draws"] / spa,
+            "rest_of_compiled_env_step_s": med["env_compiled"] - med["advance"],
+            "loop_s_per_sim_step": med["advance"] / spa, "numpy_draws_s_per_sim_step": med["draws"] / spa,
+            "loop_draws_s_per_sim_step": med["draws_in_loop"] / spa,
             "pieces_s_per_sim_step": pieces, "rounds_s": {**times, **piece_rounds},
             "python_profile": s.getvalue(), "load_average_start": load0, "load_average_end": os.getloadavg()}
 
@@ -209,10 +223,11 @@ def main():
           f"{out['load_average_end'][0]:.2f}")
     print(f"  env step: compiled {1e3 * med['env_compiled']:.3f} ms, python {1e3 * med['env_python']:.3f} ms, "
           f"speed-up {out['speedup']:.1f}x")
-    print(f"  compiled step = draws {1e3 * med['draws']:.3f} + loop {1e3 * med['advance']:.3f} + rest "
+    print(f"  compiled step = loop with its draws {1e3 * med['advance']:.3f} + rest "
           f"{1e3 * out['rest_of_compiled_env_step_s']:.3f} ms")
-    print(f"  per simulator step: loop {1e6 * out['loop_s_per_sim_step']:.2f} us, draws "
-          f"{1e6 * out['draws_s_per_sim_step']:.2f} us; pieces: " +
+    print(f"  per simulator step: loop with its draws {1e6 * out['loop_s_per_sim_step']:.2f} us; the draws "
+          f"{1e6 * out['loop_draws_s_per_sim_step']:.2f} us in the loop, {1e6 * out['numpy_draws_s_per_sim_step']:.2f} "
+          f"us by NumPy; pieces: " +
           ", ".join(f"{k} {1e6 * v:.2f} us" for k, v in out["pieces_s_per_sim_step"].items()))
     print(out["python_profile"])
 

@@ -20,7 +20,8 @@ only the other / neither).
 4 diameters over the compiled loop's neighbour list) the wall time of an env step with the
 compiled loop and with its twin, the Python path stepping the engine's integrator per
 simulator step: medians of interleaved rounds in one process, their ratio ``speedup``, the
-time the Brownian draws of a step take (``noise_s_per_step``, part of both), and the largest
+time NumPy takes to draw a step's Brownian numbers (``noise_s_per_step``: the Python path's
+draws; the compiled loop draws the same numbers itself, inside its time), and the largest
 position difference of the two after the same seeded actions.
 
 The loop calls ``act`` with the observation alone (never ``info``, the reward or the state);
@@ -140,8 +141,8 @@ def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 1
     Both envs in this process, seeded alike, warmed up; then ``rounds`` interleaved rounds
     (compiled, python, …) of ``steps`` seeded random actions (the compiled rounds cycle them
     ``repeat`` times, so that a round lasts tens of ms). Returns the medians [s], every
-    round, ``speedup`` (python / compiled), the median time of the step's Brownian draws
-    alone [s] and the largest position difference after 10 identical steps [radii]."""
+    round, ``speedup`` (python / compiled), the median time NumPy takes for the step's
+    Brownian draws alone [s] (part of the Python path's step) and the largest position difference after 10 identical steps [radii]."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)     # v0 has a newer version
         envs = {b: gym.make(env_id, backend=b, **make_kwargs) for b in ("compiled", "python")}
@@ -175,9 +176,10 @@ def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 1
         for b, env in envs.items():
             times[b].append(one_round(env, repeat if b == "compiled" else 1))
         if u._stepper is not None and u._stepper.brownian:
+            g = np.random.default_rng(1)
             t = time.perf_counter()
             for _ in range(steps):
-                u._stepper.draw_noise(np.random.default_rng(1), u.steps_per_action)
+                u._stepper.draw_noise(g, u.steps_per_action)
             noise.append((time.perf_counter() - t) / steps)
     med = {b: float(np.median(v)) for b, v in times.items()}
     st = u._stepper
@@ -279,7 +281,7 @@ def run(args) -> int:
     for r in report["loop_speed"] or ():
         m = r["median_s_per_step"]
         print(f"{r['env']}: compiled {1e3 * m['compiled']:.3f} ms, python {1e3 * m['python']:.2f} ms per step, "
-              f"speed-up {r['speedup']:.1f}x (Brownian draws {1e3 * r['noise_s_per_step']:.3f} ms of it; "
+              f"speed-up {r['speedup']:.1f}x (NumPy's Brownian draws {1e3 * r['noise_s_per_step']:.3f} ms of the python step; "
               f"neighbour list {r['neighbour_list']})")
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return 0

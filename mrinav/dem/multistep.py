@@ -41,10 +41,12 @@ writes), the state :class:`Dynamic`, the spheres :class:`Spheres`, what it compu
 parameters :class:`Params`, the field :class:`Field`, the noise and the work arrays
 :class:`Scratch`.
 
-Brownian random numbers are drawn by the caller, in Python, from its ``numpy.random.Generator``,
-as ``standard_normal((n_steps, 2, N, 3))`` — the same numbers, in the same order, that the
-Python integrators draw step by step (two ``(N, 3)`` draws per step), so both paths give the
-same trajectory for the same generator state.
+Brownian random numbers come from the caller's ``numpy.random.Generator``: drawn by the loop
+itself step by step (``advance(..., rng=rng)``, :func:`draw_normals`: numba's Generator
+support, the same ziggurat on the same bit generator) or by the caller beforehand as
+``standard_normal((n_steps, 2, N, 3))`` (:meth:`MultiStep.draw_noise`) — either way the same
+numbers, in the same order, that the Python integrators draw step by step (two ``(N, 3)``
+draws per step), so all paths give the same trajectory for the same generator state.
 """
 
 from __future__ import annotations
@@ -137,10 +139,12 @@ SKIN = 0.1
 #: :data:`NON_FINITE`, :data:`CAPACITY`, :data:`LIST_CAPACITY`), ``taken`` steps, ``t`` [s] (in and
 #: out), ``dt`` [s], ``overlap`` the last step's largest overlap ξ/a [-], ``builds`` the
 #: neighbour-list builds of the call, ``listed`` the pairs of the last build, ``sweeps`` the
-#: most dipole-field sweeps a step's mutual-induction solve took.
+#: most dipole-field sweeps a step's mutual-induction solve took, ``draw`` 1 to draw the Brownian
+#: numbers inside the loop from its generator argument (else they are read from ``noise``),
+#: ``drawn`` the steps whose numbers were drawn there.
 CONTROL = np.dtype([("steps", np.int64), ("k", np.int64), ("status", np.int64), ("taken", np.int64),
                     ("t", np.float64), ("dt", np.float64), ("overlap", np.float64), ("builds", np.int64),
-                    ("listed", np.int64), ("sweeps", np.int64)])
+                    ("listed", np.int64), ("sweeps", np.int64), ("draw", np.int64), ("drawn", np.int64)])
 
 
 class Switches(NamedTuple):
@@ -266,6 +270,7 @@ class Scratch(NamedTuple):
     wf: np.ndarray          #: the linear flow's rotation Ω0 at a sphere [3] rad/s
     bext: np.ndarray        #: external field at each sphere [N, 3] T (mutual induction)
     bdip: np.ndarray        #: dipole field at each sphere [1, N, 3] T (mutual induction)
+    step_noise: np.ndarray  #: one step's standard normal draws [2, N, 3] (drawn inside the loop)
     pair_work: np.ndarray   #: the equal-moment pair kernel's blocks [1, 6, block]
 
     @classmethod
@@ -280,7 +285,7 @@ class Scratch(NamedTuple):
                    z3(n), z3(n), z3(n), z3(n), z3(n), np.zeros(3), z3(0),
                    np.zeros((km, 2), np.int64), z3(km), z3(km), z3(km), z3(km), z3(km), z3(km),
                    np.zeros(km), np.zeros(km), z3(n), z3(n), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros(3),
-                   z3(n), np.zeros((1, n, 3)), uniform_work(1))
+                   z3(n), np.zeros((1, n, 3)), np.zeros((2, n, 3)), uniform_work(1))
 
 
 @(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
@@ -375,14 +380,28 @@ def mutual_moments(pos, b0, grad, msat, chi, start, index, all_pairs, bounds, rc
     return -1
 
 
-def _loop(control, st, sp, sw, par, fld, noise, scr):
+@(numba.njit(_nrt=False, **OPTIONS) if _NRT_OPTION else jit)
+def draw_normals(rng, out):
+    """Fill ``out`` [2, N, 3] with ``rng.standard_normal()`` in C order: numba's
+    ``numpy.random.Generator`` support, the same algorithm (ziggurat) on the same bit
+    generator as NumPy's, so the numbers and the generator's state afterwards are those of
+    ``rng.standard_normal(out=out)`` (twin: that call; tested bitwise)."""
+    for a in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            for c in range(out.shape[2]):
+                out[a, i, c] = rng.standard_normal()
+
+
+def _loop(control, st, sp, sw, par, fld, noise, scr, rng):
     """Take ``control[0].steps`` steps of ``control[0].dt`` [s] from time ``control[0].t``
     and the state ``st`` (a :class:`Dynamic`, updated in place) of the spheres ``sp``
     (:class:`Spheres`) under the field ``fld`` (:class:`Field`), computing the terms of
     ``sw`` (:class:`Switches`) with the parameters ``par`` (:class:`Params`).
 
     ``noise`` [≥ steps, 2, N, 3]: standard normal draws (Brownian term; else any shape);
-    ``scr``: :class:`Scratch`. The kernel writes the control record's ``k``, ``status``,
+    ``scr``: :class:`Scratch`; ``rng``: a ``numpy.random.Generator`` from which, when the
+    control record's ``draw`` is 1, each step's numbers are drawn instead (:func:`draw_normals`:
+    the numbers and order of ``noise``; ``drawn`` counts the steps drawn). The kernel writes the control record's ``k``, ``status``,
     ``taken``, ``t`` and ``overlap`` (:data:`CONTROL`). Status :data:`OK`,
     :data:`NON_FINITE` (the state after a step was not finite: the state is the last finite
     one), :data:`CAPACITY` (more contacts than the history holds) or :data:`LIST_CAPACITY`
@@ -453,6 +472,8 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     all_pairs = not use_list
     builds = 0
     listed = 0
+    inside = ctl.draw != 0
+    drawn = 0
     for s in range(ctl.steps):
         vbar = par.mean_speed
         if par.pulse_amp != 0.0:          # the flow's v̄(t) at the start of the step
@@ -557,12 +578,19 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                 torque[i, 0] = 0.0
                 torque[i, 1] = 0.0
         # the update of the method
+        nz = scr.step_noise
+        if sw.brownian:
+            if inside:
+                draw_normals(rng, nz)
+                drawn += 1
+            else:
+                nz = noise[s]
         if method == 0:
             if sw.brownian:
                 for i in range(n):
                     for c in range(3):
-                        nv[i, c] = amp_od * noise[s, 0, i, c]
-                        nw[i, c] = amp_od * noise[s, 1, i, c]
+                        nv[i, c] = amp_od * nz[0, i, c]
+                        nw[i, c] = amp_od * nz[1, i, c]
                 _overdamped_update(pos, force, torque, rad, par.viscosity, par.lambda_f,
                                    par.lambda_m, par.flow_code, vbar, par.flow_width, dt, sw.dim2,
                                    nv, nw, x, v, w)
@@ -595,8 +623,8 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
                     f = force[i, c]
                     tq = torque[i, c]
                     if sw.brownian:
-                        f = f + sf * noise[s, 0, i, c]
-                        tq = tq + st_ * noise[s, 1, i, c]
+                        f = f + sf * nz[0, i, c]
+                        tq = tq + st_ * nz[1, i, c]
                     v[i, c] = vel[i, c] + f / mass[i] * dt
                     w[i, c] = om[i, c] + tq / inertia[i] * dt
                     x[i, c] = pos[i, c] + v[i, c] * dt
@@ -644,6 +672,7 @@ def _loop(control, st, sp, sw, par, fld, noise, scr):
     ctl.builds = builds
     ctl.listed = listed
     ctl.sweeps = sweeps
+    ctl.drawn = drawn
 
 
 #: The compiled loop: no NRT (it and its callees allocate nothing; the caller passes scratch).
@@ -757,12 +786,25 @@ class MultiStep:
         self.field = Field(np.zeros(3), np.zeros((3, 3)), np.ascontiguousarray(ph.gravity, dtype=np.float64))
         self.control = np.zeros(1, dtype=CONTROL)
         self.noise = np.zeros((0, 2, n, 3))
+        self._rng = np.random.default_rng(0)      # the kernel's generator argument (replaced per call)
         self._scratch = Scratch.allocate(n, self.kmax, self.list_capacity if math.isfinite(self.list_cutoff) else 0)
         self._bind()
 
     def _bind(self):
         self._call = Bound(advance_kernel, self.control, self.dynamic, self.spheres, self.switches, self.params,
-                           self.field, self.noise, self._scratch)
+                           self.field, self.noise, self._scratch, self._rng)
+
+    def _use_rng(self, rng: np.random.Generator):
+        """Make ``rng`` the kernel's generator argument (the resolved entry point is kept: every
+        ``numpy.random.Generator`` has the same numba type)."""
+        if rng is self._rng:
+            return
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng: a numpy.random.Generator is needed, got {type(rng).__name__}")
+        self._rng = rng
+        entry = self._call._entry
+        self._bind()
+        self._call._entry = entry
 
     def noise_shape(self, n_steps: int) -> tuple:
         """Shape of the standard-normal draws :meth:`advance` needs for ``n_steps`` steps."""
@@ -779,15 +821,23 @@ class MultiStep:
         rng.standard_normal(out=out)
         return out
 
-    def advance(self, state: State, n_steps: int, dt: float, b0=None, grad=None, noise=None):
+    def advance(self, state: State, n_steps: int, dt: float, b0=None, grad=None, noise=None, rng=None):
         """``n_steps`` steps of ``dt`` [s] from ``state``; returns ``(new State, status,
         max_overlap, steps_taken)``. ``b0`` [3] T, ``grad`` [3, 3] T/m: the field (default the
-        physics'). With Brownian motion on, ``noise`` is ``standard_normal(noise_shape(n_steps))``
-        or None when :meth:`draw_noise` has just filled the buffer. On status
-        :data:`NON_FINITE` the returned state is the last finite one."""
+        physics'). With Brownian motion on, either ``rng`` (a ``numpy.random.Generator``: the
+        loop draws each step's numbers from it as it goes, the numbers and order of
+        ``draw_noise(rng, n_steps)``, and leaves it where ``draw_noise`` would have: the numbers
+        of steps not taken are drawn afterwards and dropped), or ``noise``
+        (``standard_normal(noise_shape(n_steps))``), or neither when :meth:`draw_noise` has just
+        filled the buffer. On status :data:`NON_FINITE` the returned state is the last finite one."""
         ph = self.physics
         n_steps = int(n_steps)
-        if self.brownian:
+        inside = self.brownian and rng is not None
+        if inside:
+            if noise is not None:
+                raise ValueError("advance: pass either rng or noise, not both")
+            self._use_rng(rng)
+        elif self.brownian:
             if noise is not None:
                 if noise.shape != self.noise_shape(n_steps):
                     raise ValueError(f"noise: Brownian motion needs standard normal draws of shape "
@@ -824,7 +874,11 @@ class MultiStep:
         ctl["k"] = k
         ctl["t"] = state.t
         ctl["dt"] = dt
+        ctl["draw"] = 1 if inside else 0
         self._call()
+        if inside and int(ctl["drawn"]) < n_steps:
+            # leave the generator where draw_noise(rng, n_steps) would have
+            rng.standard_normal((n_steps - int(ctl["drawn"])) * 6 * self.particles.n)
         if ctl["status"] == CAPACITY:
             raise ValueError(f"compiled loop: more contacts than its buffer of {self.kmax}")
         if ctl["status"] == NOT_CONVERGED:
@@ -851,5 +905,5 @@ refresh_cache(globals(), ("mrinav.laws", "mrinav.jit", "mrinav.dem.compiled_laws
 
 __all__ = ["METHODS", "MAX_PARTICLES", "LOOP_TERMS", "LINEAR_FLOWS", "OK", "NON_FINITE", "CAPACITY", "LIST_CAPACITY", "NOT_CONVERGED", "SKIN",
            "MUTUAL_TOLERANCE", "MUTUAL_MAX_ITERATIONS", "mutual_moments",
-           "build_pairs", "CONTROL", "Switches", "Params", "Spheres",
+           "build_pairs", "draw_normals", "CONTROL", "Switches", "Params", "Spheres",
            "Dynamic", "Field", "Scratch", "advance_kernel", "unsupported", "MultiStep"]
