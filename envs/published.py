@@ -20,8 +20,10 @@ The held gradient of a Maxwell pair is played through the scanner path of the en
 its plateau chosen so that the time-averaged gradient equals the pair's
 (:func:`held_gradient_scanner`): the force is off 1 % of each 0.2 ms cycle and ramps over
 4.4 µs; the lateral drift per cycle (≈ 0.3 µm at 443 mT/m) is far below the 50 µm radius.
-The environments take no static source yet (:mod:`mrinav.nav.sources` is not wired into
-their step).
+The sweeps were measured so; a static gradient (``source=`` a
+:class:`mrinav.nav.sources.StaticGradient`, the scanner path at duty 1) now plays a held
+gradient without the 1 % gap, and the builders keep the held scanner so that their numbers
+stay those of ``experiments/published_experiments.json``.
 """
 
 from __future__ import annotations

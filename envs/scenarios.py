@@ -22,6 +22,7 @@ from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, Fluid
 from mrinav.fluids import fluid as make_fluid
 from mrinav.nav.scanner import Scanner, scanner as make_scanner
+from mrinav.nav.sources import StaticGradient, source as make_source
 from mrinav.nav.tracking import TrackingConfig
 
 
@@ -150,10 +151,25 @@ def _inlet(tree: vessels.VesselTree, mean_speed: float) -> float:
     return mean_speed * float(tree.area()[tree.root])
 
 
+def _actuator(o: dict):
+    """Pop ``scanner`` and ``source`` from overrides ``o``: the scanner to use (a static
+    gradient source becomes its :meth:`~mrinav.nav.sources.StaticGradient.as_scanner`), or None."""
+    sc, src = o.pop("scanner", None), o.pop("source", None)
+    if src is None:
+        return sc
+    if sc is not None:
+        raise ConfigError("scanner and source: give one actuator (a scanner, or a static gradient source)")
+    rec = make_source(src)
+    if not isinstance(rec, StaticGradient):
+        raise ConfigError(f"source kind {type(rec).__name__!r}: the navigation environments take a static gradient "
+                          "only (a Maxwell pair's or a magnet's field varies in space: mrinav.nav.bead_wall uses them)")
+    return rec.as_scanner()
+
+
 def _build(name, description, tree, mean_speed, body, scanner, tracking, target, start_axial, max_steps,
            substeps=(1, 2), n_bodies=1, spacing=None, spread=0.5, overrides=None) -> Scenario:
     o = dict(overrides or {})
-    sc = o.pop("scanner", None)
+    sc = _actuator(o)
     scanner = make_scanner(sc if sc is not None else scanner)
     bd = o.pop("body", None)
     body = make_body(bd if bd is not None else body)
@@ -183,7 +199,7 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     max_steps = int(o.pop("max_episode_steps", None) or max_steps)
     carrier = make_fluid(o.pop("fluid", None))
     if o:
-        raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, body, n_bodies, "
+        raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, source, body, n_bodies, "
                           f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps, "
                           f"fluid, physics, tolerance)")
     spacing = 4.0 * body.hydrodynamic_radius if spacing is None else spacing
@@ -204,7 +220,8 @@ def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglome
     :class:`~mrinav.nav.tracking.TrackingConfig` fields; ``target`` a leaf segment (default the
     last leaf) or ``"random"``; further ``overrides`` as for the presets (``n_bodies``,
     ``substeps``, ``pulsatility``, ``inertial``, ``arrival_fraction``, ``fluid`` — a name,
-    dict or record of :func:`mrinav.fluids.fluid`, default whole blood). Pass the result
+    dict or record of :func:`mrinav.fluids.fluid`, default whole blood —, ``source`` — a static
+    gradient of :mod:`mrinav.nav.sources` in place of the scanner). Pass the result
     as ``gym.make("mrinav/Navigate-v0", scenario=...)``.
     """
     tgt = int(tree.leaves[-1]) if target is None else target
@@ -322,6 +339,8 @@ _LADDER_SOURCES = ("root 2 mm, v = 8 cm/s (Murray 1926; wall shear 1.1 Pa, Renem
 
 def _ladder_build(name, description, tree, o, defaults):
     o = dict(o)
+    if o.get("source") is not None and o.get("scanner") is not None:
+        raise ConfigError("scanner and source: give one actuator (a scanner, or a static gradient source)")
     for k, v in defaults.items():
         o.setdefault(k, v)
     return _build(name, description, tree, _LADDER_SPEED, o.pop("body", "agglomerate_300um"),
@@ -521,7 +540,7 @@ SCENARIOS.update({"swarm_injection": swarm_injection})
 
 
 #: The overrides :func:`apply_overrides` can apply to a built :class:`Scenario`.
-SCENARIO_OPTIONS = ("scanner", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
+SCENARIO_OPTIONS = ("scanner", "source", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
                     "arrival_fraction", "max_episode_steps", "fluid", "physics", "tolerance")
 
 
@@ -529,7 +548,9 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
     """A copy of the built scenario ``scn`` with the preset overrides applied (``None``
     values are ignored, as in :func:`make_scenario`).
 
-    ``scanner``, ``body`` (every body replaced by it), ``n_bodies`` (copies of the first body),
+    ``scanner`` or ``source`` (a static gradient, :class:`mrinav.nav.sources.StaticGradient`
+    record or dict, played as its :meth:`~mrinav.nav.sources.StaticGradient.as_scanner`),
+    ``body`` (every body replaced by it), ``n_bodies`` (copies of the first body),
     ``tracking`` (fields merged into the scenario's :class:`~mrinav.nav.tracking.TrackingConfig`),
     ``target``, ``substeps``, ``pulsatility`` (the solved flow's amplitude; the network is
     linear, so the steady flows are unchanged), ``inertial``, ``arrival_fraction``,
@@ -545,8 +566,8 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
         raise ConfigError(f"scenario option {bad[0]!r} cannot apply to a built Scenario (applicable: "
                           f"{', '.join(SCENARIO_OPTIONS)})")
     ch: dict = {}
-    if "scanner" in o:
-        ch["scanner"] = make_scanner(o["scanner"])
+    if "scanner" in o or "source" in o:
+        ch["scanner"] = make_scanner(_actuator(o))
     bodies = list(scn.bodies)
     if "body" in o:
         bodies = [make_body(o["body"])] * len(bodies)

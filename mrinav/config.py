@@ -392,3 +392,36 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"configuration file not found: {p}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: not valid TOML: {err}") from None
+
+
+def option_spec(text: str, flag: str, head: str = "name") -> str | dict:
+    """A command-line value as a spec: a JSON dict, ``HEAD,key=value,...`` (a dict with
+    ``head`` set to HEAD; values are numbers, or strings such as quantities with units:
+    ``glycerol_water,mass_fraction=0.6,temperature=20 degC``) or a bare name (returned as the
+    string). One-line :class:`ConfigError` starting with ``flag`` on a malformed value."""
+    s = str(text).strip()
+    if s.startswith("{"):
+        import json
+
+        try:
+            spec = json.loads(s)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{flag} {text!r}: not a JSON dict ({e.msg})") from None
+        if not isinstance(spec, dict):
+            raise ConfigError(f"{flag} {text!r}: not a JSON dict")
+        return spec
+    if "," not in s and "=" not in s:
+        return s
+    name, *items = (p.strip() for p in s.split(","))
+    if "=" in name:
+        raise ConfigError(f"{flag} {text!r}: start with the {head} (e.g. '{head}_value,key=value')")
+    spec = {head: name}
+    for it in items:
+        key, sep, val = (x.strip() for x in it.partition("="))
+        if not sep or not key or not val:
+            raise ConfigError(f"{flag} {text!r}: {it!r} is not key=value")
+        try:
+            spec[key] = float(val)
+        except ValueError:
+            spec[key] = val
+    return spec

@@ -292,3 +292,4 @@ def test_bad_input_is_refused_in_one_line_naming_the_field():
         S.MaxwellPair.for_gradient(0.4, radius=-0.01)
     mag = S.PermanentMagnet.from_remanence("1.3 T", radius="3 mm", length="6 mm")
     assert mag.magnetization == pytest.approx(1.3 / MU0, rel=1e-12)
+

@@ -131,7 +131,8 @@ def test_filter_converges_on_synthetic_track():
 def test_config_validation():
     from mrinav.config import ConfigError, load
     with pytest.raises(ConfigError, match="dropout_probability"):
-        load(TrackingConfig, {"dropout_probability": 1.0})
+        load(TrackingConfig, {"dropout_probability": 1.5})
+    assert load(TrackingConfig, {"dropout_probability": 1.0}).dropout_probability == 1.0   # no tracker
     assert load(TrackingConfig, {"noise_std": "0.2 mm"}).noise_std == pytest.approx(2e-4)
 
 

@@ -19,6 +19,14 @@ order, by
 The force on a saturated body is ``M_s V_m G(t)`` (docs/physics.md §4); the mean gradient over
 the propulsion phase is ``G (T_p − t_r)/T_p``.
 
+A record of ``kind = "static"`` is a gradient held without a tracking phase (a coil driven by
+direct current, :meth:`mrinav.nav.sources.StaticGradient.as_scanner`): duty ``D = 1``, the
+cycle is the command period, and the same limiter applies (its RMS limit set to ``G_max``,
+so coil heat never derates it). The command is still played as one trapezoid per period,
+from and back to zero at the driver's slew rate, where a held gradient ramps only when the
+command changes: the impulse of a period falls short by ``|G| t_r = G²/S`` per axis (at
+40 mT/m, 1e5 T/m/s and a 30 ms period, 1.3e-5 of ``G T``), vanishing as ``S → ∞``.
+
 This module is the only place that shapes a pulse, derates it for coil heat and updates the
 coil's thermal state. Each formula is one small function (:func:`heat_weight`,
 :func:`heat_budget`, :func:`heat_cap`, :func:`slew_peak`, :func:`ramp_time`,
@@ -40,10 +48,10 @@ at no cost, so no kernel decodes a parameter vector by position.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from mrinav.config import Quantity, Record
 from mrinav.jit import jit_law, njit, njit_kernel
@@ -85,10 +93,28 @@ class Scanner(Record):
     """Time constant τ [s] of the moving average the RMS limit applies to."""
     repetition_time: Quantity = Field(0.030, gt=1e-4, le=10.0)
     """Cycle length TR [s]: one tracking plus one propulsion phase."""
-    duty_cycle: float = Field(0.5, gt=0.0, lt=1.0)
-    """Propulsion fraction D of each cycle [-] (paper: 0.5)."""
+    duty_cycle: float = Field(0.5, gt=0.0, le=1.0)
+    """Propulsion fraction D of each cycle [-] (paper: 0.5); below 1 for an MRI scanner (it
+    images in every cycle), exactly 1 for a held gradient (``kind = "static"``)."""
+    kind: Literal["mri", "static"] = "mri"
+    """``"mri"``: an MRI scanner's tracking/propulsion cycle; ``"static"``: a gradient held
+    without a tracking phase (:meth:`mrinav.nav.sources.StaticGradient.as_scanner`; the
+    cycle is then the command period)."""
     source: str = ""
     """Where the numbers come from."""
+
+    @field_validator("kind")
+    @classmethod
+    def _duty_of_kind(cls, kind, info):
+        duty = info.data.get("duty_cycle")
+        if duty is None:
+            return kind
+        if kind == "mri" and duty >= 1.0:
+            raise ValueError(f"duty_cycle = {duty!r} needs duty_cycle in (0, 1) for an MRI scanner (it images in "
+                             "every cycle); a held gradient is kind 'static' (StaticGradient.as_scanner)")
+        if kind == "static" and duty != 1.0:
+            raise ValueError(f"a static gradient has no tracking phase: duty_cycle must be 1, got {duty!r}")
+        return kind
 
     @property
     def tracking_time(self) -> float:

@@ -40,7 +40,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from mrinav import laws
-from mrinav.config import ConfigError, Quantity, Record, load, parse_quantity
+from mrinav.config import ConfigError, Quantity, Record, load, option_spec, parse_quantity
 from mrinav.dem.model import scanner_gradient
 from mrinav.dem.scene import Vector
 from mrinav.jit import jit_law, njit
@@ -171,6 +171,11 @@ class StaticGradient(_Source):
     added to ``bias_field``."""
     max_gradient: Quantity = Field(1.0, gt=0.0, le=100.0)
     """Largest gradient per axis [T/m] a command may set (:meth:`commanded`)."""
+    command_period: Quantity = Field(0.03, gt=1e-4, le=10.0)
+    """Period at which a controller updates the command [s] (a separate tracker's frame
+    period; the navigation environments' step, :meth:`as_scanner`)."""
+    slew_rate: Quantity = Field(1e5, gt=0.0, le=1e5)
+    """Rate at which the coil driver changes the gradient between commands [T/m/s]."""
 
     @field_validator("gradient_vector")
     @classmethod
@@ -197,6 +202,28 @@ class StaticGradient(_Source):
         if a.shape != (3,) or not np.all(np.isfinite(a)):
             raise ConfigError(f"action = {action!r}: expected 3 finite numbers in [-1, 1]")
         return self.with_(gradient_vector=tuple(float(x) for x in a * self.max_gradient))
+
+    def as_scanner(self):
+        """The navigation environments' actuator record for this source: a
+        :class:`mrinav.nav.scanner.Scanner` of ``kind = "static"`` — duty 1 (no tracking
+        phase), the command period as the cycle, ``max_gradient`` and ``slew_rate`` as the
+        limits, no coil-heat derating (``G_rms = G_max``), ``B0 = axial_field`` along z. The
+        environments' body model needs that saturating field along z: the axis must be z and
+        ``axial_field`` > 0, and the uniform ``bias_field`` is not used there."""
+        from mrinav.nav.scanner import Scanner
+
+        axis = _unit(self.axis)
+        if not np.allclose(axis, (0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
+            raise ConfigError(f"axis = {tuple(self.axis)}: the navigation environments take a static gradient "
+                              "along z (the scanner's B0 axis)")
+        if self.axial_field <= 0.0:
+            raise ConfigError("axial_field = 0: the navigation environments need a saturating field along z "
+                              "(allowed range (0, 20] T)")
+        return load(Scanner, dict(name=f"static_{self.max_gradient:g}T/m", kind="static", b0=self.axial_field,
+                                  max_gradient=self.max_gradient, slew_rate=self.slew_rate,
+                                  rms_gradient=min(self.max_gradient, 10.0), thermal_time_constant=10.0,
+                                  repetition_time=self.command_period, duty_cycle=1.0,
+                                  source=self.source or "static gradient (mrinav.nav.sources.StaticGradient)"))
 
     def params(self) -> SourceParams:
         bias = np.asarray(self.bias_field, dtype=float) + self.axial_field * _unit(self.axis)
@@ -362,6 +389,27 @@ def source(spec) -> StaticGradient | MaxwellPair | PermanentMagnet:
     if kind not in SOURCES:
         raise ConfigError(f"source kind = {kind!r}: allowed {', '.join(SOURCES)}")
     return load(SOURCES[kind], d)
+
+
+#: Help text of the command line's ``--source`` option (:func:`source_option`).
+SOURCE_OPTION_HELP = ("a static gradient in place of the scanner: 'static,max_gradient=40 mT/m,axial_field=3 T,"
+                      "command_period=30 ms[,slew_rate=1e5 T/m/s]' or the same as a JSON dict "
+                      "(mrinav.nav.sources.StaticGradient); units are accepted on every value")
+
+
+def source_option(text: str | None, flag: str = "--source"):
+    """The source of a command-line value: ``(spec, record)``, ``spec`` a dict JSON can hold
+    (None for None), ``record`` the validated source. ``text``: ``KIND,key=value,...`` or a
+    JSON dict with ``kind``. Errors are one line starting with ``flag``."""
+    if text is None:
+        return None, None
+    spec = option_spec(text, flag, "kind")
+    if isinstance(spec, str):
+        spec = {"kind": spec}
+    try:
+        return spec, source(spec)
+    except ConfigError as e:
+        raise ConfigError(f"{flag} {text!r}: {e}") from None
 
 
 def _local(p: np.ndarray, centre: np.ndarray, axis: np.ndarray):

@@ -54,8 +54,9 @@ class TrackingConfig(Record):
     """Measurement noise σ per axis [m] (MRI position estimates: tens of µm to ~0.5 mm)."""
     latency_cycles: int = Field(1, ge=0, le=32)
     """Latency L [cycles] between imaging and the estimate reaching the controller."""
-    dropout_probability: float = Field(0.05, ge=0.0, lt=1.0)
-    """Probability that a cycle's measurement is lost [-]."""
+    dropout_probability: float = Field(0.05, ge=0.0, le=1.0)
+    """Probability that a cycle's measurement is lost [-]; 1: no imaging at all (no tracker:
+    the filter runs on its model and the known inputs alone)."""
     process_noise: Quantity = Field(1e-5, gt=0.0, le=1e6)
     """Spectral density q of the white-noise acceleration of the drift velocity [m²/s³]."""
     initial_position_std: Quantity = Field(300e-6, gt=0.0, le=1.0)
