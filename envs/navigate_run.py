@@ -79,19 +79,29 @@ def play_episode(scn, policy: str, *, seed: int = 0, max_steps: int | None = Non
     return summary, hist, target
 
 
-def run_episode(scenario: str, policy: str, out: str | Path, *, seed: int = 0, scanner: str | None = None,
+def run_episode(scenario, policy: str, out: str | Path, *, seed: int = 0, scanner: str | None = None,
                 max_steps: int | None = None, frames: int = 60, progress: bool = True, body=None,
                 fluid=None) -> dict:
     """Run one episode; write ``episode.png``, ``episode.gif`` and ``summary.json`` into ``out``.
 
     ``body``: a preset name, a :class:`mrinav.nav.body.Body` or a dict replacing the scenario's
     body (e.g. from :func:`mrinav.nav.bridge.bodies_from_run`); ``fluid``: the carrier
-    (:func:`mrinav.fluids.fluid`; default whole blood). Returns the summary dict.
+    (:func:`mrinav.fluids.fluid`; default whole blood). ``scenario``: a preset name or a built
+    :class:`~mrinav.envs.scenarios.Scenario` (then ``scanner``, ``body`` and ``fluid`` must be
+    None). Returns the summary dict.
     """
-    scn = make_scenario(scenario, scanner=scanner, body=body, fluid=fluid)   # validates before anything is written
+    from .scenarios import Scenario
+
+    if isinstance(scenario, Scenario):
+        if scanner is not None or body is not None or fluid is not None:
+            raise ConfigError("run_episode: a built Scenario takes no scanner, body or fluid (apply_overrides)")
+        scn = scenario
+    else:
+        scn = make_scenario(scenario, scanner=scanner, body=body, fluid=fluid)   # validates before anything is written
     summary, hist, target = play_episode(scn, policy, seed=seed, max_steps=max_steps, progress=progress,
-                                         desc=f"{scenario}/{policy}")
-    summary["scenario"] = scenario
+                                         desc=f"{scn.name}/{policy}")
+    summary["scenario"] = scn.name
+    summary["physics"] = scn.physics
     summary["fluid"] = {"name": scn.fluid.name, "viscosity_pa_s": scn.fluid.viscosity,
                         "density_kg_m3": scn.fluid.density}
     write_episode(scn, hist, target, out, frames=frames)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from mrinav.config import ConfigError, parse_quantity
+from mrinav.config import ConfigError, option_spec, parse_quantity
 from mrinav.constants import BLOOD, PLASMA, Fluid
 
 #: 0 °C [K].
@@ -141,6 +141,9 @@ def fluid(spec: str | Fluid | Mapping | None = None) -> Fluid:
     if isinstance(spec, Fluid):
         return spec
     if isinstance(spec, str):
+        if spec == "glycerol_water":
+            raise ConfigError("fluid 'glycerol_water': mass_fraction (glycerol, [0, 1]) is required (a dict, or "
+                              "'glycerol_water,mass_fraction=0.6' on the command line)")
         presets = {"blood": BLOOD, "plasma": PLASMA, "water": None}
         if spec not in presets:
             raise ConfigError(f"fluid = {spec!r}: allowed {', '.join(FLUID_NAMES)} (glycerol_water as a dict "
@@ -163,7 +166,10 @@ def fluid(spec: str | Fluid | Mapping | None = None) -> Fluid:
         if "mass_fraction" not in d:
             raise ConfigError("fluid 'glycerol_water': mass_fraction (glycerol, [0, 1]) is required")
         mf = d["mass_fraction"]
-        mf = float(parse_quantity(mf, "-")) if isinstance(mf, str) else mf
+        try:
+            mf = float(parse_quantity(mf, "-")) if isinstance(mf, str) else mf
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"mass_fraction = {d['mass_fraction']!r}: {e} (allowed range [0, 1])") from None
         return glycerol_water(mf, temp)
     if name in ("blood", "plasma") and not d:
         return fluid(name)
@@ -171,10 +177,43 @@ def fluid(spec: str | Fluid | Mapping | None = None) -> Fluid:
     if extra or set(d) != {"viscosity", "density"}:
         raise ConfigError(f"fluid {name!r}: give exactly 'viscosity' [Pa·s] and 'density' [kg/m³]"
                           + (f" (unknown key {extra[0]!r})" if extra else ""))
-    eta = float(parse_quantity(d["viscosity"], "Pa*s"))
-    rho = float(parse_quantity(d["density"], "kg/m^3"))
+    try:
+        eta = float(parse_quantity(d["viscosity"], "Pa*s"))
+        rho = float(parse_quantity(d["density"], "kg/m^3"))
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"fluid {name!r}: {e}") from None
     if not (math.isfinite(eta) and 0.0 < eta <= 10.0):
         raise ConfigError(f"fluid {name!r}: viscosity = {eta!r} Pa·s: allowed range (0, 10] Pa·s")
     if not (math.isfinite(rho) and 0.0 < rho <= 2e4):
         raise ConfigError(f"fluid {name!r}: density = {rho!r} kg/m³: allowed range (0, 2e4] kg/m³")
     return Fluid(name=name, viscosity=eta, density=rho)
+
+
+#: Help text of the command line's ``--fluid`` option (:func:`fluid_option`).
+FLUID_OPTION_HELP = ("carrier fluid: blood (the default), plasma, water (20 °C), "
+                     "'glycerol_water,mass_fraction=0.6,temperature=20 degC', "
+                     "'water,temperature=37 degC', 'NAME,viscosity=1 mPa s,density=1000 kg/m3', "
+                     "or the same as a JSON dict (mrinav.fluids.fluid); units are accepted on every value")
+
+
+def fluid_option(text: str | None, flag: str = "--fluid"):
+    """The fluid of a command-line value: ``(spec, record)`` with ``spec`` what a scenario's
+    ``fluid=`` takes and JSON can hold (None, a name or a dict) and ``record`` the validated
+    :class:`~mrinav.constants.Fluid` (None for None: the scenario's own fluid).
+
+    ``text``: a name (``water``), ``NAME,key=value,...`` (values are numbers or quantities with
+    units: ``glycerol_water,mass_fraction=60 %,temperature=20 degC``) or a JSON dict. Errors are
+    one line starting with ``flag`` and naming the field and its allowed range.
+    """
+    if text is None:
+        return None, None
+    spec = option_spec(text, flag, "name")
+    try:
+        return spec, fluid(spec)
+    except ConfigError as e:
+        raise ConfigError(f"{flag} {text!r}: {e}") from None
+
+
+def fluid_summary(f: Fluid) -> dict:
+    """A fluid as the commands' JSON records it: ``name``, ``viscosity_pa_s``, ``density_kg_m3``."""
+    return {"name": f.name, "viscosity_pa_s": float(f.viscosity), "density_kg_m3": float(f.density)}

@@ -21,6 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mrinav.fluids import FLUID_OPTION_HELP, fluid_option
+from mrinav.nav.sources import SOURCE_OPTION_HELP
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, help="output JSON file")
@@ -37,10 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--physics", default="v1", choices=["v0", "v1"], help="body motion")
     p.add_argument("--tolerance", type=float, default=None, help="v1 local error target (default the v1 default)")
     p.add_argument("--body", default=None, help="body preset or JSON dict of Body fields (default the scenario's)")
-    p.add_argument("--scanner", default=None, help="scanner preset or JSON dict (default the scenario's)")
-    p.add_argument("--fluid", default=None,
-                   help="carrier fluid: blood, plasma, water, or a JSON dict of mrinav.fluids.fluid "
-                        "(default the scenario's)")
+    act = p.add_mutually_exclusive_group()
+    act.add_argument("--scanner", default=None, help="scanner preset or JSON dict (default the scenario's)")
+    act.add_argument("--source", default=None, help=SOURCE_OPTION_HELP)
+    p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the entry positions")
     p.add_argument("--max-cycles", type=int, default=None, help="MRI cycles at most (default the scenario's limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -84,8 +87,11 @@ def build(args):
 
     body = _json_or_name(args.body, "--body")
     scanner = _json_or_name(args.scanner, "--scanner")
-    fluid = _json_or_name(args.fluid, "--fluid")
-    ov = dict(body=body, scanner=scanner, fluid=fluid, physics=args.physics, tolerance=args.tolerance)
+    from mrinav.nav.sources import source_option
+
+    fluid, _ = fluid_option(args.fluid)
+    src, _ = source_option(getattr(args, "source", None))
+    ov = dict(body=body, scanner=scanner, source=src, fluid=fluid, physics=args.physics, tolerance=args.tolerance)
     if args.tree is not None:
         from mrinav.nav.vessels import load_tree
 
@@ -102,7 +108,7 @@ def build(args):
         return build_scenario(tree, v, **kw)
     if args.scenario not in SCENARIOS:
         raise ConfigError(f"--scenario {args.scenario!r}: allowed {', '.join(SCENARIOS)} (or --tree FILE)")
-    scn = make_scenario(args.scenario, body=body, scanner=scanner, fluid=fluid)
+    scn = make_scenario(args.scenario, body=body, scanner=scanner, source=src, fluid=fluid)
     return apply_overrides(scn, physics=args.physics, tolerance=args.tolerance)
 
 
@@ -145,38 +151,29 @@ def figure(scn, res):
     return fig
 
 
-def run(args) -> int:
-    from mrinav.config import ConfigError
+def write_bolus(scn, n: int, gradient, out, fig_path, *, seed: int = 0, max_cycles: int | None = None,
+                progress: bool = True) -> dict:
+    """Run a bolus of ``n`` bodies through the scenario ``scn`` under the held ``gradient``
+    [T/m per axis] (:func:`mrinav.envs.bolus.run_bolus`) and write the figure ``fig_path`` and
+    the JSON ``out`` (atomically, the figure first); prints a one-line summary and returns the
+    JSON's dict. The gradient is checked against the scanner's limit before anything runs."""
     from mrinav.envs.bolus import command, run_bolus
-    from mrinav.io import atomic_path, check_out_path
+    from mrinav.fluids import fluid_summary
+    from mrinav.io import atomic_path
 
-    if not 1 <= args.n <= 1_000_000:
-        raise ConfigError(f"--n {args.n}: allowed an integer in [1, 1000000]")
-    if not 0 <= args.seed < 2**63:
-        raise ConfigError(f"--seed {args.seed}: allowed an integer in [0, 2^63)")
-    if args.max_cycles is not None and not 1 <= args.max_cycles <= 10**7:
-        raise ConfigError(f"--max-cycles {args.max_cycles}: allowed an integer in [1, 1e7]")
-    out = Path(args.json)
-    fig_path = Path(args.figure) if args.figure else out.with_suffix(".png")
-    for path, flag in ((out, "--json"), (fig_path, "--figure")):
-        if path.is_dir():
-            raise ConfigError(f"{flag} {path}: is a folder, not a file")
-        check_out_path(path.parent if str(path.parent) else ".", flag)
-    scn = build(args)
-    g = parse_gradient(args.gradient, scn.tree.dim)
+    out, fig_path = Path(out), Path(fig_path)
+    g = np.asarray(gradient, dtype=float)
     command(scn, g)                         # the gradient within the scanner's limits
     t0 = time.perf_counter()
-    res = run_bolus(scn, args.n, gradient=g, seed=args.seed, max_cycles=args.max_cycles,
-                    progress=not args.no_progress)
+    res = run_bolus(scn, n, gradient=g, seed=seed, max_cycles=max_cycles, progress=progress)
     wall = time.perf_counter() - t0
     leaves = [int(s) for s in scn.tree.leaves]
     data = {
         "scenario": scn.name, "description": scn.description, "physics": scn.physics,
-        "tolerance": scn.tolerance, "fluid": {"name": scn.fluid.name, "viscosity_pa_s": scn.fluid.viscosity,
-                                              "density_kg_m3": scn.fluid.density},
+        "tolerance": scn.tolerance, "fluid": fluid_summary(scn.fluid),
         "body": scn.bodies[0].model_dump(), "scanner": scn.scanner.model_dump(),
-        "gradient_T_per_m": res.gradient.tolist(), "n": args.n, "seed": args.seed, "cycles": res.cycles,
-        "max_cycles": int(args.max_cycles or scn.max_episode_steps),
+        "gradient_T_per_m": res.gradient.tolist(), "n": n, "seed": seed, "cycles": res.cycles,
+        "max_cycles": int(max_cycles or scn.max_episode_steps),
         "outlets": {str(s): {**res.fractions["per_outlet"][s], "flow_split": res.flow_split[s]} for s in leaves},
         "unresolved": res.fractions["unresolved"],
         "exit_time_s": {"median": float(np.nanmedian(res.exit_time)) if np.isfinite(res.exit_time).any() else None,
@@ -195,8 +192,31 @@ def run(args) -> int:
     per = ", ".join(f"leaf {s}: {res.fractions['per_outlet'][s]['fraction']:.3f} "
                     f"[{res.fractions['per_outlet'][s]['ci'][0]:.3f}, {res.fractions['per_outlet'][s]['ci'][1]:.3f}] "
                     f"(flow {res.flow_split[s]:.3f})" for s in leaves)
-    print(f"bolus {scn.name} ({scn.physics}, n = {args.n}): {per}; still in the tree "
+    print(f"bolus {scn.name} ({scn.physics}, n = {n}): {per}; still in the tree "
           f"{res.fractions['unresolved']['count']}; wrote {out}, {fig_path}")
+    return data
+
+
+def run(args) -> int:
+    from mrinav.config import ConfigError
+    from mrinav.io import check_out_path
+
+    if not 1 <= args.n <= 1_000_000:
+        raise ConfigError(f"--n {args.n}: allowed an integer in [1, 1000000]")
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError(f"--seed {args.seed}: allowed an integer in [0, 2^63)")
+    if args.max_cycles is not None and not 1 <= args.max_cycles <= 10**7:
+        raise ConfigError(f"--max-cycles {args.max_cycles}: allowed an integer in [1, 1e7]")
+    out = Path(args.json)
+    fig_path = Path(args.figure) if args.figure else out.with_suffix(".png")
+    for path, flag in ((out, "--json"), (fig_path, "--figure")):
+        if path.is_dir():
+            raise ConfigError(f"{flag} {path}: is a folder, not a file")
+        check_out_path(path.parent if str(path.parent) else ".", flag)
+    scn = build(args)
+    g = parse_gradient(args.gradient, scn.tree.dim)
+    write_bolus(scn, args.n, g, out, fig_path, seed=args.seed, max_cycles=args.max_cycles,
+                progress=not args.no_progress)
     return 0
 
 

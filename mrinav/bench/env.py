@@ -35,6 +35,7 @@ import numpy as np
 
 from mrinav._registration import NO_V1, TASK_STEPS, task_ids
 from mrinav.config import ConfigError
+from mrinav.fluids import FLUID_OPTION_HELP, fluid_option, fluid_summary
 from mrinav.io import atomic_write_json, check_out_path
 from mrinav.sweep.engine import default_jobs
 
@@ -42,6 +43,7 @@ from mrinav.sweep.engine import default_jobs
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, help="output JSON file")
     p.add_argument("--scenario", default="phantom", help="Navigate-v0 scenario")
+    p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: each scenario's)")
     p.add_argument("--sizes", default="64,256,1024,4096", help="vector env sizes")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported)")
     p.add_argument("--seconds", type=float, default=0.5, help="target duration of one timed repeat [s]")
@@ -127,11 +129,13 @@ def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
     return {"num_envs": n_env, "steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
 
 
-def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print) -> dict:
+def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print, fluid=None) -> dict:
     """Steps per second of each env id (single, and vector at ``sizes``) and of CartPole-v1,
-    in one run (medians of ``repeats``)."""
+    in one run (medians of ``repeats``); ``fluid``: a fluid spec of :func:`mrinav.fluids.fluid`
+    given to every id (None: each id's own)."""
     rng = np.random.default_rng(0)
     out: dict = {"ids": {}}
+    kw = {} if fluid is None else {"fluid": fluid}
     cp = gym.make("CartPole-v1")
     out["cartpole"] = _time_single(cp, rng.integers(0, 2, 1024), seconds, repeats)
     progress(f"CartPole-v1: {out['cartpole']['steps_per_s']:.3g} steps/s")
@@ -142,13 +146,13 @@ def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, p
         out["cartpole_vector"].append(r)
         progress(f"vector CartPole-v1 x{n}: {r['steps_per_s']:.3g} env-steps/s")
     for env_id in ids:
-        env = gym.make(env_id)
+        env = gym.make(env_id, **kw)
         d = env.action_space.shape[0]
         acts = rng.uniform(-1, 1, (1024, d)).astype(np.float32)
         row = {"single": _time_single(env, acts, seconds, repeats), "vector": []}
         progress(f"single {env_id}: {row['single']['steps_per_s']:.3g} steps/s")
         for n in sizes:
-            venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
             r = _time_vector(venv, rng.uniform(-1, 1, (8, n, d)).astype(np.float32), seconds, repeats)
             row["vector"].append(r)
             progress(f"vector {env_id} x{n}: {r['steps_per_s']:.3g} env-steps/s")
@@ -159,12 +163,14 @@ def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, p
 
 
 def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: int = 5, seconds: float = 0.5,
-               parallel: bool = False, progress=print) -> dict:
-    """Steps per second of the single and vector environments and of CartPole-v1."""
+               parallel: bool = False, progress=print, fluid=None) -> dict:
+    """Steps per second of the single and vector environments and of CartPole-v1 (``fluid``:
+    a fluid spec of :func:`mrinav.fluids.fluid`, None: the scenario's)."""
     rng = np.random.default_rng(0)
     out: dict = {"scenario": scenario}
+    kw = {} if fluid is None else {"fluid": fluid}
     warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)   # v0 on purpose
-    env = gym.make("mrinav/Navigate-v0", scenario=scenario)
+    env = gym.make("mrinav/Navigate-v0", scenario=scenario, **kw)
     d = env.action_space.shape[0]
     acts = rng.uniform(-1, 1, (1024, d)).astype(np.float32)
     out["single"] = _time_single(env, acts, seconds, repeats)
@@ -176,7 +182,7 @@ def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: 
     for n in sizes:
         for par in ((False, True) if parallel else (False,)):
             venv = gym.make_vec("mrinav/Navigate-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                                scenario=scenario, parallel=par)
+                                scenario=scenario, parallel=par, **kw)
             va = rng.uniform(-1, 1, (8, n, d)).astype(np.float32)
             r = _time_vector(venv, va, seconds, repeats)
             (out["vector_parallel"] if par else out["vector"]).append(r)
@@ -199,14 +205,25 @@ def run(args) -> int:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed comma-separated integers") from None
     if not sizes or min(sizes) < 1:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed positive integers")
+    spec, carrier = fluid_option(getattr(args, "fluid", None))
     if args.convergence:
+        if spec is not None:
+            raise ConfigError("--fluid: not available with --convergence (the study runs the registered v1 tasks "
+                              "with their own fluids)")
         return _run_convergence(args)
+    fl = None if carrier is None else {"spec": spec, **fluid_summary(carrier)}
     if args.ids:
-        res = throughput_ids([s.strip() for s in args.ids.split(",") if s.strip()], sizes, args.repeats, args.seconds)
+        ids = [s.strip() for s in args.ids.split(",") if s.strip()]
+        res = throughput_ids(ids, sizes, args.repeats, args.seconds, fluid=spec)
+        res["fluid"] = fl      # None: each id's own fluid
         atomic_write_json(args.json, res)
         print(f"wrote {args.json}")
         return 0
-    res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel)
+    from mrinav.envs.scenarios import make_scenario
+
+    scn = make_scenario(args.scenario, fluid=spec)      # validates before anything runs
+    res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel, fluid=spec)
+    res["fluid"] = {"spec": spec, **fluid_summary(scn.fluid)}   # the reduced-body comparison keeps whole blood
     if not args.no_compare:
         from mrinav.bench.reduced import SHAPES, compare_reduced_agglomerate, compare_reduced_body
         res["reduced_body"] = compare_reduced_body(progress=print)

@@ -18,6 +18,7 @@ from mrinav.bench.controllers import (BOLUS_TRAIN, DEFAULT_EPISODES, DEFAULT_SCE
 from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_decision_times, plot_robustness,
                                              plot_success, robustness_table)
 from mrinav.config import ConfigError
+from mrinav.fluids import FLUID_OPTION_HELP, fluid_option, fluid_summary
 from mrinav.io import atomic_write_json, atomic_write_text, check_out_path
 
 HELP = "controllers: success with Wilson 95%% CIs, gradient, tracking error, decision time per scenario rung"
@@ -88,6 +89,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "mrinav/Navigate-<scenario>-v1: mrinav.nav.dynamics_v1; controllers built from the v1 scenario)")
     p.add_argument("--tolerance", type=float, default=None,
                    help="--version v1: the v1 integrator's tolerance (default: dynamics_v1.DEFAULT_TOLERANCE)")
+    p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: each scenario's)")
     p.add_argument("--settings", default=None, metavar="JSON",
                    help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
     p.add_argument("--conditions", nargs="+", default=["nominal"],
@@ -178,6 +180,15 @@ def run(args) -> int:
         except ValueError:
             raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
     overrides = None
+    fluid_spec, carrier = fluid_option(args.fluid)
+    if fluid_spec is not None:
+        from mrinav.bench.controllers import _scenario_name
+        from mrinav.envs.scenarios import SCENARIOS, make_scenario
+
+        overrides = {s: {"fluid": fluid_spec} for s in scenarios}
+        for s in scenarios:
+            if _scenario_name(s) in SCENARIOS:
+                make_scenario(_scenario_name(s), fluid=fluid_spec)    # the scenario accepts it (one line otherwise)
     if args.tolerance is not None and args.version != "v1":
         raise ConfigError(f"--tolerance = {args.tolerance:g}: applies only with --version v1")
     if args.version == "v1":
@@ -189,7 +200,7 @@ def run(args) -> int:
             raise ConfigError(f"--scenarios: {bad[0]!r} has no v1 task (--version v1)")
         check_physics("v1", args.tolerance)          # one line naming the range
         ov = {"physics": "v1"} if args.tolerance is None else {"physics": "v1", "tolerance": float(args.tolerance)}
-        overrides = {s: dict(ov) for s in scenarios}
+        overrides = {s: {**(overrides or {}).get(s, {}), **ov} for s in scenarios}
 
     def log(msg: str) -> None:      # the engine's few lines: finished tasks reused, Dask address, worker deaths
         print(msg, file=sys.stderr, flush=True)
@@ -214,6 +225,8 @@ def run(args) -> int:
         f"mrinav/Navigate-{s}-{'v1' if s in NO_V0 else args.version}" for s in scenarios],
         "tolerance": (args.tolerance if args.tolerance is not None else DEFAULT_TOLERANCE) if args.version == "v1"
         else None}
+    # the carrier fluid of every rung: --fluid, or each scenario's own (None)
+    report["protocol"]["fluid"] = None if carrier is None else {"spec": fluid_spec, **fluid_summary(carrier)}
     paths = output_paths(args.json)
     if "robustness" not in report:
         paths.pop("robustness_plot")
