@@ -1,4 +1,7 @@
-"""Digests of seeded trajectories of every registered v0 id (the bytes the v0 ids must keep).
+"""Digests of seeded trajectories of every registered v0 id (the bytes the v0 ids must keep), and
+of the Aggregate ids of a later version (they keep their bytes too; ``Aggregate-size-v1``'s
+digests were recorded from main 7341862, before the compiled loop drew its own numbers and
+blocked its pair sum).
 
 ``python tests/golden_digest.py --write`` records them in ``tests/golden/v0_digests.json``;
 ``tests/test_v0_bytes.py`` recomputes them and compares. A digest is the SHA-256 of the
@@ -23,7 +26,8 @@ GOLDEN = Path(__file__).parent / "golden" / "v0_digests.json"
 CASES = [("mrinav/Navigate-v0", 300)] + [
     (f"mrinav/Navigate-{s}-v0", 200) for s in
     ("phantom", "phantom_swarm", "tree3d", "artery_clinical", "arteriole_bead", "bifurcation_heat",
-     "tree_lookahead", "swarm_injection")] + [("mrinav/Aggregate-v0", 20), ("mrinav/Aggregate-size-v0", 20)]
+     "tree_lookahead", "swarm_injection")] + [("mrinav/Aggregate-v0", 20), ("mrinav/Aggregate-size-v0", 20),
+                        ("mrinav/Aggregate-size-v1", 20)]
 SEEDS = (3, 11)
 VECTOR_CASES = [("mrinav/Navigate-v0", 4, 100), ("mrinav/Navigate-tree_lookahead-v0", 4, 100)]
 
