@@ -14,6 +14,9 @@ Reduced body against the simulator: ``reduced_body`` (one composite sphere,
 :func:`mrinav.bench.reduced.compare_reduced_body`) and ``reduced_agglomerate`` (a list, one
 entry per multi-sphere shape, :func:`mrinav.bench.reduced.compare_reduced_agglomerate`).
 
+``--kernel``: the v1 motion kernel alone, per preset (:mod:`mrinav.bench.kernel_v1`: steps
+per environment-cycle, why they were short, CPU time per environment-cycle).
+
 ``--convergence``: the v1 body motion's outcome convergence against its tolerance instead
 (:mod:`mrinav.bench.convergence`: every v1 task id × controller × paired seed at several
 tolerances against a 100× tighter reference, on the sweep engine's process pool; JSON and a
@@ -52,6 +55,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ids", default=None,
                    help="comma-separated env ids to time instead of Navigate-v0 with --scenario (e.g. "
                         "mrinav/Navigate-v1,mrinav/Navigate-tree_lookahead-v1); each timed single and vector")
+    p.add_argument("--kernel", action="store_true",
+                   help="the v1 motion kernel alone per preset instead of the throughput (mrinav.bench.kernel_v1: "
+                        "steps per cycle, why they were short, CPU per environment-cycle)")
+    p.add_argument("--kernel-envs", type=int, default=64, help="--kernel: environments per preset")
+    p.add_argument("--kernel-cycles", type=int, default=40, help="--kernel: cycles per run")
     p.add_argument("--convergence", action="store_true",
                    help="the v1 convergence study instead of the throughput (mrinav.bench.convergence)")
     p.add_argument("--tasks", default=None,
@@ -211,6 +219,10 @@ def run(args) -> int:
             raise ConfigError("--fluid: not available with --convergence (the study runs the registered v1 tasks "
                               "with their own fluids)")
         return _run_convergence(args)
+    if args.kernel:
+        if spec is not None:
+            raise ConfigError("--fluid: not available with --kernel (the profile runs each preset with its own fluid)")
+        return _run_kernel(args)
     fl = None if carrier is None else {"spec": spec, **fluid_summary(carrier)}
     if args.ids:
         ids = [s.strip() for s in args.ids.split(",") if s.strip()]
@@ -228,6 +240,26 @@ def run(args) -> int:
         from mrinav.bench.reduced import SHAPES, compare_reduced_agglomerate, compare_reduced_body
         res["reduced_body"] = compare_reduced_body(progress=print)
         res["reduced_agglomerate"] = [compare_reduced_agglomerate(s, progress=print) for s in SHAPES]
+    atomic_write_json(args.json, res)
+    print(f"wrote {args.json}")
+    return 0
+
+
+def _run_kernel(args) -> int:
+    from mrinav.bench.kernel_v1 import PRESETS, profile
+
+    if args.kernel_envs < 1 or args.kernel_cycles < 1:
+        raise ConfigError(f"--kernel-envs = {args.kernel_envs}, --kernel-cycles = {args.kernel_cycles}: allowed >= 1")
+    if args.repeats < 1:
+        raise ConfigError(f"--repeats = {args.repeats}: allowed >= 1")
+    if args.tasks is None:
+        presets = PRESETS
+    else:
+        presets = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
+        bad = [t for t in presets if t not in PRESETS]
+        if bad:
+            raise ConfigError(f"--tasks = {args.tasks!r}: allowed with --kernel {', '.join(PRESETS)}")
+    res = profile(presets, envs=args.kernel_envs, cycles=args.kernel_cycles, repeats=args.repeats)
     atomic_write_json(args.json, res)
     print(f"wrote {args.json}")
     return 0

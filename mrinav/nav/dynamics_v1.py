@@ -111,6 +111,19 @@ XI_CUT = 6.0
 PHI_SERIES = 0.5
 #: Taylor coefficients 1/(j + 3)! of φ3, j = 0 … 12 (Horner from the last).
 _PHI3_TAYLOR = tuple(1.0 / math.factorial(j + 3) for j in range(13))
+#: After a rejected step the next attempt is ``max(REJECT_MIN, 0.9 err^(−1/2))`` × the step:
+#: far from the asymptotic range (a first proposal of a whole phase, steps past the
+#: relaxation time) the error grows more slowly than ``h³``, and a square root reaches an
+#: acceptable step in fewer attempts.
+REJECT_MIN = 0.02
+#: The step counters of :func:`advance_cycle_v1`'s ``counters`` columns (the first three
+#: always; the others when ``counters`` has as many columns): accepted steps, rejected
+#: attempts, located events; accepted steps whose size was set by the end of their piece,
+#: by the travel limit; rejected attempts and accepted steps with a body in wall contact at
+#: the step's start; rejected attempts of a piece's first step; located wall contacts.
+COUNTER_NAMES = ("accepted", "rejected", "events", "piece_end", "travel", "rejected_in_contact",
+                 "accepted_in_contact", "rejected_first", "wall_events")
+_NCOUNT = len(COUNTER_NAMES)
 #: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag,
 #: position error, velocity error, relaxation rates (across, along the field)].
 _NWORK = 20
@@ -801,6 +814,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
     inertial = phys.inertial
     end_row = 13 if inertial else 7
     sx = 1.0 / (tol * integ.length_scale)
+    ext = counters.shape[1] >= _NCOUNT
+    first = True
     t = t0
     while t < t1:
         hh = min(h, t1 - t)
@@ -809,11 +824,14 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
         # the piece's end shortened the proposed step: if nothing else does, the next piece
         # starts from the proposal, not from the shortened step
         end_cut = hh < h
+        why = 3 if hh == t1 - t else 0      # what set the step: 3 the piece's end, 4 the travel limit
+        touching = False
         for i in range(nb):     # contact at the start of the step
             w[16, i, 0] = 0.0
             if status[b, i] == 0 and _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc,
                                            nrm) >= -band:
                 w[16, i, 0] = 1.0
+                touching = True
         if inertial:
             _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
                         mdir, g, u, nrm, wseg, wval, 0, 0)
@@ -832,6 +850,7 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             if vv * hh > lim:
                 hh = lim / vv
                 end_cut = False
+                why = 4
         while True:
             err = 0.0
             if inertial:
@@ -858,10 +877,21 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             fac = 5.0 if err <= 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             if err <= 1.0 or hh <= 1e-14 * max(t1, 1e-300):
                 counters[b, 0] += 1
+                if ext:
+                    if why > 0:
+                        counters[b, why] += 1
+                    if touching:
+                        counters[b, 6] += 1
                 break
             counters[b, 1] += 1
+            if ext:
+                if touching:
+                    counters[b, 5] += 1
+                if first:
+                    counters[b, 7] += 1
             end_cut = False
-            hh = hh * fac
+            why = 0
+            hh = hh * max(REJECT_MIN, 0.9 * err ** -0.5)
         h_next = max(hh * fac, h) if end_cut else hh * fac
         th_ev, who, what = _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, integ.step_length)
         if who >= 0 and th_ev < 1.0:
@@ -884,6 +914,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
                         w[12, i, k] = x
                         w[13, i, k] = v
             counters[b, 2] += 1
+            if ext and what == 1:
+                counters[b, 8] += 1
             h_next = max(hh, 1e-6 * (t1 - t0))
             cut = True
         else:
@@ -891,6 +923,7 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
         _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm)
         t = t + hh if cut else t1
         h = h_next
+        first = False
     return h
 
 
@@ -1015,6 +1048,14 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
     t_track = (1.0 - duty) * tr
     tp = duty * tr
     for b in range(nbatch):
+        moving = False
+        for i in range(nb):
+            moving = moving or status[b, i] == 0
+        if not moving:          # every body has left or stopped: nothing moves (no steps taken)
+            for k in range(dim):
+                impulse[b, k] = pulse_integral(peak[b, k], ramp[b, k], tp, tp)
+            time[b] = time[b] + tr
+            continue
         for i in range(nb):
             for k in range(dim):
                 w[0, i, k] = pos[b, i, k]
@@ -1062,7 +1103,9 @@ def advance_cycle_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc,
 
     Arguments as :func:`mrinav.nav.dynamics.advance_cycle` (``cycle``'s sub-step counts are
     not used) plus ``junc`` (:func:`junction_arrays`), ``integ`` (:class:`Integrator`) and
-    ``counters`` int64 [B, 3] (accepted steps, rejected steps, located events; added to).
+    ``counters`` int64 [B, 3] (accepted steps, rejected steps, located events; added to; with
+    as many columns as :data:`COUNTER_NAMES`, also why the steps were short). An environment
+    whose bodies have all left or stopped takes no step.
     """
     nbatch, nb, dim = pos.shape
     advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
@@ -1405,7 +1448,7 @@ class _Ref:
                     break
                 counters[1] += 1
                 end_cut = False
-                hh = hh * fac
+                hh = hh * max(REJECT_MIN, 0.9 * err ** -0.5)
             h_next = max(hh * fac, h) if end_cut else hh * fac
 
             def herm(i, th):
@@ -1521,6 +1564,8 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
     counters = np.zeros((nbatch, 3), dtype=np.int64)
     model = _Ref(tree, junc, bodies, phys, wtab, gvec, mdir, integ)
     for b in range(nbatch):
+        if not np.any(status[b] == 0):
+            continue
         knots = sorted(kv for k in range(dim) for kv in (min(ramp[b, k], tp), max(tp - ramp[b, k], 0.0))
                        if 0.0 < kv < tp) + [tp]
         X, V = pos[b].copy(), vel[b].copy()
