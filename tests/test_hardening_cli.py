@@ -47,6 +47,7 @@ duty_cycle = {duties}
 
 
 def _one_line_exit_2(capsys, argv):
+    capsys.readouterr()     # drop what earlier calls printed (a first-compile notice, a summary)
     rc = main(argv)
     err = capsys.readouterr().err
     assert rc == 2, err
