@@ -29,6 +29,13 @@ during the predicted cycle):
   continued as a straight tube. An OCP switches geometry between cycles by parameters;
 - no dipole pairs (single body).
 
+The route model (:func:`build_route_model`) follows a chain of segments across junctions,
+with the junction of either body motion: v0's (:mod:`mrinav.nav.dynamics`) or v1's
+(:mod:`mrinav.nav.dynamics_v1`: the kernel's blended field through the kernel's own junction
+laws, :func:`mrinav.nav.dynamics_v1.junction_blend`, :func:`~mrinav.nav.dynamics_v1.children_flow`,
+:func:`~mrinav.nav.dynamics_v1.children_scalar_terms`, its blends and zones from
+:func:`mrinav.nav.dynamics_v1.junction_arrays`; no walls).
+
 Decision variable
 -----------------
 ``u`` [dim] is the *played* plateau gradient per axis as a fraction of ``G_max`` [-], i.e.
@@ -64,6 +71,7 @@ from mrinav import laws
 
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import body_params
+from mrinav.nav.dynamics_v1 import children_flow, children_scalar_terms, junction_arrays, junction_blend
 from mrinav.nav.scanner import (ScannerParams, command_amplitude, gradient_pulses_ref, heat_budget, heat_of_load,
                                 heat_update, heat_weight, pulse_integral_ref, pulse_mean_square, ramp_time,
                                 rectangular_mean_square)
@@ -197,8 +205,70 @@ def build_scanner_model(scanner_params: ScannerParams, dim: int) -> ScannerModel
     return ScannerModel(dim=dim, gmax=gmax, u_max=u_max, k=k, plan=plan, rms_next=rms_next, rms_margin=rms_margin)
 
 
+#: ξ² offset under the square root of the v1 model's profiles (the profile is smooth in ξ², the
+#: square root is not at the axis: ``sqrt(ξ² + ε²)`` keeps the derivatives finite; 1e-18 in ξ²).
+_XI2_EPS = 1e-18
+
+
+def _poiseuille_v1(pos, start, direc, R, vbar, pipe):
+    """One segment's Poiseuille speed [m/s] at ``pos`` (0 outside its lumen; unit pulse factor),
+    its ``ξ² = (r/R)²`` and the axial coordinate [m] (casadi expressions)."""
+    rel = pos - start
+    s = ca.dot(rel, direc)
+    rad = rel - s * direc
+    xi2 = ca.dot(rad, rad) / (R * R)
+    xi = ca.sqrt(ca.fmin(xi2, 1.0) + _XI2_EPS)
+    prof = laws.poiseuille_pipe_speed(xi, 0.0, 1.0, 2.0) if pipe else laws.poiseuille_channel_speed(xi, 1.0, 2.0)
+    return ca.fmax(prof, 0.0) * vbar, xi2, s
+
+
+def _v1_flow(pos, geo, pipe, free_radius=None):
+    """The v1 kernel's blended flow (:func:`mrinav.nav.dynamics_v1` ``_field``, unit pulse
+    factor) at ``pos`` for a body in the slot ``geo`` (:func:`select_slot` of a
+    ``junction="v1"`` route model), on casadi symbols, through the kernel's own junction laws
+    (:func:`mrinav.nav.dynamics_v1.junction_blend`, :func:`~mrinav.nav.dynamics_v1.children_flow`,
+    :func:`~mrinav.nav.dynamics_v1.children_scalar_terms`): ``(u [dim] [m/s], scalars)`` with
+    ``scalars`` the list of ``(weight, R_j, v̄_j, d_j)`` of the segments whose wall factor and
+    Faxén correction the kernel blends.
+
+    The segment ``k`` (the slot's), its parent ``p`` and sibling, and its two children: ``u =
+    (1 − σ_k)[(1 − h_p) P_k + h_p((1 − σ_p) P_p + σ_p W_p)] + σ_k W_k`` (``σ`` the blend
+    fractions, ``h_p`` 1 when ``k`` has a parent, ``W`` the children's speed-weighted fields)."""
+    st, dr, L, R, vb = geo["start"], geo["direc"], geo["L"], geo["R"], geo["vbar"]
+    end = st + L * dr
+    if free_radius is not None:     # the flow at the wall for a body the model moved past it
+        rel = pos - st
+        sa = ca.dot(rel, dr)
+        rad = rel - sa * dr
+        rn = ca.sqrt(ca.dot(rad, rad) + (1e-9 * R) ** 2)
+        pos = st + sa * dr + rad * ca.fmin(1.0, (R - free_radius) / rn)
+    hp, hs, hc, h1 = geo["has_parent"], geo["has_sibling"], geo["has_children"], geo["has_c1"]
+    pk, xk, sk = _poiseuille_v1(pos, st, dr, R, vb, pipe)
+    pp, _xp, sp = _poiseuille_v1(pos, geo["p_start"], geo["p_direc"], geo["p_R"], geo["p_vbar"], pipe)
+    ps, xs, _ = _poiseuille_v1(pos, st, geo["s_direc"], geo["s_R"], geo["s_vbar"], pipe)
+    p0, x0, _ = _poiseuille_v1(pos, end, geo["c0_direc"], geo["c0_R"], geo["c0_vbar"], pipe)
+    p1, x1, _ = _poiseuille_v1(pos, end, geo["c1_direc"], geo["c1_R"], geo["c1_vbar"], pipe)
+    ps, p1 = hs * ps, h1 * p1
+    far = 1e6           # ξ² of an absent neighbour: weight 0 (beyond XI_CUT)
+    xs, x1 = xs + (1.0 - hs) * far, x1 + (1.0 - h1) * far
+    sig_k = hc * junction_blend(sk, L, geo["blend"])
+    sig_p = hp * junction_blend(sp, geo["p_L"], geo["p_blend"])
+    keep = 1.0 - sig_k
+    w_p = children_flow(1.0, pk, ps, dr, geo["s_direc"])
+    w_k = children_flow(1.0, p0, p1, geo["c0_direc"], geo["c1_direc"])
+    u = keep * ((1.0 - hp) * pk * dr + hp * ((1.0 - sig_p) * pp * geo["p_direc"] + sig_p * w_p)) + sig_k * w_k
+    ek, es = children_scalar_terms(xk, xs)
+    e0, e1 = children_scalar_terms(x0, x1)
+    fp = keep * hp * sig_p
+    scalars = [(keep * (1.0 - hp), R, vb, dr), (keep * hp * (1.0 - sig_p), geo["p_R"], geo["p_vbar"], geo["p_direc"]),
+               (fp * ek / (ek + es), R, vb, dr), (fp * es / (ek + es), geo["s_R"], geo["s_vbar"], geo["s_direc"]),
+               (sig_k * e0 / (e0 + e1), geo["c0_R"], geo["c0_vbar"], geo["c0_direc"]),
+               (sig_k * e1 / (e0 + e1), geo["c1_R"], geo["c1_vbar"], geo["c1_direc"])]
+    return u, scalars
+
+
 def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: float = 0.0,
-                  pulsatility: float | None = None, force_scale=None):
+                  pulsatility: float | None = None, force_scale=None, v1_wall: bool = True):
     """The environment's sub-step of one body on symbols: ``(substep, consts)``.
 
     ``substep(pos, vel, g, t, dt, geo) -> (pos, vel)`` advances the body by ``dt`` under the
@@ -232,12 +302,21 @@ def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: 
     def substep(pos, vel, g, t, dt, geo):
         start, direc, lat, R = geo["start"], geo["direc"], geo["lat"], geo["R"]
         lam = a_h / R
+        v1 = "blend" in geo
+        if v1:      # the v1 junction: the blended field and the scalars' segment weights
+            u_unit, scalars = _v1_flow(pos, geo, pipe, a_h if v1_wall else None)
 
         def coeff(speed):
-            """Drag per relative speed c = 6πηa f(Re)/W(λ, Re) [N·s/m] (the env's _drag_coefficient)."""
+            """Drag per relative speed c = 6πηa f(Re)/W(λ, Re) [N·s/m] (the env's _drag_coefficient;
+            v1: the wall factor blended over the segments' weights)."""
             re = laws.particle_reynolds(speed, a_h, rho, eta)
             f = laws.drag_correction(re) if finite_re else 1.0
-            w = laws.wall_factor_kdf(lam, re) if wall else 1.0
+            if not wall:
+                w = 1.0
+            elif v1:
+                w = sum(wt * laws.wall_factor_kdf(a_h / Rj, re) for wt, Rj, _, _ in scalars)
+            else:
+                w = laws.wall_factor_kdf(lam, re)
             return c_stokes * f / w
 
         if force_scale is None:
@@ -249,13 +328,19 @@ def _body_substep(scenario, body_index: int = 0, clamp: bool = True, speed_eps: 
         symbolic = isinstance(puls, ca.SX)
         pulse = 1.0 + puls * _sx(np.sin(2.0 * math.pi * freq * t)) if symbolic or puls != 0.0 else 1.0
         vm = geo["vbar"] * pulse
-        if pipe:
+        if v1:      # the kernel's u = field × pulse + Σ_j w_j Faxén(v̄_j × pulse, a/R_j) d_j
+            fax = laws.faxen_correction_pipe if pipe else laws.faxen_correction_channel
+            ufv = u_unit * pulse
+            for wt, Rj, vj, dj in scalars:
+                ufv = ufv + wt * faxen * fax(vj * pulse, a_h / Rj) * dj
+        elif pipe:
             uf = laws.poiseuille_pipe_speed(yz[0], yz[1] if dim == 3 else 0.0, vm, 2.0) \
                 + faxen * laws.faxen_correction_pipe(vm, lam)
+            ufv = uf * direc
         else:
             xi = yz[0] if dim == 2 else ca.sqrt(yz[0] ** 2 + yz[1] ** 2)
             uf = laws.poiseuille_channel_speed(xi, vm, 2.0) + faxen * laws.faxen_correction_channel(vm, lam)
-        ufv = uf * direc
+            ufv = uf * direc
         if inertial:
             c = coeff(norm_eps(vel - ufv, speed_eps))
             if k_par == k_perp:
@@ -388,9 +473,28 @@ ROUTE_SLOT_FIELDS = ("radius", "mean_speed", "length", "start", "direction", "la
                      "divider_offset", "active")
 
 
-def route_slot_size(dim: int) -> int:
-    """Length of one slot of the route model's parameter vector (:data:`ROUTE_SLOT_FIELDS`)."""
-    return 3 + dim + dim + (dim - 1) * dim + dim + 2
+#: Per-slot fields the route model of the v1 junction (``junction="v1"``) appends to
+#: :data:`ROUTE_SLOT_FIELDS`: the segment's junction blend half-length ℓ [m], its junction
+#: zone radius [m] (:func:`mrinav.nav.dynamics_v1.junction_arrays`), ``has_children``
+#: (1: not a leaf); its parent's start [m], direction, radius [m], mean speed [m/s], length [m],
+#: blend ℓ [m] and ``has_parent``; its sibling's (the parent's other child) direction, radius,
+#: mean speed and ``has_sibling``; its children's directions, radii and mean speeds and
+#: ``has_child1`` (the children are the tree's, not only the route's: the blended field of a
+#: junction depends on both).
+ROUTE_SLOT_FIELDS_V1 = ("blend", "zone", "has_children", "parent_start", "parent_direction", "parent_radius",
+                        "parent_mean_speed", "parent_length", "parent_blend", "has_parent", "sibling_direction",
+                        "sibling_radius", "sibling_mean_speed", "has_sibling", "child0_direction", "child0_radius",
+                        "child0_mean_speed", "child1_direction", "child1_radius", "child1_mean_speed", "has_child1")
+
+#: The junction models of :func:`build_route_model`.
+JUNCTIONS = ("v0", "v1")
+
+
+def route_slot_size(dim: int, junction: str = "v0") -> int:
+    """Length of one slot of the route model's parameter vector (:data:`ROUTE_SLOT_FIELDS`,
+    and :data:`ROUTE_SLOT_FIELDS_V1` for ``junction="v1"``)."""
+    base = 3 + dim + dim + (dim - 1) * dim + dim + 2
+    return base + (5 * dim + 16 if junction == "v1" else 0)
 
 
 @dataclass(frozen=True)
@@ -432,10 +536,14 @@ class RouteModel:
     mobility_param: bool = False
     """The last parameter is a factor on the magnetic force (the body's mobility relative
     to the nominal one; :meth:`param` sets it to 1)."""
+    junction: str = "v0"
+    """The junction model (:func:`build_route_model`): ``"v0"`` or ``"v1"``."""
+    junction_arrays: object = None
+    """``"v1"``: :func:`mrinav.nav.dynamics_v1.junction_arrays` of the tree (blends and zones)."""
 
     @property
     def n_param(self) -> int:
-        return 2 + self.n_slots * route_slot_size(self.dim) + (1 if self.mobility_param else 0)
+        return 2 + self.n_slots * route_slot_size(self.dim, self.junction) + (1 if self.mobility_param else 0)
 
     @property
     def pos_slice(self) -> slice:
@@ -460,14 +568,45 @@ class RouteModel:
         the divider normal toward the next slot's segment (zeros: none)."""
         d = self.dim
         if segment is None:
-            out = np.zeros(route_slot_size(d))
+            out = np.zeros(route_slot_size(d, self.junction))
             out[0], out[2] = 1.0, 1.0       # harmless radius and length
+            if self.junction == "v1":
+                out[route_slot_size(d):] = self._v1_slot(None)
             return out
         ta = self.tree_arrays
         dr = ta.dirs[segment]
         nrm = np.zeros(d) if normal is None else np.asarray(normal, dtype=float)
-        return np.concatenate([[ta.radii[segment], ta.vmean[segment], ta.lens[segment]],
-                               ta.starts[segment], dr, lateral_basis(dr).reshape(-1), nrm, [offset, 1.0]])
+        out = np.concatenate([[ta.radii[segment], ta.vmean[segment], ta.lens[segment]],
+                              ta.starts[segment], dr, lateral_basis(dr).reshape(-1), nrm, [offset, 1.0]])
+        return np.concatenate([out, self._v1_slot(segment)]) if self.junction == "v1" else out
+
+    def _v1_slot(self, segment: int | None) -> np.ndarray:
+        """The :data:`ROUTE_SLOT_FIELDS_V1` of ``segment`` (None: an inactive slot). Absent
+        neighbours get harmless stand-ins (unit lengths and blends, the segment's own
+        radius) and a 0 flag."""
+        d, ta, jn = self.dim, self.tree_arrays, self.junction_arrays
+        if segment is None:
+            one = np.ones(d) / math.sqrt(d)
+            return np.concatenate([[1.0, 0.0, 0.0], np.zeros(d), one, [1.0, 0.0, 1.0, 1.0, 0.0], one, [1.0, 0.0, 0.0],
+                                   one, [1.0, 0.0], one, [1.0, 0.0, 0.0]])
+        sg = int(segment)
+        R = float(ta.radii[sg])
+        kids = [int(c) for c in ta.children[sg] if c >= 0]
+        par = int(ta.parent[sg])
+        sib = int(jn.sibling[sg])
+        own = [float(jn.blend[sg]) if kids else 1.0, float(jn.zone[sg]), 1.0 if kids else 0.0]
+        if par >= 0:
+            pr = [ta.starts[par], ta.dirs[par], [ta.radii[par], ta.vmean[par], ta.lens[par], jn.blend[par], 1.0]]
+        else:
+            pr = [ta.starts[sg], ta.dirs[sg], [R, 0.0, 1.0, 1.0, 0.0]]
+        sb = [ta.dirs[sib], [ta.radii[sib], ta.vmean[sib], 1.0]] if sib >= 0 else [ta.dirs[sg], [R, 0.0, 0.0]]
+        ch = []
+        for j in range(2):
+            c = kids[j] if j < len(kids) else (kids[0] if kids else sg)
+            ch += [ta.dirs[c], [ta.radii[c], ta.vmean[c] if j < len(kids) else 0.0]]
+        ch.append([1.0 if len(kids) > 1 else 0.0])
+        return np.concatenate([np.asarray(own, dtype=float)] + [np.asarray(v, dtype=float).ravel()
+                                                                for v in pr + sb + ch])
 
     def param(self, segments, t0: float = 0.0, pulsatility: float | None = None) -> np.ndarray:
         """Parameters for the route ``segments`` (list of segment indices, at most
@@ -495,10 +634,19 @@ class RouteModel:
 Z_UNCROSSED = 1.0
 
 
-def route_slots(p, dim: int, n_slots: int) -> list[dict]:
+#: Keys of the v1 fields in :func:`route_slots`' dicts (:data:`ROUTE_SLOT_FIELDS_V1`, in order;
+#: vectors of ``dim`` entries where the field is a direction or a start).
+_V1_KEYS = (("blend", 1), ("zone", 1), ("has_children", 1), ("p_start", "d"), ("p_direc", "d"), ("p_R", 1),
+            ("p_vbar", 1), ("p_L", 1), ("p_blend", 1), ("has_parent", 1), ("s_direc", "d"), ("s_R", 1),
+            ("s_vbar", 1), ("has_sibling", 1), ("c0_direc", "d"), ("c0_R", 1), ("c0_vbar", 1), ("c1_direc", "d"),
+            ("c1_R", 1), ("c1_vbar", 1), ("has_c1", 1))
+
+
+def route_slots(p, dim: int, n_slots: int, junction: str = "v0") -> list[dict]:
     """The slots of a route parameter vector ``p = [t0, A, slot 0, …]`` (symbols or numbers) as
-    dicts ``R, vbar, L, start, direc, lat, n, c, active`` (:data:`ROUTE_SLOT_FIELDS`)."""
-    ns = route_slot_size(dim)
+    dicts ``R, vbar, L, start, direc, lat, n, c, active`` (:data:`ROUTE_SLOT_FIELDS`; with
+    ``junction="v1"`` also the keys of :data:`ROUTE_SLOT_FIELDS_V1`)."""
+    ns = route_slot_size(dim, junction)
     out = []
     for j in range(n_slots):
         q = p[2 + j * ns:2 + (j + 1) * ns]
@@ -511,8 +659,15 @@ def route_slots(p, dim: int, n_slots: int) -> list[dict]:
         o += (dim - 1) * dim
         nrm = q[o:o + dim]
         o += dim
-        out.append({"R": q[0], "vbar": q[1], "L": q[2], "start": start, "direc": direc, "lat": lat,
-                    "n": nrm, "c": q[o], "active": q[o + 1]})
+        slot = {"R": q[0], "vbar": q[1], "L": q[2], "start": start, "direc": direc, "lat": lat,
+                "n": nrm, "c": q[o], "active": q[o + 1]}
+        o += 2
+        if junction == "v1":
+            for key, size in _V1_KEYS:
+                k = dim if size == "d" else 1
+                slot[key] = q[o:o + k] if k > 1 else q[o]
+                o += k
+        out.append(slot)
     return out
 
 
@@ -522,7 +677,8 @@ def select_slot(slots: list[dict], sidx) -> dict:
     (the next slot's direction and radius; the last slot's own)."""
     n = len(slots)
     w = [ca.if_else(ca.fabs(sidx - j) < 0.5, 1.0, 0.0) for j in range(n)]
-    out = {key: sum(w[j] * slots[j][key] for j in range(n)) for key in ("R", "vbar", "L", "start", "direc", "c", "n")}
+    keys = ("R", "vbar", "L", "start", "direc", "c", "n") + tuple(k for k, _ in _V1_KEYS if k in slots[0])
+    out = {key: sum(w[j] * slots[j][key] for j in range(n)) for key in keys}
     out["lat"] = [sum(w[j] * slots[j]["lat"][i] for j in range(n)) for i in range(len(slots[0]["lat"]))]
     out["w"] = w
     out["active_next"] = sum(w[j] * slots[j + 1]["active"] for j in range(n - 1))
@@ -534,7 +690,7 @@ def select_slot(slots: list[dict], sidx) -> dict:
 def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = None, inertial: bool | None = None,
                       pulsatility: float | None = None, clamp: bool = False, speed_eps: float = 1e-9,
                       turn: bool = True, drift_speed: float = 1.0 / 3.0, body_index: int = 0,
-                      mobility_param: bool = False) -> RouteModel:
+                      mobility_param: bool = False, junction: str | None = None, zone: bool = True) -> RouteModel:
     """The :class:`RouteModel` of ``scenario`` with the model's own choices: ``substeps``
     (tracking, propulsion) per cycle (None: the scenario's), ``inertial`` (None: the
     scenario's plan), ``pulsatility`` (None: the scenario's A; 0: mean flow), ``clamp``
@@ -557,10 +713,37 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     0.03 R at 1 + 1 sub-steps, against 0.08 R at 1 and 0.05 R at 0).
     ``mobility_param``: one more parameter, last, a factor on the magnetic force
     (:attr:`RouteModel.mobility_param`; False: the model is exactly the one without it).
+
+    ``junction``: the junction of the body motion the model predicts (None: the scenario's
+    ``physics``). ``"v0"`` (:mod:`mrinav.nav.dynamics`): each segment its own straight tube
+    up to its end plane, the divider side at that plane decides the branch. ``"v1"``
+    (:mod:`mrinav.nav.dynamics_v1`): the kernel's blended field (:func:`_v1_flow`: the
+    parent's Poiseuille field blended into the children's over one blend half-length either
+    side of the end plane, the wall factor and Faxén's correction blended with it; the tree's
+    children, the route's and its sibling, enter each slot's parameters,
+    :data:`ROUTE_SLOT_FIELDS_V1`), and the branch follows the divider side inside the
+    junction zone: ``z_j`` is the side where the body leaves the zone of slot ``j``'s end
+    node (interpolated linearly within the sub-step in the distance from the node; the side
+    at the end plane when it crosses the plane outside the zone), and the v1 rule for
+    inertial motion (:func:`mrinav.nav.dynamics_v1.inertial_v1`) when ``inertial`` is None
+    and the scenario sets none (``zone=False``: the v1 field with the side at the end plane
+    deciding, as v0). Beyond the last slot the route is not known: that slot's
+    end is modelled without its junction only when it has no children (a leaf); otherwise
+    with the tree's children, the route's among them unknown (the last ``z`` is not kept).
     """
     import dataclasses
 
+    junction = ("v1" if getattr(scenario, "physics", "v0") == "v1" else "v0") if junction is None else junction
+    if junction not in JUNCTIONS:
+        from mrinav.config import ConfigError
+
+        raise ConfigError(f"junction = {junction!r}: allowed {', '.join(JUNCTIONS)}")
     scn = scenario
+    if junction == "v1" and inertial is None and scenario.inertial is None:
+        from mrinav.nav import dynamics_v1
+
+        bp = body_params(list(scenario.bodies), scenario.fluid)
+        inertial = dynamics_v1.inertial_v1(bp, float(scenario.fluid.viscosity), scenario.scanner.repetition_time)[0]
     if substeps is not None or inertial is not None:
         scn = dataclasses.replace(scenario, substeps=tuple(substeps or scenario.substeps),
                                   inertial=scenario.inertial if inertial is None else bool(inertial))
@@ -568,13 +751,13 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     ph = scn.motion_plan()["phys"]
     a_default = float(ph.pulsatility) if pulsatility is None else float(pulsatility)
     x = ca.SX.sym("x", (2 * dim if bool(ph.inertial) else dim) + n_slots)
-    p = ca.SX.sym("p", 2 + n_slots * route_slot_size(dim) + (1 if mobility_param else 0))
+    p = ca.SX.sym("p", 2 + n_slots * route_slot_size(dim, junction) + (1 if mobility_param else 0))
     substep, k = _body_substep(scn, body_index, clamp, speed_eps, p[1],
                                force_scale=p[p.shape[0] - 1] if mobility_param else None)
     inert = k["inertial"]
     nx = (2 * dim if inert else dim) + 1 + (n_slots - 1)
     u = ca.SX.sym("u", dim)
-    slots = route_slots(p, dim, n_slots)
+    slots = route_slots(p, dim, n_slots, junction)
     nv = 2 * dim if inert else dim
     st = {"pos": x[:dim], "vel": x[dim:nv] if inert else ca.SX.zeros(dim), "sidx": x[nv],
           "z": [x[nv + 1 + j] for j in range(n_slots - 1)]}
@@ -606,6 +789,8 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
             st["z"][j] = ca.if_else(ca.logic_and(cross, g["w"][j] > 0.5), zc, st["z"][j])
         st["sidx"] = st["sidx"] + ca.if_else(cross, 1.0, 0.0)
         if not turn:
+            if junction == "v1" and zone:
+                zone_sides(old, new)
             return new, vel
         pc = old + f * (new - old)
         dn = g["direc_next"]
@@ -618,18 +803,43 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
             pos_t = pos_t + dv * tau * (1.0 - decay)
             vel = ca.if_else(cross, vt + dv * decay, vel)
         new = ca.if_else(cross, pos_t, new)
+        if junction == "v1" and zone:
+            zone_sides(old, new)
         return new, vel
+
+    def zone_sides(old, new):
+        """v1: inside the junction zone of slot ``j``'s end node (past its end plane) the
+        branch follows the divider side; ``z_j`` becomes the side where the sub-step leaves
+        the zone (or its end, still inside)."""
+        for j in range(n_slots - 1):
+            sl = slots[j]
+            node = sl["start"] + sl["L"] * sl["direc"]
+            d_old = ca.norm_2(old - node)
+            d_new = ca.norm_2(new - node)
+            a_old = ca.dot(old - sl["start"], sl["direc"]) - sl["L"]
+            a_new = ca.dot(new - sl["start"], sl["direc"]) - sl["L"]
+            f_plane = ca.fmin(ca.fmax(-a_old / ca.fmax(a_new - a_old, 1e-12 * sl["R"]), 0.0), 1.0)
+            f_exit = ca.if_else(d_new < sl["zone"], 1.0,
+                                ca.fmin(ca.fmax((sl["zone"] - d_old) / ca.fmax(d_new - d_old, 1e-12 * sl["R"]), 0.0), 1.0))
+            f = ca.fmax(f_plane, f_exit)
+            side_old = (ca.dot(old - sl["start"], sl["n"]) - sl["c"]) / sl["R"]
+            side_new = (ca.dot(new - sl["start"], sl["n"]) - sl["c"]) / sl["R"]
+            passed = ca.logic_and(st["sidx"] > j + 0.5, a_new >= 0.0)
+            inside = ca.logic_or(d_old < sl["zone"], d_new < sl["zone"])
+            st["z"][j] = ca.if_else(ca.logic_and(passed, inside), side_old + f * (side_new - side_old), st["z"][j])
 
     pos, vel = _cycle_substeps(substep, k, st["pos"], st["vel"], u, p[0], geo, after)
     parts = [pos] + ([vel] if inert else []) + [st["sidx"]] + st["z"]
     x_next = ca.vertcat(*parts)
     cycle = ca.Function("route_cycle", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
     sc = scn.scanner
+    ta = vessels.tree_arrays(scn.tree, scn.flow)
     return RouteModel(dim=dim, nx=nx, inertial=bool(inert), n_slots=n_slots, cycle=cycle,
-                      scanner=build_scanner_model(sc.params(), dim), tree_arrays=vessels.tree_arrays(scn.tree, scn.flow),
+                      scanner=build_scanner_model(sc.params(), dim), tree_arrays=ta,
                       repetition_time=sc.repetition_time, hydrodynamic_radius=k["a_h"],
                       substeps=(k["n_t"], k["n_p"]), pulsatility=a_default, frequency=k["frequency"],
-                      mobility_param=bool(mobility_param))
+                      mobility_param=bool(mobility_param), junction=junction,
+                      junction_arrays=junction_arrays(ta) if junction == "v1" else None)
 
 
 __all__ = ["CycleModel", "ScannerModel", "RouteModel", "PARAM_FIELDS", "ROUTE_SLOT_FIELDS", "Z_UNCROSSED",

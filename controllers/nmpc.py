@@ -36,7 +36,8 @@ optimal control problem over ``N`` cycles (:class:`NMPCSettings`; docs/controlle
 - **cost** (least squares): for every divider on the route within the horizon, the
   shortfall of the crossing side ``z_j`` (units of that segment's R) behind ``m_j`` (the
   target side plus ``side_margin`` + ``side_sigma`` lateral standard deviations of the
-  start, capped at ``side_cap``): ``w_cross · max(m_j − z_j, 0)²``; at every stage the
+  start, capped at ``side_cap``; ``side_margin_v1`` and ``side_cap_v1`` on a scenario with
+  the v1 body motion): ``w_cross · max(m_j − z_j, 0)²``; at every stage the
   shortfall in the segment the body is predicted in (``w_stage``: reach the target side
   early); for a divider the horizon does not reach, the terminal side (``w_terminal``);
   plus ``w_effort · Σu²`` per axis (heat-priced). With two dividers in reach the NMPC
@@ -130,7 +131,7 @@ class NMPC(NMPCProblem, NMPCEstimator, NMPCHeatBudget):
         """The prediction model (:func:`mrinav.controllers.model.build_route_model`)."""
         s = self.settings
         return build_route_model(scenario, n_slots=s.n_slots, substeps=tuple(s.model_substeps),
-                                 inertial=s.model_inertial, speed_eps=s.speed_eps)
+                                 inertial=s.model_inertial, speed_eps=s.speed_eps, junction=s.model_junction)
 
     # -- episode ------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -158,9 +159,11 @@ class NMPC(NMPCProblem, NMPCEstimator, NMPCHeatBudget):
     # -- the decision ----------------------------------------------------------------------
     def _margins(self, route, sigma, scale=1.0):
         s, ta = self.settings, self.ta
-        out = np.full(s.n_slots - 1, s.side_margin)
+        margin, cap = ((s.side_margin_v1, s.side_cap_v1) if getattr(self.scenario, "physics", "v0") == "v1"
+                       else (s.side_margin, s.side_cap))
+        out = np.full(s.n_slots - 1, margin)
         for j in range(min(len(route) - 1, s.n_slots - 1)):
-            out[j] = min(s.side_margin + s.side_sigma * sigma / ta.radii[route[j]], s.side_cap)
+            out[j] = min(margin + s.side_sigma * sigma / ta.radii[route[j]], cap)
         return out * scale
 
     def parameters(self, start) -> np.ndarray:

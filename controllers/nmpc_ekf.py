@@ -133,7 +133,8 @@ class NMPCEKF(NMPC):
 
         s = self.settings
         return build_route_model(scenario, n_slots=s.n_slots, substeps=tuple(s.model_substeps),
-                                 inertial=s.model_inertial, speed_eps=s.speed_eps, mobility_param=True)
+                                 inertial=s.model_inertial, speed_eps=s.speed_eps, mobility_param=True,
+                                 junction=s.model_junction)
 
     # -- episode ------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:

@@ -71,7 +71,7 @@ class NMPCProblem:
         w_eff = P[o:o + d]; o += d          # effort weights per axis (heat-priced)
         w_stg = P[o]; o += 1                # stage side weight
         self.n_param = P.shape[0]
-        slots = route_slots(pr, d, ns)
+        slots = route_slots(pr, d, ns, m.junction)
         a_h = m.hydrodynamic_radius
         isx = m.sidx_index
         last_of_block = set(int(self.block_first[j]) - 1 for j in range(1, nb)) | {N - 1}

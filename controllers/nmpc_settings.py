@@ -80,6 +80,22 @@ class NMPCSettings(Record):
     """Extra target distance per lateral standard deviation of the estimate [-]."""
     side_cap: float = Field(0.45, ge=0.0, le=1.0)
     """Largest target distance beyond the divider [fraction of R]."""
+    side_margin_v1: float = Field(0.3, ge=0.0, le=1.0)
+    """``side_margin`` on a scenario whose bodies move with the v1 motion (``physics = "v1"``,
+    :mod:`mrinav.nav.dynamics_v1`): there the branch follows the divider side throughout the
+    junction zone past the end plane, so a body just past the divider at the plane is lost
+    when the next push (for an alternating turn) carries it back across inside the zone
+    [fraction of R]. Chosen on development seeds 5000–5099 of the hard rung (docs/physics.md)."""
+    side_cap_v1: float = Field(0.6, ge=0.0, le=1.0)
+    """``side_cap`` on a v1 scenario [fraction of R] (raised with ``side_margin_v1``)."""
+    model_junction: Literal["v0", "v1"] = "v0"
+    """The prediction model's junction (:func:`mrinav.controllers.model.build_route_model`
+    ``junction``): ``"v0"`` (each segment a straight tube up to its end plane, the side at
+    the plane deciding) or ``"v1"`` (the v1 kernel's blended field, the side where the body
+    leaves the junction zone deciding). ``"v0"`` on every scenario by default: on the hard
+    rung with v1 motion the v1 junction predicts better (4 cycles ahead near junctions,
+    16 + 16 sub-steps: 0.07 against 0.80 root radii median) but the controller wins less
+    (docs/physics.md, "The ladder's requirements on v1")."""
     w_cross: float = Field(10.0, ge=0.0)
     """Weight of the crossing-side shortfall [-]."""
     w_terminal: float = Field(1.0, ge=0.0)
@@ -150,6 +166,10 @@ class EKFSettings(NMPCSettings):
     side_cap: float = Field(0.7, ge=0.0, le=1.0)
     """Largest target distance beyond the divider [fraction of R] (the NMPC's 0.45 raised with
     ``side_margin``)."""
+    side_margin_v1: float = Field(0.5, ge=0.0, le=1.0)
+    """``side_margin`` on a v1 scenario (the estimation rung is one): the same 0.5 [fraction of R]."""
+    side_cap_v1: float = Field(0.7, ge=0.0, le=1.0)
+    """``side_cap`` on a v1 scenario: the same 0.7 [fraction of R]."""
     ecg_phase: bool = True
     """Read the flow's cardiac phase from the observation's ``cardiac_phase`` field (ECG
     gating) where it has one; False (or without the field): the NMPC's estimate."""

@@ -129,6 +129,50 @@ _NCOUNT = len(COUNTER_NAMES)
 _NWORK = 20
 
 
+# ---------------------------------------------------------------------------------------
+# The junction blend's laws (backend-generic: NumPy arrays, scalars in numba kernels through
+# ``jit_law``, casadi symbols in the controllers' prediction model; arithmetic and ``np``
+# functions only, no branch on a value, as :mod:`mrinav.laws`)
+# ---------------------------------------------------------------------------------------
+
+#: Denominator floor of :func:`children_flow` [m/s] (the speeds there are ≥ 1e-12 m/s or 0).
+_SPEED_FLOOR = 1e-300
+
+
+def junction_blend(s, length, blend):
+    """Blend fraction σ [-] of a segment's children at axial coordinate ``s`` [m] on a segment of
+    ``length`` [m] whose flow blends over ``length − blend ≤ s ≤ length + blend`` (``blend`` ℓ > 0
+    [m]): the quintic smoothstep of ``(s − (L − ℓ))/(2ℓ)`` clamped to [0, 1] (C² at both ends;
+    0 before the blend, 1 after)."""
+    u = np.minimum(np.maximum((s - (length - blend)) / (2.0 * blend), 0.0), 1.0)
+    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
+
+
+def children_flow(f, p0, p1, d0, d1):
+    """``f ×`` the children's speed-weighted field ``W = (P0² d0 + P1² d1)/(P0 + P1)`` [m/s] (one
+    component, or vectors ``d0``, ``d1``): ``p0``, ``p1`` the children's Poiseuille speeds at the
+    point [m/s] (0 outside a lumen; 0 where neither lumen holds the point), ``d0``, ``d1`` their
+    unit directions; the single child's field wherever only one lumen contains the point."""
+    return f * (p0 * p0 * d0 + p1 * p1 * d1) / np.maximum(p0 + p1, _SPEED_FLOOR)
+
+
+def children_scalar_terms(x0, x1):
+    """Unnormalised weights ``(e0, e1)`` of the two children's scalars (wall factor, Faxén's
+    correction) at ``x_j = ξ_j²`` (squared radial distance over the child's radius²):
+    ``exp(−ξ_j²)``, 0 beyond ``ξ = XI_CUT``, and ½ each where both vanish; a child's weight is
+    ``e_j/(e0 + e1)``."""
+    cut = XI_CUT * XI_CUT
+    e0 = np.exp(-np.minimum(x0, cut)) * (x0 < cut)
+    e1 = np.exp(-np.minimum(x1, cut)) * (x1 < cut)
+    none = 1.0 * (e0 + e1 <= 0.0)
+    return e0 + 0.5 * none, e1 + 0.5 * none
+
+
+_junction_blend = jit_law(junction_blend)
+_children_flow = jit_law(children_flow)
+_children_scalar_terms = jit_law(children_scalar_terms)
+
+
 class JunctionArrays(NamedTuple):
     """Junction geometry of a tree for the v1 kernels (:func:`junction_arrays`)."""
 
@@ -241,16 +285,6 @@ def inertial_v1(bodies, phys_viscosity: float, repetition_time: float) -> tuple[
 
 
 @njit_kernel_inline
-def _smooth(u):
-    """Quintic smoothstep on [0, 1] (C² at both ends), clamped outside."""
-    if u <= 0.0:
-        return 0.0
-    if u >= 1.0:
-        return 1.0
-    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
-
-
-@njit_kernel_inline
 def _proj(w, m, i, j, starts, dirs):
     """Axial coordinate of point ``w[m, i]`` on segment ``j`` and its squared radial distance."""
     dim = w.shape[2]
@@ -299,14 +333,9 @@ def _children_field(w, m, i, p, tree, pipe, u, f, wseg, wval, nw, scale):
     x0, x1 = r20 / (radii[c0] * radii[c0]), r21 / (radii[c1] * radii[c1])
     p0 = _prof(x0, pipe) * vmean[c0]
     p1 = _prof(x1, pipe) * vmean[c1]
-    tot = p0 + p1
-    if tot > 0.0:
-        for k in range(dim):
-            u[k] += f * (p0 * p0 * dirs[c0, k] + p1 * p1 * dirs[c1, k]) / tot
-    e0 = math.exp(-x0) if x0 < XI_CUT * XI_CUT else 0.0
-    e1 = math.exp(-x1) if x1 < XI_CUT * XI_CUT else 0.0
-    if e0 + e1 <= 0.0:
-        e0, e1 = 0.5, 0.5
+    for k in range(dim):
+        u[k] += _children_flow(f, p0, p1, dirs[c0, k], dirs[c1, k])
+    e0, e1 = _children_scalar_terms(x0, x1)
     et = e0 + e1
     nw = _add_weight(c0, scale * e0 / et, wseg, wval, nw)
     return _add_weight(c1, scale * e1 / et, wseg, wval, nw)
@@ -327,7 +356,7 @@ def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
     sk, r2k = _proj(w, m, i, lab, starts, dirs)
     sig_k = 0.0
     if not leaf[lab]:
-        sig_k = _smooth((sk - (lens[lab] - blend[lab])) / (2.0 * blend[lab]))
+        sig_k = _junction_blend(sk, lens[lab], blend[lab])
     keep = 1.0 - sig_k
     if keep > 0.0:
         if p < 0:
@@ -337,7 +366,7 @@ def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
             nw = _add_weight(lab, keep, wseg, wval, nw)
         else:
             sp, r2p = _proj(w, m, i, p, starts, dirs)
-            sig_p = _smooth((sp - (lens[p] - blend[p])) / (2.0 * blend[p]))
+            sig_p = _junction_blend(sp, lens[p], blend[p])
             if sig_p < 1.0:
                 pp = _prof(r2p / (radii[p] * radii[p]), pipe) * vmean[p]
                 for k in range(dim):
@@ -1118,11 +1147,6 @@ def advance_cycle_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc,
 # ---------------------------------------------------------------------------------------
 
 
-def _smooth_ref(u):
-    u = min(max(u, 0.0), 1.0)
-    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
-
-
 class _Ref:
     """The v1 model of one environment in NumPy (the readable definition of the kernel)."""
 
@@ -1156,11 +1180,8 @@ class _Ref:
         x0 = self.proj(x, c0)[1] / t.radii[c0] ** 2
         x1 = self.proj(x, c1)[1] / t.radii[c1] ** 2
         p0, p1 = self.prof(x0) * t.vmean[c0], self.prof(x1) * t.vmean[c1]
-        u = f * (p0 * p0 * t.dirs[c0] + p1 * p1 * t.dirs[c1]) / (p0 + p1) if p0 + p1 > 0 else np.zeros_like(x)
-        e0 = math.exp(-x0) if x0 < XI_CUT**2 else 0.0
-        e1 = math.exp(-x1) if x1 < XI_CUT**2 else 0.0
-        if e0 + e1 <= 0.0:
-            e0 = e1 = 0.5
+        u = children_flow(f, p0, p1, t.dirs[c0], t.dirs[c1])
+        e0, e1 = children_scalar_terms(x0, x1)
         weights += [(c0, f * e0 / (e0 + e1)), (c1, f * e1 / (e0 + e1))]
         return u
 
@@ -1171,7 +1192,7 @@ class _Ref:
         u = np.zeros_like(x)
         p = t.parent[lab]
         sk, r2k = self.proj(x, lab)
-        sig_k = 0.0 if jn.leaf[lab] else _smooth_ref((sk - (t.lens[lab] - jn.blend[lab])) / (2 * jn.blend[lab]))
+        sig_k = 0.0 if jn.leaf[lab] else float(junction_blend(sk, t.lens[lab], jn.blend[lab]))
         keep = 1.0 - sig_k
         if keep > 0.0:
             if p < 0:
@@ -1179,7 +1200,7 @@ class _Ref:
                 weights.append((lab, keep))
             else:
                 sp, r2p = self.proj(x, p)
-                sig_p = _smooth_ref((sp - (t.lens[p] - jn.blend[p])) / (2 * jn.blend[p]))
+                sig_p = float(junction_blend(sp, t.lens[p], jn.blend[p]))
                 if sig_p < 1.0:
                     u = u + keep * (1 - sig_p) * self.prof(r2p / t.radii[p] ** 2) * t.vmean[p] * t.dirs[p]
                     weights.append((p, keep * (1 - sig_p)))
