@@ -214,8 +214,9 @@ def test_inertial_relaxation_is_exact(ref):
     """Inertial motion on the axis of a straight pipe (constant flow speed, a drag that does
     not depend on the speed) under a ramped axial force, from rest: the velocity relaxes to
     the flow plus the force's terminal speed, a closed form (exponentials on each linear
-    piece of the trapezoid). The exponential stages reproduce it to round-off at a loose
-    tolerance, in a few steps per piece (the travel limit, not the relaxation, sets them)."""
+    piece of the trapezoid). The exponential stages, with the trapezoid's knots as hinges
+    inside the steps, reproduce it to round-off at a loose tolerance in fewer steps than the
+    cycle has pieces (the steps span the knots)."""
     p, junc, phys, integ = _setup("phantom", tolerance=1e-2)
     assert phys.inertial
     phys = phys._replace(finite_re=False, wall=False)
@@ -240,7 +241,24 @@ def test_inertial_relaxation_is_exact(ref):
     assert lam * tt > 3 and abs(xe - x0 - u * tr) > 0.01 * R      # a real relaxation and a real force
     np.testing.assert_allclose(out[0][0, 0], [xe, 0.0], rtol=0, atol=1e-12 * R)
     np.testing.assert_allclose(out[1][0, 0], [ve, 0.0], rtol=0, atol=1e-12 * vm)
-    assert out[5][0, 0] <= 8 and out[5][0, 1] == 0          # 4 pieces; no rejected step
+    assert out[5][0, 0] <= 3 and out[5][0, 1] == 0          # 4 pieces; no rejected step
+
+
+def test_kernel_equals_twin_with_a_jump_in_the_gradient():
+    """A ramp longer than half the propulsion phase makes the gradient jump (at the ramp's
+    end): the cycle is then split at the knots (no hinge); kernel and twin agree there and
+    on a regular pulse in the same batch (hinges)."""
+    p, junc, phys, integ = _setup("phantom")
+    rng = np.random.default_rng(9)
+    state = _starts(p, 2, rng)
+    tp = p.cycle.repetition_time * p.cycle.duty_cycle
+    peak = np.array([[0.02, -0.03], [0.02, -0.03]])
+    ramp = np.array([[0.6 * tp, 0.2 * tp], [0.2 * tp, 0.1 * tp]])      # env 0 jumps, env 1 is regular
+    k = _run(p, junc, phys, integ, state, peak, ramp)
+    r = _run(p, junc, phys, integ, state, peak, ramp, ref=True)
+    np.testing.assert_array_equal(k[5], r[5])
+    np.testing.assert_allclose(k[0], r[0], rtol=0, atol=1e-10 * integ.length_scale)
+    np.testing.assert_array_equal(k[2], r[2])
 
 
 def test_ramped_force_converges_with_tolerance():

@@ -32,18 +32,24 @@ junction zone (past the end plane, within ``zone`` of ``J``, reaching beyond the
 child follows the divider side. Crossing a leaf's end plane, located inside the step, the
 body leaves the tree (status 1) and stops there.
 
-**Integration.** A cycle is split at the knots of the gradient waveform (tracking phase,
-ramps, plateau: :func:`mrinav.nav.scanner.pulse_knots`); the force is linear in time on
-each piece. Inertial motion, ``m_eff dv/dt = F + C(u − v)``, is integrated by an
-exponential Runge–Kutta method (Hochbruck & Ostermann 2005, SIAM J. Numer. Anal. 43, 1069;
-three stages, stiff order 3, :func:`_stages_etd`): the drag's linear relaxation, with the
-drag coefficient of the step's start, is solved exactly (φ-functions of ``−h c K/m_eff``)
-and the rest explicitly, so the relaxation time limits no step, and the relaxation to a
-terminal velocity under a constant or ramped force in uniform flow is exact (tested
-against the closed form). Overdamped motion, ``dx/dt = u(x, t) + C⁻¹F`` (the Reynolds
-fixed point iterated to convergence), is integrated by the embedded Bogacki–Shampine 3(2)
-pair (Bogacki & Shampine 1989, Appl. Math. Lett. 2, 321; MATLAB's ``ode23``, SciPy's
-``RK23``) with local extrapolation; under a constant force in a steady Poiseuille field,
+**Integration.** The gradient waveform is piecewise linear in time, with knots at the
+start of the propulsion phase and at the ends of each axis' ramps
+(:func:`mrinav.nav.scanner.pulse_knots`). Inertial motion, ``m_eff dv/dt = F + C(u − v)``,
+is integrated by an exponential Runge–Kutta method (Hochbruck & Ostermann 2005, SIAM J.
+Numer. Anal. 43, 1069; three stages, stiff order 3, :func:`_stages_etd`): the drag's
+linear relaxation, with the drag coefficient of the step's start, is solved exactly
+(φ-functions of ``−h c K/m_eff``) and the rest explicitly, so the relaxation time limits no
+step. The whole cycle is one piece: a knot inside a step is a hinge ``Δs (t − κ)₊`` of the
+magnetic acceleration, taken out of the explicit part and its response under the frozen
+relaxation added in closed form (``σ² φ2``, ``σ³ φ3``, :func:`_hinges`), so the method stays
+exact across knots and the relaxation to a terminal velocity under a trapezoidal force in
+uniform flow is exact in a few steps per cycle (tested against the closed form); a step
+that starts in wall contact ends at the next knot (the contact constraint acts on the
+whole force), and a gradient with a jump (a ramp longer than half the propulsion phase)
+splits the cycle at its knots. Overdamped motion, ``dx/dt = u(x, t) + C⁻¹F`` (the Reynolds
+fixed point iterated to convergence), is integrated piece by piece between the knots by
+the embedded Bogacki–Shampine 3(2) pair (Bogacki & Shampine 1989, Appl. Math. Lett. 2, 321;
+MATLAB's ``ode23``, SciPy's ``RK23``) with local extrapolation; under a constant force in a steady Poiseuille field,
 where the radial motion is linear and the axial one a cubic in time, it reproduces the
 closed form exactly (tested). Both schemes have an embedded error estimate; the step is
 chosen so that it stays below ``tolerance`` in units of the root's lumen radius (position)
@@ -124,7 +130,7 @@ REJECT_MIN = 0.02
 COUNTER_NAMES = ("accepted", "rejected", "events", "piece_end", "travel", "rejected_in_contact",
                  "accepted_in_contact", "rejected_first", "wall_events")
 _NCOUNT = len(COUNTER_NAMES)
-#: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag,
+#: Scratch rows of the kernel: [X0, V0, XS, VS, KX1..4, KV1..4, X1, V1, F, X2, contact flag and wall distance,
 #: position error, velocity error, relaxation rates (across, along the field)].
 _NWORK = 20
 
@@ -676,6 +682,78 @@ def _gradient(peak, ramp, b, tp, tau0, dt, g):
         g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, tau0 + dt) if tau0 >= 0.0 else 0.0
 
 
+@njit_kernel_inline
+def _soft_pulses(peak, ramp, b, tp):
+    """Whether every axis' gradient of environment ``b`` is continuous in time (a trapezoid,
+    ``2 × ramp ≤ tp``, or no pulse): then the inertial steps may span its knots (hinges)."""
+    for k in range(peak.shape[1]):
+        if ramp[b, k] > 0.0 and 2.0 * ramp[b, k] > tp:
+            return False
+    return True
+
+
+@njit_kernel_inline
+def _knot(peak, ramp, b, tp, tprop, k, j):
+    """Knot ``j`` (0 … 2) of axis ``k``'s gradient: its time [s] and the change of the
+    gradient's slope there [T/m/s] (the start of the propulsion phase ``tprop``, the end of the
+    ramp up, the start of the ramp down); slope change 0 for an axis without a pulse."""
+    r = ramp[b, k]
+    if r <= 0.0:
+        return tprop, 0.0
+    sl = peak[b, k] / r
+    if j == 0:
+        return tprop, sl
+    if j == 1:
+        return tprop + r, -sl
+    return tprop + (tp - r), -sl
+
+
+@njit_kernel_inline
+def _next_knot(peak, ramp, b, tp, tprop, t, margin, t1):
+    """The first knot of the gradient after ``t + margin`` (``t1`` if none before it)."""
+    best = t1
+    for k in range(peak.shape[1]):
+        for j in range(3):
+            kt, sl = _knot(peak, ramp, b, tp, tprop, k, j)
+            if sl != 0.0 and t + margin < kt < best:
+                best = kt
+    return best
+
+
+@njit_kernel_inline
+def _hinges(w, rx, i, b, peak, ramp, tp, tprop, t, hh, tau, cm, mdir, mode):
+    """The gradient's knots inside the step ``(t, t + hh)`` as hinges ``Δs (t − κ)₊`` of the
+    magnetic acceleration (``cm`` = moment / effective mass; ``Δs`` the slope change): at the
+    offset ``tau`` into the step, ``mode`` 0 subtracts their sum from the acceleration row
+    ``rx`` (the remainder ``N`` keeps the part linear over the step); ``mode`` 1 adds their
+    exact response under the frozen relaxation to the position row ``rx`` and the velocity
+    row ``rx + 1``: ``σ³ φ3(−σA) Δs``, ``σ² φ2(−σA) Δs`` with ``σ = tau − (κ − t)``."""
+    dim = w.shape[2]
+    lp, la = w[19, i, 0], w[19, i, 1]
+    for k in range(dim):
+        for j in range(3):
+            kt, sl = _knot(peak, ramp, b, tp, tprop, k, j)
+            rel = kt - t
+            if sl == 0.0 or not (0.0 < rel < hh):
+                continue
+            sg = tau - rel
+            if sg <= 0.0:
+                continue
+            d = cm * sl
+            if mode == 0:
+                w[rx, i, k] -= d * sg
+                continue
+            p1p, p2p, p3p = _phis(-sg * lp)
+            p1a, p2a, p3a = p1p, p2p, p3p
+            if la != lp:
+                p1a, p2a, p3a = _phis(-sg * la)
+            de = d * mdir[k]
+            for kk in range(dim):
+                dk = d if kk == k else 0.0
+                w[rx, i, kk] += sg * sg * sg * (p3p * dk + (p3a - p3p) * de * mdir[kk])
+                w[rx + 1, i, kk] += sg * sg * (p2p * dk + (p2a - p2p) * de * mdir[kk])
+
+
 #: Bogacki–Shampine 3(2): stage nodes, the rows of A (stages 2–4; the 4th row is the
 #: third-order solution, FSAL) and the error weights b − b̂.
 _BS_C = (0.0, 0.5, 0.75, 1.0)
@@ -742,8 +820,8 @@ def _remainder(w, rk, rs, i, mdir):
 
 
 @njit_kernel
-def _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
-                nrm, wseg, wval, q_first, q_last):
+def _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
+                u, nrm, wseg, wval, q_first, q_last, kn):
     """Stages ``q_first … q_last`` of an exponential Runge–Kutta step of size ``hh`` from
     ``t`` for the inertial motion: ``y = (x, v)``, ``y' = L y + N(t, y)`` with ``L = [[0, I],
     [0, −A]]``, ``A = c K/m_eff`` the drag's linear relaxation frozen at the step's start
@@ -761,11 +839,19 @@ def _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, 
       12/13, and its difference to the embedded second-order solution ``y0 + h φ1(Z) f(y0)
       + 3h φ2(Z) (N2 − N1)``, ``3h/2 φ2(Z) (N3 − 2 N2 + N1)``, into rows 17/18.
 
-    ``φ_k(hL)`` acts on ``(p_x, p_v)`` as ``(p_x/k! + h φ_{k+1}(−hA) p_v, φ_k(−hA) p_v)``."""
+    ``φ_k(hL)`` acts on ``(p_x, p_v)`` as ``(p_x/k! + h φ_{k+1}(−hA) p_v, φ_k(−hA) p_v)``.
+
+    The gradient is that of the propulsion phase starting at ``tprop`` (0 before it). Knots
+    of the gradient inside the step (:func:`_hinges`; ``kn`` the first knot after ``t``, ∞
+    where the steps do not span knots) are taken out of ``N`` and their response added
+    exactly to each stage and the solution, so that the method stays exact for a force
+    piecewise linear in time across them."""
     nb, dim = w.shape[1], w.shape[2]
+    hinged = kn - t < hh
     for q in range(q_first, q_last + 1):
         if q == 0:
-            _gradient(peak, ramp, b, tp, tau0, t - t0, g)
+            for k in range(dim):
+                g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, t - tprop)
             _rhs(t, w, 0, 1, 4, 8, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg, wval,
                  True)
             for i in range(nb):
@@ -822,21 +908,30 @@ def _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, 
                 e3 = p3p * ev + (p3a - p3p) * ee * mdir[k]
                 w[17, i, k] = 1.5 * hh * (0.5 * ex + hh * e3)
                 w[18, i, k] = 1.5 * hh * e2
+            if hinged and status[b, i] == 0:
+                _hinges(w, 2 if q < 3 else 12, i, b, peak, ramp, tp, tprop, t, hh, hq,
+                        bodies.moment[i] / bodies.effective_mass[i], mdir, 1)
         if q < 3:
-            _gradient(peak, ramp, b, tp, tau0, t + hq - t0, g)
+            for k in range(dim):
+                g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, t + hq - tprop)
             _rhs(t + hq, w, 2, 3, 4 + q, 8 + q, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
                  nrm, wseg, wval, False)
             for i in range(nb):
                 _remainder(w, 4 + q, 2, i, mdir)
+                if hinged and status[b, i] == 0:
+                    _hinges(w, 8 + q, i, b, peak, ramp, tp, tprop, t, hh, hq,
+                            bodies.moment[i] / bodies.effective_mass[i], mdir, 0)
 
 @njit_kernel
 def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
-                     integ, g, u, nrm, wseg, wval, coef, h, counters):
+                     integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft):
     """Integrate environment ``b`` from ``t0`` to ``t1`` [s] (a smooth piece of the cycle;
-    ``tau0`` the propulsion-phase time at ``t0``, negative in the tracking phase). State in
-    rows 0 (positions) and 1 (velocities) of ``w``. Inertial: the exponential stages
-    (:func:`_stages_etd`); overdamped: Bogacki–Shampine (:func:`_stages`). Returns the last
-    accepted step size."""
+    ``tau0`` the propulsion-phase time at ``t0``, negative in the tracking phase; ``tprop``
+    the start of the propulsion phase). State in rows 0 (positions) and 1 (velocities) of
+    ``w``. Inertial: the exponential stages (:func:`_stages_etd`); with ``soft``, ``t0 … t1``
+    is the whole cycle and a step spans the gradient's knots (hinges) unless a body is in wall
+    contact at its start (then it ends at the next knot); overdamped: Bogacki–Shampine
+    (:func:`_stages`). Returns the last accepted step size."""
     nb, dim = w.shape[1], w.shape[2]
     tol = integ.tolerance
     band = CONTACT_BAND * tol * integ.length_scale
@@ -855,15 +950,23 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
         end_cut = hh < h
         why = 3 if hh == t1 - t else 0      # what set the step: 3 the piece's end, 4 the travel limit
         touching = False
-        for i in range(nb):     # contact at the start of the step
+        for i in range(nb):     # contact at the start of the step (the wall distance kept in w[16, i, 1])
             w[16, i, 0] = 0.0
-            if status[b, i] == 0 and _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc,
-                                           nrm) >= -band:
-                w[16, i, 0] = 1.0
-                touching = True
+            if status[b, i] == 0:
+                w[16, i, 1] = _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc, nrm)
+                if w[16, i, 1] >= -band:
+                    w[16, i, 0] = 1.0
+                    touching = True
+        if soft and touching:   # the wall constraint acts on the whole force: no knot inside the step
+            kt = _next_knot(peak, ramp, b, tp, tprop, t, 1e-9 * (t1 - t0), t1)
+            if kt - t < hh:
+                hh = kt - t
+                end_cut = hh < h
+                why = 3
+        kn = _next_knot(peak, ramp, b, tp, tprop, t, 0.0, math.inf) if soft else math.inf
         if inertial:
-            _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                        mdir, g, u, nrm, wseg, wval, 0, 0)
+            _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                        mdir, g, u, nrm, wseg, wval, 0, 0, kn)
         else:
             _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
                     u, nrm, wseg, wval, band, 0, 0)
@@ -883,8 +986,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
         while True:
             err = 0.0
             if inertial:
-                _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                            mdir, g, u, nrm, wseg, wval, 1, 3)
+                _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                            mdir, g, u, nrm, wseg, wval, 1, 3, kn)
                 for i in range(nb):
                     if status[b, i] != 0:
                         continue
@@ -928,8 +1031,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             # shortened step is built without evaluating its end derivative
             hh = hh * th_ev
             if inertial:
-                _stages_etd(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                            mdir, g, u, nrm, wseg, wval, 1, 3)
+                _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
+                            mdir, g, u, nrm, wseg, wval, 1, 3, kn)
             else:
                 _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
                         mdir, g, u, nrm, wseg, wval, band, 1, 2)
@@ -945,7 +1048,7 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             counters[b, 2] += 1
             if ext and what == 1:
                 counters[b, 8] += 1
-            h_next = max(hh, 1e-6 * (t1 - t0))
+            h_next = max(h_next, 1e-6 * (t1 - t0))     # next: the whole step's proposal
             cut = True
         else:
             cut = hh < t1 - t
@@ -959,7 +1062,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
 @njit_kernel
 def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, step_length):
     """The earliest event inside the accepted step (rows 0 → 12, slopes rows 4 and
-    ``end_row``): wall contact (1) or outlet crossing (2). The wall is sampled on the step's
+    ``end_row``; the wall distance at its start in ``w[16, i, 1]``): wall contact (1) or
+    outlet crossing (2). The wall is sampled on the step's
     interpolant every ``step_length`` of the chord (at its end for a short step) and the
     first crossing is bisected. Returns (fraction of the step, body, kind); body −1: none."""
     nb, dim = w.shape[1], w.shape[2]
@@ -969,7 +1073,7 @@ def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, step_
             continue
         lab = seg[b, i]
         a = bodies.hydrodynamic_radius[i]
-        phi0 = _wall(w, 0, i, lab, a, tree, junc, nrm)
+        phi0 = w[16, i, 1]          # the wall distance at the step's start (:func:`_integrate_piece`)
         if phi0 < -band:
             ch = 0.0
             for k in range(dim):
@@ -1106,15 +1210,24 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
         nk += 1
         t0 = time[b]
         h = t_track
-        h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies, phys,
-                             wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters)
+        tprop = t0 + t_track
+        if phys.inertial and _soft_pulses(peak, ramp, b, tp):
+            # inertial, the gradient continuous in time: the whole cycle is one piece, its
+            # knots hinges inside the steps (:func:`_stages_etd`)
+            _integrate_piece(w, seg, status, b, t0, t0 + tr, -1.0, tp, peak, ramp, tree, junc, bodies, phys, wtab,
+                             gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, True)
+            nk = 0
+        else:
+            h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies,
+                                 phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop,
+                                 False)
         prev = 0.0
         for q in range(nk):
             if knots[q] <= prev:
                 continue
             h = _integrate_piece(w, seg, status, b, t0 + t_track + prev, t0 + t_track + knots[q], prev, tp, peak,
                                  ramp, tree, junc, bodies, phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef,
-                                 h, counters)
+                                 h, counters, tprop, False)
             prev = knots[q]
         for i in range(nb):
             for k in range(dim):
@@ -1367,8 +1480,9 @@ class _Ref:
         hi = t.lens[lab] - (0.0 if jn.leaf[lab] else max(jn.blend[lab], jn.zone[lab]))
         return max(0.0, min(s - lo, hi - s))
 
-    def etd(self, t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag):
-        """One exponential Runge–Kutta step (the kernel's :func:`_stages_etd`): returns
+    def etd(self, t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag, hinges=()):
+        """One exponential Runge–Kutta step (the kernel's :func:`_stages_etd`; the gradient's
+        knots inside the step, ``hinges``, taken out of ``N`` and added exactly): returns
         ``(X1, V1, error_x, error_v)``."""
         e = self.mdir
 
@@ -1389,20 +1503,26 @@ class _Ref:
         h1 = hh * (1.0 / 3.0)
         P = phi(h1)
         X2, V2 = X + h1 * (k1x + h1 * apply(P, 1, k1v)), V + h1 * apply(P, 0, k1v)
+        K, Gx, Gv = self.hinge_terms(hinges, t, hh, h1, rates, status)
+        X2, V2 = X2 + Gx, V2 + Gv
         f2x, f2v, _, _ = self.rhs(t + h1, X2, V2, grad_at(t + h1), seg, status, cflag)
-        n2x, n2v = f2x - V2, f2v + relax(V2)
+        n2x, n2v = f2x - V2, f2v + relax(V2) - K
         h2 = hh * (2.0 / 3.0)
         P = phi(h2)
         dx, dv = n2x - n1x, n2v - n1v
         X3 = X + h2 * (k1x + h2 * apply(P, 1, k1v)) + 4.0 / 3.0 * hh * (0.5 * dx + h2 * apply(P, 2, dv))
         V3 = V + h2 * apply(P, 0, k1v) + 4.0 / 3.0 * hh * apply(P, 1, dv)
+        K, Gx, Gv = self.hinge_terms(hinges, t, hh, h2, rates, status)
+        X3, V3 = X3 + Gx, V3 + Gv
         f3x, f3v, _, _ = self.rhs(t + h2, X3, V3, grad_at(t + h2), seg, status, cflag)
-        n3x, n3v = f3x - V3, f3v + relax(V3)
+        n3x, n3v = f3x - V3, f3v + relax(V3) - K
         P = phi(hh)
         dx, dv = n3x - n1x, n3v - n1v
         ex, ev = n3x - 2.0 * n2x + n1x, n3v - 2.0 * n2v + n1v
         X1 = X + hh * (k1x + hh * apply(P, 1, k1v)) + 1.5 * hh * (0.5 * dx + hh * apply(P, 2, dv))
         V1 = V + hh * apply(P, 0, k1v) + 1.5 * hh * apply(P, 1, dv)
+        _, Gx, Gv = self.hinge_terms(hinges, t, hh, hh, rates, status)
+        X1, V1 = X1 + Gx, V1 + Gv
         return X1, V1, 1.5 * hh * (0.5 * ex + hh * apply(P, 2, ev)), 1.5 * hh * apply(P, 1, ev)
 
     def bs3(self, t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag, last=True):
@@ -1419,15 +1539,59 @@ class _Ref:
         k4x, k4v, V1, _ = self.rhs(t + hh, X1, V1, grad_at(t + hh), seg, status, cflag)
         return X1, V1, k4x, hh * (-5 / 72 * k1x + 1 / 12 * k2x + 1 / 9 * k3x - 1 / 8 * k4x)
 
-    def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters):
-        """Integrate from ``t0`` to ``t1`` (one smooth piece); returns (X, V, h)."""
+    def knots(self, peak, ramp, tp, tprop):
+        """The gradient's knots: (time, axis, change of the slope) — the start of the
+        propulsion phase, the end of the ramp up, the start of the ramp down of every axis
+        with a pulse."""
+        out = []
+        for k in range(peak.shape[0]):
+            r = ramp[k]
+            if r > 0.0:
+                sl = peak[k] / r
+                out += [(tprop, k, sl), (tprop + r, k, -sl), (tprop + (tp - r), k, -sl)]
+        return out
+
+    def hinge_terms(self, hinges, t, hh, tau, rates, status):
+        """The knots inside the step ``(t, t + hh)`` as hinges of the magnetic acceleration
+        (the kernel's :func:`_hinges`) at the offset ``tau``: their sum ``K [nb, dim]`` and their
+        exact response under the frozen relaxation ``(Γ_x, Γ_v) [nb, dim]``."""
+        bd, e = self.bodies, self.mdir
+        nb, dim = rates.shape[0], e.shape[0]
+        K, Gx, Gv = np.zeros((nb, dim)), np.zeros((nb, dim)), np.zeros((nb, dim))
+        cm = bd.moment / bd.effective_mass
+        for kt, k, sl in hinges:
+            rel = kt - t
+            sg = tau - rel
+            if not (0.0 < rel < hh) or sg <= 0.0:
+                continue
+            for i in range(nb):
+                if status[i] != 0:
+                    continue
+                d = cm[i] * sl
+                K[i, k] += d * sg
+                pp, pa = _phis_ref(-sg * rates[i, 0]), _phis_ref(-sg * rates[i, 1])
+                dk = np.zeros(dim)
+                dk[k] = d
+                Gx[i] += sg ** 3 * (pp[2] * dk + (pa[2] - pp[2]) * (d * e[k]) * e)
+                Gv[i] += sg ** 2 * (pp[1] * dk + (pa[1] - pp[1]) * (d * e[k]) * e)
+        return K, Gx, Gv
+
+    def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters, tprop, soft):
+        """Integrate from ``t0`` to ``t1`` (one smooth piece; inertial with ``soft``: the whole
+        cycle, steps spanning the gradient's knots unless a body is in wall contact); returns
+        (X, V, h)."""
         tr, ph, bd = self.tree, self.phys, self.bodies
         tol = self.integ.tolerance
         nb = X.shape[0]
         band = CONTACT_BAND * tol * self.integ.length_scale
+        hinges = self.knots(peak, ramp, tp, tprop) if soft else []
 
         def grad_at(tt):
-            """The gradient at time ``tt`` (0 in the tracking phase, ``tau0 < 0``)."""
+            """The gradient at time ``tt`` (inertial: from the propulsion phase's start
+            ``tprop``; overdamped: 0 in the tracking phase, ``tau0 < 0``)."""
+            if ph.inertial:
+                return np.array([float(pulse_gradient_ref(peak[k], ramp[k], tp, tt - tprop))
+                                 for k in range(peak.shape[0])])
             if tau0 < 0.0:
                 return np.zeros(peak.shape[0])
             return np.array([float(pulse_gradient_ref(peak[k], ramp[k], tp, tau0 + (tt - t0)))
@@ -1441,6 +1605,12 @@ class _Ref:
             end_cut = hh < h        # shortened by the piece's end only: the next step from h
             cflag = np.array([status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0] >= -band
                               for i in range(nb)])
+            if soft and cflag.any():    # in wall contact: the step ends at the next knot
+                later = [kt for kt, _k, sl in hinges if sl != 0.0 and t + 1e-9 * (t1 - t0) < kt < t1]
+                kt = min(later) if later else t1
+                if kt - t < hh:
+                    hh = kt - t
+                    end_cut = hh < h
             k1x, k1v, V, rates = self.rhs(t, X, V, grad_at(t), seg, status, cflag)
             act = status == 0
             for i in range(nb):
@@ -1452,7 +1622,7 @@ class _Ref:
                         end_cut = False
             while True:
                 if ph.inertial:
-                    X1, V1, ex, ev = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag)
+                    X1, V1, ex, ev = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag, hinges)
                     slope1 = V1
                 else:
                     X1, V1, slope1, ex = self.bs3(t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag)
@@ -1516,11 +1686,11 @@ class _Ref:
             if who >= 0 and th_ev < 1.0:
                 hh = hh * th_ev
                 if ph.inertial:
-                    X1, V1, _, _ = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag)
+                    X1, V1, _, _ = self.etd(t, X, V, k1x, k1v, rates, hh, grad_at, seg, status, cflag, hinges)
                 else:   # the drift at t (no end evaluation)
                     X1, V1, _, _ = self.bs3(t, X, V, k1x, k1v, hh, grad_at, seg, status, cflag, last=False)
                 counters[2] += 1
-                h_next = max(hh, 1e-6 * (t1 - t0))
+                h_next = max(h_next, 1e-6 * (t1 - t0))     # next: the whole step's proposal
                 cut = True
             else:
                 cut = hh < t1 - t
@@ -1591,14 +1761,21 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
                        if 0.0 < kv < tp) + [tp]
         X, V = pos[b].copy(), vel[b].copy()
         t0 = float(time[b])
-        X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], t_track,
-                              counters[b])
+        tprop = t0 + t_track
+        if phys.inertial and not np.any((ramp[b] > 0.0) & (2.0 * ramp[b] > tp)):
+            # the gradient continuous in time: one piece, its knots spanned by the steps
+            X, V, _ = model.piece(X, V, seg[b], status[b], t0, t0 + tr, -1.0, tp, peak[b], ramp[b], t_track,
+                                  counters[b], tprop, True)
+            knots = []
+        else:
+            X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], t_track,
+                                  counters[b], tprop, False)
         prev = 0.0
         for kv in knots:
             if kv <= prev:
                 continue
             X, V, h = model.piece(X, V, seg[b], status[b], t0 + t_track + prev, t0 + t_track + kv, prev, tp, peak[b],
-                                  ramp[b], h, counters[b])
+                                  ramp[b], h, counters[b], tprop, False)
             prev = kv
         pos[b], vel[b] = X, V
     impulse = pulse_integral_ref(peak, ramp, tp, tp)
