@@ -597,6 +597,158 @@ def rectangular_duct_flow_fraction(y_c, width, depth, terms=RECT_DUCT_TERMS):
     return num / den
 
 
+# ---------------------------------------------------------------------------------------
+# A divergence-free flow through a planar junction (stream-function blend)
+# ---------------------------------------------------------------------------------------
+
+
+def smoothstep5(u):
+    """Quintic smoothstep ``S(u) = 10u³ − 15u⁴ + 6u⁵`` on [0, 1], 0 below and 1 above (C²)."""
+    v = np.minimum(np.maximum(u, 0.0), 1.0)
+    return v * v * v * (v * (6.0 * v - 15.0) + 10.0)
+
+
+def smoothstep5_slope(u):
+    """``dS/du = 30 u² (1 − u)²`` on [0, 1], 0 outside (:func:`smoothstep5`)."""
+    v = np.minimum(np.maximum(u, 0.0), 1.0)
+    return 30.0 * v * v * (1.0 - v) * (1.0 - v)
+
+
+def flux_fraction_channel(eta):
+    """Share of a plane Poiseuille flow between the wall ``η = −1`` and ``η`` [-],
+    ``(2 + 3η − η³)/4`` (0 below, 1 above the lumen; ``η = y/h`` with h the half-width)."""
+    e = np.minimum(np.maximum(eta, -1.0), 1.0)
+    return (2.0 + 3.0 * e - e * e * e) / 4.0
+
+
+def flux_fraction_channel_slope(eta):
+    """``d/dη`` of :func:`flux_fraction_channel`, ``(3/4)(1 − η²)`` (0 outside the lumen)."""
+    e = np.minimum(np.maximum(eta, -1.0), 1.0)
+    return 0.75 * (1.0 - e * e)
+
+
+def flux_fraction_pipe(eta):
+    """Share of a pipe's Poiseuille flow on the side ``y < ηR`` of a plane through the axis [-]:
+    ``(3π/16 + η w³/4 + (3/8)(η w + arcsin η)) / (3π/8)``, ``w = √(1 − η²)`` (the profile
+    integrated over the chord; 0 below, 1 above the lumen)."""
+    e = np.minimum(np.maximum(eta, -1.0), 1.0)
+    w = np.sqrt(np.maximum(1.0 - e * e, 0.0))
+    return (3.0 * PI / 16.0 + e * w * w * w / 4.0 + 0.375 * (e * w + np.arcsin(e))) / (3.0 * PI / 8.0)
+
+
+def flux_fraction_pipe_slope(eta):
+    """``d/dη`` of :func:`flux_fraction_pipe`, ``(1 − η²)^{3/2} / (3π/8)`` (0 outside)."""
+    e = np.minimum(np.maximum(eta, -1.0), 1.0)
+    w = np.sqrt(np.maximum(1.0 - e * e, 0.0))
+    return w * w * w / (3.0 * PI / 8.0)
+
+
+def midplane_depth_pipe(eta, radius):
+    """Effective depth ``h = (4/3) R √(1 − η²)`` [m] of a pipe's mid-plane: the profile
+    ``2v̄(1 − η² − ζ²)`` integrated across the chord is ``h`` × its mid-plane value."""
+    e = np.minimum(np.maximum(eta, -1.0), 1.0)
+    return (4.0 / 3.0) * radius * np.sqrt(np.maximum(1.0 - e * e, 0.0))
+
+
+def segment_stream_2d(x, y, dir_x, dir_y, radius, flux, base, pipe):
+    """Stream function of one segment's Poiseuille flow in the plane, from a point on its axis.
+
+    ``(x, y)`` [m] the point relative to a point of the axis, ``(dir_x, dir_y)`` the unit axis,
+    ``radius`` R [m], ``flux`` q (pipe: the flow Q [m³/s]; channel: Q per unit depth [m²/s]),
+    ``base`` [q's unit] the stream function on the right-hand wall (seen along the flow),
+    ``pipe`` 1.0 (the pipe's mid-plane) or 0.0 (a plane channel). With ``η = (x, y)·m/R``,
+    ``m = (−dir_y, dir_x)``, the stream function is ``ψ = base + q F(η)`` (``F`` the flux
+    share up to ``η``) and the effective depth ``h`` (pipe: :func:`midplane_depth_pipe`;
+    channel: 1), so that ``h u = ∇ψ × e_z = (∂ψ/∂y, −∂ψ/∂x)`` is the Poiseuille profile.
+    Returns ``(ψ, ∂ψ/∂x, ∂ψ/∂y, h)``.
+    """
+    mx, my = -dir_y, dir_x
+    eta = (x * mx + y * my) / radius
+    f = pipe * flux_fraction_pipe(eta) + (1.0 - pipe) * flux_fraction_channel(eta)
+    fs = pipe * flux_fraction_pipe_slope(eta) + (1.0 - pipe) * flux_fraction_channel_slope(eta)
+    g = flux * fs / radius
+    return base + flux * f, g * mx, g * my, pipe * midplane_depth_pipe(eta, radius) + (1.0 - pipe)
+
+
+def _child_membership_2d(x, y, dir_x, dir_y, radius, edge):
+    """Smooth membership of a point (relative to the junction node) in a child's lumen: 1
+    inside it from its start on, 0 beyond ``(1 + edge) R`` from its axis or ``edge R``
+    behind its start. Returns ``(μ, ∂μ/∂x, ∂μ/∂y)``."""
+    s = x * dir_x + y * dir_y
+    eta = (-x * dir_y + y * dir_x) / radius
+    k = (1.0 + edge) * (1.0 + edge) - 1.0
+    qr = (eta * eta - 1.0) / k
+    mr = 1.0 - smoothstep5(qr)
+    gr = -smoothstep5_slope(qr) * 2.0 * eta / (k * radius)
+    qa = (s + edge * radius) / (edge * radius)
+    ma = smoothstep5(qa)
+    ga = smoothstep5_slope(qa) / (edge * radius)
+    return (mr * ma, gr * (-dir_y) * ma + mr * ga * dir_x, gr * dir_x * ma + mr * ga * dir_y)
+
+
+def junction_stream_2d(x, y, dpx, dpy, rp, qp, bp, dlx, dly, rl, ql, bl, drx, dry, rr, qr, br,
+                       nx, ny, offset, band, blend, edge, pipe):
+    """Stream function of the flow through a planar junction: a divergence-free blend of the
+    parent's and the children's Poiseuille flows (2-D channel, or a pipe's mid-plane).
+
+    ``(x, y)`` [m] the point relative to the junction node ``J`` (the parent's end, the
+    children's start). Parent: unit axis ``(dpx, dpy)``, radius ``rp`` [m], flux ``qp`` and
+    base ``bp`` (:func:`segment_stream_2d`); the left child (on the side ``m_p = (−dpy, dpx)``
+    of the divider) ``dl*, rl, ql, bl = bp + qr``; the right child ``dr*, rr, qr, br = bp``,
+    ``ql + qr = qp``. ``(nx, ny)`` the divider normal toward the left child and ``offset`` [m]
+    the dividing streamline's distance from the parent axis along it; ``band`` [m] the half
+    width of the divider transition (within the lumen), ``blend`` ℓ [m] the half length of
+    the parent's blend, ``edge`` [-] the children's membership margin, ``pipe`` 1.0 or 0.0.
+
+    ``ψ = (1 − σ) ψ_p + σ (χ ψ_l + (1 − χ) ψ_r)`` with ``σ = 1 − (1 − S((s_p + ℓ)/2ℓ)) μ_p``
+    (``μ_p`` 1 inside the parent's lumen, 0 beyond ``(1 + edge) R_p`` from its axis),
+    ``χ = D + μ_l(1 − μ_r)(1 − D) − μ_r(1 − μ_l) D`` (``μ`` the children's smooth lumen
+    memberships, ``D`` a smoothstep across the divider); the depth ``h`` blended alike. Any
+    such blend of stream functions gives ``h u = ∇ψ × e_z`` with ``∇·(h u) = 0`` exactly;
+    ``ψ`` is C¹, so ``u`` is continuous; away from the junction it is each segment's
+    Poiseuille flow, and the flux between two walls is the difference of their ψ: ``ql``
+    through the left child, ``qr`` through the right one.
+
+    Returns ``(ψ, ∂ψ/∂x, ∂ψ/∂y, h, w_p, w_l, w_r)`` (``w`` the segment weights
+    ``1 − σ``, ``σχ``, ``σ(1 − χ)`` for the segment scalars).
+    """
+    psp, gpx, gpy, hp = segment_stream_2d(x, y, dpx, dpy, rp, qp, bp, pipe)
+    psl, glx, gly, hl = segment_stream_2d(x, y, dlx, dly, rl, ql, bl, pipe)
+    psr, grx, gry, hr = segment_stream_2d(x, y, drx, dry, rr, qr, br, pipe)
+    # parent weight: axial smoothstep over the blend, and 0 outside the parent's lumen
+    sp = x * dpx + y * dpy
+    ua = (sp + blend) / (2.0 * blend)
+    sa, ga = smoothstep5(ua), smoothstep5_slope(ua) / (2.0 * blend)
+    eta = (-x * dpy + y * dpx) / rp
+    k = (1.0 + edge) * (1.0 + edge) - 1.0
+    qo = (eta * eta - 1.0) / k
+    mo = 1.0 - smoothstep5(qo)
+    go = -smoothstep5_slope(qo) * 2.0 * eta / (k * rp)
+    sig = 1.0 - (1.0 - sa) * mo
+    sgx = ga * dpx * mo - (1.0 - sa) * go * (-dpy)
+    sgy = ga * dpy * mo - (1.0 - sa) * go * dpx
+    # children: memberships and the divider side
+    ml, mlx, mly = _child_membership_2d(x, y, dlx, dly, rl, edge)
+    mr, mrx, mry = _child_membership_2d(x, y, drx, dry, rr, edge)
+    ud = (x * nx + y * ny - offset) / (2.0 * band) + 0.5
+    dd, gd = smoothstep5(ud), smoothstep5_slope(ud) / (2.0 * band)
+    chi = dd + ml * (1.0 - mr) * (1.0 - dd) - mr * (1.0 - ml) * dd
+    c_d = 1.0 - ml * (1.0 - mr) - mr * (1.0 - ml)
+    c_l = (1.0 - mr) * (1.0 - dd) + mr * dd
+    c_r = -ml * (1.0 - dd) - (1.0 - ml) * dd
+    cgx = c_d * gd * nx + c_l * mlx + c_r * mrx
+    cgy = c_d * gd * ny + c_l * mly + c_r * mry
+    psc = chi * psl + (1.0 - chi) * psr
+    gcx = chi * glx + (1.0 - chi) * grx + cgx * (psl - psr)
+    gcy = chi * gly + (1.0 - chi) * gry + cgy * (psl - psr)
+    hc = chi * hl + (1.0 - chi) * hr
+    psi = (1.0 - sig) * psp + sig * psc
+    gx = (1.0 - sig) * gpx + sig * gcx + sgx * (psc - psp)
+    gy = (1.0 - sig) * gpy + sig * gcy + sgy * (psc - psp)
+    h = (1.0 - sig) * hp + sig * hc
+    return psi, gx, gy, h, 1.0 - sig, sig * chi, sig * (1.0 - chi)
+
+
 def faxen_correction_pipe(mean_speed, radius_ratio):
     """Faxén correction ``(a²/6)∇²u`` of a sphere's speed in tube Poiseuille flow [m/s].
 

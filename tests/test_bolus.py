@@ -118,9 +118,10 @@ def test_neutral_bolus_follows_the_flow_split_v0():
     assert np.array_equal(again.outcome, res.outcome)                    # deterministic
 
 
-@pytest.mark.xfail(strict=True, reason="the v1 junction field (blended Poiseuille fields of parent and children) "
-                   "does not carry the flow split: measured 0.221 [0.209, 0.234] into the 0.244 branch (n = 4000)")
 def test_neutral_bolus_follows_the_flow_split_v1():
+    """The v1 plane junction field (a blend of stream functions) carries the network's flow
+    split: a neutral bolus splits as the flow (the earlier blend of the speeds gave 0.221
+    [0.209, 0.234] into the 0.244 branch)."""
     from mrinav.envs.bolus import run_bolus
 
     res = run_bolus(_neutral("v1"), 2000, seed=1, max_cycles=2000)
@@ -189,8 +190,8 @@ def test_neutral_bolus_leaves_a_t_junction_v0():
     assert res.fractions["unresolved"]["count"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="the v1 motion traps bodies at a 90-degree T junction: 53 of 100 neutral "
-                   "beads still in the tree after 6 median transits (v0: none)")
 def test_neutral_bolus_leaves_a_t_junction_v1():
+    """No body stays at a 90° T junction (the side branch beside the parent's end carries the
+    children's flow, and a body there belongs to the side branch)."""
     res = _t_bolus("v1")
     assert res.fractions["unresolved"]["count"] == 0

@@ -13,23 +13,35 @@ the ball's equator, and each child's start disc lies inside it, so the union has
 A body centre stays in the union of these shapes shrunk by its radius ``a_h``; between the
 children the shrunk cylinders separate at the divider apex, which is therefore a wall.
 
-**Flow.** Each segment ``j`` has its Poiseuille field ``P_j(x) = u_prof(ξ_j) v̄_j d_j``
-(zero outside its lumen, ``ξ_j = |r_j|/R_j``). Near the end of a bifurcating segment ``p``
-the field is blended, with a quintic smoothstep ``σ_p`` of the axial coordinate over
+**Flow.** In the plane (2-D trees) the flow near a junction is a blend of the stream
+functions of the parent's and the children's Poiseuille flows
+(:func:`mrinav.laws.junction_stream_2d`, its arguments from :func:`junction_stream_args`):
+``h u = ∇ψ × e_z`` with ``ψ = (1 − σ) ψ_p + σ (χ ψ_left + (1 − χ) ψ_right)``, ``σ`` a
+smoothstep along the parent's end raised to 1 outside the parent's lumen, ``χ`` the
+children's smooth lumen memberships and the divider side, ``h`` the effective depth (1 in a
+channel, the chord's ``(4/3)R√(1 − η²)`` on a pipe's mid-plane). ``∇·(h u) = 0`` exactly,
+``u`` is continuous, each segment's Poiseuille flow where the weights are 0 or 1 (a child
+from ``junc.plain`` on), and each child carries exactly its network flow. In 3-D each
+segment ``j`` has its Poiseuille field ``P_j(x) = u_prof(ξ_j) v̄_j d_j`` (zero outside its
+lumen, ``ξ_j = |r_j|/R_j``); near the end of a bifurcating segment ``p`` the field is
+blended, with a quintic smoothstep ``σ_p`` of the axial coordinate over
 ``L_p − ℓ_p ≤ s_p ≤ L_p + ℓ_p`` (``ℓ_p``: the parent radius, at most a quarter of the
-segment lengths), between ``P_p`` and the children's field
-``W_p = (P_0² d_0 + P_1² d_1)/(P_0 + P_1)`` (speed-weighted: the single child's field
-wherever only one lumen contains the point). Scalars that belong to a segment (the wall
-factor of ``λ = a_h/R_j`` and Faxén's correction) are blended with the same ``σ`` and
-weights ``exp(−ξ_j²)`` between the children. The field is a function of position
-only — the same for the parent and both children near their junction — so it is continuous
-across every junction and the segment a body belongs to changes no force.
+segment lengths; raised to 1 outside the parent's lumen), between ``P_p`` and the
+children's field ``W_p = (P_0² d_0 + P_1² d_1)/(P_0 + P_1)`` (speed-weighted: the single
+child's field wherever only one lumen contains the point; not divergence-free). Scalars
+that belong to a segment (the wall factor of ``λ = a_h/R_j`` and Faxén's correction) are
+blended with the same weights (in 3-D, ``σ`` and ``exp(−ξ_j²)`` between the children). The
+field is a function of position only — the same for the parent and both children near
+their junction — so it is continuous across every junction and the segment a body belongs
+to changes no force.
 
-**Segments** are bookkeeping (route progress, outcome): a body leaves segment ``p`` for a
-child when it crosses ``p``'s end plane (the child on its side of the flow divider,
-:func:`mrinav.nav.vessels.divider_geometry`), returns when it crosses back, and inside the
-junction zone (past the end plane, within ``zone`` of ``J``, reaching beyond the apex) its
-child follows the divider side. Crossing a leaf's end plane, located inside the step, the
+**Segments** are bookkeeping (route progress, outcome): a body is in segment ``p`` while it
+is inside ``p``'s cylinder before its end plane; it leaves for a child across the end plane
+or, out of the cylinder's side, into a child's cylinder (a side branch), to the child whose
+cylinder alone contains it, else the child on its side of the flow divider
+(:func:`mrinav.nav.vessels.divider_geometry`); it returns when it re-enters ``p``'s
+cylinder, and inside the junction zone (within ``zone`` of ``J``, reaching beyond the apex)
+its child is re-decided the same way. Crossing a leaf's end plane, located inside the step, the
 body leaves the tree (status 1) and stops there.
 
 **Integration.** The gradient waveform is piecewise linear in time, with knots at the
@@ -91,6 +103,8 @@ _chan_speed = jit_law(laws.poiseuille_channel_speed)
 _faxen_pipe = jit_law(laws.faxen_correction_pipe)
 _faxen_chan = jit_law(laws.faxen_correction_channel)
 _dip_force = jit_law(laws.dipole_force_coeffs)
+_junction_stream = jit_law(laws.junction_stream_2d)
+_segment_stream = jit_law(laws.segment_stream_2d)
 
 #: Default local error target of the within-cycle state (provisional: the convergence study,
 #: ``mrinav bench env --convergence``, has not yet been run at full size).
@@ -113,6 +127,9 @@ CONTACT_BAND = 1e-2
 CONTACT_RTOL = 1e-9
 #: Below ``exp(−ξ²)`` of this ξ a child's scalar weight is 0 (e^-36 ≈ 2e-16).
 XI_CUT = 6.0
+#: Membership margin of the 2-D junction field, in radii (:func:`mrinav.laws.junction_stream_2d`):
+#: a segment's weight falls from 1 at its wall to 0 at (1 + this) radii from its axis.
+JUNCTION_EDGE = 0.25
 #: Below this |z| the φ-functions of the exponential stages are summed as their Taylor series.
 PHI_SERIES = 0.5
 #: Taylor coefficients 1/(j + 3)! of φ3, j = 0 … 12 (Horner from the last).
@@ -174,7 +191,19 @@ def children_scalar_terms(x0, x1):
     return e0 + 0.5 * none, e1 + 0.5 * none
 
 
+def outside_blend(sig, xi2):
+    """The children's share ``σ`` of a parent's blend (3-D) raised to 1 outside the parent's
+    lumen: ``1 − (1 − σ) μ``, ``μ = 1 − S((ξ² − 1)/((1 + e)² − 1))`` (``S`` the clamped
+    quintic smoothstep, ``ξ²`` the squared radial distance over the parent's radius²,
+    ``e`` = :data:`JUNCTION_EDGE`): a side branch's lumen beside the parent's end carries the
+    children's field, not a fraction of it."""
+    k = (1.0 + JUNCTION_EDGE) * (1.0 + JUNCTION_EDGE) - 1.0
+    u = np.minimum(np.maximum((xi2 - 1.0) / k, 0.0), 1.0)
+    return 1.0 - (1.0 - sig) * (1.0 - u * u * u * (u * (6.0 * u - 15.0) + 10.0))
+
+
 _junction_blend = jit_law(junction_blend)
+_outside_blend = jit_law(outside_blend)
 _children_flow = jit_law(children_flow)
 _children_scalar_terms = jit_law(children_scalar_terms)
 
@@ -187,6 +216,13 @@ class JunctionArrays(NamedTuple):
     zone: np.ndarray        #: [S] radius of the junction zone around the end node [m] (0: < 2 children)
     sibling: np.ndarray     #: [S] int64 the other child of the parent (−1: none)
     leaf: np.ndarray        #: [S] bool: no children (open outlet)
+    flux: np.ndarray        #: [S, 2] flow of each segment for the plane stream function: column 0 a pipe's
+                            #: Q = πR²v̄ [m³/s], column 1 a channel's Q per unit depth 2Rv̄ [m²/s]
+    base: np.ndarray        #: [S, 2] the stream function on each segment's right-hand wall (2-D; as ``flux``)
+    left: np.ndarray        #: [S] int64 the child on the left of the flow (2-D; −1: no children)
+    band: np.ndarray        #: [S] half width of the divider transition of the end junction [m] (2-D)
+    plain: np.ndarray       #: [S] axial coordinate [m] from which the start junction's field is the
+                            #: segment's own Poiseuille flow (2-D; 0 at the root)
 
 
 class Integrator(NamedTuple):
@@ -261,8 +297,94 @@ def junction_arrays(tree) -> JunctionArrays:
                 else:
                     hi = mid
             zone[p] = hi + radii[p]
+    flux = np.zeros((nseg, 2))
+    base = np.zeros((nseg, 2))
+    left = -np.ones(nseg, dtype=np.int64)
+    band = np.zeros(nseg)
+    plain = np.zeros(nseg)
+    if dim == 2:
+        flux[:, 0] = math.pi * radii**2 * tree.vmean
+        flux[:, 1] = 2.0 * radii * tree.vmean
+        order = [int(np.flatnonzero(parent < 0)[0])]
+        while order:                                   # bases from the root down
+            p = order.pop()
+            c0, c1 = children[p]
+            if c0 < 0:
+                continue
+            if c1 < 0:
+                left[p] = c0
+                base[c0] = base[p]
+                band[p] = radii[p]
+                order.append(int(c0))
+                continue
+            mp = np.array([-dirs[p, 1], dirs[p, 0]])
+            lc, rc = (c0, c1) if div_n[p] @ mp > 0.0 else (c1, c0)
+            left[p] = lc
+            base[rc] = base[p]
+            base[lc] = base[p] + flux[rc]
+            off = div_c[p] if lc == c0 else -div_c[p]
+            band[p] = 0.5 * (radii[p] - abs(off))
+            order += [int(c0), int(c1)]
+        junc = JunctionArrays(ends=np.ascontiguousarray(ends), blend=blend, zone=zone, sibling=sibling,
+                              leaf=np.ascontiguousarray(leaf), flux=flux, base=base, left=left, band=band,
+                              plain=plain)
+        for c in range(nseg):
+            p = parent[c]
+            if p >= 0:
+                plain[c] = _plain_from(tree, junc, p, c)
     return JunctionArrays(ends=np.ascontiguousarray(ends), blend=blend, zone=zone, sibling=sibling,
-                          leaf=np.ascontiguousarray(leaf))
+                          leaf=np.ascontiguousarray(leaf), flux=flux, base=base, left=left, band=band, plain=plain)
+
+
+def junction_stream_args(tree, junc: JunctionArrays, p: int, pipe: bool) -> tuple:
+    """The arguments after the point of :func:`mrinav.laws.junction_stream_2d` for the junction
+    at the end of segment ``p`` of a 2-D tree (``pipe``: the pipe's mid-plane, else a channel).
+
+    The flow near that junction is ``h u = ∇ψ × e_z`` with ``(ψ, ψ_x, ψ_y, h, w_p, w_l, w_r) =
+    laws.junction_stream_2d(x − J_x, y − J_y, *junction_stream_args(tree, junc, p, pipe))``,
+    ``J = junc.ends[p]``: ``u = (ψ_y, −ψ_x) / h`` [m/s] at unit pulse factor. The law is
+    backend-generic (NumPy, numba scalars, casadi symbols), so a prediction model can call it
+    on its own state. A junction with one child passes that child as both children.
+    """
+    col = 0 if pipe else 1
+    c0, c1 = tree.children[p]
+    lc = int(junc.left[p])
+    rc = int(c1 if lc == c0 else c0) if c1 >= 0 else lc
+    nrm = tree.div_n[p] if lc == c0 else -tree.div_n[p]
+    off = tree.div_c[p] if lc == c0 else -tree.div_c[p]
+    if c1 < 0:
+        nrm, off = np.array([-tree.dirs[p, 1], tree.dirs[p, 0]]), 0.0
+    d, dl, dr = tree.dirs[p], tree.dirs[lc], tree.dirs[rc]
+    qr = junc.flux[rc, col] if c1 >= 0 else junc.flux[lc, col]
+    return (float(d[0]), float(d[1]), float(tree.radii[p]), float(junc.flux[p, col]), float(junc.base[p, col]),
+            float(dl[0]), float(dl[1]), float(tree.radii[lc]), float(junc.flux[lc, col]), float(junc.base[lc, col]),
+            float(dr[0]), float(dr[1]), float(tree.radii[rc]), float(qr), float(junc.base[rc, col]),
+            float(nrm[0]), float(nrm[1]), float(off), float(junc.band[p]), float(junc.blend[p]), JUNCTION_EDGE,
+            1.0 if pipe else 0.0)
+
+
+def _plain_from(tree, junc: JunctionArrays, p: int, c: int) -> float:
+    """The axial coordinate of child ``c`` beyond which the field of its start junction is
+    exactly the child's own Poiseuille flow over its whole cross-section (a scan in steps of
+    R_c/20, the last cross-section where it is not, plus a step)."""
+    rc, J = tree.radii[c], junc.ends[p]
+    eta = np.linspace(-1.0, 1.0, 41)
+    m = np.array([-tree.dirs[c, 1], tree.dirs[c, 0]])
+    step = rc / 20.0
+    last = -step
+    for s in np.arange(0.0, tree.lens[c] + step, step):
+        pts = J + s * tree.dirs[c] + (eta * rc)[:, None] * m[None, :]
+        ok = True
+        for pipe in (True, False):
+            args = junction_stream_args(tree, junc, p, pipe)
+            _, _, _, _, wp, wl, wr = laws.junction_stream_2d(pts[:, 0] - J[0], pts[:, 1] - J[1], *args)
+            mine = wl if c == junc.left[p] else wr
+            if tree.children[p, 1] < 0:
+                mine = wl + wr
+            ok = ok and bool(np.all(mine == 1.0) and np.all(wp == 0.0))
+        if not ok:
+            last = s
+    return float(min(last + step, tree.lens[c]))
 
 
 def check_tree(tree, junc: JunctionArrays) -> None:
@@ -272,7 +394,7 @@ def check_tree(tree, junc: JunctionArrays) -> None:
 
     for k in range(tree.lens.shape[0]):
         p = tree.parent[k]
-        need = junc.blend[k] + (max(junc.blend[p], junc.zone[p]) if p >= 0 else 0.0)
+        need = junc.blend[k] + (max(junc.blend[p], junc.zone[p], junc.plain[k]) if p >= 0 else 0.0)
         if tree.lens[k] <= need:
             raise ConfigError(f"tree: segment {k} is {tree.lens[k]:.3g} m long; the v1 junction model needs > "
                               f"{need:.3g} m (blend and junction zone at its ends)")
@@ -348,9 +470,69 @@ def _children_field(w, m, i, p, tree, pipe, u, f, wseg, wval, nw, scale):
 
 
 @njit_kernel_inline
+def _junction_u(w, m, i, p, tree, junc, pipe, u, wseg, wval, nw):
+    """The plane junction field at the end of segment ``p`` (:func:`junction_stream_args`,
+    :func:`mrinav.laws.junction_stream_2d`) at ``w[m, i]`` into ``u [2]``; the segment
+    weights of the scalars appended after ``nw`` (returns their number)."""
+    dirs, radii, children, div_n, div_c = tree.dirs, tree.radii, tree.children, tree.div_n, tree.div_c
+    col = 0 if pipe else 1
+    c0, c1 = children[p, 0], children[p, 1]
+    lc = junc.left[p]
+    if c1 < 0:
+        rc = lc
+        nx, ny, off = -dirs[p, 1], dirs[p, 0], 0.0
+        qr = junc.flux[lc, col]
+    else:
+        rc = c1 if lc == c0 else c0
+        sg = 1.0 if lc == c0 else -1.0
+        nx, ny, off = sg * div_n[p, 0], sg * div_n[p, 1], sg * div_c[p]
+        qr = junc.flux[rc, col]
+    psi, gx, gy, h, wp, wl, wr = _junction_stream(
+        w[m, i, 0] - junc.ends[p, 0], w[m, i, 1] - junc.ends[p, 1], dirs[p, 0], dirs[p, 1], radii[p],
+        junc.flux[p, col], junc.base[p, col], dirs[lc, 0], dirs[lc, 1], radii[lc], junc.flux[lc, col],
+        junc.base[lc, col], dirs[rc, 0], dirs[rc, 1], radii[rc], qr, junc.base[rc, col], nx, ny, off, junc.band[p],
+        junc.blend[p], JUNCTION_EDGE, 1.0 if pipe else 0.0)
+    if h > 0.0:
+        u[0], u[1] = gy / h, -gx / h
+    else:
+        u[0], u[1] = 0.0, 0.0
+    nw = _add_weight(p, wp, wseg, wval, nw)
+    if c1 < 0:
+        return _add_weight(lc, wl + wr, wseg, wval, nw)
+    nw = _add_weight(lc, wl, wseg, wval, nw)
+    return _add_weight(rc, wr, wseg, wval, nw)
+
+
+@njit_kernel_inline
 def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
+    """The flow field (unit pulse factor) at ``w[m, i]`` for a body in segment ``lab``: writes
+    ``u [dim]`` [m/s] and the segment weights of the scalars; returns their number. In the
+    plane, the junction stream function (:func:`_junction_u`) near a junction and the
+    segment's Poiseuille flow elsewhere; in 3-D, the blended Poiseuille fields (:func:`_field_blend`)."""
+    if w.shape[2] != 2:
+        return _field_blend(w, m, i, lab, tree, junc, pipe, u, wseg, wval)
+    s, _r = _proj(w, m, i, lab, tree.starts, tree.dirs)
+    if not junc.leaf[lab] and s > tree.lens[lab] - junc.blend[lab]:
+        return _junction_u(w, m, i, lab, tree, junc, pipe, u, wseg, wval, 0)
+    p = tree.parent[lab]
+    if p >= 0 and s < junc.plain[lab]:
+        return _junction_u(w, m, i, p, tree, junc, pipe, u, wseg, wval, 0)
+    psi, gx, gy, h = _segment_stream(w[m, i, 0] - tree.starts[lab, 0], w[m, i, 1] - tree.starts[lab, 1],
+                                     tree.dirs[lab, 0], tree.dirs[lab, 1], tree.radii[lab],
+                                     junc.flux[lab, 0 if pipe else 1], 0.0, 1.0 if pipe else 0.0)
+    if h > 0.0:
+        u[0], u[1] = gy / h, -gx / h
+    else:
+        u[0], u[1] = 0.0, 0.0
+    wseg[0] = lab
+    wval[0] = 1.0
+    return 1
+
+
+@njit_kernel_inline
+def _field_blend(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
     """Blended Poiseuille field (unit pulse factor) at ``w[m, i]`` for a body in segment
-    ``lab``: writes ``u [dim]`` [m/s] and the segment weights of the scalars; returns their number."""
+    ``lab`` (3-D): writes ``u [dim]`` [m/s] and the segment weights of the scalars; returns their number."""
     starts, dirs, lens, radii, vmean, parent = tree.starts, tree.dirs, tree.lens, tree.radii, tree.vmean, tree.parent
     blend, leaf = junc.blend, junc.leaf
     dim = w.shape[2]
@@ -372,7 +554,7 @@ def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
             nw = _add_weight(lab, keep, wseg, wval, nw)
         else:
             sp, r2p = _proj(w, m, i, p, starts, dirs)
-            sig_p = _junction_blend(sp, lens[p], blend[p])
+            sig_p = _outside_blend(_junction_blend(sp, lens[p], blend[p]), r2p / (radii[p] * radii[p]))
             if sig_p < 1.0:
                 pp = _prof(r2p / (radii[p] * radii[p]), pipe) * vmean[p]
                 for k in range(dim):
@@ -611,40 +793,70 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
 
 
 @njit_kernel_inline
+def _child_at(w, m, i, p, tree, junc):
+    """The child of ``p`` that ``w[m, i]`` belongs to once out of ``p``'s cylinder: the one
+    whose cylinder (``s ≥ 0``, ``r < R``) alone contains it, else the divider side."""
+    c0, c1 = tree.children[p, 0], tree.children[p, 1]
+    if c1 < 0:
+        return c0
+    s0, r20 = _proj(w, m, i, c0, tree.starts, tree.dirs)
+    s1, r21 = _proj(w, m, i, c1, tree.starts, tree.dirs)
+    in0 = s0 >= 0.0 and r20 < tree.radii[c0] * tree.radii[c0]
+    in1 = s1 >= 0.0 and r21 < tree.radii[c1] * tree.radii[c1]
+    if in0 and not in1:
+        return c0
+    if in1 and not in0:
+        return c1
+    side = 0.0
+    for k in range(w.shape[2]):
+        side += (w[m, i, k] - junc.ends[p, k]) * tree.div_n[p, k]
+    return c0 if side > tree.div_c[p] else c1
+
+
+@njit_kernel_inline
+def _in_child(w, m, i, p, tree):
+    """Whether ``w[m, i]`` is inside the cylinder (``s ≥ 0``, ``r < R``) of a child of ``p``."""
+    for q in range(2):
+        c = tree.children[p, q]
+        if c >= 0:
+            s, r2 = _proj(w, m, i, c, tree.starts, tree.dirs)
+            if s >= 0.0 and r2 < tree.radii[c] * tree.radii[c]:
+                return True
+    return False
+
+
+@njit_kernel_inline
 def _relabel(w, m, i, lab, tree, junc):
-    """The segment of ``w[m, i]`` starting from ``lab`` (crossing end planes, and the
-    divider side inside a junction zone)."""
-    starts, dirs, lens, parent, children = tree.starts, tree.dirs, tree.lens, tree.parent, tree.children
-    div_n, div_c, ends, zone, leaf = tree.div_n, tree.div_c, junc.ends, junc.zone, junc.leaf
+    """The segment of ``w[m, i]`` starting from ``lab``: a body is in a segment with
+    children while it is inside that segment's cylinder before its end plane; it passes to
+    a child across the end plane or, out of the cylinder's side, into a child's cylinder
+    (a side branch), to the child whose cylinder alone contains it (the divider side where
+    both or neither do), re-decided inside the junction zone."""
+    starts, dirs, lens, radii, parent, children = tree.starts, tree.dirs, tree.lens, tree.radii, tree.parent, \
+        tree.children
+    ends, zone, leaf = junc.ends, junc.zone, junc.leaf
     dim = w.shape[2]
     for _ in range(8):
         p = parent[lab]
         if p >= 0:
-            sp, _r = _proj(w, m, i, p, starts, dirs)
-            if sp < lens[p]:
+            sp, r2p = _proj(w, m, i, p, starts, dirs)
+            if sp < lens[p] and r2p < radii[p] * radii[p]:
                 lab = p
                 continue
             if children[p, 1] >= 0:
-                d2, side = 0.0, 0.0
+                d2 = 0.0
                 for k in range(dim):
                     d = w[m, i, k] - ends[p, k]
                     d2 += d * d
-                    side += d * div_n[p, k]
                 if math.sqrt(d2) < zone[p]:
-                    new = children[p, 0] if side > div_c[p] else children[p, 1]
+                    new = _child_at(w, m, i, p, tree, junc)
                     if new != lab:
                         lab = new
                         continue
         if not leaf[lab]:
-            s, _r = _proj(w, m, i, lab, starts, dirs)
-            if s >= lens[lab]:
-                if children[lab, 1] < 0:
-                    lab = children[lab, 0]
-                else:
-                    side = 0.0
-                    for k in range(dim):
-                        side += (w[m, i, k] - ends[lab, k]) * div_n[lab, k]
-                    lab = children[lab, 0] if side > div_c[lab] else children[lab, 1]
+            s, r2 = _proj(w, m, i, lab, starts, dirs)
+            if s >= lens[lab] or (r2 >= radii[lab] * radii[lab] and _in_child(w, m, i, lab, tree)):
+                lab = _child_at(w, m, i, lab, tree, junc)
                 continue
         break
     return lab
@@ -665,11 +877,11 @@ def _hermite(w, i, th, h, dim, out_row, end_row):
 def _free_travel(w, m, i, lab, tree, junc):
     """Axial distance [m] of ``w[m, i]`` from the ends of segment ``lab``'s interior, the part
     away from its junctions (0 inside a blend or a junction zone): the interior reaches from
-    ``max(ℓ_p, zone_p)`` after its start (0 at the root) to ``max(ℓ, zone)`` before its end
+    ``max(ℓ_p, zone_p, plain)`` after its start (0 at the root) to ``max(ℓ, zone)`` before its end
     (its outlet for a leaf)."""
     p = tree.parent[lab]
     s, _r = _proj(w, m, i, lab, tree.starts, tree.dirs)
-    lo = max(junc.blend[p], junc.zone[p]) if p >= 0 else 0.0
+    lo = max(junc.blend[p], junc.zone[p], junc.plain[lab]) if p >= 0 else 0.0
     hi = tree.lens[lab] - (0.0 if junc.leaf[lab] else max(junc.blend[lab], junc.zone[lab]))
     return max(0.0, min(s - lo, hi - s))
 
@@ -1298,9 +1510,38 @@ class _Ref:
         weights += [(c0, f * e0 / (e0 + e1)), (c1, f * e1 / (e0 + e1))]
         return u
 
-    def field(self, x, lab):
-        """Blended Poiseuille field at ``x`` (unit pulse factor) and the scalar weights."""
+    def junction_u(self, x, p):
+        """The plane junction field at the end of ``p`` (:func:`junction_stream_args`) and the
+        scalar weights."""
         t, jn = self.tree, self.junc
+        args = junction_stream_args(t, jn, p, bool(self.phys.pipe))
+        _, gx, gy, h, wp, wl, wr = laws.junction_stream_2d(x[0] - jn.ends[p, 0], x[1] - jn.ends[p, 1], *args)
+        u = np.array([gy / h, -gx / h]) if h > 0.0 else np.zeros(2)
+        lc = int(jn.left[p])
+        if t.children[p, 1] < 0:
+            weights = [(p, wp), (lc, wl + wr)]
+        else:
+            rc = int(t.children[p, 1] if lc == t.children[p, 0] else t.children[p, 0])
+            weights = [(p, wp), (lc, wl), (rc, wr)]
+        return u, [(j, wt) for j, wt in weights if wt > 0.0]
+
+    def field(self, x, lab):
+        """The flow field at ``x`` (unit pulse factor) and the scalar weights: in the plane, the
+        junction stream function near a junction, else the segment's Poiseuille flow; in
+        3-D, the blended Poiseuille fields."""
+        t, jn = self.tree, self.junc
+        if x.shape[0] == 2:
+            s = self.proj(x, lab)[0]
+            if not jn.leaf[lab] and s > t.lens[lab] - jn.blend[lab]:
+                return self.junction_u(x, lab)
+            p = t.parent[lab]
+            if p >= 0 and s < jn.plain[lab]:
+                return self.junction_u(x, p)
+            _, gx, gy, h = laws.segment_stream_2d(x[0] - t.starts[lab, 0], x[1] - t.starts[lab, 1], t.dirs[lab, 0],
+                                                  t.dirs[lab, 1], t.radii[lab],
+                                                  jn.flux[lab, 0 if self.phys.pipe else 1], 0.0,
+                                                  1.0 if self.phys.pipe else 0.0)
+            return (np.array([gy / h, -gx / h]) if h > 0.0 else np.zeros(2)), [(lab, 1.0)]
         weights: list = []
         u = np.zeros_like(x)
         p = t.parent[lab]
@@ -1313,7 +1554,7 @@ class _Ref:
                 weights.append((lab, keep))
             else:
                 sp, r2p = self.proj(x, p)
-                sig_p = float(junction_blend(sp, t.lens[p], jn.blend[p]))
+                sig_p = float(outside_blend(float(junction_blend(sp, t.lens[p], jn.blend[p])), r2p / t.radii[p] ** 2))
                 if sig_p < 1.0:
                     u = u + keep * (1 - sig_p) * self.prof(r2p / t.radii[p] ** 2) * t.vmean[p] * t.dirs[p]
                     weights.append((p, keep * (1 - sig_p)))
@@ -1357,26 +1598,44 @@ class _Ref:
                     best, normal = phi, (d / dn if dn > 0 else np.zeros_like(x))
         return best, normal
 
+    def child_at(self, x, p):
+        """The child of ``p`` that ``x`` belongs to out of ``p``'s cylinder: the one whose
+        cylinder alone contains it, else the divider side."""
+        t, jn = self.tree, self.junc
+        c0, c1 = t.children[p]
+        if c1 < 0:
+            return int(c0)
+        inside = []
+        for c in (c0, c1):
+            s, r2 = self.proj(x, c)
+            inside.append(s >= 0.0 and r2 < t.radii[c] ** 2)
+        if inside[0] != inside[1]:
+            return int(c0 if inside[0] else c1)
+        return int(c0 if (x - jn.ends[p]) @ t.div_n[p] > t.div_c[p] else c1)
+
     def relabel(self, x, lab):
+        """The segment of ``x`` from ``lab``: in a bifurcating segment while inside its
+        cylinder before its end plane; out of it, in :meth:`child_at` (re-decided in the zone)."""
         t, jn = self.tree, self.junc
         for _ in range(8):
             p = t.parent[lab]
             if p >= 0:
-                if self.proj(x, p)[0] < t.lens[p]:
+                sp, r2p = self.proj(x, p)
+                if sp < t.lens[p] and r2p < t.radii[p] ** 2:
                     lab = p
                     continue
                 if t.children[p, 1] >= 0 and np.linalg.norm(x - jn.ends[p]) < jn.zone[p]:
-                    new = t.children[p, 0] if (x - jn.ends[p]) @ t.div_n[p] > t.div_c[p] else t.children[p, 1]
+                    new = self.child_at(x, p)
                     if new != lab:
                         lab = new
                         continue
-            if not jn.leaf[lab] and self.proj(x, lab)[0] >= t.lens[lab]:
-                if t.children[lab, 1] < 0:
-                    lab = t.children[lab, 0]
-                else:
-                    side = (x - jn.ends[lab]) @ t.div_n[lab]
-                    lab = t.children[lab, 0] if side > t.div_c[lab] else t.children[lab, 1]
-                continue
+            if not jn.leaf[lab]:
+                s, r2 = self.proj(x, lab)
+                in_child = any(self.proj(x, c)[0] >= 0.0 and self.proj(x, c)[1] < t.radii[c] ** 2
+                               for c in t.children[lab] if c >= 0)
+                if s >= t.lens[lab] or (r2 >= t.radii[lab] ** 2 and in_child):
+                    lab = self.child_at(x, lab)
+                    continue
             break
         return int(lab)
 
@@ -1476,7 +1735,7 @@ class _Ref:
         t, jn = self.tree, self.junc
         p = t.parent[lab]
         s = self.proj(x, lab)[0]
-        lo = max(jn.blend[p], jn.zone[p]) if p >= 0 else 0.0
+        lo = max(jn.blend[p], jn.zone[p], jn.plain[lab]) if p >= 0 else 0.0
         hi = t.lens[lab] - (0.0 if jn.leaf[lab] else max(jn.blend[lab], jn.zone[lab]))
         return max(0.0, min(s - lo, hi - s))
 
