@@ -6,8 +6,9 @@ groups in parallel processes before pytest-xdist's workers start, so that each c
 is compiled once instead of once per worker (with an empty cache, as in CI, the workers
 otherwise compile the same kernels side by side: most of a fresh run's time).
 
-The groups are balanced by the first-compile times of the kernels they build (measured with
-a compile recorder over the suite; see docs/environments.md, First-run times). A kernel left
+The groups follow the first-compile times of the kernels they build (measured with a
+compile recorder over the suite and in CI's warm-up lines): the v1 entries share one costly
+motion kernel and stay in one process. A kernel left
 out only costs what it did before: the worker that needs it compiles it.
 """
 
@@ -54,15 +55,17 @@ def _vector(env_id, parallel, **kw):
 
 #: group → list of (label, thunk); two groups for the suite's two workers
 GROUPS: dict[str, list] = {
+    # the v1 entries in one process: they share the v1 motion kernel (advance_kernel_v1), which
+    # numba compiles once per process and links into each caller
     "a": [
         ("v1 single step", lambda: _single("mrinav/Navigate-v1")),
-        ("v0 single step", lambda: _single("mrinav/Navigate-v0")),
+        ("v1 parallel driver", lambda: _vector("mrinav/Navigate-v1", True)),
+        ("v1 sized step", lambda: _single("mrinav/Navigate-tree_estimation-v1")),
     ],
     "b": [
-        ("v1 parallel driver", lambda: _vector("mrinav/Navigate-v1", True)),
+        ("v0 single step", lambda: _single("mrinav/Navigate-v0")),
         ("v0 parallel driver", lambda: _vector("mrinav/Navigate-v0", True)),
         ("swarm step", lambda: _single("mrinav/Navigate-swarm_injection-v0")),
-        ("v1 sized step", lambda: _single("mrinav/Navigate-tree_estimation-v1")),
         ("aggregation loop", lambda: _single("mrinav/Aggregate-size-v0")),
     ],
 }
