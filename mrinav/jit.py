@@ -231,7 +231,7 @@ AGGREGATE_COMPILE_SECONDS = 10
 COMPILE_SECONDS: dict[str, tuple[int, str]] = {
     "navigate_reset": (60, "the navigation kernels"),
     "navigate_step_swarm": (80, "the swarm step (Navigate-swarm_injection-v0)"),
-    "navigate_step_v1": (100, "the v1 motion kernels (Navigate-*-v1)"),
+    "navigate_step_v1": (300, "the v1 motion kernels (Navigate-*-v1)"),
 }
 
 _ANNOUNCED: set[str] = set()
