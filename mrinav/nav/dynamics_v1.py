@@ -1986,17 +1986,8 @@ class _Ref:
         return X, V, h
 
 
-def _phis_ref(z):
-    """``(φ1, φ2, φ3)(z)``, ``z ≤ 0`` (the kernel's :func:`_phis`)."""
-    if z > -PHI_SERIES:
-        p3 = _PHI3_TAYLOR[12]
-        for j in range(11, -1, -1):
-            p3 = p3 * z + _PHI3_TAYLOR[j]
-        p2 = 0.5 + z * p3
-        return 1.0 + z * p2, p2, p3
-    p1 = math.expm1(z) / z
-    p2 = (p1 - 1.0) / z
-    return p1, p2, (p2 - 0.5) / z
+#: ``(φ1, φ2, φ3)(z)``, ``z ≤ 0``: the kernel's :func:`_phis` run as plain Python
+_phis_ref = getattr(_phis, "py_func", _phis)
 
 
 def _pulse_factor_ref(t, phys):
