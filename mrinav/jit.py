@@ -121,8 +121,37 @@ def dual(func=None, *, fastmath=False, min_items: int = PARALLEL_MIN_ITEMS):
 # Navigation core
 # ---------------------------------------------------------------------------------------
 
-#: Navigation kernels: cache to disk, numba's default options otherwise.
-njit = numba.njit(cache=True)
+def one_build(dispatcher):
+    """Make compiled callers of numba ``dispatcher`` call its build for the plain types of
+    their arguments.
+
+    numba types a constant argument in compiled code as a literal (``Literal[int](0)``,
+    ``Literal[bool](True)``) and compiles the callee once per distinct literal: a kernel
+    called as ``f(..., 0, 0)``, ``f(..., 1, 3)`` and ``f(..., 1, 2)`` is built three times, and
+    every kernel it calls with such a value again (the v1 step's first compile was 258 s
+    instead of ~70 s). Here a call's argument types lose their literal values before the
+    callee is compiled or chosen; the callee's code is unchanged (it never branches on a
+    literal), so results are unchanged. Returns ``dispatcher``.
+    """
+    get = dispatcher.get_call_template
+
+    def get_call_template(args, kws):
+        return get(tuple(numba.types.unliteral(a) for a in args),
+                   {k: numba.types.unliteral(v) for k, v in kws.items()})
+
+    dispatcher.get_call_template = get_call_template
+    dispatcher.one_build = True
+    return dispatcher
+
+
+def _one_build(decorator):
+    """``decorator`` (a ``numba.njit(...)`` decorator) followed by :func:`one_build`."""
+    return lambda func: one_build(decorator(func))
+
+
+#: Navigation kernels: cache to disk, numba's default options otherwise (one build per
+#: plain signature: :func:`one_build`).
+njit = _one_build(numba.njit(cache=True))
 #: For the hot kernels of a step (and their helpers), which allocate nothing: compiled
 #: without numba's reference-counting runtime (NRT). With it, every array argument of a
 #: compiled call and every view (``pos[b]``) costs an atomic increment and decrement of a
@@ -140,7 +169,8 @@ def _kernel_decorator(**options):
         known = hasattr(CPUTargetOptions, "_nrt")
     except ImportError:
         known = False
-    return numba.njit(cache=True, _nrt=False, **options) if known else numba.njit(cache=True, **options)
+    dec = numba.njit(cache=True, _nrt=False, **options) if known else numba.njit(cache=True, **options)
+    return dec if options.get("inline") == "always" else _one_build(dec)
 
 
 njit_kernel = _kernel_decorator()
@@ -215,7 +245,7 @@ def jit_law(fn):
     return out
 
 #: Parallel variant of the navigation batch driver (``prange`` over environments).
-pjit_nav = numba.njit(cache=True, parallel=True)
+pjit_nav = _one_build(numba.njit(cache=True, parallel=True))
 
 
 #: Kernels whose first compile (empty numba cache) takes more than a few seconds: name →
@@ -231,7 +261,7 @@ AGGREGATE_COMPILE_SECONDS = 10
 COMPILE_SECONDS: dict[str, tuple[int, str]] = {
     "navigate_reset": (60, "the navigation kernels"),
     "navigate_step_swarm": (80, "the swarm step (Navigate-swarm_injection-v0)"),
-    "navigate_step_v1": (300, "the v1 motion kernels (Navigate-*-v1)"),
+    "navigate_step_v1": (100, "the v1 motion kernels (Navigate-*-v1)"),
 }
 
 _ANNOUNCED: set[str] = set()

@@ -116,5 +116,5 @@ def test_the_v1_ids_announce_their_first_compile(monkeypatch, capsys):
     env.step(np.zeros(env.action_space.shape, np.float32))
     env.close()
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mrinav: compiling")]
-    assert "mrinav: compiling the v1 motion kernels (Navigate-*-v1) (first use, ~300 s; cached on disk afterwards)" \
+    assert "mrinav: compiling the v1 motion kernels (Navigate-*-v1) (first use, ~100 s; cached on disk afterwards)" \
         in lines

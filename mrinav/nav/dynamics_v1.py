@@ -512,11 +512,15 @@ def _field(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
     if w.shape[2] != 2:
         return _field_blend(w, m, i, lab, tree, junc, pipe, u, wseg, wval)
     s, _r = _proj(w, m, i, lab, tree.starts, tree.dirs)
+    # the junction whose field holds the point: at lab's end, or at its parent's (one call
+    # site of the inlined junction field: each site costs numba a compile of its body)
+    jp = -1
     if not junc.leaf[lab] and s > tree.lens[lab] - junc.blend[lab]:
-        return _junction_u(w, m, i, lab, tree, junc, pipe, u, wseg, wval, 0)
-    p = tree.parent[lab]
-    if p >= 0 and s < junc.plain[lab]:
-        return _junction_u(w, m, i, p, tree, junc, pipe, u, wseg, wval, 0)
+        jp = lab
+    elif tree.parent[lab] >= 0 and s < junc.plain[lab]:
+        jp = tree.parent[lab]
+    if jp >= 0:
+        return _junction_u(w, m, i, jp, tree, junc, pipe, u, wseg, wval, 0)
     psi, gx, gy, h = _segment_stream(w[m, i, 0] - tree.starts[lab, 0], w[m, i, 1] - tree.starts[lab, 1],
                                      tree.dirs[lab, 0], tree.dirs[lab, 1], tree.radii[lab],
                                      junc.flux[lab, 0 if pipe else 1], 0.0, 1.0 if pipe else 0.0)
@@ -539,6 +543,7 @@ def _field_blend(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
     for k in range(dim):
         u[k] = 0.0
     nw = 0
+    cp, fp = -1, 0.0
     # the field entering lab: the parent's junction blend (or lab's own Poiseuille field)
     p = parent[lab]
     sk, r2k = _proj(w, m, i, lab, starts, dirs)
@@ -561,9 +566,14 @@ def _field_blend(w, m, i, lab, tree, junc, pipe, u, wseg, wval):
                     u[k] += keep * (1.0 - sig_p) * pp * dirs[p, k]
                 nw = _add_weight(p, keep * (1.0 - sig_p), wseg, wval, nw)
             if sig_p > 0.0:
-                nw = _children_field(w, m, i, p, tree, pipe, u, keep * sig_p, wseg, wval, nw, keep * sig_p)
-    if sig_k > 0.0:
-        nw = _children_field(w, m, i, lab, tree, pipe, u, sig_k, wseg, wval, nw, sig_k)
+                cp, fp = p, keep * sig_p
+    # the children's fields: of the parent's blend (cp = p), then of lab's own (cp = lab); one
+    # call site of the inlined children's field
+    for q in range(2):
+        if q == 1:
+            cp, fp = (lab, sig_k) if sig_k > 0.0 else (-1, 0.0)
+        if cp >= 0:
+            nw = _children_field(w, m, i, cp, tree, pipe, u, fp, wseg, wval, nw, fp)
     return nw
 
 
@@ -728,12 +738,41 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
         contact = w[16, i, 0] > 0.0      # in contact at the step's start: the wall constrains the whole step
         if contact:
             _wall(w, mx, i, lab, a, tree, junc, nrm)
+        # the drag at the relative speed: inertial, at the body's own; overdamped, at the
+        # drift's, found by fixed-point iteration (one call site of the inlined drag)
+        fn = 0.0
         if phys.inertial:
             rel2 = 0.0
             for k in range(dim):
                 d = w[mv, i, k] - u[k]
                 rel2 += d * d
-            c = _drag(math.sqrt(rel2), i, a, wseg, wval, nw, tree, phys, wtab)
+            sp = math.sqrt(rel2)
+            iterations = 1
+        else:
+            fm = 0.0
+            for k in range(dim):
+                fm += w[14, i, k] * mdir[k]
+            fn2 = 0.0
+            for k in range(dim):
+                if k_par == k_perp:
+                    w[15, i, k] = w[14, i, k] / k_par
+                else:
+                    w[15, i, k] = fm * mdir[k] / k_par + (w[14, i, k] - fm * mdir[k]) / k_perp
+                fn2 += w[15, i, k] * w[15, i, k]
+            fn = math.sqrt(fn2)
+            sp = fn / _stokes(1.0, a, phys.viscosity)
+            iterations = RE_ITERATIONS
+        c = 0.0
+        for _ in range(iterations):
+            c = _drag(sp, i, a, wseg, wval, nw, tree, phys, wtab)
+            if phys.inertial:
+                break
+            new = fn / c
+            done = abs(new - sp) <= RE_RTOL * new
+            sp = new
+            if done:
+                break
+        if phys.inertial:
             mass = bodies.effective_mass[i]
             if store_rates:
                 w[19, i, 0] = c * k_perp / mass
@@ -760,24 +799,6 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                     for k in range(dim):
                         w[mkv, i, k] -= an * nrm[k]
         else:
-            fm = 0.0
-            for k in range(dim):
-                fm += w[14, i, k] * mdir[k]
-            fn2 = 0.0
-            for k in range(dim):
-                if k_par == k_perp:
-                    w[15, i, k] = w[14, i, k] / k_par
-                else:
-                    w[15, i, k] = fm * mdir[k] / k_par + (w[14, i, k] - fm * mdir[k]) / k_perp
-                fn2 += w[15, i, k] * w[15, i, k]
-            fn = math.sqrt(fn2)
-            sp = fn / _stokes(1.0, a, phys.viscosity)
-            for _ in range(RE_ITERATIONS):
-                new = fn / _drag(sp, i, a, wseg, wval, nw, tree, phys, wtab)
-                done = abs(new - sp) <= RE_RTOL * new
-                sp = new
-                if done:
-                    break
             scale = sp / fn if fn > 0.0 else 0.0
             vn = 0.0
             for k in range(dim):
@@ -1032,9 +1053,26 @@ def _remainder(w, rk, rs, i, mdir):
 
 
 @njit_kernel
-def _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
-                u, nrm, wseg, wval, q_first, q_last, kn):
-    """Stages ``q_first … q_last`` of an exponential Runge–Kutta step of size ``hh`` from
+def _etd_start(w, seg, status, b, t, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm,
+               wseg, wval):
+    """Stage 0 of :func:`_stages_etd`'s step from ``t``: ``f(y0)`` into rows 4/8, the drag's
+    relaxation rates into row 19, the remainder ``N1`` into rows 7/11. (Its own kernel, as
+    stages 1–3 are: each compiled once, with one copy of the inlined right-hand side.)"""
+    nb, dim = w.shape[1], w.shape[2]
+    for k in range(dim):
+        g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, t - tprop)
+    _rhs(t, w, 0, 1, 4, 8, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg, wval, True)
+    for i in range(nb):
+        for k in range(dim):
+            w[7, i, k] = w[4, i, k]
+            w[11, i, k] = w[8, i, k]
+        _remainder(w, 7, 0, i, mdir)
+
+
+@njit_kernel
+def _stages_etd(w, seg, status, b, t, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
+                u, nrm, wseg, wval, kn):
+    """Stages 1–3 of an exponential Runge–Kutta step of size ``hh`` from
     ``t`` for the inertial motion: ``y = (x, v)``, ``y' = L y + N(t, y)`` with ``L = [[0, I],
     [0, −A]]``, ``A = c K/m_eff`` the drag's linear relaxation frozen at the step's start
     (rates ``c k_∥/m_eff`` along the field, ``c k_⊥/m_eff`` across it) and ``N = f − L y``
@@ -1044,7 +1082,7 @@ def _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc,
     is constant or linear in time along the step (the relaxation to a terminal velocity
     under a constant or ramped force):
 
-    - stage 0: ``f(y0)`` into rows 4/8, the rates into row 19, ``N1`` into rows 7/11;
+    - stage 0 (:func:`_etd_start`): ``f(y0)`` into rows 4/8, the rates into row 19, ``N1`` into rows 7/11;
     - stage 1: ``Y2 = y0 + h/3 φ1(Z/3) f(y0)`` (rows 2/3), its ``N2`` into rows 5/9;
     - stage 2: ``Y3 = y0 + 2h/3 φ1(2Z/3) f(y0) + 4h/3 φ2(2Z/3) (N2 − N1)``, ``N3`` into rows 6/10;
     - stage 3 (no evaluation): ``y1 = y0 + h φ1(Z) f(y0) + 3h/2 φ2(Z) (N3 − N1)`` into rows
@@ -1060,18 +1098,7 @@ def _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc,
     piecewise linear in time across them."""
     nb, dim = w.shape[1], w.shape[2]
     hinged = kn - t < hh
-    for q in range(q_first, q_last + 1):
-        if q == 0:
-            for k in range(dim):
-                g[k] = pulse_gradient(peak[b, k], ramp[b, k], tp, t - tprop)
-            _rhs(t, w, 0, 1, 4, 8, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg, wval,
-                 True)
-            for i in range(nb):
-                for k in range(dim):
-                    w[7, i, k] = w[4, i, k]
-                    w[11, i, k] = w[8, i, k]
-                _remainder(w, 7, 0, i, mdir)
-            continue
+    for q in range(1, 4):
         hq = hh * (1.0 / 3.0 if q == 1 else (2.0 / 3.0 if q == 2 else 1.0))
         for i in range(nb):
             lp, la = w[19, i, 0], w[19, i, 1]
@@ -1177,8 +1204,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
                 why = 3
         kn = _next_knot(peak, ramp, b, tp, tprop, t, 0.0, math.inf) if soft else math.inf
         if inertial:
-            _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                        mdir, g, u, nrm, wseg, wval, 0, 0, kn)
+            _etd_start(w, seg, status, b, t, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g, u,
+                       nrm, wseg, wval)
         else:
             _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir, g,
                     u, nrm, wseg, wval, band, 0, 0)
@@ -1198,8 +1225,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
         while True:
             err = 0.0
             if inertial:
-                _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                            mdir, g, u, nrm, wseg, wval, 1, 3, kn)
+                _stages_etd(w, seg, status, b, t, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
+                            g, u, nrm, wseg, wval, kn)
                 for i in range(nb):
                     if status[b, i] != 0:
                         continue
@@ -1243,8 +1270,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             # shortened step is built without evaluating its end derivative
             hh = hh * th_ev
             if inertial:
-                _stages_etd(w, seg, status, b, t, t0, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
-                            mdir, g, u, nrm, wseg, wval, 1, 3, kn)
+                _stages_etd(w, seg, status, b, t, hh, tprop, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
+                            g, u, nrm, wseg, wval, kn)
             else:
                 _stages(w, seg, status, b, t, t0, hh, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec,
                         mdir, g, u, nrm, wseg, wval, band, 1, 2)
@@ -1294,11 +1321,11 @@ def _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, step_
             lo, hi = 0.0, 2.0
             for q in range(1, ns + 1):
                 th = q / ns
-                if q == ns:
-                    phi1 = _wall(w, 12, i, lab, a, tree, junc, nrm)
-                else:
+                row = 12        # the step's end, else its interpolant at th
+                if q < ns:
                     _hermite(w, i, th, hh, dim, 15, end_row)
-                    phi1 = _wall(w, 15, i, lab, a, tree, junc, nrm)
+                    row = 15
+                phi1 = _wall(w, row, i, lab, a, tree, junc, nrm)
                 if phi1 > band:
                     hi = th
                     break
@@ -1364,22 +1391,21 @@ def _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm):
         lab = seg[b, i]
         a = bodies.hydrodynamic_radius[i]
         if who == i and what == 2:
-            seg[b, i] = _relabel(w, 0, i, lab, tree, junc)
             status[b, i] = 1
             for k in range(dim):
                 w[1, i, k] = 0.0
-            continue
-        phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
-        if phi > 0.0 or (who == i and what == 1):
-            for k in range(dim):
-                w[0, i, k] -= phi * nrm[k]
-            if phys.inertial:
-                vn = 0.0
+        else:
+            phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
+            if phi > 0.0 or (who == i and what == 1):
                 for k in range(dim):
-                    vn += w[1, i, k] * nrm[k]
-                if vn > 0.0:
+                    w[0, i, k] -= phi * nrm[k]
+                if phys.inertial:
+                    vn = 0.0
                     for k in range(dim):
-                        w[1, i, k] -= vn * nrm[k]
+                        vn += w[1, i, k] * nrm[k]
+                    if vn > 0.0:
+                        for k in range(dim):
+                            w[1, i, k] -= vn * nrm[k]
         seg[b, i] = _relabel(w, 0, i, lab, tree, junc)
 
 
@@ -1423,23 +1449,24 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
         t0 = time[b]
         h = t_track
         tprop = t0 + t_track
-        if phys.inertial and _soft_pulses(peak, ramp, b, tp):
+        soft = phys.inertial and _soft_pulses(peak, ramp, b, tp)
+        if soft:
             # inertial, the gradient continuous in time: the whole cycle is one piece, its
             # knots hinges inside the steps (:func:`_stages_etd`)
             _integrate_piece(w, seg, status, b, t0, t0 + tr, -1.0, tp, peak, ramp, tree, junc, bodies, phys, wtab,
-                             gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, True)
+                             gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft)
             nk = 0
         else:
             h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies,
                                  phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop,
-                                 False)
+                                 soft)
         prev = 0.0
         for q in range(nk):
             if knots[q] <= prev:
                 continue
             h = _integrate_piece(w, seg, status, b, t0 + t_track + prev, t0 + t_track + knots[q], prev, tp, peak,
                                  ramp, tree, junc, bodies, phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef,
-                                 h, counters, tprop, False)
+                                 h, counters, tprop, soft)
             prev = knots[q]
         for i in range(nb):
             for k in range(dim):
