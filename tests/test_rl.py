@@ -286,3 +286,25 @@ def test_docs_hyperparameter_tables_match_the_records():
     for algo in hpm.ALGOS:
         missing = [line for line in hpm.defaults_table(algo).strip().splitlines() if line not in doc]
         assert not missing, (algo, missing[:3])
+
+
+def test_v1_task_ids_train_on_the_v1_motion(tmp_path):
+    """``--task mrinav/Navigate-<scenario>-v1`` trains on the v1 body motion with the task's
+    (v0 id's) hyperparameter table; a scenario without a v1 id is refused."""
+    assert hpm.task_id_of("mrinav/Navigate-tree_lookahead-v1") == ("mrinav/Navigate-tree_lookahead-v1",
+                                                                  "tree_lookahead")
+    assert hpm.task_id_of("tree_lookahead") == ("mrinav/Navigate-tree_lookahead-v0", "tree_lookahead")
+    assert hpm.physics_of("mrinav/Navigate-tree_lookahead-v1") == "v1"
+    assert hpm.defaults("ppo", "mrinav/Navigate-tree_lookahead-v1") == hpm.defaults("ppo", "tree_lookahead")
+    _, sources = hpm.resolve("ppo", "mrinav/Navigate-tree_lookahead-v1")
+    assert '["mrinav/Navigate-tree_lookahead-v0"]' in sources[0]
+    with pytest.raises(ConfigError, match="allowed"):
+        hpm.task_id_of("mrinav/Navigate-swarm_injection-v1")
+    (tmp_path / "hp.toml").write_text(SMOKE)
+    out = tmp_path / "ppo_v1"
+    rc = main(["train", "--algo", "ppo", "--task", "mrinav/Navigate-phantom-v1", "--total-steps", "512", "--seed", "1",
+               "--out", str(out), "--hyperparams", str(tmp_path / "hp.toml"), "--no-progress"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["task"] == "mrinav/Navigate-phantom-v1" and s["env_steps"] >= 512
+    assert json.loads((out / "policy.json").read_text())["task"] == "mrinav/Navigate-phantom-v1"

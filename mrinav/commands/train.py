@@ -19,7 +19,8 @@ def register(sub) -> None:
                     "Use a trained policy as a controller with `mrinav bench controllers --controllers rl:DIR`.")
     p.add_argument("--algo", required=True, choices=["ppo", "sac"], help="algorithm")
     p.add_argument("--task", required=True,
-                   help="task id mrinav/Navigate-<scenario>-v0 or the scenario name (e.g. bifurcation_heat)")
+                   help="task id mrinav/Navigate-<scenario>-v0 or -v1 (the v1 body motion), or the scenario name "
+                        "(its v0 id; e.g. bifurcation_heat)")
     p.add_argument("--total-steps", type=int, default=None,
                    help="environment steps (default: the task's n_timesteps in the hyperparameter file)")
     p.add_argument("--seed", type=int, default=0, help="K: sub-environment i is seeded 100 K + i")

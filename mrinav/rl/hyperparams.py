@@ -136,16 +136,32 @@ def _default_file(algo: str) -> dict:
 
 
 def task_id_of(task: str) -> tuple[str, str]:
-    """``(task id, scenario name)`` from a task id or a scenario name."""
-    from mrinav._registration import TASK_STEPS, task_id
+    """``(task id, scenario name)`` from a task id (``-v0`` or ``-v1``) or a scenario name (its
+    v0 id)."""
+    from mrinav._registration import NO_V1, TASK_STEPS, task_id
 
-    name = task
-    if task.startswith("mrinav/Navigate-") and task.endswith("-v0"):
-        name = task[len("mrinav/Navigate-"):-len("-v0")]
-    if name not in TASK_STEPS:
-        raise ConfigError(f"--task = {task!r}: allowed {', '.join(task_id(n) for n in TASK_STEPS)} "
+    name, version = task, 0
+    for v in (0, 1):
+        if task.startswith("mrinav/Navigate-") and task.endswith(f"-v{v}"):
+            name, version = task[len("mrinav/Navigate-"):-len(f"-v{v}")], v
+    if name not in TASK_STEPS or (version == 1 and name in NO_V1):
+        allowed = [task_id(n) for n in TASK_STEPS] + [task_id(n, 1) for n in TASK_STEPS if n not in NO_V1]
+        raise ConfigError(f"--task = {task!r}: allowed {', '.join(allowed)} "
                           f"(or the scenario names {', '.join(TASK_STEPS)})")
-    return task_id(name), name
+    return task_id(name, version), name
+
+
+def physics_of(tid: str) -> str:
+    """The navigation physics (``"v0"``, ``"v1"``) of a task id from :func:`task_id_of`."""
+    return "v1" if tid.endswith("-v1") else "v0"
+
+
+def _task_table(table: dict, tid: str) -> dict:
+    """A task's table of a defaults file: its own, else (a v1 id) its v0 id's (same task and
+    observation; only the body's motion differs)."""
+    if tid in table:
+        return table[tid]
+    return table.get(tid[:-len("-v1")] + "-v0", {}) if tid.endswith("-v1") else {}
 
 
 def record_class(algo: str) -> type[TrainSettings]:
@@ -160,7 +176,7 @@ def defaults(algo: str, task: str) -> dict:
     tid, _ = task_id_of(task)
     table = _default_file(algo)
     out = dict(table.get("default", {}))
-    out.update(table.get(tid, {}))
+    out.update(_task_table(table, tid))
     return out
 
 
@@ -169,8 +185,10 @@ def resolve(algo: str, task: str, user_file: str | Path | None = None, **cli) ->
     cls = record_class(algo)
     tid, _ = task_id_of(task)
     data = defaults(algo, task)
-    has_task = tid in _default_file(algo)
-    sources = [f"mrinav/rl/hyperparams/{algo}.toml [default]" + (f" + [\"{tid}\"]" if has_task else "")]
+    file = _default_file(algo)
+    own = tid if tid in file else (tid[:-len("-v1")] + "-v0" if tid.endswith("-v1") else tid)
+    has_task = own in file
+    sources = [f"mrinav/rl/hyperparams/{algo}.toml [default]" + (f" + [\"{own}\"]" if has_task else "")]
     if user_file is not None:
         user = load_toml(user_file)
         other = [a for a in ALGOS if a != algo]
@@ -238,5 +256,5 @@ def defaults_table(algo: str, tasks=("phantom", "bifurcation_heat", "tree_lookah
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["ALGOS", "defaults_table", "TrainSettings", "PPOHyperparams", "SACHyperparams", "task_id_of", "record_class", "defaults",
+__all__ = ["ALGOS", "defaults_table", "TrainSettings", "PPOHyperparams", "SACHyperparams", "task_id_of", "physics_of", "record_class", "defaults",
            "resolve", "algo_kwargs", "documented_fields"]

@@ -33,7 +33,7 @@ import numpy as np
 from mrinav.config import ConfigError
 
 from .evaluate import HELDOUT_SEED_BASE, VALIDATION_SEED_BASE, evaluate, seed_block, training_seed
-from .hyperparams import algo_kwargs, resolve, task_id_of
+from .hyperparams import algo_kwargs, physics_of, resolve, task_id_of
 from .policy import normalize, obs_normalization, save_policy
 
 
@@ -259,7 +259,7 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
         prepare_out(out)
     torch.set_num_threads(hp.torch_threads)
     set_random_seed(int(seed))
-    scenario = make_scenario(scn_name)
+    scenario = make_scenario(scn_name, physics=physics_of(tid))
     domain = DomainRandomization() if domain_randomization else None
     env = NavigateSB3VecEnv(hp.n_envs, scenario, train_length=hp.train_length, train_as_episode=hp.train_as_episode,
                             domain=domain, worlds=hp.dr_worlds,
