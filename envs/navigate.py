@@ -20,14 +20,6 @@ from .layout import ObservationLayout
 from .scenarios import Scenario, apply_overrides, resolve_scenario
 
 
-#: The v1 motion kernel starts each cycle's step-size control from the length of the tracking
-#: phase, so a static gradient (``kind = "static"``, duty 1: no tracking phase) gets a
-#: zero-gradient lead-in of this fraction of its command period in the v1 motion [-]: the
-#: held impulse falls short by this fraction, a tenth of the ramps' G/(S T) at 40 mT/m,
-#: 1e5 T/m/s and 30 ms. The v0 motion plays duty 1 exactly.
-V1_STATIC_LEAD = 1e-6
-
-
 def core_params(scn: Scenario, privileged: bool = False, world=None) -> CoreParams:
     """The constant kernel records of a scenario (:class:`mrinav.envs._core.CoreParams`).
 
@@ -62,8 +54,6 @@ def core_params(scn: Scenario, privileged: bool = False, world=None) -> CorePara
     bodies = body_params(real.bodies, scn.fluid)
     trk, real_trk = scn.tracking, real.tracking
     cycle = scn.scanner.cycle(scn.substeps)
-    if scn.physics == "v1" and scn.scanner.kind == "static":
-        cycle = cycle._replace(duty_cycle=1.0 - V1_STATIC_LEAD)
     params = CoreParams(
         dim=int(d), n_bodies=len(scn.bodies), latency=int(real_trk.latency_cycles), privileged=bool(privileged),
         scanner=scn.scanner.params(), cycle=cycle, tree=ta, bodies=bodies,

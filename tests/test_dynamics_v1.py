@@ -15,6 +15,9 @@ from mrinav.envs.scenarios import make_scenario
 from mrinav.nav import dynamics_v1 as v1
 from mrinav.nav.scanner import Cycle, gradient_pulses_ref
 
+#: A held gradient (duty 1, no tracking phase) with the clinical scanner's limits
+HELD = dict(kind="static", max_gradient="40 mT/m", axial_field=3.0, command_period="30 ms", slew_rate=200.0)
+
 
 def _setup(name, tolerance=1e-4, **over):
     scn = make_scenario(name, **over)
@@ -244,6 +247,36 @@ def test_inertial_relaxation_is_exact(ref):
     assert out[5][0, 0] <= 3 and out[5][0, 1] == 0          # 4 pieces; no rejected step
 
 
+@pytest.mark.parametrize("ref", [False, True])
+def test_inertial_relaxation_is_exact_at_duty_1(ref):
+    """As :func:`test_inertial_relaxation_is_exact` under a held gradient (duty 1: the
+    trapezoid fills the cycle, no tracking phase): the closed form to round-off, in fewer
+    steps than the cycle has pieces."""
+    p, junc, phys, integ = _setup("phantom", tolerance=1e-2, source=HELD)
+    assert phys.inertial and p.cycle.duty_cycle == 1.0
+    phys = phys._replace(finite_re=False, wall=False)
+    p = p._replace(gvec=np.zeros(2))
+    from mrinav import laws
+
+    a, R, vm = p.bodies.hydrodynamic_radius[0], p.tree.radii[0], p.tree.vmean[0]
+    u = 2 * vm + laws.faxen_correction_pipe(vm, a / R)
+    lam = laws.stokes_drag(1.0, a, phys.viscosity) * p.bodies.drag_across_field[0] / p.bodies.effective_mass[0]
+    tr = p.cycle.repetition_time
+    peak, ramp = np.array([[0.03, 0.0]]), np.array([[3e-3, 0.0]])
+    fm = p.bodies.moment[0] * peak[0, 0] / p.bodies.effective_mass[0]
+    knots = [0.0, ramp[0, 0], tr - ramp[0, 0], tr]
+    forces = [0.0, fm, fm, 0.0]
+    x0 = 3e-3
+    st = (np.array([[[x0, 0.0]]]), np.zeros((1, 1, 2)), np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int64),
+          np.zeros(1))
+    out = _run(p, junc, phys, integ, st, peak, ramp, ref=ref)
+    xe, ve = _relaxation_exact(x0, -u, lam, u, knots, forces)
+    assert lam * tr > 3 and abs(xe - x0 - u * tr) > 0.01 * R      # a real relaxation and a real force
+    np.testing.assert_allclose(out[0][0, 0], [xe, 0.0], rtol=0, atol=1e-12 * R)
+    np.testing.assert_allclose(out[1][0, 0], [ve, 0.0], rtol=0, atol=1e-12 * vm)
+    assert out[5][0, 0] <= 2 and out[5][0, 1] == 0          # 3 pieces; no rejected step
+
+
 def test_kernel_equals_twin_with_a_jump_in_the_gradient():
     """A ramp longer than half the propulsion phase makes the gradient jump (at the ramp's
     end): the cycle is then split at the knots (no hinge); kernel and twin agree there and
@@ -259,6 +292,42 @@ def test_kernel_equals_twin_with_a_jump_in_the_gradient():
     np.testing.assert_array_equal(k[5], r[5])
     np.testing.assert_allclose(k[0], r[0], rtol=0, atol=1e-10 * integ.length_scale)
     np.testing.assert_array_equal(k[2], r[2])
+
+
+@pytest.mark.parametrize("name,inertial", [("phantom", None), ("phantom", False), ("tree3d", None)])
+def test_kernel_equals_twin_at_duty_1(name, inertial):
+    """Duty 1 (a held gradient, an empty tracking phase): the cycle's first step is proposed
+    from the propulsion phase. Kernel and twin agree cycle by cycle on a batch of a regular
+    pulse, no pulse and a pulse whose gradient jumps (split at its knots), each cycle in a
+    bounded number of steps (at a zero first step the cycle would never end)."""
+    over = {} if inertial is None else dict(inertial=inertial)
+    p, junc, phys, integ = _setup(name, source=HELD, **over)
+    assert p.cycle.duty_cycle == 1.0 and (1.0 - p.cycle.duty_cycle) * p.cycle.repetition_time == 0.0
+    assert phys.inertial == (inertial is None)
+    rng = np.random.default_rng(11)
+    B, tp = 3, p.cycle.repetition_time
+    state = _starts(p, B, rng)
+    rms = np.zeros((B, p.dim))
+    same_steps, moved = 0, 0.0
+    for c in range(10):
+        peak, ramp, rms = gradient_pulses_ref(rng.uniform(-1, 1, (B, p.dim)), p.scanner, rms)
+        peak[1], ramp[1] = 0.0, 0.0                          # no pulse: one piece
+        ramp[2] = np.where(peak[2] != 0.0, [0.6 * tp] + [0.2 * tp] * (p.dim - 1), 0.0)   # the gradient jumps
+        k = _run(p, junc, phys, integ, state, peak, ramp)
+        r = _run(p, junc, phys, integ, state, peak, ramp, ref=True)
+        np.testing.assert_array_equal(k[2], r[2])
+        np.testing.assert_array_equal(k[3], r[3])
+        assert np.all(k[5][:, 0] >= 1) and np.all(k[5][:, 0] + k[5][:, 1] < 200)
+        np.testing.assert_allclose(k[4], state[4] + tp, rtol=1e-15)
+        dx = np.max(np.abs(k[0] - r[0])) / integ.length_scale
+        if np.array_equal(k[5], r[5]):
+            same_steps += 1
+            assert dx < (1e-10 if p.dim == 2 else integ.tolerance)
+        else:
+            assert dx < 50 * integ.tolerance
+        moved = max(moved, float(np.max(np.abs(k[0] - state[0]))))
+        state = k[:5]
+    assert same_steps >= 8 and moved > 0.0
 
 
 def test_ramped_force_converges_with_tolerance():

@@ -12,7 +12,6 @@ import pytest
 
 import mrinav.envs  # noqa: F401  (registers the ids)
 from mrinav.config import ConfigError
-from mrinav.envs.navigate import V1_STATIC_LEAD
 from mrinav.nav import sources as S
 from mrinav.nav.dynamics import advance_cycle_ref
 from mrinav.nav.dynamics_v1 import advance_cycle_v1_ref
@@ -75,17 +74,13 @@ def test_a_static_gradient_equals_the_scanner_path_at_duty_1(physics):
     commanded gradient held for the whole command period less one ramp (impulse
     ``G (T − |G|/S)`` per axis, to round-off), and the bodies' path is the NumPy twin of the
     scanner path at duty 1 (limiter and motion, records built here from the source) to
-    round-off. The v1 motion plays its lead-in (``V1_STATIC_LEAD``): its twin takes the same."""
+    round-off. Both motions play duty 1 exactly (no tracking phase)."""
     src = S.source(SRC)
     env = _env(physics, source=src)
     core = env.unwrapped.core
     env.reset(seed=3)
     sp, cyc = _duty_one(src, core.p.cycle[2:])
-    if physics == "v1":
-        assert core.p.cycle.duty_cycle == 1.0 - V1_STATIC_LEAD
-        cyc = cyc._replace(duty_cycle=1.0 - V1_STATIC_LEAD)
-    else:
-        assert core.p.cycle == cyc
+    assert core.p.cycle == cyc and core.p.cycle.duty_cycle == 1.0
     moved = 0.0
     for a in ACTIONS.astype(np.float32).astype(float):     # the actions as the env receives them
         st = core.state_copy()
@@ -111,6 +106,48 @@ def test_a_static_gradient_equals_the_scanner_path_at_duty_1(physics):
         if core.terminated[0]:
             break
     assert moved > 1e-5     # the bodies moved (the comparison is not of a body at rest)
+
+
+#: a whole Navigate-phantom-v1 episode under the static source, in a child process (a cycle
+#: that never returns cannot be interrupted inside compiled code): its length, arrival flag,
+#: and the most integrator steps (accepted + rejected) one cycle took
+_EPISODE = """
+import json, sys, warnings
+import gymnasium as gym, numpy as np
+import mrinav.envs
+src = json.loads(sys.argv[1])
+env = gym.make("mrinav/Navigate-phantom-v1", source=src)
+core = env.unwrapped.core
+env.reset(seed=7)
+n, most, term, trunc = 0, 0, False, False
+while not (term or trunc):
+    before = int(core.counters[0, 0] + core.counters[0, 1])
+    _, _, term, trunc, _ = env.step(np.array([0.0, 0.5], dtype=np.float32))
+    most = max(most, int(core.counters[0, 0] + core.counters[0, 1]) - before)
+    n += 1
+print(json.dumps(dict(steps=n, terminated=bool(term), truncated=bool(trunc), most=most,
+                      limit=env.spec.max_episode_steps)))
+"""
+
+
+def test_a_static_source_runs_a_whole_v1_episode():
+    """A static gradient (duty 1) through Navigate-phantom-v1: a whole episode ends (arrival,
+    exit or the time limit) in bounded wall time, each cycle in a bounded number of
+    integrator steps. The compiled step is built (or loaded) here first with the MRI scanner
+    (the same kernel), so the child loads it from numba's cache."""
+    import json
+    import subprocess
+    import sys
+
+    env = _env("v1")
+    env.reset(seed=0)
+    env.step(np.zeros(2, dtype=np.float32))
+    run = subprocess.run([sys.executable, "-c", _EPISODE, json.dumps(SRC)], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["terminated"] or out["truncated"], out
+    assert 1 <= out["steps"] <= out["limit"] and 1 <= out["most"] < 200, out
 
 
 def test_a_hand_built_duty_1_scanner_gives_the_same_episode():
@@ -145,12 +182,14 @@ def test_the_mri_scanner_tends_to_the_static_gradient_as_duty_tends_to_one(physi
 
     static = path(source=SRC)
     diffs = []
-    for duty in (0.99, 0.999):
+    for duty in (0.99, 0.999, 0.9999):
         mri = path(scanner=dict(name="near_static", b0=3.0, max_gradient=0.04, slew_rate=1e5, rms_gradient=0.04,
                                 thermal_time_constant=10.0, repetition_time=0.03, duty_cycle=duty))
         n = min(len(mri), len(static))
         diffs.append(float(np.max(np.abs(mri[:n] - static[:n]))))
-    assert 0.0 < diffs[1] < 0.2 * diffs[0], diffs
+    # first order in the tracking phase's length, down to D = 0.9999 (the static path plays
+    # duty 1 exactly in both motions, no lead-in)
+    assert diffs[0] > 0.0 and all(0.05 * d0 < d1 < 0.2 * d0 for d0, d1 in zip(diffs, diffs[1:])), diffs
 
 
 def test_no_tracker_means_no_measurement():

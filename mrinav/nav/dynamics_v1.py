@@ -1447,7 +1447,9 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
         knots[nk] = tp
         nk += 1
         t0 = time[b]
-        h = t_track
+        # the first proposed step: the tracking phase's length, or with none (duty 1, a held
+        # gradient) the propulsion phase's
+        h = t_track if t_track > 0.0 else tp
         tprop = t0 + t_track
         soft = phys.inertial and _soft_pulses(peak, ramp, b, tp)
         if soft:
@@ -1456,7 +1458,7 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
             _integrate_piece(w, seg, status, b, t0, t0 + tr, -1.0, tp, peak, ramp, tree, junc, bodies, phys, wtab,
                              gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft)
             nk = 0
-        else:
+        elif t_track > 0.0:     # the tracking phase (none at duty 1)
             h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies,
                                  phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop,
                                  soft)
@@ -2039,13 +2041,14 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
         X, V = pos[b].copy(), vel[b].copy()
         t0 = float(time[b])
         tprop = t0 + t_track
+        h = t_track if t_track > 0.0 else tp    # first proposal: the tracking phase, or the propulsion phase
         if phys.inertial and not np.any((ramp[b] > 0.0) & (2.0 * ramp[b] > tp)):
             # the gradient continuous in time: one piece, its knots spanned by the steps
-            X, V, _ = model.piece(X, V, seg[b], status[b], t0, t0 + tr, -1.0, tp, peak[b], ramp[b], t_track,
+            X, V, _ = model.piece(X, V, seg[b], status[b], t0, t0 + tr, -1.0, tp, peak[b], ramp[b], h,
                                   counters[b], tprop, True)
             knots = []
-        else:
-            X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], t_track,
+        elif t_track > 0.0:     # the tracking phase (none at duty 1)
+            X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], h,
                                   counters[b], tprop, False)
         prev = 0.0
         for kv in knots:
