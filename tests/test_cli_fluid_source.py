@@ -1,6 +1,7 @@
 """``--fluid`` and ``--source`` where the command line builds a scenario (``navigate``,
 ``bench env``, ``bench controllers``, ``bench bolus``), and ``mrinav navigate --bolus N``:
-units accepted, the fluid recorded in the JSON, one-line errors naming the field."""
+units accepted, the fluid and the source recorded in the JSON, one-line errors naming the
+option and the field (``mrinav train --fluid``: tests/test_rl.py)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,12 @@ from mrinav.config import ConfigError, option_spec
 from mrinav.nav.sources import source_option
 
 GLY = "glycerol_water,mass_fraction=60 %,temperature=25 degC"
+SRC = "static,max_gradient=40 mT/m,axial_field=3 T,command_period=30 ms"
+#: bad --source values and what the one-line error names
+BAD_SOURCES = (("static,max_gradient=200 T/m,axial_field=3 T", "(0, 100]"),
+               ("static,max_gradient=40 mT/m", "axial_field"),
+               ("static,max_gradient=40 mT/m,axial_field=3 T,command_period=1 us", "(0.0001, 10]"),
+               ("maxwell_pair,radius=20 mm,current=1 A", "allowed kind 'static'"))
 
 
 def test_option_spellings():
@@ -108,3 +115,63 @@ def test_navigate_and_bolus_take_a_static_source(tmp_path, capsys):
                  "--source", "maxwell_pair,radius=20 mm,current=1 A"]) == 2
     err = capsys.readouterr().err.strip()
     assert "static gradient only" in err and "\n" not in err
+
+
+def test_bench_env_takes_a_source_and_records_it(tmp_path, capsys):
+    """``bench env --source``: the default throughput (Navigate-v0 on --scenario) and ``--ids``
+    (here a v1 id: the v1 motion at duty 1) time the environments with the static gradient as
+    the actuator and record the spec and the played scanner record; bad values are refused
+    in one line naming --source and the range, before anything is written."""
+    f = tmp_path / "b.json"
+    assert main(["bench", "env", "--json", str(f), "--sizes", "2", "--repeats", "1", "--seconds", "0.02",
+                 "--no-compare", "--source", SRC]) == 0
+    r = json.loads(f.read_text())
+    assert r["source"]["spec"] == {"kind": "static", "max_gradient": "40 mT/m", "axial_field": "3 T",
+                                   "command_period": "30 ms"}
+    assert r["source"]["scanner"]["kind"] == "static" and r["source"]["scanner"]["duty_cycle"] == 1.0
+    assert r["scanner"] == r["source"]["scanner"] and r["single"]["steps_per_s"] > 0
+    g = tmp_path / "ids.json"
+    assert main(["bench", "env", "--json", str(g), "--sizes", "2", "--repeats", "1", "--seconds", "0.02",
+                 "--ids", "mrinav/Navigate-phantom-v1", "--source", SRC]) == 0
+    r = json.loads(g.read_text())
+    assert r["source"]["scanner"]["repetition_time"] == pytest.approx(0.03)
+    assert r["ids"]["mrinav/Navigate-phantom-v1"]["vector"][0]["steps_per_s"] > 0
+    f.unlink()
+    assert main(["bench", "env", "--json", str(f), "--sizes", "2", "--repeats", "1", "--seconds", "0.02",
+                 "--no-compare"]) == 0
+    assert json.loads(f.read_text())["source"] is None
+    capsys.readouterr()
+    for text, words in BAD_SOURCES + (("static,max_gradient=40 mT/m,axial_field=3 T,bogus=1", "bogus"),):
+        h = tmp_path / "bad.json"
+        assert main(["bench", "env", "--json", str(h), "--sizes", "2", "--no-compare", "--source", text]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"--source {text!r}" in err and words in err and "\n" not in err, err
+        assert not h.exists()
+    assert main(["bench", "env", "--json", str(tmp_path / "k.json"), "--kernel", "--source", SRC]) == 2
+    assert "--source: not available with --kernel" in capsys.readouterr().err
+
+
+def test_bench_controllers_takes_a_source(tmp_path, capsys):
+    """``bench controllers --source`` (with --fluid and --version v1 here): every rung's
+    scenario plays the static gradient; protocol.source and each episode's
+    scenario_overrides record it; bad values are refused in one line, nothing written."""
+    f = tmp_path / "c.json"
+    assert main(["bench", "controllers", "--json", str(f), "--scenarios", "phantom", "--controllers", "zero,push",
+                 "--episodes", "2", "--serial", "--max-steps", "3", "--no-plots", "--no-progress",
+                 "--source", SRC, "--fluid", "water", "--version", "v1"]) == 0
+    r = json.loads(f.read_text())
+    spec = {"kind": "static", "max_gradient": "40 mT/m", "axial_field": "3 T", "command_period": "30 ms"}
+    assert r["protocol"]["source"]["spec"] == spec
+    assert r["protocol"]["source"]["scanner"]["kind"] == "static"
+    assert r["protocol"]["fluid"]["name"] == "water"
+    assert r["protocol"]["physics"]["task_ids"] == ["mrinav/Navigate-phantom-v1"]
+    assert len(r["episodes"]) == 4 and all(
+        e["scenario_overrides"] == {"fluid": "water", "source": spec, "physics": "v1"} for e in r["episodes"])
+    capsys.readouterr()
+    for text, words in BAD_SOURCES:
+        g = tmp_path / "d.json"
+        assert main(["bench", "controllers", "--json", str(g), "--scenarios", "phantom", "--controllers", "zero",
+                     "--episodes", "1", "--serial", "--source", text]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"--source {text!r}" in err and words in err and "\n" not in err, err
+        assert not g.exists()

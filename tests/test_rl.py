@@ -308,3 +308,33 @@ def test_v1_task_ids_train_on_the_v1_motion(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["task"] == "mrinav/Navigate-phantom-v1" and s["env_steps"] >= 512
     assert json.loads((out / "policy.json").read_text())["task"] == "mrinav/Navigate-phantom-v1"
+
+
+def test_train_takes_a_fluid(tmp_path, capsys):
+    """``mrinav train --fluid``: the training and evaluation environments run in that fluid
+    (the scenario's), recorded in summary.json and the policies' metadata and repeated in the
+    recorded command; a bad value is refused in one line naming --fluid and the range, before
+    the output folder exists."""
+    from mrinav import fluids
+
+    (tmp_path / "hp.toml").write_text(SMOKE)
+    out = tmp_path / "water"
+    rc = main(["train", "--algo", "ppo", "--task", "phantom", "--total-steps", "512", "--seed", "1",
+               "--out", str(out), "--hyperparams", str(tmp_path / "hp.toml"), "--no-progress",
+               "--fluid", "water,temperature=37 degC"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["fluid"]["spec"] == {"name": "water", "temperature": "37 degC"}
+    assert s["fluid"]["name"].startswith("water")
+    assert s["fluid"]["viscosity_pa_s"] == pytest.approx(fluids.water_viscosity(310.15), rel=1e-12)
+    assert s["fluid"]["viscosity_pa_s"] < 0.8e-3          # not the task's blood (3.5 mPa s)
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["training"]["fluid"] == s["fluid"]
+    assert "--fluid" in s["command"]
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["train", "--algo", "ppo", "--task", "phantom", "--out", str(bad),
+                 "--fluid", "water,temperature=500 K"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--fluid" in err and "[273.15, 373.15]" in err and "\n" not in err
+    assert not bad.exists()

@@ -87,10 +87,10 @@ def build(args):
 
     body = _json_or_name(args.body, "--body")
     scanner = _json_or_name(args.scanner, "--scanner")
-    from mrinav.nav.sources import source_option
+    from mrinav.nav.sources import navigation_source_option
 
     fluid, _ = fluid_option(args.fluid)
-    src, _ = source_option(getattr(args, "source", None))
+    src, _ = navigation_source_option(getattr(args, "source", None))
     ov = dict(body=body, scanner=scanner, source=src, fluid=fluid, physics=args.physics, tolerance=args.tolerance)
     if args.tree is not None:
         from mrinav.nav.vessels import load_tree

@@ -40,6 +40,7 @@ from mrinav._registration import NO_V1, TASK_STEPS, task_ids
 from mrinav.config import ConfigError
 from mrinav.fluids import FLUID_OPTION_HELP, fluid_option, fluid_summary
 from mrinav.io import atomic_write_json, check_out_path
+from mrinav.nav.sources import SOURCE_OPTION_HELP, navigation_source_option, source_record
 from mrinav.sweep.engine import default_jobs
 
 
@@ -47,6 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, help="output JSON file")
     p.add_argument("--scenario", default="phantom", help="Navigate-v0 scenario")
     p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: each scenario's)")
+    p.add_argument("--source", default=None, help=SOURCE_OPTION_HELP + " (default: each scenario's scanner)")
     p.add_argument("--sizes", default="64,256,1024,4096", help="vector env sizes")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats (median reported)")
     p.add_argument("--seconds", type=float, default=0.5, help="target duration of one timed repeat [s]")
@@ -137,13 +139,15 @@ def _time_vector(venv, actions, seconds: float, repeats: int) -> dict:
     return {"num_envs": n_env, "steps_per_s": statistics.median(rates), "repeats": rates, "steps_per_repeat": n}
 
 
-def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print, fluid=None) -> dict:
+def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, progress=print, fluid=None,
+                   source=None) -> dict:
     """Steps per second of each env id (single, and vector at ``sizes``) and of CartPole-v1,
     in one run (medians of ``repeats``); ``fluid``: a fluid spec of :func:`mrinav.fluids.fluid`
-    given to every id (None: each id's own)."""
+    given to every id (None: each id's own); ``source``: a static gradient spec of
+    :func:`mrinav.nav.sources.source` in place of every id's scanner (None: each id's own)."""
     rng = np.random.default_rng(0)
     out: dict = {"ids": {}}
-    kw = {} if fluid is None else {"fluid": fluid}
+    kw = {k: v for k, v in (("fluid", fluid), ("source", source)) if v is not None}
     cp = gym.make("CartPole-v1")
     out["cartpole"] = _time_single(cp, rng.integers(0, 2, 1024), seconds, repeats)
     progress(f"CartPole-v1: {out['cartpole']['steps_per_s']:.3g} steps/s")
@@ -171,12 +175,14 @@ def throughput_ids(ids, sizes=(1024,), repeats: int = 5, seconds: float = 0.5, p
 
 
 def throughput(scenario: str = "phantom", sizes=(64, 256, 1024, 4096), repeats: int = 5, seconds: float = 0.5,
-               parallel: bool = False, progress=print, fluid=None) -> dict:
+               parallel: bool = False, progress=print, fluid=None, source=None) -> dict:
     """Steps per second of the single and vector environments and of CartPole-v1 (``fluid``:
-    a fluid spec of :func:`mrinav.fluids.fluid`, None: the scenario's)."""
+    a fluid spec of :func:`mrinav.fluids.fluid`, None: the scenario's; ``source``: a static
+    gradient spec of :func:`mrinav.nav.sources.source` in place of the scanner, None: the
+    scenario's scanner)."""
     rng = np.random.default_rng(0)
     out: dict = {"scenario": scenario}
-    kw = {} if fluid is None else {"fluid": fluid}
+    kw = {k: v for k, v in (("fluid", fluid), ("source", source)) if v is not None}
     warnings.filterwarnings("ignore", "mrinav/Navigate-", DeprecationWarning)   # v0 on purpose
     env = gym.make("mrinav/Navigate-v0", scenario=scenario, **kw)
     d = env.action_space.shape[0]
@@ -214,28 +220,38 @@ def run(args) -> int:
     if not sizes or min(sizes) < 1:
         raise ConfigError(f"--sizes = {args.sizes!r}: allowed positive integers")
     spec, carrier = fluid_option(getattr(args, "fluid", None))
+    src, played = navigation_source_option(getattr(args, "source", None))
     if args.convergence:
         if spec is not None:
             raise ConfigError("--fluid: not available with --convergence (the study runs the registered v1 tasks "
                               "with their own fluids)")
+        if src is not None:
+            raise ConfigError("--source: not available with --convergence (the study runs the registered v1 tasks "
+                              "with their own scanners)")
         return _run_convergence(args)
     if args.kernel:
         if spec is not None:
             raise ConfigError("--fluid: not available with --kernel (the profile runs each preset with its own fluid)")
+        if src is not None:
+            raise ConfigError("--source: not available with --kernel (the profile runs each preset with its own "
+                              "scanner)")
         return _run_kernel(args)
     fl = None if carrier is None else {"spec": spec, **fluid_summary(carrier)}
     if args.ids:
         ids = [s.strip() for s in args.ids.split(",") if s.strip()]
-        res = throughput_ids(ids, sizes, args.repeats, args.seconds, fluid=spec)
+        res = throughput_ids(ids, sizes, args.repeats, args.seconds, fluid=spec, source=src)
         res["fluid"] = fl      # None: each id's own fluid
+        res["source"] = source_record(src, played)      # None: each id's own scanner
         atomic_write_json(args.json, res)
         print(f"wrote {args.json}")
         return 0
     from mrinav.envs.scenarios import make_scenario
 
-    scn = make_scenario(args.scenario, fluid=spec)      # validates before anything runs
-    res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel, fluid=spec)
+    scn = make_scenario(args.scenario, fluid=spec, source=src)      # validates before anything runs
+    res = throughput(args.scenario, sizes, args.repeats, args.seconds, args.parallel, fluid=spec, source=src)
     res["fluid"] = {"spec": spec, **fluid_summary(scn.fluid)}   # the reduced-body comparison keeps whole blood
+    res["source"] = source_record(src, played)      # None: the scenario's scanner (res["scanner"])
+    res["scanner"] = scn.scanner.model_dump()
     if not args.no_compare:
         from mrinav.bench.reduced import SHAPES, compare_reduced_agglomerate, compare_reduced_body
         res["reduced_body"] = compare_reduced_body(progress=print)

@@ -20,6 +20,7 @@ from mrinav.bench.controllers_report import (markdown_table, output_paths, plot_
 from mrinav.config import ConfigError
 from mrinav.fluids import FLUID_OPTION_HELP, fluid_option, fluid_summary
 from mrinav.io import atomic_write_json, atomic_write_text, check_out_path
+from mrinav.nav.sources import SOURCE_OPTION_HELP, navigation_source_option, source_record
 
 HELP = "controllers: success with Wilson 95%% CIs, gradient, tracking error, decision time per scenario rung"
 
@@ -90,6 +91,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=float, default=None,
                    help="--version v1: the v1 integrator's tolerance (default: dynamics_v1.DEFAULT_TOLERANCE)")
     p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: each scenario's)")
+    p.add_argument("--source", default=None, help=SOURCE_OPTION_HELP + " (default: each scenario's scanner)")
     p.add_argument("--settings", default=None, metavar="JSON",
                    help='controller settings as JSON, e.g. \'{"pid": {"reference_fraction": 0.6}}\'')
     p.add_argument("--conditions", nargs="+", default=["nominal"],
@@ -181,14 +183,19 @@ def run(args) -> int:
             raise ConfigError(f"--boluses = {boluses!r}: allowed 'auto' or an integer ≥ 1") from None
     overrides = None
     fluid_spec, carrier = fluid_option(args.fluid)
-    if fluid_spec is not None:
+    src_spec, played = navigation_source_option(args.source)
+    given = {k: v for k, v in (("fluid", fluid_spec), ("source", src_spec)) if v is not None}
+    if given:
         from mrinav.bench.controllers import _scenario_name
         from mrinav.envs.scenarios import SCENARIOS, make_scenario
 
-        overrides = {s: {"fluid": fluid_spec} for s in scenarios}
+        overrides = {s: dict(given) for s in scenarios}
         for s in scenarios:
             if _scenario_name(s) in SCENARIOS:
-                make_scenario(_scenario_name(s), fluid=fluid_spec)    # the scenario accepts it (one line otherwise)
+                try:
+                    make_scenario(_scenario_name(s), **given)    # the scenario accepts them (one line otherwise)
+                except ConfigError as err:
+                    raise ConfigError(f"{' and '.join('--' + k for k in given)} on scenario {s!r}: {err}") from None
     if args.tolerance is not None and args.version != "v1":
         raise ConfigError(f"--tolerance = {args.tolerance:g}: applies only with --version v1")
     if args.version == "v1":
@@ -227,6 +234,8 @@ def run(args) -> int:
         else None}
     # the carrier fluid of every rung: --fluid, or each scenario's own (None)
     report["protocol"]["fluid"] = None if carrier is None else {"spec": fluid_spec, **fluid_summary(carrier)}
+    # the actuator of every rung: --source (a static gradient played as a duty-1 scanner), or None
+    report["protocol"]["source"] = source_record(src_spec, played)
     paths = output_paths(args.json)
     if "robustness" not in report:
         paths.pop("robustness_plot")

@@ -66,10 +66,10 @@ def run(args) -> int:
         body = bodies_from_run(args.body_from)[0]
         print(f"body: {body.name}, a_h = {body.hydrodynamic_radius:.3g} m, drag factors along / across B0 "
               f"{body.drag_along_field:.3f} / {body.drag_across_field:.3f}")
-    from mrinav.nav.sources import source_option
+    from mrinav.nav.sources import navigation_source_option
 
     fluid, _ = fluid_option(args.fluid)
-    src, _ = source_option(args.source)
+    src, _ = navigation_source_option(args.source)
     if args.bolus is not None:
         return _run_bolus(args, body, fluid, src)
     if args.gradient is not None:

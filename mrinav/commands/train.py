@@ -6,6 +6,7 @@ import shlex
 import sys
 
 from mrinav.commands import add_command, add_overwrite
+from mrinav.fluids import FLUID_OPTION_HELP
 
 
 def register(sub) -> None:
@@ -29,6 +30,7 @@ def register(sub) -> None:
     p.add_argument("--n-envs", type=int, default=None, help="sub-environments (default: the task's n_envs)")
     p.add_argument("--hyperparams", default=None, metavar="TOML",
                    help="TOML file overriding the defaults (top-level keys; [ppo]/[sac] tables per algorithm)")
+    p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: the task's)")
     p.add_argument("--domain-randomization", action="store_true",
                    help="train on worlds drawn over the benchmark's mismatch ranges (radius, magnetic volume, "
                         "flow ±20 %%, noise ×1–2, latency +0/+1)")
@@ -45,12 +47,15 @@ def run(args) -> int:
         raise ConfigError(f"mrinav train needs the rl extra (pip install 'mrinav[rl]'): {err}") from None
     if args.n_envs is not None and args.n_envs < 1:
         raise ConfigError(f"--n-envs = {args.n_envs}: allowed ≥ 1")
+    from mrinav.fluids import fluid_option
+
+    fluid, _ = fluid_option(args.fluid)        # one line naming --fluid, before anything is written
     from mrinav.io import claim_run_dir
 
     run_dir = claim_run_dir(args.out, "train", overwrite=args.overwrite)
     command = "mrinav " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["train"] else None
     s = train(args.algo, args.task, args.total_steps, args.seed, args.out, n_envs=args.n_envs,
-              hyperparams=args.hyperparams, domain_randomization=args.domain_randomization,
+              hyperparams=args.hyperparams, domain_randomization=args.domain_randomization, fluid=fluid,
               progress=not args.no_progress, command=command, prepare_out=run_dir.start)
     run_dir.finish()
     print(f"{s['algo']} on {s['task']}: {s['env_steps']} steps in {s['wall_s']:.0f} s "

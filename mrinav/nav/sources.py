@@ -412,6 +412,30 @@ def source_option(text: str | None, flag: str = "--source"):
         raise ConfigError(f"{flag} {text!r}: {e}") from None
 
 
+def navigation_source_option(text: str | None, flag: str = "--source"):
+    """:func:`source_option` for the navigation environments' actuator: ``(spec, scanner)``,
+    ``scanner`` the source's :meth:`StaticGradient.as_scanner` record (None for None). Only a
+    static gradient drives the environments (a Maxwell pair's or a magnet's field varies in
+    space). Errors are one line starting with ``flag``."""
+    spec, rec = source_option(text, flag)
+    if rec is None:
+        return None, None
+    if not isinstance(rec, StaticGradient):
+        raise ConfigError(f"{flag} {text!r}: kind {spec.get('kind')!r}: allowed kind 'static' (the navigation "
+                          "environments take a static gradient only; a Maxwell pair's or a magnet's field varies "
+                          "in space: mrinav.nav.bead_wall uses them)")
+    try:
+        return spec, rec.as_scanner()
+    except ConfigError as e:
+        raise ConfigError(f"{flag} {text!r}: {e}") from None
+
+
+def source_record(spec, scanner) -> dict | None:
+    """A ``--source`` as the commands' JSON records it: the spec as given and the scanner
+    record the environments play (``kind = "static"``, duty 1); None for no source."""
+    return None if spec is None else {"spec": spec, "scanner": scanner.model_dump()}
+
+
 def _local(p: np.ndarray, centre: np.ndarray, axis: np.ndarray):
     """(ρ, z) of points about a centre and unit axis."""
     d = p - centre

@@ -230,8 +230,12 @@ def plot_learning_curve(records: list[dict], path, title: str, references: dict 
 
 def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_envs: int | None = None,
           hyperparams=None, domain_randomization: bool = False, progress: bool = True,
-          command: str | None = None, prepare_out=None) -> dict:
+          command: str | None = None, prepare_out=None, fluid=None) -> dict:
     """Train ``algo`` on ``task``; returns the summary (also written to ``out/summary.json``).
+
+    ``fluid``: the carrier fluid of the training and evaluation environments, a spec of
+    :func:`mrinav.fluids.fluid` (a name such as ``"water"``, a dict or a record; None: the
+    task's own), recorded in ``summary.json`` and the policies' metadata (``training.fluid``).
 
     ``prepare_out(path)``: called instead of creating ``out`` once the inputs are validated,
     right before the first file is written (``mrinav train`` claims its run folder there,
@@ -244,6 +248,7 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
     from mrinav.envs.mismatch import DomainRandomization
     from mrinav.envs.scenarios import make_scenario
     from mrinav.envs.sb3 import NavigateSB3VecEnv
+    from mrinav.fluids import fluid_summary
     from mrinav.io import atomic_write_json, atomic_write_text
 
     tid, scn_name = task_id_of(task)
@@ -251,6 +256,10 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
     steps = int(total_steps if total_steps is not None else hp.n_timesteps)
     if steps < 1:
         raise ConfigError(f"--total-steps = {steps}: allowed ≥ 1")
+    # the scenario (validated before anything is written): the task's, in ``fluid`` if given
+    scenario = make_scenario(scn_name, physics=physics_of(tid), **({} if fluid is None else {"fluid": fluid}))
+    fluid_rec = None if fluid is None else {"spec": fluid if isinstance(fluid, (str, dict)) else None,
+                                            **fluid_summary(scenario.fluid)}
     first_seed = training_seed(int(seed), hp.n_envs)
     out = Path(out)
     if prepare_out is None:
@@ -259,7 +268,6 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
         prepare_out(out)
     torch.set_num_threads(hp.torch_threads)
     set_random_seed(int(seed))
-    scenario = make_scenario(scn_name, physics=physics_of(tid))
     domain = DomainRandomization() if domain_randomization else None
     env = NavigateSB3VecEnv(hp.n_envs, scenario, train_length=hp.train_length, train_as_episode=hp.train_as_episode,
                             domain=domain, worlds=hp.dr_worlds,
@@ -275,12 +283,15 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
                                    "--seed", str(seed), "--out", str(out)]
                                   + (["--n-envs", str(n_envs)] if n_envs else [])
                                   + (["--hyperparams", str(hyperparams)] if hyperparams else [])
-                                  + (["--domain-randomization"] if domain_randomization else []))
+                                  + (["--domain-randomization"] if domain_randomization else [])
+                                  + (["--fluid", json.dumps(fluid) if isinstance(fluid, dict) else str(fluid)]
+                                     if isinstance(fluid, (str, dict)) else []))
     versions = _versions()
     dim = env.action_space.shape[0]
     training = {"command": command, "seed": int(seed), "training_env_seeds": [first_seed, first_seed + hp.n_envs - 1],
                 "total_steps": steps, "hyperparameters": hp.model_dump(), "hyperparameter_sources": sources,
-                "domain_randomization": domain.as_dict() if domain else None, "versions": versions}
+                "domain_randomization": domain.as_dict() if domain else None, "fluid": fluid_rec,
+                "versions": versions}
 
     def meta(norm, selection: str, rec: dict | None = None, extra: dict | None = None) -> dict:
         m = {"algo": algo, "task": tid, "scenario": scn_name, "obs_size": int(env.observation_space.shape[0]),
@@ -336,6 +347,7 @@ def train(algo: str, task: str, total_steps: int | None, seed: int, out, *, n_en
                          "during_1min_max": float(np.max([r["load_1min"] for r in ctx["records"]])) if ctx["records"] else None},
         "cpu_count": os.cpu_count(), "hyperparameters": hp.model_dump(), "hyperparameter_sources": sources,
         "domain_randomization": domain.as_dict() if domain else None,
+        "fluid": fluid_rec,     # None: the task's own fluid
         "seeds": {"training_envs": [first_seed, first_seed + hp.n_envs - 1],
                   "validation": [VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + max(1, math.ceil(hp.eval_episodes / hp.eval_boluses)) - 1],
                   "heldout": [heldout[0], heldout[-1]], "boluses_per_train": hp.eval_boluses},
