@@ -31,10 +31,12 @@ during the predicted cycle):
 
 The route model (:func:`build_route_model`) follows a chain of segments across junctions,
 with the junction of either body motion: v0's (:mod:`mrinav.nav.dynamics`) or v1's
-(:mod:`mrinav.nav.dynamics_v1`: the kernel's blended field through the kernel's own junction
-laws, :func:`mrinav.nav.dynamics_v1.junction_blend`, :func:`~mrinav.nav.dynamics_v1.children_flow`,
-:func:`~mrinav.nav.dynamics_v1.children_scalar_terms`, its blends and zones from
-:func:`mrinav.nav.dynamics_v1.junction_arrays`; no walls).
+(:mod:`mrinav.nav.dynamics_v1`: the kernel's field through the kernel's own laws — in the
+plane the junction stream functions :func:`laws.junction_stream_2d` with the arguments of
+:func:`mrinav.nav.dynamics_v1.junction_stream_args` and :func:`laws.segment_stream_2d`; in 3-D
+:func:`mrinav.nav.dynamics_v1.junction_blend`, :func:`~mrinav.nav.dynamics_v1.outside_blend`,
+:func:`~mrinav.nav.dynamics_v1.children_flow`, :func:`~mrinav.nav.dynamics_v1.children_scalar_terms`;
+its blends and zones from :func:`mrinav.nav.dynamics_v1.junction_arrays`; no walls).
 
 Decision variable
 -----------------
@@ -71,7 +73,8 @@ from mrinav import laws
 
 from mrinav.nav import vessels
 from mrinav.nav.dynamics import body_params
-from mrinav.nav.dynamics_v1 import children_flow, children_scalar_terms, junction_arrays, junction_blend
+from mrinav.nav.dynamics_v1 import (JUNCTION_EDGE, children_flow, children_scalar_terms, junction_arrays,
+                                    junction_blend, junction_stream_args, outside_blend)
 from mrinav.nav.scanner import (ScannerParams, command_amplitude, gradient_pulses_ref, heat_budget, heat_of_load,
                                 heat_update, heat_weight, pulse_integral_ref, pulse_mean_square, ramp_time,
                                 rectangular_mean_square)
@@ -222,18 +225,65 @@ def _poiseuille_v1(pos, start, direc, R, vbar, pipe):
     return ca.fmax(prof, 0.0) * vbar, xi2, s
 
 
-def _v1_flow(pos, geo, pipe, free_radius=None):
-    """The v1 kernel's blended flow (:func:`mrinav.nav.dynamics_v1` ``_field``, unit pulse
-    factor) at ``pos`` for a body in the slot ``geo`` (:func:`select_slot` of a
-    ``junction="v1"`` route model), on casadi symbols, through the kernel's own junction laws
-    (:func:`mrinav.nav.dynamics_v1.junction_blend`, :func:`~mrinav.nav.dynamics_v1.children_flow`,
-    :func:`~mrinav.nav.dynamics_v1.children_scalar_terms`): ``(u [dim] [m/s], scalars)`` with
-    ``scalars`` the list of ``(weight, R_j, v̄_j, d_j)`` of the segments whose wall factor and
-    Faxén correction the kernel blends.
+def _plane_velocity(gx, gy, h):
+    """``u = (∂ψ/∂y, −∂ψ/∂x) / h`` [m/s] from a plane stream function's gradient and depth
+    (0 where ``h = 0``, as the v1 kernel; finite derivatives there)."""
+    pos_h = h > 0.0
+    hh = ca.if_else(pos_h, h, 1.0)
+    return ca.if_else(pos_h, ca.vertcat(gy / hh, -gx / hh), ca.vertcat(0.0, 0.0))
 
-    The segment ``k`` (the slot's), its parent ``p`` and sibling, and its two children: ``u =
+
+def _v1_flow_plane(pos, geo, pipe):
+    """The v1 kernel's plane field (``_field`` for a 2-D tree, unit pulse factor) at ``pos``
+    for a body in the slot ``geo``: the junction stream function of the segment's end
+    junction (:func:`mrinav.laws.junction_stream_2d` with the slot's ``end_stream``, the
+    arguments of :func:`mrinav.nav.dynamics_v1.junction_stream_args`) past ``L − ℓ`` when it
+    has children, else that of its start junction (``start_stream``, the parent's end) before
+    ``plain``, else its own Poiseuille flow (:func:`mrinav.laws.segment_stream_2d`);
+    ``h u = ∇ψ × e_z``. Returns ``(u, scalars)`` as :func:`_v1_flow`."""
+    st, dr, L, R = geo["start"], geo["direc"], geo["L"], geo["R"]
+    pf = 1.0 if pipe else 0.0
+    s = ca.dot(pos - st, dr)
+    at_end = ca.logic_and(geo["has_children"] > 0.5, s > L - geo["blend"])
+    at_start = ca.logic_and(ca.logic_not(at_end), ca.logic_and(geo["has_parent"] > 0.5, s < geo["plain"]))
+    f_end = ca.if_else(at_end, 1.0, 0.0)
+    f_start = ca.if_else(at_start, 1.0, 0.0)
+
+    def junction(args, node, speeds, flag):
+        a = [args[i] for i in range(20)]
+        _psi, gx, gy, h, wp, wl, wr = laws.junction_stream_2d(pos[0] - node[0], pos[1] - node[1], *a,
+                                                              JUNCTION_EDGE, pf)
+        u = _plane_velocity(_sx(gx), _sx(gy), _sx(h))
+        segs = [(wp, a[2], speeds[0], ca.vertcat(a[0], a[1])), (wl, a[7], speeds[1], ca.vertcat(a[5], a[6])),
+                (wr, a[12], speeds[2], ca.vertcat(a[10], a[11]))]
+        return u, [(flag * _sx(w), Rj, vj, dj) for w, Rj, vj, dj in segs]
+
+    u_end, sc_end = junction(geo["end_stream"], st + L * dr, geo["end_speeds"], f_end)
+    u_start, sc_start = junction(geo["start_stream"], geo["p_start"] + geo["p_L"] * geo["p_direc"],
+                                 geo["start_speeds"], f_start)
+    _psi, gx, gy, h = laws.segment_stream_2d(pos[0] - st[0], pos[1] - st[1], dr[0], dr[1], R, geo["flux"], 0.0, pf)
+    u_seg = _plane_velocity(_sx(gx), _sx(gy), _sx(h))
+    u = ca.if_else(at_end, u_end, ca.if_else(at_start, u_start, u_seg))
+    return u, sc_end + sc_start + [(1.0 - f_end - f_start, R, geo["vbar"], dr)]
+
+
+def _v1_flow(pos, geo, pipe, free_radius=None):
+    """The v1 kernel's flow (:func:`mrinav.nav.dynamics_v1` ``_field``, unit pulse factor) at
+    ``pos`` for a body in the slot ``geo`` (:func:`select_slot` of a ``junction="v1"`` route
+    model), on casadi symbols, through the kernel's own laws: ``(u [dim] [m/s], scalars)``
+    with ``scalars`` the list of ``(weight, R_j, v̄_j, d_j)`` of the segments whose wall
+    factor and Faxén correction the kernel blends. ``free_radius``: the field is evaluated
+    at the point projected into the slot's cylinder of radius ``R − free_radius`` (the flow
+    at the wall for a body the model moved past it).
+
+    In the plane (2-D) the junction stream functions (:func:`_v1_flow_plane`). In 3-D the
+    segment ``k`` (the slot's), its parent ``p`` and sibling, and its two children: ``u =
     (1 − σ_k)[(1 − h_p) P_k + h_p((1 − σ_p) P_p + σ_p W_p)] + σ_k W_k`` (``σ`` the blend
-    fractions, ``h_p`` 1 when ``k`` has a parent, ``W`` the children's speed-weighted fields)."""
+    fractions, :func:`mrinav.nav.dynamics_v1.junction_blend`; ``σ_p`` raised to 1 outside
+    the parent's lumen, :func:`~mrinav.nav.dynamics_v1.outside_blend`; ``h_p`` 1 when ``k``
+    has a parent, ``W`` the children's speed-weighted fields,
+    :func:`~mrinav.nav.dynamics_v1.children_flow`, their scalars' weights
+    :func:`~mrinav.nav.dynamics_v1.children_scalar_terms`)."""
     st, dr, L, R, vb = geo["start"], geo["direc"], geo["L"], geo["R"], geo["vbar"]
     end = st + L * dr
     if free_radius is not None:     # the flow at the wall for a body the model moved past it
@@ -242,9 +292,11 @@ def _v1_flow(pos, geo, pipe, free_radius=None):
         rad = rel - sa * dr
         rn = ca.sqrt(ca.dot(rad, rad) + (1e-9 * R) ** 2)
         pos = st + sa * dr + rad * ca.fmin(1.0, (R - free_radius) / rn)
+    if pos.shape[0] == 2:
+        return _v1_flow_plane(pos, geo, pipe)
     hp, hs, hc, h1 = geo["has_parent"], geo["has_sibling"], geo["has_children"], geo["has_c1"]
     pk, xk, sk = _poiseuille_v1(pos, st, dr, R, vb, pipe)
-    pp, _xp, sp = _poiseuille_v1(pos, geo["p_start"], geo["p_direc"], geo["p_R"], geo["p_vbar"], pipe)
+    pp, xp, sp = _poiseuille_v1(pos, geo["p_start"], geo["p_direc"], geo["p_R"], geo["p_vbar"], pipe)
     ps, xs, _ = _poiseuille_v1(pos, st, geo["s_direc"], geo["s_R"], geo["s_vbar"], pipe)
     p0, x0, _ = _poiseuille_v1(pos, end, geo["c0_direc"], geo["c0_R"], geo["c0_vbar"], pipe)
     p1, x1, _ = _poiseuille_v1(pos, end, geo["c1_direc"], geo["c1_R"], geo["c1_vbar"], pipe)
@@ -252,7 +304,7 @@ def _v1_flow(pos, geo, pipe, free_radius=None):
     far = 1e6           # ξ² of an absent neighbour: weight 0 (beyond XI_CUT)
     xs, x1 = xs + (1.0 - hs) * far, x1 + (1.0 - h1) * far
     sig_k = hc * junction_blend(sk, L, geo["blend"])
-    sig_p = hp * junction_blend(sp, geo["p_L"], geo["p_blend"])
+    sig_p = hp * outside_blend(junction_blend(sp, geo["p_L"], geo["p_blend"]), xp)
     keep = 1.0 - sig_k
     w_p = children_flow(1.0, pk, ps, dr, geo["s_direc"])
     w_k = children_flow(1.0, p0, p1, geo["c0_direc"], geo["c1_direc"])
@@ -486,15 +538,29 @@ ROUTE_SLOT_FIELDS_V1 = ("blend", "zone", "has_children", "parent_start", "parent
                         "sibling_radius", "sibling_mean_speed", "has_sibling", "child0_direction", "child0_radius",
                         "child0_mean_speed", "child1_direction", "child1_radius", "child1_mean_speed", "has_child1")
 
+#: Per-slot fields a plane (2-D) route model of the v1 junction appends to
+#: :data:`ROUTE_SLOT_FIELDS_V1`: the axial coordinate [m] from which the start junction's
+#: field is the segment's own (``junc.plain``), the segment's flux for its stream function
+#: (pipe: Q [m³/s]; channel: Q per unit depth [m²/s]); its end junction's arguments of
+#: :func:`mrinav.laws.junction_stream_2d` after the point and before ``edge, pipe`` (20
+#: numbers, :func:`mrinav.nav.dynamics_v1.junction_stream_args`: the parent's, left and right
+#: child's direction, radius, flux and base, the divider normal toward the left child and
+#: offset [m], the divider band and blend half-widths [m]) and the mean speeds [m/s] of its
+#: parent, left and right child; the same of its start junction (the parent's end).
+ROUTE_SLOT_FIELDS_PLANE = ("plain", "flux", "end_stream", "end_speeds", "start_stream", "start_speeds")
+
 #: The junction models of :func:`build_route_model`.
 JUNCTIONS = ("v0", "v1")
 
 
 def route_slot_size(dim: int, junction: str = "v0") -> int:
     """Length of one slot of the route model's parameter vector (:data:`ROUTE_SLOT_FIELDS`,
-    and :data:`ROUTE_SLOT_FIELDS_V1` for ``junction="v1"``)."""
+    and :data:`ROUTE_SLOT_FIELDS_V1` for ``junction="v1"``, then in the plane
+    :data:`ROUTE_SLOT_FIELDS_PLANE`)."""
     base = 3 + dim + dim + (dim - 1) * dim + dim + 2
-    return base + (5 * dim + 16 if junction == "v1" else 0)
+    if junction != "v1":
+        return base
+    return base + 5 * dim + 16 + (2 + 2 * (_N_STREAM + 3) if dim == 2 else 0)
 
 
 @dataclass(frozen=True)
@@ -540,6 +606,8 @@ class RouteModel:
     """The junction model (:func:`build_route_model`): ``"v0"`` or ``"v1"``."""
     junction_arrays: object = None
     """``"v1"``: :func:`mrinav.nav.dynamics_v1.junction_arrays` of the tree (blends and zones)."""
+    pipe: bool = True
+    """The flow profile: a pipe's (its mid-plane in 2-D), else a plane channel's."""
 
     @property
     def n_param(self) -> int:
@@ -587,8 +655,12 @@ class RouteModel:
         d, ta, jn = self.dim, self.tree_arrays, self.junction_arrays
         if segment is None:
             one = np.ones(d) / math.sqrt(d)
-            return np.concatenate([[1.0, 0.0, 0.0], np.zeros(d), one, [1.0, 0.0, 1.0, 1.0, 0.0], one, [1.0, 0.0, 0.0],
-                                   one, [1.0, 0.0], one, [1.0, 0.0, 0.0]])
+            out = np.concatenate([[1.0, 0.0, 0.0], np.zeros(d), one, [1.0, 0.0, 1.0, 1.0, 0.0], one, [1.0, 0.0, 0.0],
+                                  one, [1.0, 0.0], one, [1.0, 0.0, 0.0]])
+            if d != 2:
+                return out
+            stand_in = _stream_stand_in(one, 1.0)
+            return np.concatenate([out, [0.0, 0.0], stand_in, np.zeros(3), stand_in, np.zeros(3)])
         sg = int(segment)
         R = float(ta.radii[sg])
         kids = [int(c) for c in ta.children[sg] if c >= 0]
@@ -605,8 +677,34 @@ class RouteModel:
             c = kids[j] if j < len(kids) else (kids[0] if kids else sg)
             ch += [ta.dirs[c], [ta.radii[c], ta.vmean[c] if j < len(kids) else 0.0]]
         ch.append([1.0 if len(kids) > 1 else 0.0])
-        return np.concatenate([np.asarray(own, dtype=float)] + [np.asarray(v, dtype=float).ravel()
-                                                                for v in pr + sb + ch])
+        out = np.concatenate([np.asarray(own, dtype=float)] + [np.asarray(v, dtype=float).ravel()
+                                                               for v in pr + sb + ch])
+        if d != 2:
+            return out
+        plane = [[float(jn.plain[sg]), float(jn.flux[sg, 0 if self.pipe else 1])]]
+        for j in (sg, par):         # the end junction, then the start junction (the parent's end)
+            if j >= 0 and not jn.leaf[j]:
+                plane += [self._stream(j), [ta.vmean[j], *self._stream_children_speeds(j)]]
+            else:
+                plane += [_stream_stand_in(ta.dirs[sg], R), np.zeros(3)]
+        return np.concatenate([out] + [np.asarray(v, dtype=float).ravel() for v in plane])
+
+    def _stream(self, p: int) -> np.ndarray:
+        """The arguments of :func:`mrinav.laws.junction_stream_2d` after the point and before
+        ``edge, pipe`` for the junction at the end of segment ``p``."""
+        args = junction_stream_args(self.tree_arrays, self.junction_arrays, p, self.pipe)
+        if args[_N_STREAM:] != (JUNCTION_EDGE, 1.0 if self.pipe else 0.0):
+            raise RuntimeError("route model: junction_stream_args no longer ends with (edge, pipe)")
+        return np.asarray(args[:_N_STREAM], dtype=float)
+
+    def _stream_children_speeds(self, p: int) -> list[float]:
+        """Mean speeds [m/s] of the left and right child of the junction at ``p``'s end (the
+        order of :func:`mrinav.nav.dynamics_v1.junction_stream_args`; one child: both)."""
+        ta, jn = self.tree_arrays, self.junction_arrays
+        c0, c1 = (int(c) for c in ta.children[p])
+        lc = int(jn.left[p])
+        rc = (c1 if lc == c0 else c0) if c1 >= 0 else lc
+        return [float(ta.vmean[lc]), float(ta.vmean[rc])]
 
     def param(self, segments, t0: float = 0.0, pulsatility: float | None = None) -> np.ndarray:
         """Parameters for the route ``segments`` (list of segment indices, at most
@@ -641,6 +739,22 @@ _V1_KEYS = (("blend", 1), ("zone", 1), ("has_children", 1), ("p_start", "d"), ("
             ("s_vbar", 1), ("has_sibling", 1), ("c0_direc", "d"), ("c0_R", 1), ("c0_vbar", 1), ("c1_direc", "d"),
             ("c1_R", 1), ("c1_vbar", 1), ("has_c1", 1))
 
+#: Number of :func:`mrinav.laws.junction_stream_2d` arguments a slot carries per junction
+#: (after the point, before ``edge`` and ``pipe``).
+_N_STREAM = 20
+
+#: Keys and sizes of the plane fields (:data:`ROUTE_SLOT_FIELDS_PLANE`, in order).
+_PLANE_KEYS = (("plain", 1), ("flux", 1), ("end_stream", _N_STREAM), ("end_speeds", 3),
+               ("start_stream", _N_STREAM), ("start_speeds", 3))
+
+
+def _stream_stand_in(direction, radius: float) -> np.ndarray:
+    """Harmless :func:`mrinav.laws.junction_stream_2d` arguments for an absent junction (its
+    weight is 0): every segment along ``direction`` with ``radius``, no flux."""
+    dx, dy = float(direction[0]), float(direction[1])
+    R = float(radius)
+    return np.array([dx, dy, R, 0.0, 0.0, dx, dy, R, 0.0, 0.0, dx, dy, R, 0.0, 0.0, -dy, dx, 0.0, R, R])
+
 
 def route_slots(p, dim: int, n_slots: int, junction: str = "v0") -> list[dict]:
     """The slots of a route parameter vector ``p = [t0, A, slot 0, …]`` (symbols or numbers) as
@@ -663,8 +777,8 @@ def route_slots(p, dim: int, n_slots: int, junction: str = "v0") -> list[dict]:
                 "n": nrm, "c": q[o], "active": q[o + 1]}
         o += 2
         if junction == "v1":
-            for key, size in _V1_KEYS:
-                k = dim if size == "d" else 1
+            for key, size in _V1_KEYS + (_PLANE_KEYS if dim == 2 else ()):
+                k = dim if size == "d" else size
                 slot[key] = q[o:o + k] if k > 1 else q[o]
                 o += k
         out.append(slot)
@@ -677,7 +791,8 @@ def select_slot(slots: list[dict], sidx) -> dict:
     (the next slot's direction and radius; the last slot's own)."""
     n = len(slots)
     w = [ca.if_else(ca.fabs(sidx - j) < 0.5, 1.0, 0.0) for j in range(n)]
-    keys = ("R", "vbar", "L", "start", "direc", "c", "n") + tuple(k for k, _ in _V1_KEYS if k in slots[0])
+    keys = ("R", "vbar", "L", "start", "direc", "c", "n") + tuple(k for k, _ in _V1_KEYS + _PLANE_KEYS
+                                                                  if k in slots[0])
     out = {key: sum(w[j] * slots[j][key] for j in range(n)) for key in keys}
     out["lat"] = [sum(w[j] * slots[j]["lat"][i] for j in range(n)) for i in range(len(slots[0]["lat"]))]
     out["w"] = w
@@ -717,11 +832,13 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
     ``junction``: the junction of the body motion the model predicts (None: the scenario's
     ``physics``). ``"v0"`` (:mod:`mrinav.nav.dynamics`): each segment its own straight tube
     up to its end plane, the divider side at that plane decides the branch. ``"v1"``
-    (:mod:`mrinav.nav.dynamics_v1`): the kernel's blended field (:func:`_v1_flow`: the
-    parent's Poiseuille field blended into the children's over one blend half-length either
-    side of the end plane, the wall factor and Faxén's correction blended with it; the tree's
-    children, the route's and its sibling, enter each slot's parameters,
-    :data:`ROUTE_SLOT_FIELDS_V1`), and the branch follows the divider side inside the
+    (:mod:`mrinav.nav.dynamics_v1`): the kernel's field (:func:`_v1_flow`: in the plane the
+    junction stream functions of the segment's end and start junctions and its own
+    Poiseuille stream function; in 3-D the parent's Poiseuille field blended into the
+    children's over one blend half-length either side of the end plane, raised to the
+    children's outside the parent's lumen; the wall factor and Faxén's correction blended
+    with it; the tree's children, the route's and its sibling, enter each slot's parameters,
+    :data:`ROUTE_SLOT_FIELDS_V1`, :data:`ROUTE_SLOT_FIELDS_PLANE`), and the branch follows the divider side inside the
     junction zone: ``z_j`` is the side where the body leaves the zone of slot ``j``'s end
     node (interpolated linearly within the sub-step in the distance from the node; the side
     at the end plane when it crosses the plane outside the zone), and the v1 rule for
@@ -839,9 +956,10 @@ def build_route_model(scenario, *, n_slots: int = 3, substeps: tuple | None = No
                       repetition_time=sc.repetition_time, hydrodynamic_radius=k["a_h"],
                       substeps=(k["n_t"], k["n_p"]), pulsatility=a_default, frequency=k["frequency"],
                       mobility_param=bool(mobility_param), junction=junction,
-                      junction_arrays=junction_arrays(ta) if junction == "v1" else None)
+                      junction_arrays=junction_arrays(ta) if junction == "v1" else None, pipe=bool(ph.pipe))
 
 
-__all__ = ["CycleModel", "ScannerModel", "RouteModel", "PARAM_FIELDS", "ROUTE_SLOT_FIELDS", "Z_UNCROSSED",
+__all__ = ["CycleModel", "ScannerModel", "RouteModel", "PARAM_FIELDS", "ROUTE_SLOT_FIELDS", "ROUTE_SLOT_FIELDS_V1",
+           "ROUTE_SLOT_FIELDS_PLANE", "Z_UNCROSSED",
            "build_cycle_model", "build_route_model", "build_scanner_model", "lateral_basis", "param_size",
            "route_slot_size", "route_slots", "select_slot"]

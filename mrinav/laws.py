@@ -627,19 +627,36 @@ def flux_fraction_channel_slope(eta):
     return 0.75 * (1.0 - e * e)
 
 
+def _chord_half(e):
+    """``w = √(1 − e²)`` for ``|e| ≤ 1`` [-] (0 at ``|e| = 1``), with finite derivatives on
+    casadi symbols at ``|e| = 1`` (where ``√`` has none, and a clamped ``e`` gives ∞ × 0):
+    the root of ``1 − e² + [w² ≤ 0]`` times ``[w² > 0]``, the same numbers as
+    ``√(max(1 − e², 0))``."""
+    m = np.maximum(1.0 - e * e, 0.0)
+    inside = m > 0.0
+    return np.sqrt(m + (m <= 0.0)) * inside
+
+
+def _arcsin_clamped(e):
+    """``arcsin e`` for ``|e| ≤ 1`` [rad], with finite derivatives on casadi symbols at
+    ``|e| = 1`` (±π/2 there, as ``arcsin``; see :func:`_chord_half`)."""
+    inside = 1.0 - e * e > 0.0
+    return np.arcsin(e * inside) + (1.0 - inside) * (PI / 2.0) * e
+
+
 def flux_fraction_pipe(eta):
     """Share of a pipe's Poiseuille flow on the side ``y < ηR`` of a plane through the axis [-]:
     ``(3π/16 + η w³/4 + (3/8)(η w + arcsin η)) / (3π/8)``, ``w = √(1 − η²)`` (the profile
     integrated over the chord; 0 below, 1 above the lumen)."""
     e = np.minimum(np.maximum(eta, -1.0), 1.0)
-    w = np.sqrt(np.maximum(1.0 - e * e, 0.0))
-    return (3.0 * PI / 16.0 + e * w * w * w / 4.0 + 0.375 * (e * w + np.arcsin(e))) / (3.0 * PI / 8.0)
+    w = _chord_half(e)
+    return (3.0 * PI / 16.0 + e * w * w * w / 4.0 + 0.375 * (e * w + _arcsin_clamped(e))) / (3.0 * PI / 8.0)
 
 
 def flux_fraction_pipe_slope(eta):
     """``d/dη`` of :func:`flux_fraction_pipe`, ``(1 − η²)^{3/2} / (3π/8)`` (0 outside)."""
     e = np.minimum(np.maximum(eta, -1.0), 1.0)
-    w = np.sqrt(np.maximum(1.0 - e * e, 0.0))
+    w = _chord_half(e)
     return w * w * w / (3.0 * PI / 8.0)
 
 
@@ -647,7 +664,7 @@ def midplane_depth_pipe(eta, radius):
     """Effective depth ``h = (4/3) R √(1 − η²)`` [m] of a pipe's mid-plane: the profile
     ``2v̄(1 − η² − ζ²)`` integrated across the chord is ``h`` × its mid-plane value."""
     e = np.minimum(np.maximum(eta, -1.0), 1.0)
-    return (4.0 / 3.0) * radius * np.sqrt(np.maximum(1.0 - e * e, 0.0))
+    return (4.0 / 3.0) * radius * _chord_half(e)
 
 
 def segment_stream_2d(x, y, dir_x, dir_y, radius, flux, base, pipe):

@@ -213,3 +213,41 @@ def test_the_law_is_backend_generic():
     # the casadi gradient of ψ is the law's own ∇ψ
     grad = ca.Function("g", [x], [ca.gradient(out[0], x)])
     np.testing.assert_allclose(np.array(grad(pt)).ravel(), want[1:3], rtol=1e-9)
+
+
+def test_the_law_has_finite_derivatives_on_symbols_outside_a_lumen():
+    """A prediction model differentiates the junction velocity ``(∂ψ/∂y, −∂ψ/∂x)/h``: on casadi
+    symbols its derivatives are finite at points outside one segment's lumen (where the
+    clamped chord ``√(1 − η²)`` and ``arcsin η`` have no derivative), and the pipe's flux
+    share, its slope and the mid-plane depth are ``√(max(1 − η², 0))``'s formulas to the bit."""
+    ca = pytest.importorskip("casadi")
+    from mrinav.symbolic import casadi_module
+
+    ca = casadi_module()
+    ta, jn, pipe = _setup("y30_murray_pipe")
+    assert pipe
+    args = v1.junction_stream_args(ta, jn, 0, pipe)
+    x = ca.SX.sym("x", 2)
+    _, gx, gy, h, *_ = laws.junction_stream_2d(x[0], x[1], *args)
+    u = ca.vertcat(gy / h, -gx / h)
+    jac = ca.Function("j", [x], [ca.jacobian(u, x), h])
+    model = _model(ta, jn, pipe)
+    rng = np.random.default_rng(3)
+    R = ta.radii[0]
+    n_out = 0
+    for _ in range(400):
+        pt = jn.ends[0] + rng.uniform([-2.0 * R, -3.0 * R], [3.0 * R, 3.0 * R])
+        if not _inside(model, pt, 0.05 * R):
+            continue
+        J, hv = (np.asarray(v, dtype=float) for v in jac(pt - jn.ends[0]))
+        assert hv.item() > 0.0 and np.all(np.isfinite(J))
+        # outside the parent's lumen or a child's: a clamped chord enters
+        n_out += any(model.proj(pt, j)[1] >= ta.radii[j] ** 2 for j in range(3))
+    assert n_out >= 20
+    eta = np.concatenate([np.linspace(-1.5, 1.5, 3001), [-1.0, 1.0, np.nextafter(1.0, 0.0)]])
+    e = np.clip(eta, -1.0, 1.0)
+    w = np.sqrt(np.maximum(1.0 - e * e, 0.0))
+    want = (3.0 * math.pi / 16.0 + e * w * w * w / 4.0 + 0.375 * (e * w + np.arcsin(e))) / (3.0 * math.pi / 8.0)
+    assert np.array_equal(laws.flux_fraction_pipe(eta), want)
+    assert np.array_equal(laws.flux_fraction_pipe_slope(eta), w * w * w / (3.0 * math.pi / 8.0))
+    assert np.array_equal(laws.midplane_depth_pipe(eta, 2e-3), (4.0 / 3.0) * 2e-3 * w)

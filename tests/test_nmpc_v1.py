@@ -39,12 +39,7 @@ def test_junction_model_follows_the_physics():
         build_route_model(make_scenario("phantom"), junction="v2")
 
 
-_MODEL_BEHIND = ("the route model's v1 junction is the earlier blend of the speeds; the kernel's plane field is "
-                 "now laws.junction_stream_2d and the 3-D blend has dynamics_v1.outside_blend")
-
-
-@pytest.mark.parametrize("name", [pytest.param("tree_lookahead", marks=pytest.mark.xfail(strict=True, reason=_MODEL_BEHIND)),
-                                  pytest.param("tree3d", marks=pytest.mark.xfail(strict=False, reason=_MODEL_BEHIND))])
+@pytest.mark.parametrize("name", ["tree_lookahead", "tree3d"])
 def test_v1_model_flow_is_the_kernel_field(name):
     """At random points around every junction, for every segment label, the model's blended
     flow, wall-factor blend and Faxén sum equal the v1 twin's field (``_Ref.field``)."""
@@ -81,8 +76,6 @@ def test_v1_model_flow_is_the_kernel_field(name):
     assert n_checked >= 40 * 2 * tree.lens.shape[0]
 
 
-@pytest.mark.xfail(strict=True, reason=_MODEL_BEHIND + " (the route model's v1 junction no longer follows the "
-                   "twin within 0.15 root radii per cycle at 32 + 32 sub-steps: 0.33 against 0.30 R at cycle 2)")
 def test_v1_model_at_fine_substeps_follows_the_twin_through_a_junction():
     """From states in the root of the hard rung short of its first junction, 4 cycles of the
     v1 twin (tolerance 1e-6) and of the model at 32 + 32 sub-steps (no coarse-step turn) along
