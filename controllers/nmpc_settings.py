@@ -95,7 +95,8 @@ class NMPCSettings(Record):
     leaves the junction zone deciding). ``"v0"`` on every scenario by default: on the hard
     rung with v1 motion the v1 junction predicts better (4 cycles ahead near junctions,
     16 + 16 sub-steps: 0.07 against 0.80 root radii median) but the controller wins less
-    (docs/physics.md, "The ladder's requirements on v1")."""
+    (docs/physics.md, "The ladder's requirements on v1"; with the plane stream functions,
+    development seeds of the hard rung v1: 0.54 against 0.80)."""
     w_cross: float = Field(10.0, ge=0.0)
     """Weight of the crossing-side shortfall [-]."""
     w_terminal: float = Field(1.0, ge=0.0)
