@@ -212,19 +212,13 @@ def w0_int(w, fa, f1, lam, s, e):
     return w * e / lam + fa * (s - e / lam) / lam + f1 * (s * s / (2 * lam) - (s - e / lam) / lam**2)
 
 
-@pytest.mark.parametrize("ref", [False, True])
-def test_inertial_relaxation_is_exact(ref):
-    """Inertial motion on the axis of a straight pipe (constant flow speed, a drag that does
-    not depend on the speed) under a ramped axial force, from rest: the velocity relaxes to
-    the flow plus the force's terminal speed, a closed form (exponentials on each linear
-    piece of the trapezoid). The exponential stages, with the trapezoid's knots as hinges
-    inside the steps, reproduce it to round-off at a loose tolerance in fewer steps than the
-    cycle has pieces (the steps span the knots)."""
-    p, junc, phys, integ = _setup("phantom", tolerance=1e-2)
-    assert phys.inertial
+def _axial_relaxation(ref, **over):
+    """The phantom's body on the pipe's axis from rest under one axial trapezoid (0.03 T/m,
+    ramp 3 ms), speed-independent drag, no wall, no gravity: the v1 run (kernel or twin) and
+    the closed form at the cycle's end (tolerance 1e-2; ``over``: e.g. a static source)."""
+    p, junc, phys, integ = _setup("phantom", tolerance=1e-2, **over)
     phys = phys._replace(finite_re=False, wall=False)
     p = p._replace(gvec=np.zeros(2))
-    assert abs(p.mdir[0]) < 1e-12                         # the force along x is across B0
     from mrinav import laws
 
     a, R, vm = p.bodies.hydrodynamic_radius[0], p.tree.radii[0], p.tree.vmean[0]
@@ -236,14 +230,32 @@ def test_inertial_relaxation_is_exact(ref):
     fm = p.bodies.moment[0] * peak[0, 0] / p.bodies.effective_mass[0]
     knots = [0.0, tt, tt + ramp[0, 0], tt + tp - ramp[0, 0], tr]
     forces = [0.0, 0.0, fm, fm, 0.0]
+    if tt == 0.0:           # no tracking phase: the trapezoid starts the cycle
+        knots, forces = knots[1:], forces[1:]
     x0 = 3e-3
     st = (np.array([[[x0, 0.0]]]), np.zeros((1, 1, 2)), np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int64),
           np.zeros(1))
     out = _run(p, junc, phys, integ, st, peak, ramp, ref=ref)
     xe, ve = _relaxation_exact(x0, -u, lam, u, knots, forces)
-    assert lam * tt > 3 and abs(xe - x0 - u * tr) > 0.01 * R      # a real relaxation and a real force
-    np.testing.assert_allclose(out[0][0, 0], [xe, 0.0], rtol=0, atol=1e-12 * R)
-    np.testing.assert_allclose(out[1][0, 0], [ve, 0.0], rtol=0, atol=1e-12 * vm)
+    return dict(out=out, xe=xe, ve=ve, x0=x0, u=u, lam=lam, R=R, vm=vm, tr=tr, tt=tt, duty=duty, phys=phys,
+                mdir=p.mdir)
+
+
+@pytest.mark.parametrize("ref", [False, True])
+def test_inertial_relaxation_is_exact(ref):
+    """Inertial motion on the axis of a straight pipe (constant flow speed, a drag that does
+    not depend on the speed) under a ramped axial force, from rest: the velocity relaxes to
+    the flow plus the force's terminal speed, a closed form (exponentials on each linear
+    piece of the trapezoid). The exponential stages, with the trapezoid's knots as hinges
+    inside the steps, reproduce it to round-off at a loose tolerance in fewer steps than the
+    cycle has pieces (the steps span the knots)."""
+    c = _axial_relaxation(ref)
+    assert c["phys"].inertial
+    assert abs(c["mdir"][0]) < 1e-12                      # the force along x is across B0
+    out, R, vm = c["out"], c["R"], c["vm"]
+    assert c["lam"] * c["tt"] > 3 and abs(c["xe"] - c["x0"] - c["u"] * c["tr"]) > 0.01 * R   # a real relaxation and force
+    np.testing.assert_allclose(out[0][0, 0], [c["xe"], 0.0], rtol=0, atol=1e-12 * R)
+    np.testing.assert_allclose(out[1][0, 0], [c["ve"], 0.0], rtol=0, atol=1e-12 * vm)
     assert out[5][0, 0] <= 3 and out[5][0, 1] == 0          # 4 pieces; no rejected step
 
 
@@ -252,28 +264,12 @@ def test_inertial_relaxation_is_exact_at_duty_1(ref):
     """As :func:`test_inertial_relaxation_is_exact` under a held gradient (duty 1: the
     trapezoid fills the cycle, no tracking phase): the closed form to round-off, in fewer
     steps than the cycle has pieces."""
-    p, junc, phys, integ = _setup("phantom", tolerance=1e-2, source=HELD)
-    assert phys.inertial and p.cycle.duty_cycle == 1.0
-    phys = phys._replace(finite_re=False, wall=False)
-    p = p._replace(gvec=np.zeros(2))
-    from mrinav import laws
-
-    a, R, vm = p.bodies.hydrodynamic_radius[0], p.tree.radii[0], p.tree.vmean[0]
-    u = 2 * vm + laws.faxen_correction_pipe(vm, a / R)
-    lam = laws.stokes_drag(1.0, a, phys.viscosity) * p.bodies.drag_across_field[0] / p.bodies.effective_mass[0]
-    tr = p.cycle.repetition_time
-    peak, ramp = np.array([[0.03, 0.0]]), np.array([[3e-3, 0.0]])
-    fm = p.bodies.moment[0] * peak[0, 0] / p.bodies.effective_mass[0]
-    knots = [0.0, ramp[0, 0], tr - ramp[0, 0], tr]
-    forces = [0.0, fm, fm, 0.0]
-    x0 = 3e-3
-    st = (np.array([[[x0, 0.0]]]), np.zeros((1, 1, 2)), np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int64),
-          np.zeros(1))
-    out = _run(p, junc, phys, integ, st, peak, ramp, ref=ref)
-    xe, ve = _relaxation_exact(x0, -u, lam, u, knots, forces)
-    assert lam * tr > 3 and abs(xe - x0 - u * tr) > 0.01 * R      # a real relaxation and a real force
-    np.testing.assert_allclose(out[0][0, 0], [xe, 0.0], rtol=0, atol=1e-12 * R)
-    np.testing.assert_allclose(out[1][0, 0], [ve, 0.0], rtol=0, atol=1e-12 * vm)
+    c = _axial_relaxation(ref, source=HELD)
+    assert c["phys"].inertial and c["duty"] == 1.0
+    out, R, vm = c["out"], c["R"], c["vm"]
+    assert c["lam"] * c["tr"] > 3 and abs(c["xe"] - c["x0"] - c["u"] * c["tr"]) > 0.01 * R   # a real relaxation and force
+    np.testing.assert_allclose(out[0][0, 0], [c["xe"], 0.0], rtol=0, atol=1e-12 * R)
+    np.testing.assert_allclose(out[1][0, 0], [c["ve"], 0.0], rtol=0, atol=1e-12 * vm)
     assert out[5][0, 0] <= 2 and out[5][0, 1] == 0          # 3 pieces; no rejected step
 
 

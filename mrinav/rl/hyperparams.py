@@ -156,12 +156,13 @@ def physics_of(tid: str) -> str:
     return "v1" if tid.endswith("-v1") else "v0"
 
 
-def _task_table(table: dict, tid: str) -> dict:
-    """A task's table of a defaults file: its own, else (a v1 id) its v0 id's (same task and
-    observation; only the body's motion differs)."""
-    if tid in table:
-        return table[tid]
-    return table.get(tid[:-len("-v1")] + "-v0", {}) if tid.endswith("-v1") else {}
+def _task_key(table: dict, tid: str) -> str | None:
+    """The key of a task's table in a defaults file: its own id, else (a v1 id) its v0 id's
+    (same task and observation; only the body's motion differs); None if neither is there."""
+    for key in (tid, tid[:-len("-v1")] + "-v0" if tid.endswith("-v1") else tid):
+        if key in table:
+            return key
+    return None
 
 
 def record_class(algo: str) -> type[TrainSettings]:
@@ -176,7 +177,8 @@ def defaults(algo: str, task: str) -> dict:
     tid, _ = task_id_of(task)
     table = _default_file(algo)
     out = dict(table.get("default", {}))
-    out.update(_task_table(table, tid))
+    key = _task_key(table, tid)
+    out.update(table[key] if key else {})
     return out
 
 
@@ -185,10 +187,8 @@ def resolve(algo: str, task: str, user_file: str | Path | None = None, **cli) ->
     cls = record_class(algo)
     tid, _ = task_id_of(task)
     data = defaults(algo, task)
-    file = _default_file(algo)
-    own = tid if tid in file else (tid[:-len("-v1")] + "-v0" if tid.endswith("-v1") else tid)
-    has_task = own in file
-    sources = [f"mrinav/rl/hyperparams/{algo}.toml [default]" + (f" + [\"{own}\"]" if has_task else "")]
+    key = _task_key(_default_file(algo), tid)
+    sources = [f"mrinav/rl/hyperparams/{algo}.toml [default]" + (f" + [\"{key}\"]" if key else "")]
     if user_file is not None:
         user = load_toml(user_file)
         other = [a for a in ALGOS if a != algo]
