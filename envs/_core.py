@@ -67,8 +67,8 @@ from mrinav.nav.scanner import (Cycle, ScannerParams, gradient_pulses, gradient_
                                 heat_remaining)
 from .ladder import HEAT_CHANNEL, PHASE_CHANNEL, draw_body_sizes, extras as ladder_extras
 from .layout import ObservationLayout
-from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref,
-                                 measure_one, measure_ref, tracker_batch_iso, tracker_step_ref)
+from mrinav.nav.tracking import (KFIso, KFModel, MeasurementNoise, Prior, hash_uniform, hash_uniform_ref, imaged,
+                                 imaged_kernel, measure_one, measure_ref, tracker_batch_iso, tracker_step_ref)
 
 #: Reward weights: success/wrong-branch bonus per body, effort penalty per mean a².
 TERMINAL_REWARD = 10.0
@@ -541,10 +541,11 @@ def _step_inputs(actions, params, state, scratch):
         parts[b, 2] = -EFFORT_WEIGHT * e / dim
         # measurements of the cycle-start positions (tracking phase, before propulsion)
         cnt = (episode[b] << np.uint64(32)) | np.uint64(k[b])
+        seen = imaged_kernel(k[b], params.noise.every)      # the tracker images this cycle
         for i in range(nb):
             key = keys[b] ^ (np.uint64(i) << np.uint64(56))  # one stream per body
             ok = measure_one(pos[b, i], key, cnt, noise_std, p_drop, zs[b, i])
-            oks[b, i] = ok and status[b, i] == 0
+            oks[b, i] = ok and seen and status[b, i] == 0
 
 
 @njit_kernel_inline
@@ -1255,7 +1256,7 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     keys = st["keys"][:, None] ^ (np.arange(nb, dtype=np.uint64)[None, :] << np.uint64(56))
     z, ok = measure_ref(st["pos"].reshape(B * nb, d), keys.reshape(-1), np.repeat(cnt, nb), p.noise.std,
                         p.noise.dropout)
-    z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
+    z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0) & imaged(st["k"], p.noise.every)[:, None]
     if core.bank is not None:
         m, bb = core.motion, core.bank.bodies
         outs = []
@@ -1330,7 +1331,7 @@ def navigate_step_swarm_ref(core: NavigateCore, actions: np.ndarray) -> dict:
     keys = st["keys"][:, None] ^ (np.arange(nb, dtype=np.uint64)[None, :] << np.uint64(56))
     z, ok = measure_ref(st["pos"].reshape(B * nb, d), keys.reshape(-1), np.repeat(cnt, nb), p.noise.std,
                         p.noise.dropout)
-    z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0)
+    z, ok = z.reshape(B, nb, d), ok.reshape(B, nb) & (st["status"] == 0) & imaged(st["k"], p.noise.every)[:, None]
     impulse = np.zeros((B, d))
     tree = p.tree
     for b in range(B):

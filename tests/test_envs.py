@@ -120,7 +120,8 @@ def test_sb3_adapter_matches_single_env():
 
 
 @pytest.mark.parametrize("scn,kw", [("phantom", {}), ("phantom_swarm", {}), ("tree3d", {"privileged": True}),
-                                    ("phantom", {"tracking": {"latency_cycles": 3, "dropout_probability": 0.4}})])
+                                    ("phantom", {"tracking": {"latency_cycles": 3, "dropout_probability": 0.4}}),
+                                    ("phantom", {"tracking": {"latency_cycles": 2, "image_every": 3}})])
 def test_kernel_step_equals_numpy_reference(scn, kw):
     venv = gym.make_vec("mrinav/Navigate-v0", num_envs=5, vectorization_mode="vector_entry_point", scenario=scn, **kw)
     venv.reset(seed=0)

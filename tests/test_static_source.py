@@ -206,3 +206,27 @@ def test_no_tracker_means_no_measurement():
     assert not np.array_equal(seen[0], seen[1])
     with pytest.raises(ConfigError, match="dropout_probability"):
         _env("v0", source=SRC, tracking={"dropout_probability": 1.5})
+
+
+@pytest.mark.parametrize("every", [1, 4])
+def test_a_tracker_every_n_commands_images_cycles_0_n_2n(every):
+    """``tracking={"image_every": n}``: the received images are exactly those of cycles
+    ``k ≡ 0 (mod n)`` (no dropouts, no latency), and between them the filter only predicts —
+    the position variance grows on every cycle without an image and falls on every cycle with one."""
+    env = _env("v0", source=SRC, tracking={"image_every": every, "dropout_probability": 0.0, "latency_cycles": 0})
+    env.reset(seed=3)
+    core = env.unwrapped.core
+    received, var = [], [float(core.P_est[0, 0, 0, 0])]
+    for k, a in enumerate(np.tile(ACTIONS, (2, 1))):
+        env.step(a.astype(np.float32))
+        if core.status[0, 0] != 0:
+            break
+        received.append(bool(core.okbuf[0, 0, 0]))
+        var.append(float(core.P_est[0, 0, 0, 0]))
+    n = len(received)
+    assert n >= 9
+    assert received == [k % every == 0 for k in range(n)]
+    for k in range(n):
+        assert (var[k + 1] < var[k]) if received[k] else (var[k + 1] > var[k]), (k, received[k])
+    with pytest.raises(ConfigError, match="image_every"):
+        _env("v0", source=SRC, tracking={"image_every": 0})

@@ -4,7 +4,8 @@ Measurement model (:func:`measure`): once per MRI cycle, during the tracking pha
 scanner images the body's position at the start of the cycle, ``z_k = x_k + σ ν_k``
 (ν standard normal per axis); with probability ``p_drop`` the image is lost. A measurement
 becomes available ``L`` cycles later (latency, whole cycles). No measurement is taken in a
-propulsion phase.
+propulsion phase. A tracker slower than the command (``image_every = n`` > 1: a camera beside
+a held gradient) images cycles ``k = 0, n, 2n, …`` only; the filter predicts through the others.
 
 Filter: a linear Kalman filter per body with state ``[position (dim), drift velocity
 (dim)]`` and the constant-velocity model over one cycle ``T = TR``:
@@ -57,6 +58,9 @@ class TrackingConfig(Record):
     dropout_probability: float = Field(0.05, ge=0.0, le=1.0)
     """Probability that a cycle's measurement is lost [-]; 1: no imaging at all (no tracker:
     the filter runs on its model and the known inputs alone)."""
+    image_every: int = Field(1, ge=1, le=10_000)
+    """Cycles between images n [-]: the tracker images cycles ``k = 0, n, 2n, …`` of an episode
+    (each still lost with ``dropout_probability``); 1: every cycle (the MRI tracking phase)."""
     process_noise: Quantity = Field(1e-5, gt=0.0, le=1e6)
     """Spectral density q of the white-noise acceleration of the drift velocity [m²/s³]."""
     initial_position_std: Quantity = Field(300e-6, gt=0.0, le=1.0)
@@ -90,6 +94,7 @@ class MeasurementNoise(NamedTuple):
 
     std: float              #: σ per axis [m]
     dropout: float          #: probability that a cycle's image is lost [-]
+    every: int = 1          #: cycles between images n (images at cycles k ≡ 0 mod n) [-]
 
 
 class Prior(NamedTuple):
@@ -192,10 +197,20 @@ def measure_one(x_true, key, counter, noise_std, p_drop, z_out):
     return hash_uniform(key, counter, np.uint64(DROP_CHANNEL)) >= p_drop
 
 
+def imaged(k, every):
+    """Whether cycle ``k`` of an episode is imaged by a tracker imaging every ``every`` cycles
+    (scalar or array arithmetic: runs in NumPy and compiled, :data:`imaged_kernel`)."""
+    return k % every == 0
+
+
+imaged_kernel = njit(imaged)
+
+
 def measure_ref(x_true, keys, counters, noise_std, p_drop):
     """NumPy twin of :func:`measure_one` for a batch: x_true [M, dim], keys, counters [M].
 
-    Returns (z [M, dim], received [M] bool).
+    Returns (z [M, dim], received [M] bool). The tracker's period (:func:`imaged`) is applied
+    by the caller.
     """
     m, dim = x_true.shape
     ch = np.arange(dim, dtype=np.uint64)[None, :]
