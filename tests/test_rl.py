@@ -338,3 +338,29 @@ def test_train_takes_a_fluid(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "--fluid" in err and "[273.15, 373.15]" in err and "\n" not in err
     assert not bad.exists()
+
+
+def test_a_policy_acts_only_in_its_own_physics_and_fluid():
+    """A shipped policy trained on a v0 task is not applicable to the v1 rung (nor in
+    another carrier fluid) unless asked to transfer; the convergence study falls back to the
+    v0 task's policy as a transfer, and prefers the v1 task's when one is shipped."""
+    from mrinav.bench import convergence as cv
+    from mrinav.controllers import make_controller
+    from mrinav.controllers.base import NotApplicable
+    from mrinav.envs.scenarios import make_scenario
+    from mrinav.rl.policy import shipped_for
+
+    assert shipped_for("mrinav/Navigate-tree_lookahead-v0") == "ppo_tree_lookahead"   # not the DR policy
+    assert shipped_for("mrinav/Navigate-no_such_task-v0") is None
+    v0, v1 = make_scenario("phantom"), make_scenario("phantom", physics="v1")
+    assert make_controller("rl:ppo_phantom", v0).policy.task == "mrinav/Navigate-phantom-v0"
+    with pytest.raises(NotApplicable, match="physics v1"):
+        make_controller("rl:ppo_phantom", v1)
+    moved = make_controller("rl:ppo_phantom", v1, any_physics=True)
+    obs = _observations("phantom", 1)[0]
+    np.testing.assert_array_equal(moved.command(obs), Policy("ppo_phantom").act(obs))
+    with pytest.raises(NotApplicable, match="water"):
+        make_controller("rl:ppo_phantom", make_scenario("phantom", fluid="water"))
+    v1_policy = shipped_for("mrinav/Navigate-tree_lookahead-v1")
+    want = f"rl:{v1_policy or 'ppo_tree_lookahead'}"
+    assert cv.resolve_controller("ppo", "tree_lookahead") == want

@@ -93,13 +93,26 @@ def code_digest() -> str:
 
 
 def resolve_controller(name: str, scenario: str) -> str | None:
-    """The controller name a study row runs: ``ppo`` → ``rl:ppo_<scenario>`` when that policy
-    is shipped (None: no shipped PPO policy for the task); other names unchanged."""
+    """The controller name a study row runs: ``ppo`` → ``rl:NAME``, the shipped policy trained
+    on the scenario's v1 task, else the one trained on its v0 task (the same observation; the
+    study measures the v1 motion's convergence under that closed loop, not the policy's
+    score), found by :func:`mrinav.rl.policy.shipped_for`; None: neither is shipped. Other
+    names unchanged."""
     if name != "ppo":
         return name
-    from mrinav.rl.policy import shipped_policies
+    from mrinav.rl.policy import shipped_for
 
-    return f"rl:ppo_{scenario}" if f"ppo_{scenario}" in shipped_policies() else None
+    found = shipped_for(f"mrinav/Navigate-{scenario}-v1") or shipped_for(f"mrinav/Navigate-{scenario}-v0")
+    return None if found is None else f"rl:{found}"
+
+
+def _settings_key(controller: str) -> str:
+    """The settings a study row's controller is built with: a policy (``rl:``) may have been
+    trained on the v0 task (:func:`resolve_controller`), so it acts on the v1 rung as a
+    transfer (``any_physics``); every other controller its defaults."""
+    from mrinav.bench.rollout import _key
+
+    return _key({"any_physics": True}) if controller.startswith("rl:") else "{}"
 
 
 def _overrides(tolerance: float | None) -> dict:
@@ -113,7 +126,7 @@ def play(scenario: str, controller: str, seed: int, tolerance: float, max_steps:
     from mrinav.bench.rollout import _controller, _env, _key, _scenario, controller_seed
 
     scn = _scenario(scenario, _key(_overrides(tolerance)))
-    ctrl = _controller(controller, "{}", scenario, _key(_overrides(None)))
+    ctrl = _controller(controller, _settings_key(controller), scenario, _key(_overrides(None)))
     env = _env(scenario, _key(_overrides(tolerance)), bool(ctrl.privileged), "nominal")
     limit = int(max_steps or scn.max_episode_steps)
     obs, info = env.reset(seed=int(seed))
@@ -340,7 +353,7 @@ def plan(scenarios, controllers, seeds: list[int], *, tolerances, reference: flo
                 skipped.append({"scenario": scn, "controller": c, "reason": f"no shipped PPO policy for {scn!r}"})
                 continue
             try:
-                _controller(name, "{}", scn, _key(_overrides(None)))
+                _controller(name, _settings_key(name), scn, _key(_overrides(None)))
             except (NotApplicable, ValueError) as err:     # the NMPC refuses multi-body tasks by ValueError
                 skipped.append({"scenario": scn, "controller": name, "reason": f"{type(err).__name__}: {err}"})
                 continue

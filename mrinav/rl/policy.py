@@ -78,6 +78,21 @@ def shipped_policies() -> dict[str, Path]:
     return {p.stem: p for p in sorted(d.glob("*.zip")) if metadata_path(p).exists()}
 
 
+def shipped_for(task: str) -> str | None:
+    """The name of the shipped policy trained on ``task`` (a task id such as
+    ``mrinav/Navigate-tree_lookahead-v1``, read from each policy's JSON record; the first
+    name in sorted order if several are; None if none is). Domain-randomised policies
+    (``training.domain_randomization`` set) are not the task's own policy and are left out."""
+    for name, zp in shipped_policies().items():
+        try:
+            meta = json.loads(metadata_path(zp).read_text())
+        except (OSError, ValueError):
+            continue
+        if meta.get("task") == task and not (meta.get("training") or {}).get("domain_randomization"):
+            return name
+    return None
+
+
 def resolve_path(spec: str | Path) -> Path:
     """The zip of ``spec``: the name of a shipped policy, a zip file, or a ``mrinav train``
     output directory (its ``best_policy.zip``, else ``policy.zip``).
@@ -176,5 +191,5 @@ def _algo_class(algo: str):
     return classes[algo]
 
 
-__all__ = ["FORMAT", "Policy", "save_policy", "obs_normalization", "normalize", "metadata_path", "shipped_policies",
+__all__ = ["FORMAT", "Policy", "save_policy", "obs_normalization", "normalize", "metadata_path", "shipped_policies", "shipped_for",
            "shipped_dir", "resolve_path"]
