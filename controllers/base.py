@@ -445,9 +445,10 @@ Factory = Callable[..., Controller]
 _REGISTRY: dict[str, Factory] = {}
 #: Names provided by modules that register them when imported (loaded on first use).
 LAZY_MODULES: dict[str, str] = {"nmpc": "mrinav.controllers.nmpc", "oracle": "mrinav.controllers.nmpc",
-                               "nmpc_ipopt": "mrinav.controllers.nmpc", "nmpc_ekf": "mrinav.controllers.nmpc_ekf"}
+                               "nmpc_ipopt": "mrinav.controllers.nmpc", "nmpc_ekf": "mrinav.controllers.nmpc_ekf",
+                               "oracle_plan": "mrinav.controllers.planner"}
 #: Names kept for table rows fed the privileged observation.
-PRIVILEGED_NAMES = ("oracle",)
+PRIVILEGED_NAMES = ("oracle", "oracle_plan")
 #: The order in which the baselines (:mod:`mrinav.controllers.baselines`) are listed.
 BASELINE_ORDER = ("zero", "constant", "push", "pid", "lqr", "lookahead", "push_oracle")
 #: Name prefixes (``PREFIX:ARGUMENT``) and the modules that register their resolvers.

@@ -143,6 +143,42 @@ def swarm_core_params(scn: Scenario):
                         bodies=bodies, dipole_cutoff=pl["phys"].dipole_cutoff)
 
 
+class PlantView:
+    """What a planning reference may read of a :class:`NavigateEnv`'s plant, without
+    changing it: the kernel records (:attr:`params`, :attr:`ladder`, :attr:`target_mode`,
+    :attr:`max_steps`) and, per call, a copy of every state array (:meth:`state`). The
+    environment's generator (the future draws of a reset) is not part of it; the state's
+    hash keys are, and a planner that wants its rollouts' measurement draws independent of
+    the episode's sets its own."""
+
+    def __init__(self, env: "NavigateEnv"):
+        self._env = env
+
+    @property
+    def params(self) -> CoreParams:
+        """The current episode's :class:`mrinav.envs._core.CoreParams` (the world's)."""
+        return self._env.params
+
+    @property
+    def ladder(self):
+        """The scenario's :class:`mrinav.envs.ladder.LadderOptions` (or None)."""
+        return self._env.scenario.ladder
+
+    @property
+    def target_mode(self) -> tuple[bool, int]:
+        """(random target, fixed target's index into the leaves), as the core is built."""
+        return _target_index(self._env.scenario)
+
+    @property
+    def max_steps(self) -> int:
+        """The scenario's episode length [cycles]."""
+        return int(self._env.scenario.max_episode_steps)
+
+    def state(self) -> dict:
+        """A copy of every state array (:meth:`mrinav.envs._core.NavigateCore.state_copy`)."""
+        return self._env.core.state_copy()
+
+
 def _target_index(scn: Scenario) -> tuple[bool, int]:
     if scn.target == "random":
         return True, 0
@@ -509,6 +545,11 @@ class NavigateEnv(gym.Env):
         self.np_random.bit_generator.state = copy.deepcopy(state["np_random"])
         self._seeded = bool(state["seeded"])
         self._history = list(state["history"])
+
+    def plant_view(self) -> "PlantView":
+        """A read-only view of this environment's plant (:class:`PlantView`) for planning
+        references: the benchmark loop hands it to controllers with ``plant_access``."""
+        return PlantView(self)
 
     def _info(self, parts=None) -> dict:
         c = self.core

@@ -317,7 +317,7 @@ def test_default_benchmark_is_the_whole_ladder_on_the_pool(monkeypatch, tmp_path
     names = bc.default_controllers()
     assert {"nmpc", "nmpc_ipopt", "nmpc_ekf", "oracle", "push", "lookahead"} <= set(names)
     assert any(n.startswith("rl:") for n in names)
-    assert bc.resolve_episodes(100, names, None) == {"nmpc_ipopt": 10}
+    assert bc.resolve_episodes(100, names, None) == {"nmpc_ipopt": 10, "oracle_plan": 25}
     assert bc.resolve_episodes(5, names, None) == {}
     assert bc.resolve_episodes(100, names, {}) == {}
 

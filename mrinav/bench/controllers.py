@@ -107,8 +107,9 @@ DEFAULT_EPISODES = 100
 #: Controllers that run fewer seeds by default (``--episodes-for``; the first K of the rung's
 #: seeds, so they stay paired): ``nmpc_ipopt`` solves the NMPC's OCP by ipopt for the solver
 #: comparison, ~30 s of CPU per ``tree3d`` episode against 0.14 s for ``nmpc``
-#: (docs/controllers.md, "The default benchmark").
-SLOW_EPISODES = {"nmpc_ipopt": 10}
+#: (docs/controllers.md, "The default benchmark"); ``oracle_plan`` searches by rollouts of the
+#: plant, up to its ``budget`` per episode on a rung nobody wins.
+SLOW_EPISODES = {"nmpc_ipopt": 10, "oracle_plan": 25}
 
 
 # ---------------------------------------------------------------------------------------
@@ -790,12 +791,16 @@ def rl_aggregates(report: dict) -> list[dict]:
 
 #: How the report describes the privileged reference rows (``protocol["privileged"]``).
 PRIVILEGED_TEXT = (
-    "privileged rows (oracle, push_oracle; marked †) are fed the privileged observation: each body's true position "
-    "in its true segment (true axial position s/L, true lateral offset, whether that segment is on the route) in "
-    "place of the delayed, noisy, dropped-out image — the true position, not the whole state. They do not see the "
-    "flow's pulsatile phase, or the perturbed world's body and flow under a mismatch condition (they are built from "
-    "the nominal scenario like every controller); the oracle NMPC estimates the flow phase from the true positions. "
-    "They are upper references, not controllers.")
+    "privileged rows (oracle, push_oracle, oracle_plan; marked †) are fed the privileged observation: each body's "
+    "true position in its true segment (true axial position s/L, true lateral offset, whether that segment is on the "
+    "route) in place of the delayed, noisy, dropped-out image. For oracle and push_oracle that is the true position, "
+    "not the whole state: they do not see the flow's pulsatile phase, or the perturbed world's body and flow under a "
+    "mismatch condition (they are built from the nominal scenario like every controller); the oracle NMPC estimates "
+    "the flow phase from the true positions. oracle_plan also reads, every cycle, a copy of the whole plant state "
+    "(position, velocity, segment, time and so the cardiac phase, coil heat, target, the episode's body; the world's "
+    "kernel records) and plans by rolling out the plant with the project's own step, with measurement draws of its "
+    "own (not the episode's future noise, which does not move the plant). They are upper references, not "
+    "controllers.")
 
 
 def robustness(report: dict) -> list[dict]:

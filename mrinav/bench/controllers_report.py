@@ -35,7 +35,8 @@ def markdown_table(report: dict) -> str:
             f"{_fmt(r['tracking_error_rms_m'], 1e3)} | {r['decision_ms_median']:.3f} / {r['decision_ms_p99']:.3f} | "
             f"{r['solver_failures']} |")
     lines.append("")
-    lines.append("† fed the privileged observation (true position): a reference, not a controller. "
+    lines.append("† fed the privileged observation (true position; oracle_plan also the whole plant state): a reference, "
+                 "not a controller. "
                  "travel/R: lateral travel over the parent's transit relative to the lumen radius "
                  "(docs/physics.md §4); < 1: the rung cannot be won from every start."
                  + (" trains × K: each seed a train of K boluses from one seeded reset, coil heat carried over; "

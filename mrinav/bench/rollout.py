@@ -186,6 +186,8 @@ def _play(env, ctrl, scn, seed: int | None, controller: str, max_steps: int | No
 
     obs, info = env.reset(seed=seed)
     ctrl.reset(ctrl_seed)
+    if getattr(ctrl, "plant_access", False):     # a planning reference (oracle_plan): the plant, read-only
+        ctrl.bind_plant(env.unwrapped.plant_view())
     core = env.core
     err2 = [float(np.sum((core.x_est[0, :, :d] - core.pos[0]) ** 2))]
     times, ms_sum, derated, violations = [], 0.0, 0, 0

@@ -65,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes-for", nargs="+", default=None, metavar="NAME=K",
                    help="controllers that run only the first K of the rung's seeds (still paired on those); "
                         "default: " + ", ".join(f"{k}={v}" for k, v in SLOW_EPISODES.items())
-                        + " (slow solvers); 'none': every controller runs --episodes")
+                        + " (slow solvers and planners); 'none': every controller runs --episodes")
     p.add_argument("--seed", type=int, default=0, help=f"S: evaluation seeds are {EVAL_SEED_BASE} + S + i")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
