@@ -650,16 +650,17 @@ def _clear_v1_scratch(sc):
 
 
 @njit_kernel
-def navigate_step_v1(actions, params, motion, state, counters, scratch, opts):
+def navigate_step_v1(actions, params, motion, state, counters, step, scratch, opts):
     """:func:`navigate_step` with the v1 body motion (:func:`mrinav.nav.dynamics_v1.advance_kernel_v1`;
     ``motion``: :class:`MotionV1`; ``counters`` int64 [B, 3]: accepted steps, rejected steps,
-    located events, added to)."""
+    located events, added to; ``step`` [B]: each environment's step-size memory [s], read and
+    written, 0 after a reset)."""
     s, p, m, sc = state, params, motion, scratch
     _clear_v1_scratch(sc)
     _step_inputs(actions, p, s, sc)
     advance_kernel_v1(s.pos, s.vel, s.seg, s.status, s.time, s.peak, s.ramp, p.cycle, p.tree, m.junc, p.bodies,
-                      m.phys, p.wtab, p.gvec, p.mdir, m.integ, s.impulse, counters, sc.w, sc.g, sc.u, sc.nrm, sc.wseg,
-                      sc.wval, sc.coef, sc.knots)
+                      m.phys, p.wtab, p.gvec, p.mdir, m.integ, s.impulse, counters, step, sc.w, sc.g, sc.u, sc.nrm,
+                      sc.wseg, sc.wval, sc.coef, sc.knots)
     _step_filter(p, s, sc)
     _progress_batch(p, s)
     _observe_batch(sc.every, p, s)
@@ -687,7 +688,7 @@ def body_bank(params, ladder) -> BodyBank:
 
 
 @njit
-def navigate_step_v1_sized(actions, params, motion, bank, size_index, state, counters, scratch, opts):
+def navigate_step_v1_sized(actions, params, motion, bank, size_index, state, counters, step, scratch, opts):
     """:func:`navigate_step_v1` with each environment's own body: row ``size_index[b]`` of
     the :class:`BodyBank` ``bank`` (the body motion runs environment by environment with
     that row's records, as the swarm step does; the tracker keeps the nominal mobility of
@@ -704,8 +705,8 @@ def navigate_step_v1_sized(actions, params, motion, bank, size_index, state, cou
         lo, hi = b, b + 1
         advance_kernel_v1(s.pos[lo:hi], s.vel[lo:hi], s.seg[lo:hi], s.status[lo:hi], s.time[lo:hi], s.peak[lo:hi],
                           s.ramp[lo:hi], p.cycle, p.tree, m.junc, bodies, m.phys, bank.wtab[j], p.gvec, p.mdir,
-                          m.integ, s.impulse[lo:hi], counters[lo:hi], sc.w, sc.g, sc.u, sc.nrm, sc.wseg, sc.wval,
-                          sc.coef, sc.knots)
+                          m.integ, s.impulse[lo:hi], counters[lo:hi], step[lo:hi], sc.w, sc.g, sc.u, sc.nrm, sc.wseg,
+                          sc.wval, sc.coef, sc.knots)
     _step_filter(p, s, sc)
     _progress_batch(p, s)
     _observe_batch(sc.every, p, s)
@@ -778,19 +779,19 @@ def _step_chunks(actions, state, heat_obs, route_obs, snap, dim, n_bodies, laten
 
 
 @njit
-def navigate_step_v1_parallel(actions, params, motion, state, counters, opts):
+def navigate_step_v1_parallel(actions, params, motion, state, counters, step, opts):
     """:func:`navigate_step_v1` on chunks of environments in parallel (identical results)."""
     p = params
-    _step_chunks_v1(actions, state, counters, motion.junc, motion.phys, motion.integ, opts.heat_obs, opts.route_obs,
-                    opts.snap, dim=p.dim, n_bodies=p.n_bodies, latency=p.latency, privileged=p.privileged,
+    _step_chunks_v1(actions, state, counters, step, motion.junc, motion.phys, motion.integ, opts.heat_obs,
+                    opts.route_obs, opts.snap, dim=p.dim, n_bodies=p.n_bodies, latency=p.latency, privileged=p.privileged,
                     scanner=p.scanner, cycle=p.cycle, tree=p.tree, bodies=p.bodies, phys=p.phys, wtab=p.wtab,
                     gvec=p.gvec, mdir=p.mdir, kf=p.kf, kf_iso=p.kf_iso, noise=p.noise, prior=p.prior, route=p.route,
                     start=p.start, scales=p.scales)
 
 
 @pjit_nav
-def _step_chunks_v1(actions, state, counters, junc, mphys, integ, heat_obs, route_obs, snap, dim, n_bodies, latency,
-                    privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf, kf_iso, noise, prior, route,
+def _step_chunks_v1(actions, state, counters, step, junc, mphys, integ, heat_obs, route_obs, snap, dim, n_bodies,
+                    latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf, kf_iso, noise, prior, route,
                     start, scales):
     """The ``prange`` of :func:`navigate_step_v1_parallel` (as :func:`_step_chunks`)."""
     nbatch = state.pos.shape[0]
@@ -800,7 +801,7 @@ def _step_chunks_v1(actions, state, counters, junc, mphys, integ, heat_obs, rout
         p = _params_of(dim, n_bodies, latency, privileged, scanner, cycle, tree, bodies, phys, wtab, gvec, mdir, kf,
                        kf_iso, noise, prior, route, start, scales)
         navigate_step_v1(actions[lo:hi], p, MotionV1(junc=junc, phys=mphys, integ=integ), _chunk(state, lo, hi),
-                         counters[lo:hi], _new_scratch(hi - lo, n_bodies, dim),
+                         counters[lo:hi], step[lo:hi], _new_scratch(hi - lo, n_bodies, dim),
                          StepOptions(heat_obs=heat_obs, route_obs=route_obs, snap=snap[min(lo, snap.shape[0]):
                                                                                       min(hi, snap.shape[0])]))
 
@@ -1081,7 +1082,7 @@ class NavigateCore:
 
     #: attributes bound into the compiled calls (fixed after construction)
     _FIXED = frozenset(CoreState._fields) | {"p", "state", "num_envs", "random_target", "target_index", "swarm",
-                                              "swarm_state", "motion", "counters", "scratch", "opts", "snap",
+                                              "swarm_state", "motion", "counters", "h_step", "scratch", "opts", "snap",
                                               "size_index", "bank"}
 
     def __init__(self, params: CoreParams, num_envs: int, random_target: bool, target_index: int,
@@ -1126,6 +1127,9 @@ class NavigateCore:
         self.motion = entry[1] if entry is not None and entry[0] is params else None
         #: v1 integrator counters per environment [B, 3] (accepted steps, rejected steps, events)
         self.counters = np.zeros((B, 3), dtype=np.int64)
+        #: v1 step-size memory per environment [B] [s] (the integrator's estimate of the next
+        #: step size at the end of the last cycle, proposed first in the next; 0 after a reset)
+        self.h_step = np.zeros(B)
         #: each environment's row of :attr:`bank` (a ``mobility_range`` rung; drawn at reset)
         self.size_index = np.zeros(B, dtype=np.int64)
         #: the :class:`BodyBank` of a ``mobility_range`` rung, or None (the scenario's bodies)
@@ -1145,15 +1149,15 @@ class NavigateCore:
             self.swarm_state = None
             self._step = self._step_parallel = Bound(navigate_step_v1_sized, self._actions, params, self.motion,
                                                      self.bank, self.size_index, self.state, self.counters,
-                                                     self.scratch, self.opts)
+                                                     self.h_step, self.scratch, self.opts)
         elif self.motion is not None:
             if swarm is not None:
                 raise ValueError("NavigateCore: the v1 motion does not run swarm scenarios")
             self.swarm_state = None
             self._step = Bound(navigate_step_v1, self._actions, params, self.motion, self.state, self.counters,
-                               self.scratch, self.opts)
+                               self.h_step, self.scratch, self.opts)
             self._step_parallel = Bound(navigate_step_v1_parallel, self._actions, params, self.motion, self.state,
-                                        self.counters, self.opts)
+                                        self.counters, self.h_step, self.opts)
         elif swarm is None:
             self.swarm_state = None
             self._step = Bound(navigate_step, self._actions, params, self.state, self.scratch, self.opts)
@@ -1178,6 +1182,7 @@ class NavigateCore:
         """Reset the environments in ``mask`` (keys and episode counters set by the caller)."""
         self._mask[...] = mask
         self._reset()       # with the task ladder's heat and phase rules
+        self.h_step[self._mask] = 0.0       # the v1 step-size memory starts afresh
         if self.swarm is not None:
             self._swarm_reset()
         if self.bank is not None:
@@ -1231,6 +1236,8 @@ class NavigateCore:
             out.update({"sw_" + k: v for k, v in self.swarm_state._asdict().items()})
         if self.bank is not None:
             out["size_index"] = self.size_index
+        if self.motion is not None:
+            out["h_step"] = self.h_step
         return out
 
     def state_copy(self) -> dict:
@@ -1266,7 +1273,8 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
             sl = slice(b, b + 1)
             outs.append(advance_cycle_v1_ref(st["pos"][sl], st["vel"][sl], st["seg"][sl], st["status"][sl],
                                              st["time"][sl], st["peak"][sl], st["ramp"][sl], p.cycle, p.tree, m.junc,
-                                             bodies, m.phys, core.bank.wtab[j], p.gvec, p.mdir, m.integ)[:6])
+                                             bodies, m.phys, core.bank.wtab[j], p.gvec, p.mdir, m.integ,
+                                             step=st["h_step"][sl])[:6])
         pos, vel, seg, status, time, impulse = (np.concatenate([o[q] for o in outs]) for q in range(6))
     elif core.motion is None:
         pos, vel, seg, status, time, impulse = advance_cycle_ref(st["pos"], st["vel"], st["seg"], st["status"],
@@ -1277,7 +1285,7 @@ def navigate_step_ref(core: NavigateCore, actions: np.ndarray) -> dict:
         pos, vel, seg, status, time, impulse, _ = advance_cycle_v1_ref(st["pos"], st["vel"], st["seg"], st["status"],
                                                                        st["time"], st["peak"], st["ramp"], p.cycle,
                                                                        p.tree, m.junc, p.bodies, m.phys, p.wtab,
-                                                                       p.gvec, p.mdir, m.integ)
+                                                                       p.gvec, p.mdir, m.integ, step=st["h_step"])
     st.update(pos=pos, vel=vel, seg=seg, status=status, time=time, impulse=impulse)
     for b in range(B):
         out = tracker_step_ref(st["x_lag"][b], st["P_lag"][b], st["zbuf"][b], st["okbuf"][b], st["ubuf"][b],

@@ -41,18 +41,22 @@ def _starts(p, B, rng, axial=1e-3):
     return pos, vel, np.zeros((B, nb), np.int64), np.zeros((B, nb), np.int64), np.zeros(B)
 
 
-def _run(p, junc, phys, integ, state, peak, ramp, cycle=None, ref=False):
+def _run(p, junc, phys, integ, state, peak, ramp, cycle=None, ref=False, step=None):
+    """One cycle of the kernel (or its twin, ``ref``) from ``state``; ``step``: the step-size
+    memory (copied; the new one is the result's last entry). Returns (pos, vel, seg, status,
+    time, counters, step)."""
     pos, vel, seg, st, tm = (x.copy() for x in state)
+    step = np.zeros(pos.shape[0]) if step is None else step.copy()
     cycle = p.cycle if cycle is None else cycle
     if ref:
         out = v1.advance_cycle_v1_ref(pos, vel, seg, st, tm, peak, ramp, cycle, p.tree, junc, p.bodies, phys, p.wtab,
-                                      p.gvec, p.mdir, integ)
-        return out[0], out[1], out[2], out[3], out[4], out[6]
+                                      p.gvec, p.mdir, integ, step=step)
+        return out[0], out[1], out[2], out[3], out[4], out[6], step
     cnt = np.zeros((pos.shape[0], 3), np.int64)
     imp = np.zeros((pos.shape[0], pos.shape[2]))
     v1.advance_cycle_v1(pos, vel, seg, st, tm, peak, ramp, cycle, p.tree, junc, p.bodies, phys, p.wtab, p.gvec,
-                        p.mdir, integ, imp, cnt)
-    return pos, vel, seg, st, tm, cnt
+                        p.mdir, integ, imp, cnt, step)
+    return pos, vel, seg, st, tm, cnt, step
 
 
 @pytest.mark.parametrize("name,cycles", [("phantom", 70), ("tree3d", 25), ("arteriole_bead", 12),
@@ -67,10 +71,12 @@ def test_kernel_equals_twin(name, cycles):
     rms = np.zeros((3, p.dim))
     acts = rng.uniform(-1, 1, (3, p.dim))
     same_steps = 0
+    step = np.zeros(3)      # the step-size memory, carried from cycle to cycle (the kernel's)
     for c in range(cycles):
         peak, ramp, rms = gradient_pulses_ref(acts, p.scanner, rms)
-        k = _run(p, junc, phys, integ, state, peak, ramp)
-        r = _run(p, junc, phys, integ, state, peak, ramp, ref=True)
+        k = _run(p, junc, phys, integ, state, peak, ramp, step=step)
+        r = _run(p, junc, phys, integ, state, peak, ramp, ref=True, step=step)
+        assert np.all(k[6] > 0.0)
         np.testing.assert_array_equal(k[2], r[2])
         np.testing.assert_array_equal(k[3], r[3])
         dx = np.max(np.abs(k[0] - r[0])) / integ.length_scale
@@ -84,52 +90,13 @@ def test_kernel_equals_twin(name, cycles):
             assert dx < (1e-10 if strict else integ.tolerance)
             np.testing.assert_allclose(k[1], r[1], rtol=0,
                                        atol=(1e-8 if strict else 10 * integ.tolerance) * integ.speed_scale)
+            np.testing.assert_allclose(k[6], r[6], rtol=1e-6 if strict else 1e-2)
         else:
             assert dx < 50 * integ.tolerance
-        state = k[:5]
+        state, step = k[:5], k[6]
         if rng.uniform() < 0.25:
             acts = rng.uniform(-1, 1, (3, p.dim))
     assert same_steps >= 0.8 * cycles
-
-
-@pytest.mark.parametrize("ref", [False, True])
-def test_a_body_pressed_into_the_inlet_corner_stays_there_in_few_steps(ref):
-    """tree3d: a body on the floor of the root at its inlet, the gradient pushing it upstream
-    (against the flow) and gravity onto the floor. The free region is the intersection of two
-    walls there: the body stays in the corner (both constraints hold, no outward velocity)
-    and the cycle takes a few tens of steps, as a free body's does. Handling only the nearest
-    of the two walls switched between them on round-off inside a step: the velocity error
-    then fell only linearly with the step and a cycle took thousands of steps."""
-    p, junc, phys, integ = _setup("tree3d")
-    assert phys.inertial
-    tree = p.tree
-    r = int(np.flatnonzero(tree.parent < 0)[0])
-    a = p.bodies.hydrodynamic_radius[0]
-    d = tree.dirs[r]
-    down = p.gvec - (p.gvec @ d) * d
-    down /= np.linalg.norm(down)
-    pos = np.zeros((2, 1, p.dim))
-    pos[:, 0] = tree.starts[r] + (tree.radii[r] - a) * down
-    pos[1, 0] += 0.5 * a * d                       # the second env starts off the inlet plane
-    vel = np.zeros_like(pos)
-    state = (pos, vel, np.full((2, 1), r, np.int64), np.zeros((2, 1), np.int64), np.zeros(2))
-    acts = np.tile(-d / np.abs(d).max(), (2, 1))   # upstream at the full gradient
-    rms = np.zeros((2, p.dim))
-    band = v1.CONTACT_BAND * integ.tolerance * integ.length_scale
-    for c in range(4):
-        peak, ramp, rms = gradient_pulses_ref(acts, p.scanner, rms)
-        out = _run(p, junc, phys, integ, state, peak, ramp, ref=ref)
-        state = out[:5]
-        steps = out[5][:, 0] + out[5][:, 1]
-        assert np.all(steps < 200), steps
-    x = state[0][:, 0] - tree.starts[r]
-    s = x @ d
-    radial = np.linalg.norm(x - s[:, None] * d[None, :], axis=1)
-    np.testing.assert_allclose(s, 0.0, atol=band)                        # on the inlet plane
-    np.testing.assert_allclose(radial, tree.radii[r] - a, atol=band)     # and on the floor
-    assert np.all(state[3] == 0) and np.all(state[2] == r)
-    v = state[1][:, 0]
-    assert np.all(v @ d <= 1e-9 * integ.speed_scale)                     # no velocity into the inlet plane
 
 
 def test_v1_moves_bodies_through_junctions_and_out():
@@ -487,3 +454,58 @@ def test_v1_core_step_equals_reference():
         np.testing.assert_allclose(core.pos, ref["pos"], rtol=0, atol=1e-10 * core.motion.integ.length_scale)
         np.testing.assert_array_equal(core.seg, ref["seg"])
         np.testing.assert_allclose(core.parts, ref["parts"], rtol=1e-9, atol=1e-12)
+
+
+def test_step_memory_is_state_reset_and_restored():
+    """The v1 step-size memory is part of an environment's state: 0 after reset, set by a
+    step; an episode replayed after a reset with the same seed, and one continued from a
+    restored state, repeat the same observations bit for bit (the memory changes the step
+    sizes, so a memory not reset or not restored would change them)."""
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+
+    env = gym.make("mrinav/Navigate-tree_lookahead-v1")
+    core = env.unwrapped.core
+    acts = np.random.default_rng(5).uniform(-1, 1, (8,) + env.action_space.shape).astype(np.float32)
+
+    def episode(first=0):
+        return [env.step(a)[0].copy() for a in acts[first:]]
+
+    env.reset(seed=11)
+    assert core.h_step[0] == 0.0
+    first = episode()
+    assert core.h_step[0] > 0.0
+    env.reset(seed=11)
+    assert core.h_step[0] == 0.0
+    for a, b in zip(first, episode()):
+        np.testing.assert_array_equal(a, b)
+    env.reset(seed=11)
+    for a in acts[:3]:
+        env.step(a)
+    saved = env.unwrapped.get_state()
+    assert saved["core"]["h_step"][0] > 0.0
+    env.unwrapped.core.h_step[...] = 0.0        # a memory not restored would change the steps below
+    env.unwrapped.set_state(saved)
+    for a, b in zip(first[3:], episode(3)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_vector_env_step_memory_per_env():
+    """The vector env keeps one step-size memory per environment, cleared for the
+    environments that reset."""
+    import gymnasium as gym
+
+    import mrinav  # noqa: F401
+
+    env = gym.make_vec("mrinav/Navigate-tree_lookahead-v1", num_envs=3, vectorization_mode="vector_entry_point")
+    env.reset(seed=2)
+    core = env.unwrapped.core if hasattr(env.unwrapped, "core") else env.core
+    assert core.h_step.shape == (3,) and np.all(core.h_step == 0.0)
+    acts = np.random.default_rng(1).uniform(-1, 1, (3,) + env.single_action_space.shape)
+    env.step(acts)
+    assert np.all(core.h_step > 0.0)
+    mask = np.array([True, False, True])
+    before = core.h_step.copy()
+    core.reset(mask)
+    assert np.all(core.h_step[mask] == 0.0) and core.h_step[1] == before[1]

@@ -92,7 +92,7 @@ def test_a_static_gradient_equals_the_scanner_path_at_duty_1(physics):
             m = core.motion
             ref = advance_cycle_v1_ref(st["pos"], st["vel"], st["seg"], st["status"], st["time"], peak, ramp, cyc,
                                        core.p.tree, m.junc, core.p.bodies, m.phys, core.p.wtab, core.p.gvec,
-                                       core.p.mdir, m.integ)
+                                       core.p.mdir, m.integ, step=st["h_step"])
         env.step(a.astype(np.float32))
         held = np.asarray(src.commanded(np.r_[a, 0.0]).gradient_vector)[:2]
         np.testing.assert_allclose(core.peak[0], held, rtol=1e-15, atol=0)

@@ -4,7 +4,8 @@ For every v1 preset, :func:`mrinav.nav.dynamics_v1.advance_cycle_v1` moves ``env
 environments through ``cycles`` MRI cycles from seeded starts (axial position half a root
 radius into the root, lateral offsets up to ±0.6 of the free radius, the flow's mean
 velocity), with seeded random commands (uniform in [−1, 1] per axis, turned into gradient
-pulses by the scanner's own rule each cycle). Per environment-cycle with a body still
+pulses by the scanner's own rule each cycle), each environment keeping its step-size memory
+from cycle to cycle as an environment does. Per environment-cycle with a body still
 moving (the steps of environments whose bodies have all left are not counted; their CPU
 time, if any, is), it reports the integrator's accepted and rejected steps and located events, why the
 steps were as short as they were (the kernel's step counters,
@@ -75,6 +76,7 @@ def profile_preset(name: str, envs: int = 64, cycles: int = 40, tolerance: float
         rms = np.zeros((envs, p.dim))
         cnt = np.zeros((envs, ncnt), np.int64)
         imp = np.zeros((envs, p.dim))
+        step = np.zeros(envs)           # each environment's step-size memory, as an environment keeps it
         cpu, moving = 0.0, 0
         for c in range(cycles):
             peak, ramp, rms = gradient_pulses_ref(acts[c], p.scanner, rms)
@@ -83,7 +85,7 @@ def profile_preset(name: str, envs: int = 64, cycles: int = 40, tolerance: float
             c1 = np.zeros_like(cnt)
             t0 = time.process_time()
             v1.advance_cycle_v1(pos, vel, seg, st, tm, peak, ramp, p.cycle, p.tree, m.junc, p.bodies, m.phys, p.wtab,
-                                p.gvec, p.mdir, m.integ, imp, c1)
+                                p.gvec, p.mdir, m.integ, imp, c1, step)
             cpu += time.process_time() - t0
             cnt += c1 * mv[:, None]         # steps of environments with a body still moving only
         return cpu, moving, cnt, pos

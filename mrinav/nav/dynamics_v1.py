@@ -67,7 +67,9 @@ closed form exactly (tested). Both schemes have an embedded error estimate; the 
 chosen so that it stays below ``tolerance`` in units of the root's lumen radius (position)
 and, for the velocity, of the larger of the tree's largest mean speed and the root radius
 × the drag's relaxation rate (a velocity error δv moves the body by δv/λ before it
-relaxes). A step travels at most half the narrowest lumen radius beyond the interior of
+relaxes). A cycle's first step is proposed from the environment's step-size memory (the
+estimate after the previous cycle's first accepted step). A step travels at most half the
+narrowest lumen radius beyond the interior of
 its segment (the part away from junction blends and zones), so no step crosses a
 junction region unseen. There is no fixed cap on the number of steps. Events are located
 on the step's cubic Hermite interpolant by bisection: wall contact (the wall is sampled
@@ -649,33 +651,6 @@ def _wall(w, m, i, lab, a, tree, junc, nrm):
     return best
 
 
-@njit_kernel
-def _inlet_corner(w, m, i, lab, a, tree, band):
-    """Whether a centre of radius ``a`` at ``w[m, i]`` on the root segment ``lab`` touches
-    both walls of the inlet's corner within ``band`` [m]: the inlet plane (``s = 0``) and the
-    root's lateral wall. The free region is their intersection there, so both constrain the
-    motion (the nearest alone would switch between them on round-off)."""
-    if tree.parent[lab] >= 0:
-        return False
-    s, r2 = _proj(w, m, i, lab, tree.starts, tree.dirs)
-    return -s >= -band and math.sqrt(r2) - (tree.radii[lab] - a) >= -band
-
-
-@njit_kernel
-def _corner_normal(w, m, i, lab, tree, q, nrm):
-    """The outward normal of wall ``q`` of the inlet's corner at ``w[m, i]`` into ``nrm``:
-    ``q = 0`` the root's lateral wall (radial), ``q = 1`` the inlet plane (``-dir``)."""
-    dim = w.shape[2]
-    if q == 1:
-        for k in range(dim):
-            nrm[k] = -tree.dirs[lab, k]
-        return
-    s, r2 = _proj(w, m, i, lab, tree.starts, tree.dirs)
-    rn = math.sqrt(r2)
-    for k in range(dim):
-        nrm[k] = (w[m, i, k] - tree.starts[lab, k] - s * tree.dirs[lab, k]) / rn if rn > 0.0 else 0.0
-
-
 @njit_kernel_inline
 def _wall_coeff(re, lre, i, a, wseg, wval, nw, tree, phys, wtab):
     """Blended wall factor Σ w_j W(a/R_j, Re) (table inside its range, the law outside)."""
@@ -763,8 +738,7 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                 u[k] += wval[q] * fx * tree.dirs[j, k]
         k_par, k_perp = bodies.drag_along_field[i], bodies.drag_across_field[i]
         contact = w[16, i, 0] > 0.0      # in contact at the step's start: the wall constrains the whole step
-        walls = 0 if not contact else (2 if w[16, i, 0] > 1.5 else 1)   # 2: both walls of the inlet's corner
-        if walls == 1:
+        if contact:
             _wall(w, mx, i, lab, a, tree, junc, nrm)
         # the drag at the relative speed: inertial, at the body's own; overdamped, at the
         # drift's, found by fixed-point iteration (one call site of the inlined drag)
@@ -808,21 +782,16 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
             um = 0.0
             for k in range(dim):
                 um += (u[k] - w[mv, i, k]) * mdir[k]
-            v2 = 0.0
+            vn, an, v2 = 0.0, 0.0, 0.0
             for k in range(dim):
                 acc = (w[14, i, k] + c * k_perp * (u[k] - w[mv, i, k]) + c * (k_par - k_perp) * um * mdir[k]) / mass
                 w[mkv, i, k] = acc
                 w[mkx, i, k] = w[mv, i, k]
-                v2 += w[mv, i, k] * w[mv, i, k]
-            # each wall in contact removes its outward parts (the inlet's corner: two
-            # orthogonal walls, one after the other)
-            for q in range(walls):
-                if walls == 2:
-                    _corner_normal(w, mx, i, lab, tree, q, nrm)
-                vn, an = 0.0, 0.0
-                for k in range(dim):
+                if contact:
                     vn += w[mv, i, k] * nrm[k]
-                    an += w[mkv, i, k] * nrm[k]
+                    an += acc * nrm[k]
+                    v2 += w[mv, i, k] * w[mv, i, k]
+            if contact:
                 if vn > 0.0:
                     for k in range(dim):
                         w[mkx, i, k] -= vn * nrm[k]
@@ -833,17 +802,14 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                         w[mkv, i, k] -= an * nrm[k]
         else:
             scale = sp / fn if fn > 0.0 else 0.0
+            vn = 0.0
             for k in range(dim):
                 w[mkx, i, k] = u[k] + w[15, i, k] * scale
-            for q in range(walls):
-                if walls == 2:
-                    _corner_normal(w, mx, i, lab, tree, q, nrm)
-                vn = 0.0
-                for k in range(dim):
+                if contact:
                     vn += w[mkx, i, k] * nrm[k]
-                if vn > 0.0:
-                    for k in range(dim):
-                        w[mkx, i, k] -= vn * nrm[k]
+            if contact and vn > 0.0:
+                for k in range(dim):
+                    w[mkx, i, k] -= vn * nrm[k]
             for k in range(dim):
                 w[mv, i, k] = w[mkx, i, k]      # the velocity is the drift
                 w[mkv, i, k] = 0.0
@@ -1199,14 +1165,16 @@ def _stages_etd(w, seg, status, b, t, hh, tprop, tp, peak, ramp, tree, junc, bod
 
 @njit_kernel
 def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc, bodies, phys, wtab, gvec, mdir,
-                     integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft):
+                     integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft, step, memo):
     """Integrate environment ``b`` from ``t0`` to ``t1`` [s] (a smooth piece of the cycle;
     ``tau0`` the propulsion-phase time at ``t0``, negative in the tracking phase; ``tprop``
     the start of the propulsion phase). State in rows 0 (positions) and 1 (velocities) of
     ``w``. Inertial: the exponential stages (:func:`_stages_etd`); with ``soft``, ``t0 … t1``
     is the whole cycle and a step spans the gradient's knots (hinges) unless a body is in wall
     contact at its start (then it ends at the next knot); overdamped: Bogacki–Shampine
-    (:func:`_stages`). Returns the last accepted step size."""
+    (:func:`_stages`). With ``memo``, the step-size estimate after the piece's first accepted
+    step is written into ``step[b]`` (the step-size memory). Returns the proposal for the step
+    after the piece's last one."""
     nb, dim = w.shape[1], w.shape[2]
     tol = integ.tolerance
     band = CONTACT_BAND * tol * integ.length_scale
@@ -1230,8 +1198,7 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             if status[b, i] == 0:
                 w[16, i, 1] = _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc, nrm)
                 if w[16, i, 1] >= -band:
-                    w[16, i, 0] = 2.0 if _inlet_corner(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree,
-                                                       band) else 1.0
+                    w[16, i, 0] = 1.0
                     touching = True
         if soft and touching:   # the wall constraint acts on the whole force: no knot inside the step
             kt = _next_knot(peak, ramp, b, tp, tprop, t, 1e-9 * (t1 - t0), t1)
@@ -1300,6 +1267,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             end_cut = False
             why = 0
             hh = hh * max(REJECT_MIN, 0.9 * err ** -0.5)
+        if memo and first:
+            step[b] = hh * fac
         h_next = max(hh * fac, h) if end_cut else hh * fac
         th_ev, who, what = _events(w, seg, status, b, hh, tree, junc, bodies, nrm, band, end_row, integ.step_length)
         if who >= 0 and th_ev < 1.0:
@@ -1432,12 +1401,8 @@ def _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm):
             for k in range(dim):
                 w[1, i, k] = 0.0
         else:
-            # onto the wall; a centre outside both walls of the inlet's corner is returned
-            # onto the second after the first
-            for q in range(2 if tree.parent[lab] < 0 else 1):
-                phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
-                if not (phi > 0.0 or (q == 0 and who == i and what == 1)):
-                    break
+            phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
+            if phi > 0.0 or (who == i and what == 1):
                 for k in range(dim):
                     w[0, i, k] -= phi * nrm[k]
                 if phys.inertial:
@@ -1452,9 +1417,10 @@ def _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm):
 
 @njit_kernel
 def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
-                      integ, impulse, counters, w, g, u, nrm, wseg, wval, coef, knots):
-    """:func:`advance_cycle_v1` with its scratch (``w [16, nb, dim]``, ``g``, ``u``, ``nrm``
-    [dim], ``wseg`` int64 [8], ``wval`` [8], ``coef`` [3], ``knots`` [2 dim + 2])."""
+                      integ, impulse, counters, step, w, g, u, nrm, wseg, wval, coef, knots):
+    """:func:`advance_cycle_v1` with the step-size memory ``step [B]`` [s] (read and updated,
+    0: none) and its scratch (``w [16, nb, dim]``, ``g``, ``u``, ``nrm`` [dim], ``wseg`` int64
+    [8], ``wval`` [8], ``coef`` [3], ``knots`` [2 dim + 2])."""
     nbatch, nb, dim = pos.shape
     tr, duty = cycle.repetition_time, cycle.duty_cycle
     t_track = (1.0 - duty) * tr
@@ -1488,28 +1454,32 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
         knots[nk] = tp
         nk += 1
         t0 = time[b]
-        # the first proposed step: the tracking phase's length, or with none (duty 1, a held
-        # gradient) the propulsion phase's
-        h = t_track if t_track > 0.0 else tp
+        # the first proposed step: the step-size memory (the estimate after the last cycle's
+        # first accepted step, replaced by this cycle's), else the tracking phase's length, or
+        # with none (duty 1, a held gradient) the propulsion phase's
+        h = step[b] if step[b] > 0.0 else (t_track if t_track > 0.0 else tp)
+        memo = True
         tprop = t0 + t_track
         soft = phys.inertial and _soft_pulses(peak, ramp, b, tp)
         if soft:
             # inertial, the gradient continuous in time: the whole cycle is one piece, its
             # knots hinges inside the steps (:func:`_stages_etd`)
             _integrate_piece(w, seg, status, b, t0, t0 + tr, -1.0, tp, peak, ramp, tree, junc, bodies, phys, wtab,
-                             gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft)
+                             gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop, soft, step, memo)
             nk = 0
         elif t_track > 0.0:     # the tracking phase (none at duty 1)
             h = _integrate_piece(w, seg, status, b, t0, t0 + t_track, -1.0, tp, peak, ramp, tree, junc, bodies,
                                  phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef, h, counters, tprop,
-                                 soft)
+                                 soft, step, memo)
+            memo = False
         prev = 0.0
         for q in range(nk):
             if knots[q] <= prev:
                 continue
             h = _integrate_piece(w, seg, status, b, t0 + t_track + prev, t0 + t_track + knots[q], prev, tp, peak,
                                  ramp, tree, junc, bodies, phys, wtab, gvec, mdir, integ, g, u, nrm, wseg, wval, coef,
-                                 h, counters, tprop, soft)
+                                 h, counters, tprop, soft, step, memo)
+            memo = False
             prev = knots[q]
         for i in range(nb):
             for k in range(dim):
@@ -1522,7 +1492,7 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
 
 @njit
 def advance_cycle_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
-                     integ, impulse, counters):
+                     integ, impulse, counters, step=None):
     """Move every body through one MRI cycle with the v1 model (module docstring), in place.
 
     Arguments as :func:`mrinav.nav.dynamics.advance_cycle` (``cycle``'s sub-step counts are
@@ -1530,10 +1500,17 @@ def advance_cycle_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc,
     ``counters`` int64 [B, 3] (accepted steps, rejected steps, located events; added to; with
     as many columns as :data:`COUNTER_NAMES`, also why the steps were short). An environment
     whose bodies have all left or stopped takes no step.
+
+    ``step`` float64 [B] is each environment's step-size memory [s] (an environment's state,
+    0 after a reset; None: none kept): the cycle's first step is proposed from it, and the
+    error control's estimate of the next step size after the cycle's first accepted step is
+    written back (the same phase of the cycle: its start). Without it the first proposal is
+    the tracking phase's length (the propulsion phase's at duty 1).
     """
     nbatch, nb, dim = pos.shape
+    memory = np.zeros(nbatch) if step is None else step
     advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
-                      integ, impulse, counters, np.zeros((_NWORK, nb, dim)), np.zeros(dim), np.zeros(dim),
+                      integ, impulse, counters, memory, np.zeros((_NWORK, nb, dim)), np.zeros(dim), np.zeros(dim),
                       np.zeros(dim), np.zeros(8, dtype=np.int64), np.zeros(8), np.zeros(3), np.zeros(2 * dim + 2))
 
 
@@ -1668,24 +1645,6 @@ class _Ref:
                     best, normal = phi, (d / dn if dn > 0 else np.zeros_like(x))
         return best, normal
 
-    def inlet_corner(self, x, lab, a, band):
-        """Whether ``x`` (radius ``a``) on the root segment ``lab`` touches both walls of the
-        inlet's corner within ``band``: the inlet plane and the lateral wall."""
-        t = self.tree
-        if t.parent[lab] >= 0:
-            return False
-        s, r2 = self.proj(x, lab)
-        return -s >= -band and math.sqrt(r2) - (t.radii[lab] - a) >= -band
-
-    def corner_normals(self, x, lab):
-        """The outward normals of the inlet's corner at ``x``: the root's radial one, then
-        the inlet plane's (``-dir``)."""
-        t = self.tree
-        s, r2 = self.proj(x, lab)
-        rad = x - t.starts[lab] - s * t.dirs[lab]
-        rn = math.sqrt(r2)
-        return [rad / rn if rn > 0 else np.zeros_like(x), -t.dirs[lab]]
-
     def child_at(self, x, p):
         """The child of ``p`` that ``x`` belongs to out of ``p``'s cylinder: the one whose
         cylinder alone contains it, else the divider side."""
@@ -1784,17 +1743,15 @@ class _Ref:
                 u = u + wt * fx * tr.dirs[j]
             k_par, k_perp = bd.drag_along_field[i], bd.drag_across_field[i]
             contact = bool(contact_at_start[i])
-            # the walls in contact: the nearest, or both walls of the inlet's corner
-            normals = ([] if not contact else [self.wall(X[i], seg[i], a)[1]] if contact_at_start[i] == 1
-                       else self.corner_normals(X[i], seg[i]))
+            n = self.wall(X[i], seg[i], a)[1] if contact else np.zeros_like(X[i])
             if ph.inertial:
                 c = self.drag(float(np.linalg.norm(V[i] - u)), i, a, weights)
                 rates[i] = c * k_perp / bd.effective_mass[i], c * k_par / bd.effective_mass[i]
                 um = (u - V[i]) @ self.mdir
                 acc = (F[i] + c * k_perp * (u - V[i]) + c * (k_par - k_perp) * um * self.mdir) / bd.effective_mass[i]
                 dx = V[i].copy()
-                for n in normals:
-                    vn, an = V[i] @ n, acc @ n
+                vn, an = V[i] @ n, acc @ n
+                if contact:
                     if vn > 0:
                         dx = dx - vn * n
                     if vn >= -CONTACT_RTOL * float(np.linalg.norm(V[i])) and an > 0:
@@ -1812,10 +1769,9 @@ class _Ref:
                     if done:
                         break
                 v = u + rel * (sp / fn if fn > 0 else 0.0)
-                for n in normals:
-                    vn = v @ n
-                    if vn > 0:
-                        v = v - vn * n
+                vn = v @ n
+                if contact and vn > 0:
+                    v = v - vn * n
                 dX[i] = v
                 Vout[i] = v
         return dX, dV, Vout, rates
@@ -1926,10 +1882,11 @@ class _Ref:
                 Gv[i] += sg ** 2 * (pp[1] * dk + (pa[1] - pp[1]) * (d * e[k]) * e)
         return K, Gx, Gv
 
-    def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters, tprop, soft):
+    def piece(self, X, V, seg, status, t0, t1, tau0, tp, peak, ramp, h, counters, tprop, soft, memo=None):
         """Integrate from ``t0`` to ``t1`` (one smooth piece; inertial with ``soft``: the whole
         cycle, steps spanning the gradient's knots unless a body is in wall contact); returns
-        (X, V, h)."""
+        (X, V, h). ``memo`` (an array [1]): the step-size estimate after the first accepted step
+        is written into it."""
         tr, ph, bd = self.tree, self.phys, self.bodies
         tol = self.integ.tolerance
         nb = X.shape[0]
@@ -1948,15 +1905,13 @@ class _Ref:
                              for k in range(peak.shape[0])])
 
         t = t0
+        first = True
         while t < t1:
             hh = min(h, t1 - t)
             if (t1 - t) - hh < 1e-9 * (t1 - t0):
                 hh = t1 - t
             end_cut = hh < h        # shortened by the piece's end only: the next step from h
-            # 0 free, 1 on the nearest wall, 2 on both walls of the inlet's corner
-            cflag = np.array([0 if not (status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0]
-                                        >= -band)
-                              else 2 if self.inlet_corner(X[i], seg[i], bd.hydrodynamic_radius[i], band) else 1
+            cflag = np.array([status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0] >= -band
                               for i in range(nb)])
             if soft and cflag.any():    # in wall contact: the step ends at the next knot
                 later = [kt for kt, _k, sl in hinges if sl != 0.0 and t + 1e-9 * (t1 - t0) < kt < t1]
@@ -1993,6 +1948,9 @@ class _Ref:
                 counters[1] += 1
                 end_cut = False
                 hh = hh * max(REJECT_MIN, 0.9 * err ** -0.5)
+            if memo is not None and first:
+                memo[0] = hh * fac
+            first = False
             h_next = max(hh * fac, h) if end_cut else hh * fac
 
             def herm(i, th):
@@ -2069,10 +2027,8 @@ class _Ref:
                     status[i] = 1
                     V[i] = 0.0
                     continue
-                for q in range(2 if tr.parent[lab] < 0 else 1):   # outside both walls of the inlet's corner: onto each
-                    phi, n = self.wall(X[i], lab, a)
-                    if not (phi > 0 or (q == 0 and who == i and what == 1)):
-                        break
+                phi, n = self.wall(X[i], lab, a)
+                if phi > 0 or (who == i and what == 1):
                     X[i] = X[i] - phi * n
                     if ph.inertial and V[i] @ n > 0:
                         V[i] = V[i] - (V[i] @ n) * n
@@ -2091,8 +2047,9 @@ def _pulse_factor_ref(t, phys):
 
 
 def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc, bodies, phys, wtab, gvec, mdir,
-                         integ):
-    """NumPy reference of :func:`advance_cycle_v1` (inputs not modified). Returns
+                         integ, step=None):
+    """NumPy reference of :func:`advance_cycle_v1` (inputs not modified but the step-size
+    memory ``step [B]``, updated in place as the kernel's). Returns
     ``(pos, vel, seg, status, time, impulse, counters)``."""
     pos, vel, seg, status = pos.copy(), vel.copy(), seg.copy(), status.copy()
     nbatch, nb, dim = pos.shape
@@ -2108,21 +2065,31 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
         X, V = pos[b].copy(), vel[b].copy()
         t0 = float(time[b])
         tprop = t0 + t_track
-        h = t_track if t_track > 0.0 else tp    # first proposal: the tracking phase, or the propulsion phase
+        # first proposal: the step-size memory (the estimate after the last cycle's first
+        # accepted step; this cycle's replaces it), else the tracking phase's length, or the
+        # propulsion phase's
+        h = t_track if t_track > 0.0 else tp
+        memo = None
+        if step is not None:
+            if step[b] > 0.0:
+                h = float(step[b])
+            memo = step[b:b + 1]
         if phys.inertial and not np.any((ramp[b] > 0.0) & (2.0 * ramp[b] > tp)):
             # the gradient continuous in time: one piece, its knots spanned by the steps
             X, V, _ = model.piece(X, V, seg[b], status[b], t0, t0 + tr, -1.0, tp, peak[b], ramp[b], h,
-                                  counters[b], tprop, True)
+                                  counters[b], tprop, True, memo)
             knots = []
         elif t_track > 0.0:     # the tracking phase (none at duty 1)
             X, V, h = model.piece(X, V, seg[b], status[b], t0, t0 + t_track, -1.0, tp, peak[b], ramp[b], h,
-                                  counters[b], tprop, False)
+                                  counters[b], tprop, False, memo)
+            memo = None
         prev = 0.0
         for kv in knots:
             if kv <= prev:
                 continue
             X, V, h = model.piece(X, V, seg[b], status[b], t0 + t_track + prev, t0 + t_track + kv, prev, tp, peak[b],
-                                  ramp[b], h, counters[b], tprop, False)
+                                  ramp[b], h, counters[b], tprop, False, memo)
+            memo = None
             prev = kv
         pos[b], vel[b] = X, V
     impulse = pulse_integral_ref(peak, ramp, tp, tp)
