@@ -46,11 +46,13 @@ def _plan_path(core) -> np.ndarray | None:
 
 
 def run_nmpc_episode(out: str | Path, *, scenario: str = "tree_lookahead", seed: int = 10_000, frames: int = 40,
-                     settings: dict | None = None) -> dict:
-    """Run one episode; write ``nmpc.png``, ``nmpc.gif`` and ``summary.json``; return the summary."""
+                     settings: dict | None = None, physics: str = "v0") -> dict:
+    """Run one episode; write ``nmpc.png``, ``nmpc.gif`` and ``summary.json``; return the summary.
+
+    ``physics``: the body's motion, ``"v0"`` (the ``-v0`` ids) or ``"v1"`` (the ``-v1`` ids)."""
     from PIL import Image
 
-    scn = make_scenario(scenario)
+    scn = make_scenario(scenario, physics=physics)
     t_build = time.perf_counter()
     ctrl = make_controller("nmpc", scn, **(settings or {}))
     t_build = time.perf_counter() - t_build
@@ -99,7 +101,7 @@ def run_nmpc_episode(out: str | Path, *, scenario: str = "tree_lookahead", seed:
     budget = np.array(rec["budget"])
     st = core.stats
     summary = {
-        "scenario": scenario, "controller": "nmpc", "seed": int(seed), "target_segment": target,
+        "scenario": scenario, "physics": scn.physics, "controller": "nmpc", "seed": int(seed), "target_segment": target,
         "route": [int(s) for s in scn.tree.route(target)], "success": bool(info["success"]),
         "final_segment": int(info["segment"][0]), "steps": steps, "sim_time_s": float(info["sim_time_s"]),
         "decision_ms_median": float(np.median(ms)), "decision_ms_p99": float(np.percentile(ms, 99)),

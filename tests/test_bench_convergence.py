@@ -77,7 +77,8 @@ def test_choose_tolerance_is_the_loosest_meeting_every_row():
 
 
 def test_ppo_resolves_to_the_shipped_policy_of_the_task():
-    assert cv.resolve_controller("ppo", "tree_lookahead") == "rl:ppo_tree_lookahead"
+    assert cv.resolve_controller("ppo", "tree_lookahead") == "rl:ppo_tree_lookahead_v1"   # the v1 task's own
+    assert cv.resolve_controller("ppo", "phantom") == "rl:ppo_phantom"       # the v0 task's, as a transfer
     assert cv.resolve_controller("ppo", "tree3d") is None
     assert cv.resolve_controller("push", "tree3d") == "push"
 

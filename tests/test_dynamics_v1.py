@@ -99,6 +99,46 @@ def test_kernel_equals_twin(name, cycles):
     assert same_steps >= 0.8 * cycles
 
 
+@pytest.mark.parametrize("ref", [False, True])
+def test_a_body_pressed_into_the_inlet_corner_stays_there_in_few_steps(ref):
+    """tree3d: a body on the floor of the root at its inlet, the gradient pushing it upstream
+    (against the flow) and gravity onto the floor. The free region is the intersection of two
+    walls there: the body stays in the corner (both constraints hold, no outward velocity)
+    and the cycle takes a few tens of steps, as a free body's does. Handling only the nearest
+    of the two walls switched between them on round-off inside a step: the velocity error
+    then fell only linearly with the step and a cycle took thousands of steps."""
+    p, junc, phys, integ = _setup("tree3d")
+    assert phys.inertial
+    tree = p.tree
+    r = int(np.flatnonzero(tree.parent < 0)[0])
+    a = p.bodies.hydrodynamic_radius[0]
+    d = tree.dirs[r]
+    down = p.gvec - (p.gvec @ d) * d
+    down /= np.linalg.norm(down)
+    pos = np.zeros((2, 1, p.dim))
+    pos[:, 0] = tree.starts[r] + (tree.radii[r] - a) * down
+    pos[1, 0] += 0.5 * a * d                       # the second env starts off the inlet plane
+    vel = np.zeros_like(pos)
+    state = (pos, vel, np.full((2, 1), r, np.int64), np.zeros((2, 1), np.int64), np.zeros(2))
+    acts = np.tile(-d / np.abs(d).max(), (2, 1))   # upstream at the full gradient
+    rms = np.zeros((2, p.dim))
+    band = v1.CONTACT_BAND * integ.tolerance * integ.length_scale
+    for c in range(4):
+        peak, ramp, rms = gradient_pulses_ref(acts, p.scanner, rms)
+        out = _run(p, junc, phys, integ, state, peak, ramp, ref=ref)
+        state = out[:5]
+        steps = out[5][:, 0] + out[5][:, 1]
+        assert np.all(steps < 200), steps
+    x = state[0][:, 0] - tree.starts[r]
+    s = x @ d
+    radial = np.linalg.norm(x - s[:, None] * d[None, :], axis=1)
+    np.testing.assert_allclose(s, 0.0, atol=band)                        # on the inlet plane
+    np.testing.assert_allclose(radial, tree.radii[r] - a, atol=band)     # and on the floor
+    assert np.all(state[3] == 0) and np.all(state[2] == r)
+    v = state[1][:, 0]
+    assert np.all(v @ d <= 1e-9 * integ.speed_scale)                     # no velocity into the inlet plane
+
+
 def test_v1_moves_bodies_through_junctions_and_out():
     p, junc, phys, integ = _setup("phantom")
     rng = np.random.default_rng(0)

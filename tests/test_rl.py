@@ -361,6 +361,8 @@ def test_a_policy_acts_only_in_its_own_physics_and_fluid():
     np.testing.assert_array_equal(moved.command(obs), Policy("ppo_phantom").act(obs))
     with pytest.raises(NotApplicable, match="water"):
         make_controller("rl:ppo_phantom", make_scenario("phantom", fluid="water"))
-    v1_policy = shipped_for("mrinav/Navigate-tree_lookahead-v1")
-    want = f"rl:{v1_policy or 'ppo_tree_lookahead'}"
-    assert cv.resolve_controller("ppo", "tree_lookahead") == want
+    assert shipped_for("mrinav/Navigate-tree_lookahead-v1") == "ppo_tree_lookahead_v1"
+    v1_tl = make_scenario("tree_lookahead", physics="v1")
+    assert make_controller("rl:ppo_tree_lookahead_v1", v1_tl).policy.task == "mrinav/Navigate-tree_lookahead-v1"
+    with pytest.raises(NotApplicable, match="physics v0"):
+        make_controller("rl:ppo_tree_lookahead_v1", make_scenario("tree_lookahead"))

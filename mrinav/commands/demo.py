@@ -21,10 +21,13 @@ def register(sub) -> None:
                     "scenario (chains forming along a 3 T field in blood flow); (3) one "
                     "closed-loop navigation episode per baseline policy on the feasible "
                     "phantom bifurcation; (4) a closed-loop run of the nonlinear MPC with "
-                    "Kalman tracking on the hard rung (tree_lookahead). Writes figures and "
+                    "Kalman tracking on the hard rung (tree_lookahead). Navigation runs the v1 "
+                    "motion (the -v1 ids; --physics v0 for the v0 ids). Writes figures and "
                     "JSON summaries under --out and prints a summary.")
     p.add_argument("--out", default="mrinav-demo", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--physics", choices=("v0", "v1"), default="v1",
+                   help="navigation physics of parts 3 and 4: v1 (the mrinav/Navigate-*-v1 ids, default) or v0")
     add_overwrite(p)
     p.set_defaults(func=run)
 
@@ -33,6 +36,7 @@ def run(args) -> int:
     from mrinav.dem.scene import load_scene
     from mrinav.dem.simulate import simulate
     from mrinav.envs.navigate_run import run_episode
+    from mrinav.envs.scenarios import make_scenario
     from mrinav.steerability import SteerabilityConfig, summary_lines, write_outputs
 
     from mrinav.io import claim_run_dir
@@ -62,19 +66,20 @@ def run(args) -> int:
           f"{ch.get('mean_chain_length', 0):.2f}, mean angle to field "
           f"{ch.get('mean_angle_to_field_deg', 0):.2f} deg")
 
-    print("== 3. Navigation: phantom Y bifurcation, clinical scanner (Navigate-v0)")
+    physics = getattr(args, "physics", "v1")
+    print(f"== 3. Navigation: phantom Y bifurcation, clinical scanner (Navigate-phantom-{physics})")
     for policy in ("zero", "push"):
-        e = run_episode("phantom", policy, out / "navigate" / policy, seed=0,
+        e = run_episode(make_scenario("phantom", physics=physics), policy, out / "navigate" / policy, seed=0,
                         progress=not args.no_progress)
         print(f"  policy {policy:>4}: success = {e['success']}, {e['steps']} cycles, "
               f"{e['sim_time_s']:.2f} s simulated, final segment {e['final_segment']} "
               f"(target {e['target_segment']})")
-    print("== 4. Nonlinear MPC with Kalman tracking: hard rung tree_lookahead (depth-3 tree, latency 2, "
-          "pulsatile)")
+    print(f"== 4. Nonlinear MPC with Kalman tracking: hard rung tree_lookahead (Navigate-tree_lookahead-{physics}; "
+          "depth-3 tree, latency 2, pulsatile)")
     from mrinav.controllers.nmpc_run import run_nmpc_episode
 
     t4 = time.perf_counter()
-    e = run_nmpc_episode(out / "nmpc", scenario="tree_lookahead", seed=NMPC_DEMO_SEED)
+    e = run_nmpc_episode(out / "nmpc", scenario="tree_lookahead", seed=NMPC_DEMO_SEED, physics=physics)
     tr = e["lateral_error_m"]
     print(f"  target segment {e['target_segment']} (route {'-'.join(str(s) for s in e['route'])}): "
           f"success = {e['success']}, {e['steps']} cycles, {e['sim_time_s']:.2f} s simulated, final segment "

@@ -651,6 +651,33 @@ def _wall(w, m, i, lab, a, tree, junc, nrm):
     return best
 
 
+@njit_kernel
+def _inlet_corner(w, m, i, lab, a, tree, band):
+    """Whether a centre of radius ``a`` at ``w[m, i]`` on the root segment ``lab`` touches
+    both walls of the inlet's corner within ``band`` [m]: the inlet plane (``s = 0``) and the
+    root's lateral wall. The free region is their intersection there, so both constrain the
+    motion (the nearest alone would switch between them on round-off)."""
+    if tree.parent[lab] >= 0:
+        return False
+    s, r2 = _proj(w, m, i, lab, tree.starts, tree.dirs)
+    return -s >= -band and math.sqrt(r2) - (tree.radii[lab] - a) >= -band
+
+
+@njit_kernel
+def _corner_normal(w, m, i, lab, tree, q, nrm):
+    """The outward normal of wall ``q`` of the inlet's corner at ``w[m, i]`` into ``nrm``:
+    ``q = 0`` the root's lateral wall (radial), ``q = 1`` the inlet plane (``-dir``)."""
+    dim = w.shape[2]
+    if q == 1:
+        for k in range(dim):
+            nrm[k] = -tree.dirs[lab, k]
+        return
+    s, r2 = _proj(w, m, i, lab, tree.starts, tree.dirs)
+    rn = math.sqrt(r2)
+    for k in range(dim):
+        nrm[k] = (w[m, i, k] - tree.starts[lab, k] - s * tree.dirs[lab, k]) / rn if rn > 0.0 else 0.0
+
+
 @njit_kernel_inline
 def _wall_coeff(re, lre, i, a, wseg, wval, nw, tree, phys, wtab):
     """Blended wall factor Σ w_j W(a/R_j, Re) (table inside its range, the law outside)."""
@@ -738,7 +765,8 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                 u[k] += wval[q] * fx * tree.dirs[j, k]
         k_par, k_perp = bodies.drag_along_field[i], bodies.drag_across_field[i]
         contact = w[16, i, 0] > 0.0      # in contact at the step's start: the wall constrains the whole step
-        if contact:
+        walls = 0 if not contact else (2 if w[16, i, 0] > 1.5 else 1)   # 2: both walls of the inlet's corner
+        if walls == 1:
             _wall(w, mx, i, lab, a, tree, junc, nrm)
         # the drag at the relative speed: inertial, at the body's own; overdamped, at the
         # drift's, found by fixed-point iteration (one call site of the inlined drag)
@@ -782,16 +810,21 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
             um = 0.0
             for k in range(dim):
                 um += (u[k] - w[mv, i, k]) * mdir[k]
-            vn, an, v2 = 0.0, 0.0, 0.0
+            v2 = 0.0
             for k in range(dim):
                 acc = (w[14, i, k] + c * k_perp * (u[k] - w[mv, i, k]) + c * (k_par - k_perp) * um * mdir[k]) / mass
                 w[mkv, i, k] = acc
                 w[mkx, i, k] = w[mv, i, k]
-                if contact:
+                v2 += w[mv, i, k] * w[mv, i, k]
+            # each wall in contact removes its outward parts (the inlet's corner: two
+            # orthogonal walls, one after the other)
+            for q in range(walls):
+                if walls == 2:
+                    _corner_normal(w, mx, i, lab, tree, q, nrm)
+                vn, an = 0.0, 0.0
+                for k in range(dim):
                     vn += w[mv, i, k] * nrm[k]
-                    an += acc * nrm[k]
-                    v2 += w[mv, i, k] * w[mv, i, k]
-            if contact:
+                    an += w[mkv, i, k] * nrm[k]
                 if vn > 0.0:
                     for k in range(dim):
                         w[mkx, i, k] -= vn * nrm[k]
@@ -802,14 +835,17 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
                         w[mkv, i, k] -= an * nrm[k]
         else:
             scale = sp / fn if fn > 0.0 else 0.0
-            vn = 0.0
             for k in range(dim):
                 w[mkx, i, k] = u[k] + w[15, i, k] * scale
-                if contact:
-                    vn += w[mkx, i, k] * nrm[k]
-            if contact and vn > 0.0:
+            for q in range(walls):
+                if walls == 2:
+                    _corner_normal(w, mx, i, lab, tree, q, nrm)
+                vn = 0.0
                 for k in range(dim):
-                    w[mkx, i, k] -= vn * nrm[k]
+                    vn += w[mkx, i, k] * nrm[k]
+                if vn > 0.0:
+                    for k in range(dim):
+                        w[mkx, i, k] -= vn * nrm[k]
             for k in range(dim):
                 w[mv, i, k] = w[mkx, i, k]      # the velocity is the drift
                 w[mkv, i, k] = 0.0
@@ -1198,7 +1234,8 @@ def _integrate_piece(w, seg, status, b, t0, t1, tau0, tp, peak, ramp, tree, junc
             if status[b, i] == 0:
                 w[16, i, 1] = _wall(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree, junc, nrm)
                 if w[16, i, 1] >= -band:
-                    w[16, i, 0] = 1.0
+                    w[16, i, 0] = 2.0 if _inlet_corner(w, 0, i, seg[b, i], bodies.hydrodynamic_radius[i], tree,
+                                                       band) else 1.0
                     touching = True
         if soft and touching:   # the wall constraint acts on the whole force: no knot inside the step
             kt = _next_knot(peak, ramp, b, tp, tprop, t, 1e-9 * (t1 - t0), t1)
@@ -1401,8 +1438,12 @@ def _accept(w, seg, status, b, who, what, tree, junc, bodies, phys, nrm):
             for k in range(dim):
                 w[1, i, k] = 0.0
         else:
-            phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
-            if phi > 0.0 or (who == i and what == 1):
+            # onto the wall; a centre outside both walls of the inlet's corner is returned
+            # onto the second after the first
+            for q in range(2 if tree.parent[lab] < 0 else 1):
+                phi = _wall(w, 0, i, lab, a, tree, junc, nrm)
+                if not (phi > 0.0 or (q == 0 and who == i and what == 1)):
+                    break
                 for k in range(dim):
                     w[0, i, k] -= phi * nrm[k]
                 if phys.inertial:
@@ -1645,6 +1686,24 @@ class _Ref:
                     best, normal = phi, (d / dn if dn > 0 else np.zeros_like(x))
         return best, normal
 
+    def inlet_corner(self, x, lab, a, band):
+        """Whether ``x`` (radius ``a``) on the root segment ``lab`` touches both walls of the
+        inlet's corner within ``band``: the inlet plane and the lateral wall."""
+        t = self.tree
+        if t.parent[lab] >= 0:
+            return False
+        s, r2 = self.proj(x, lab)
+        return -s >= -band and math.sqrt(r2) - (t.radii[lab] - a) >= -band
+
+    def corner_normals(self, x, lab):
+        """The outward normals of the inlet's corner at ``x``: the root's radial one, then
+        the inlet plane's (``-dir``)."""
+        t = self.tree
+        s, r2 = self.proj(x, lab)
+        rad = x - t.starts[lab] - s * t.dirs[lab]
+        rn = math.sqrt(r2)
+        return [rad / rn if rn > 0 else np.zeros_like(x), -t.dirs[lab]]
+
     def child_at(self, x, p):
         """The child of ``p`` that ``x`` belongs to out of ``p``'s cylinder: the one whose
         cylinder alone contains it, else the divider side."""
@@ -1743,15 +1802,17 @@ class _Ref:
                 u = u + wt * fx * tr.dirs[j]
             k_par, k_perp = bd.drag_along_field[i], bd.drag_across_field[i]
             contact = bool(contact_at_start[i])
-            n = self.wall(X[i], seg[i], a)[1] if contact else np.zeros_like(X[i])
+            # the walls in contact: the nearest, or both walls of the inlet's corner
+            normals = ([] if not contact else [self.wall(X[i], seg[i], a)[1]] if contact_at_start[i] == 1
+                       else self.corner_normals(X[i], seg[i]))
             if ph.inertial:
                 c = self.drag(float(np.linalg.norm(V[i] - u)), i, a, weights)
                 rates[i] = c * k_perp / bd.effective_mass[i], c * k_par / bd.effective_mass[i]
                 um = (u - V[i]) @ self.mdir
                 acc = (F[i] + c * k_perp * (u - V[i]) + c * (k_par - k_perp) * um * self.mdir) / bd.effective_mass[i]
                 dx = V[i].copy()
-                vn, an = V[i] @ n, acc @ n
-                if contact:
+                for n in normals:
+                    vn, an = V[i] @ n, acc @ n
                     if vn > 0:
                         dx = dx - vn * n
                     if vn >= -CONTACT_RTOL * float(np.linalg.norm(V[i])) and an > 0:
@@ -1769,9 +1830,10 @@ class _Ref:
                     if done:
                         break
                 v = u + rel * (sp / fn if fn > 0 else 0.0)
-                vn = v @ n
-                if contact and vn > 0:
-                    v = v - vn * n
+                for n in normals:
+                    vn = v @ n
+                    if vn > 0:
+                        v = v - vn * n
                 dX[i] = v
                 Vout[i] = v
         return dX, dV, Vout, rates
@@ -1911,7 +1973,10 @@ class _Ref:
             if (t1 - t) - hh < 1e-9 * (t1 - t0):
                 hh = t1 - t
             end_cut = hh < h        # shortened by the piece's end only: the next step from h
-            cflag = np.array([status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0] >= -band
+            # 0 free, 1 on the nearest wall, 2 on both walls of the inlet's corner
+            cflag = np.array([0 if not (status[i] == 0 and self.wall(X[i], seg[i], bd.hydrodynamic_radius[i])[0]
+                                        >= -band)
+                              else 2 if self.inlet_corner(X[i], seg[i], bd.hydrodynamic_radius[i], band) else 1
                               for i in range(nb)])
             if soft and cflag.any():    # in wall contact: the step ends at the next knot
                 later = [kt for kt, _k, sl in hinges if sl != 0.0 and t + 1e-9 * (t1 - t0) < kt < t1]
@@ -2027,8 +2092,10 @@ class _Ref:
                     status[i] = 1
                     V[i] = 0.0
                     continue
-                phi, n = self.wall(X[i], lab, a)
-                if phi > 0 or (who == i and what == 1):
+                for q in range(2 if tr.parent[lab] < 0 else 1):   # outside both walls of the inlet's corner: onto each
+                    phi, n = self.wall(X[i], lab, a)
+                    if not (phi > 0 or (q == 0 and who == i and what == 1)):
+                        break
                     X[i] = X[i] - phi * n
                     if ph.inertial and V[i] @ n > 0:
                         V[i] = V[i] - (V[i] @ n) * n
