@@ -16,7 +16,7 @@ from .aggregate_core import (STIMULI, STIMULI_CODES, AggregateTracking, Clusters
 
 OBS_BOUND = 100.0
 TASKS = ("assemble", "size")
-BACKENDS = ("auto", "compiled", "python")
+BACKENDS = ("auto", "compiled", "python", "numpy")
 
 #: Keyword arguments of ``mrinav/Aggregate-size-v0`` (the size-regulation preset).
 SIZE_TASK = dict(scene="size-regulation", task="size", stimuli="electromagnet", steps_per_action=250,
@@ -45,7 +45,9 @@ class AggregateEnv(gym.Env):
     the path of v0 before the compiled loop); ``"auto"`` (default) takes the compiled loop
     where it applies (:func:`mrinav.dem.multistep.unsupported`) and the Python path
     otherwise. Both give the same trajectory (tested to 1e-9 of a radius; bitwise in the
-    shipped scenes).
+    shipped scenes). ``"numpy"`` is the Python path with the engine's NumPy force kernels
+    (``compute_forces(..., backend="numpy")``, the kernels' readable twins): the same
+    trajectory to round-off (tested to 1e-9 of a radius), slow; for speed comparisons.
 
     ## Stimuli (``stimuli``): what the action commands, and where it is physically available
 
@@ -114,7 +116,7 @@ class AggregateEnv(gym.Env):
     | ``stimuli`` | ``"direction"`` | ``scanner``, ``direction``, ``electromagnet`` (table above) |
     | ``steps_per_action`` | 250 | simulator steps per environment step |
     | ``max_gradient`` | 0.4 | gradient at a = ±1 [T/m] |
-    | ``backend`` | ``"auto"`` | ``auto``, ``compiled``, ``python`` |
+    | ``backend`` | ``"auto"`` | ``auto``, ``compiled``, ``python``, ``numpy`` |
     | ``brownian`` | None | None: the plan's choice; True / False: the term on / off |
     | ``tracking`` | defaults | dict of :class:`~mrinav.envs.aggregate_core.AggregateTracking` fields |
     | ``privileged`` | False | observe the true positions |
@@ -225,7 +227,8 @@ class AggregateEnv(gym.Env):
         if backend == "compiled" and why is not None:
             raise ConfigError(f"backend = 'compiled': the compiled loop does not implement {why}; "
                               "use backend='python' or 'auto'")
-        self.backend = "compiled" if backend in ("auto", "compiled") and why is None else "python"
+        self.backend = ("compiled" if backend in ("auto", "compiled") and why is None
+                        else "numpy" if backend == "numpy" else "python")
         self.backend_reason = why
         self._stepper = MultiStep(self.method, self.particles, self._physics0) if self.backend == "compiled" else None
         if self._stepper is not None:
@@ -233,7 +236,8 @@ class AggregateEnv(gym.Env):
             from mrinav.jit import AGGREGATE_COMPILE_SECONDS, notice_if_uncached
 
             notice_if_uncached(advance_kernel, "the aggregation loop", AGGREGATE_COMPILE_SECONDS)
-        self._make_integrator = lambda: make_integrator(self.method)
+        kernels = "numpy" if self.backend == "numpy" else "numba"
+        self._make_integrator = lambda: make_integrator(self.method, kernels)
         max_norm = math.sqrt(2.0 * self.dim) * self.max_gradient
         self.guard = FieldGuard(self.particles, self._physics0, self.method, self.dt, max_norm,
                                 policy=guard, max_substeps=max_substeps)

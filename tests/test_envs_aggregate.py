@@ -89,6 +89,17 @@ def test_compiled_backend_equals_python_backend_with_brownian_motion():
     np.testing.assert_allclose(ea.state.positions, eb.state.positions, rtol=0, atol=1e-9 * ea.radius)
 
 
+def test_numpy_kernels_backend_equals_the_compiled_loop_on_the_size_task():
+    # the Python path on the engine's NumPy force kernels (the speed comparisons' readable twin)
+    a, ra, ea = _episode("mrinav/Aggregate-size-v1", n=3, backend="compiled")
+    b, rb, eb = _episode("mrinav/Aggregate-size-v1", n=3, backend="numpy")
+    assert ea.backend == "compiled" and eb.backend == "numpy" and eb.integrator.backend == "numpy"
+    assert ea.state.contacts.pairs.shape[0] > 0                       # contacts were exercised
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ea.state.positions, eb.state.positions, rtol=0, atol=1e-9 * ea.radius)
+    assert not np.array_equal(ea.state.positions, _episode("mrinav/Aggregate-size-v1", n=0)[2].state.positions)
+
+
 def test_reset_seed_reproduces_brownian_episodes_from_the_env_generator():
     a, _, ea = _episode(brownian=True, steps_per_action=40)
     scene_rng = ea.prepared.rng.bit_generator.state

@@ -46,9 +46,9 @@ def _median_time(fn, reps: int, rounds: int) -> float:
 
 
 @numba.njit
-def _time_pair(reps, pos, m0, rad, start, index, bounds, rc2, fbuf, ebuf, ncont, work):
+def _time_pair(reps, pos, m0, rad, start, index, all_pairs, bounds, rc2, fbuf, ebuf, ncont, work):
     for _ in range(reps):
-        ms._pair_kernel_uniform(pos, m0, rad, start, index, True, bounds, rc2, False, fbuf, ebuf, ncont, work)
+        ms._pair_kernel_uniform(pos, m0, rad, start, index, all_pairs, bounds, rc2, False, fbuf, ebuf, ncont, work)
 
 
 @numba.njit
@@ -58,7 +58,8 @@ def _time_draws(reps, rng, out):
 
 
 @numba.njit
-def _time_contacts(reps, pos, vel, om, rad, mass, young, poisson, start, index, ncont, offs, pairs_old, zeta_old,
+def _time_contacts(reps, pos, vel, om, rad, mass, young, poisson, start, index, all_pairs, ncont, offs, pairs_old,
+                   zeta_old,
                    pairs_b, zp, zeta_new, sl, fc, tci, tcj, e_c, rel, k_scale, kappa, friction, force, torque,
                    do_n, do_t):
     k = 0
@@ -66,7 +67,7 @@ def _time_contacts(reps, pos, vel, om, rad, mass, young, poisson, start, index, 
         k = ms._offsets(ncont, offs)
         if k > 0:
             new_pairs = pairs_b[:k]
-            ms._collect_contacts(pos, rad, start, index, True, offs, new_pairs)
+            ms._collect_contacts(pos, rad, start, index, all_pairs, offs, new_pairs)
             zp[:k, :] = 0.0
             if pairs_old.shape[0] > 0:
                 ms._merge(pairs_old, zeta_old, new_pairs, zp[:k])
@@ -148,9 +149,12 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
     ms._external_moments(new.positions, b0, grad, st.spheres.saturation_moment, st.spheres.susceptibility,
                          st.switches.saturated, mom)
     m0 = mom[0].copy()
-    scr = ms.Scratch.allocate(st.particles.n, st.kmax)
+    use_list = bool(np.isfinite(st.list_cutoff))
+    scr = ms.Scratch.allocate(st.particles.n, st.kmax, st.list_capacity if use_list else 0)
     sp, par = st.spheres, st.params
     pos = new.positions.copy()
+    listed = ms.build_pairs(pos, par.list_cutoff2, scr.start, scr.index) if use_list else -1
+    all_pairs = not use_list
     vel, om = new.velocities.copy(), new.omegas.copy()
     reps = 2000
     pieces = {}
@@ -165,10 +169,11 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
         times["draws_in_loop"].append(_median_time(draws_in_loop, 50, 1))
         # per simulator step pieces (first call compiles the harness)
         for name, fn in (
-            ("pair_kernel", lambda: _time_pair(reps, pos, m0, sp.radius, scr.start, scr.index, scr.bounds,
+            ("pair_kernel", lambda: _time_pair(reps, pos, m0, sp.radius, scr.start, scr.index, all_pairs, scr.bounds,
                                                 par.dipole_cutoff2, scr.fbuf, scr.ebuf, scr.ncont, scr.pair_work)),
             ("contacts", lambda: _time_contacts(reps, pos, vel, om, sp.radius, sp.mass, sp.youngs_modulus,
-                                                sp.poisson_ratio, scr.start, scr.index, scr.ncont, scr.offs, hp, hz,
+                                                sp.poisson_ratio, scr.start, scr.index, all_pairs, scr.ncont, scr.offs, hp,
+                                                hz,
                                                 scr.pairs_b, scr.zeta_p, scr.zeta_b, scr.slip, scr.fc, scr.tci,
                                                 scr.tcj, scr.e_c, scr.rel, par.stiffness_scale,
                                                 par.tangential_stiffness, par.friction, scr.force, scr.torque,
@@ -198,7 +203,7 @@ def profile(env_id: str = "mrinav/Aggregate-size-v0", rounds: int = 7, steps: in
     pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(18)
     contacts = int(new.contacts.pairs.shape[0])
     return {"env": env_id, "rounds": rounds, "n": int(st.particles.n), "steps_per_action": spa,
-            "contacts_in_state": contacts, "median_s_per_env_step": med,
+            "contacts_in_state": contacts, "listed_pairs": int(listed), "median_s_per_env_step": med,
             "speedup": med["env_python"] / med["env_compiled"],
             "rest_of_compiled_env_step_s": med["env_compiled"] - med["advance"],
             "loop_s_per_sim_step": med["advance"] / spa, "numpy_draws_s_per_sim_step": med["draws"] / spa,
@@ -219,7 +224,8 @@ def main():
             json.dump(out, f, indent=1)
     med = out["median_s_per_env_step"]
     print(f"{out['env']}: N = {out['n']}, {out['steps_per_action']} simulator steps per env step, "
-          f"{out['contacts_in_state']} contacts; load {out['load_average_start'][0]:.2f} -> "
+          f"{out['contacts_in_state']} contacts, "
+          f"{'all pairs' if out['listed_pairs'] < 0 else str(out['listed_pairs']) + ' listed pairs'}; load {out['load_average_start'][0]:.2f} -> "
           f"{out['load_average_end'][0]:.2f}")
     print(f"  env step: compiled {1e3 * med['env_compiled']:.3f} ms, python {1e3 * med['env_python']:.3f} ms, "
           f"speed-up {out['speedup']:.1f}x")

@@ -134,18 +134,24 @@ def paired(by_controller: dict[str, list[dict]], model: str = MODEL) -> list[dic
 SPEED_IDS = ("mrinav/Aggregate-size-v0", "mrinav/Aggregate-size-v1")
 
 
-def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 10, **make_kwargs) -> dict:
+def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 10, numpy_kernels: bool = False,
+                  **make_kwargs) -> dict:
     """Wall time per env step of ``env_id`` with ``backend="compiled"`` and ``"python"``
-    (both made with ``make_kwargs`` too, e.g. ``brownian=True``).
+    (both made with ``make_kwargs`` too, e.g. ``brownian=True``), and with
+    ``numpy_kernels`` also ``backend="numpy"`` (the Python path on the engine's NumPy force
+    kernels, the kernels' readable twins).
 
-    Both envs in this process, seeded alike, warmed up; then ``rounds`` interleaved rounds
+    All envs in this process, seeded alike, warmed up; then ``rounds`` interleaved rounds
     (compiled, python, …) of ``steps`` seeded random actions (the compiled rounds cycle them
     ``repeat`` times, so that a round lasts tens of ms). Returns the medians [s], every
-    round, ``speedup`` (python / compiled), the median time NumPy takes for the step's
-    Brownian draws alone [s] (part of the Python path's step) and the largest position difference after 10 identical steps [radii]."""
+    round, ``speedup`` (python / compiled; with ``numpy_kernels`` also ``speedup_numpy``,
+    numpy / compiled), the median time NumPy takes for the step's Brownian draws alone [s]
+    (part of the Python path's step) and the largest position difference from the compiled
+    loop after 10 identical steps [radii] (``..._numpy`` for the NumPy kernels)."""
+    backends = ("compiled", "python", "numpy") if numpy_kernels else ("compiled", "python")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)     # v0 has a newer version
-        envs = {b: gym.make(env_id, backend=b, **make_kwargs) for b in ("compiled", "python")}
+        envs = {b: gym.make(env_id, backend=b, **make_kwargs) for b in backends}
     rng = np.random.default_rng(0)
     space = envs["compiled"].action_space
     actions = [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(steps)]
@@ -183,8 +189,13 @@ def backend_speed(env_id: str, rounds: int = 5, steps: int = 20, repeat: int = 1
             noise.append((time.perf_counter() - t) / steps)
     med = {b: float(np.median(v)) for b, v in times.items()}
     st = u._stepper
+    extra = {}
+    if numpy_kernels:
+        extra = {"speedup_numpy": med["numpy"] / med["compiled"],
+                 "max_position_difference_radii_after_10_steps_numpy":
+                     float(np.max(np.abs(final["compiled"] - final["numpy"])) / envs["compiled"].unwrapped.radius)}
     return {"env": env_id, "rounds": rounds, "steps": steps, "median_s_per_step": med, "rounds_s_per_step": times,
-            "speedup": med["python"] / med["compiled"],
+            "speedup": med["python"] / med["compiled"], **extra,
             "noise_s_per_step": float(np.median(noise)) if noise else 0.0,
             "neighbour_list": bool(st is not None and math.isfinite(st.list_cutoff)),
             "max_position_difference_radii_after_10_steps":
