@@ -126,7 +126,22 @@ def motion_v1(scn: Scenario, params: CoreParams):
         inertial = bool(scn.inertial)
     tol = v1.DEFAULT_TOLERANCE if scn.tolerance is None else float(scn.tolerance)
     integ = v1.integrator(params.tree, tol)
-    return MotionV1(junc=junc, phys=params.phys._replace(inertial=bool(inertial)), integ=integ)
+    phys = params.phys._replace(inertial=bool(inertial))
+    if scn.field_source is not None:
+        phys = phys._replace(**field_source_v1(scn)._asdict())
+    return MotionV1(junc=junc, phys=phys, integ=integ)
+
+
+def field_source_v1(scn: Scenario):
+    """The :class:`mrinav.nav.sources.NavSource` of a scenario's field source: a held one sees
+    the scanner's ``B0`` along the moment axis (the last axis) added to its ``bias_field``."""
+    from mrinav.nav.sources import nav_source
+
+    rec, d = scn.field_source, scn.tree.dim
+    bias = np.asarray(rec.bias_field, dtype=float).copy()
+    if scn.field_source_held:
+        bias[d - 1] += float(scn.scanner.b0)
+    return nav_source(rec, scn.bodies, d, scn.field_source_held, bias)
 
 
 def swarm_core_params(scn: Scenario):

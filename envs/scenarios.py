@@ -22,7 +22,7 @@ from mrinav.config import ConfigError, load
 from mrinav.constants import BLOOD, Fluid
 from mrinav.fluids import fluid as make_fluid
 from mrinav.nav.scanner import Scanner, scanner as make_scanner
-from mrinav.nav.sources import StaticGradient, source as make_source
+from mrinav.nav.sources import MaxwellPair, PermanentMagnet, StaticGradient, source as make_source
 from mrinav.nav.tracking import TrackingConfig
 
 
@@ -51,6 +51,8 @@ class Scenario:
     swarm: object = None         # mrinav.nav.swarm.SwarmOptions: bodies merge and break (None: off)
     physics: str = "v0"          # body motion: "v0" (fixed sub-steps) or "v1" (mrinav.nav.dynamics_v1)
     tolerance: float | None = None  # v1 local error target (None: dynamics_v1.DEFAULT_TOLERANCE)
+    field_source: object = None  # a MaxwellPair or PermanentMagnet whose gradient varies in space (v1; None: none)
+    field_source_held: bool = False  # True: held at full strength beside the commanded gradient (held_source)
 
     def __post_init__(self):
         if self.gravity is None:
@@ -63,6 +65,8 @@ class Scenario:
             raise ConfigError(f"body: hydrodynamic radius {a:g} m does not fit the narrowest vessel "
                               f"({float(self.tree.radii.min()):g} m)")
         check_physics(self.physics, self.tolerance)
+        if self.field_source is not None:
+            check_field_source(self.field_source, self.field_source_held, self.physics, self.tree, self.bodies)
         if self.target != "random" and int(self.target) not in set(self.tree.leaves.tolist()):
             raise ConfigError(f"target = {self.target!r}: allowed 'random' or a leaf segment "
                               f"{self.tree.leaves.tolist()}")
@@ -151,25 +155,61 @@ def _inlet(tree: vessels.VesselTree, mean_speed: float) -> float:
     return mean_speed * float(tree.area()[tree.root])
 
 
+def check_field_source(rec, held: bool, physics: str, tree, bodies) -> None:
+    """A field source (a Maxwell pair or a magnet) drives the v1 motion only, a commanded one
+    along a coordinate axis (:func:`mrinav.nav.sources.nav_source`), and the tree's lumens
+    (sampled along each segment's axis every half radius) must stay clear of its body."""
+    from mrinav.nav.sources import nav_source
+
+    if physics != "v1":
+        raise ConfigError(f"source kind {type(rec).__name__!r}: a gradient varying in space drives the v1 motion "
+                          "only (physics = 'v1', the -v1 ids)")
+    nav_source(rec, bodies, tree.dim, held)
+    for j in range(len(tree.radii)):
+        r = float(tree.radii[j])
+        n = max(2, int(np.ceil(float(tree.lengths[j]) / (0.5 * r))) + 1)
+        s = np.linspace(0.0, float(tree.lengths[j]), n)
+        pts = np.zeros((n, 3))
+        d = tree.dim
+        pts[:, :d] = np.asarray(tree.starts[j])[None, :] + s[:, None] * np.asarray(tree.directions[j])[None, :]
+        hit = rec.touches(pts, r)
+        if np.any(hit):
+            p = pts[int(np.flatnonzero(hit)[0])]
+            raise ConfigError(f"source: segment {j}'s lumen at {p.tolist()} m reaches the {type(rec).__name__}'s "
+                              "body (move its centre)")
+
+
 def _actuator(o: dict):
-    """Pop ``scanner`` and ``source`` from overrides ``o``: the scanner to use (a static
-    gradient source becomes its :meth:`~mrinav.nav.sources.StaticGradient.as_scanner`), or None."""
-    sc, src = o.pop("scanner", None), o.pop("source", None)
-    if src is None:
-        return sc
-    if sc is not None:
-        raise ConfigError("scanner and source: give one actuator (a scanner, or a static gradient source)")
-    rec = make_source(src)
-    if not isinstance(rec, StaticGradient):
-        raise ConfigError(f"source kind {type(rec).__name__!r}: the navigation environments take a static gradient "
-                          "only (a Maxwell pair's or a magnet's field varies in space: mrinav.nav.bead_wall uses them)")
-    return rec.as_scanner()
+    """Pop ``scanner``, ``source`` and ``held_source`` from overrides ``o``: ``(scanner, field,
+    held)`` — the scanner to use (a static gradient or a commanded Maxwell pair becomes its
+    ``as_scanner()``; None: the preset's), the field source whose gradient varies in space (a
+    Maxwell pair commanded, or the ``held_source``; None: none) and whether it is held."""
+    sc, src, held = o.pop("scanner", None), o.pop("source", None), o.pop("held_source", None)
+    field = None
+    if src is not None:
+        if sc is not None:
+            raise ConfigError("scanner and source: give one actuator (a scanner, or a source)")
+        rec = make_source(src)
+        if isinstance(rec, PermanentMagnet):
+            raise ConfigError("source kind 'PermanentMagnet': a magnet is not commanded; give it as held_source "
+                              "(its field beside the scanner's or a static gradient's)")
+        sc = rec.as_scanner()
+        field = rec if isinstance(rec, MaxwellPair) else None
+    if held is not None:
+        if field is not None:
+            raise ConfigError("source (a Maxwell pair) and held_source: one field varying in space at a time")
+        hrec = make_source(held)
+        if isinstance(hrec, StaticGradient):
+            raise ConfigError("held_source kind 'StaticGradient': a uniform gradient is the commanded source "
+                              "(give it as source); held_source is a MaxwellPair or a PermanentMagnet")
+        return sc, hrec, True
+    return sc, field, False
 
 
 def _build(name, description, tree, mean_speed, body, scanner, tracking, target, start_axial, max_steps,
            substeps=(1, 2), n_bodies=1, spacing=None, spread=0.5, overrides=None) -> Scenario:
     o = dict(overrides or {})
-    sc = _actuator(o)
+    sc, field, held = _actuator(o)
     scanner = make_scanner(sc if sc is not None else scanner)
     bd = o.pop("body", None)
     body = make_body(bd if bd is not None else body)
@@ -199,7 +239,8 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
     max_steps = int(o.pop("max_episode_steps", None) or max_steps)
     carrier = make_fluid(o.pop("fluid", None))
     if o:
-        raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, source, body, n_bodies, "
+        raise ConfigError(f"unknown scenario option {sorted(o)[0]!r} (known: scanner, source, held_source, body, "
+                          f"n_bodies, "
                           f"tracking, target, substeps, pulsatility, inertial, arrival_fraction, max_episode_steps, "
                           f"fluid, physics, tolerance)")
     spacing = 4.0 * body.hydrodynamic_radius if spacing is None else spacing
@@ -207,7 +248,8 @@ def _build(name, description, tree, mean_speed, body, scanner, tracking, target,
                     scanner=scanner, tracking=tracking_cfg, target=target, start_axial=start_axial,
                     start_spacing=spacing, start_spread=spread, max_episode_steps=max_steps, substeps=substeps,
                     inertial=inertial, arrival_fraction=arrival, fluid=carrier, physics=physics,
-                    tolerance=None if tolerance is None else float(tolerance))
+                    tolerance=None if tolerance is None else float(tolerance), field_source=field,
+                    field_source_held=held)
 
 
 def build_scenario(tree: vessels.VesselTree, mean_speed: float, *, body="agglomerate_300um", scanner="clinical",
@@ -540,7 +582,7 @@ SCENARIOS.update({"swarm_injection": swarm_injection})
 
 
 #: The overrides :func:`apply_overrides` can apply to a built :class:`Scenario`.
-SCENARIO_OPTIONS = ("scanner", "source", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
+SCENARIO_OPTIONS = ("scanner", "source", "held_source", "body", "n_bodies", "tracking", "target", "substeps", "pulsatility", "inertial",
                     "arrival_fraction", "max_episode_steps", "fluid", "physics", "tolerance")
 
 
@@ -566,8 +608,17 @@ def apply_overrides(scn: Scenario, **overrides) -> Scenario:
         raise ConfigError(f"scenario option {bad[0]!r} cannot apply to a built Scenario (applicable: "
                           f"{', '.join(SCENARIO_OPTIONS)})")
     ch: dict = {}
-    if "scanner" in o or "source" in o:
-        ch["scanner"] = make_scanner(_actuator(o))
+    if "scanner" in o or "source" in o or "held_source" in o:
+        commanded = "scanner" in o or "source" in o
+        sc, field, held = _actuator(o)
+        if commanded:
+            ch["scanner"] = make_scanner(sc)
+        if held:
+            if not commanded and scn.field_source is not None and not scn.field_source_held:
+                raise ConfigError("source (a Maxwell pair) and held_source: one field varying in space at a time")
+            ch["field_source"], ch["field_source_held"] = field, True
+        elif field is not None or not scn.field_source_held:
+            ch["field_source"], ch["field_source_held"] = field, False
     bodies = list(scn.bodies)
     if "body" in o:
         bodies = [make_body(o["body"])] * len(bodies)

@@ -112,9 +112,24 @@ def test_navigate_and_bolus_take_a_static_source(tmp_path, capsys):
     assert json.loads(b.read_text())["scanner"]["kind"] == "static"
     capsys.readouterr()
     assert main(["bench", "bolus", "--json", str(tmp_path / "c.json"), "--n", "4", "--no-progress",
-                 "--source", "maxwell_pair,radius=20 mm,current=1 A"]) == 2
+                 "--source", "permanent_magnet,shape=sphere,radius=4 mm,magnetization=20 kA/m"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "static gradient only" in err and "\n" not in err
+    assert "--held-source" in err and "\n" not in err
+    assert main(["bench", "bolus", "--json", str(tmp_path / "d.json"), "--n", "4", "--no-progress", "--physics", "v0",
+                 "--source", '{"kind": "maxwell_pair", "radius": "60 mm", "current": "180 A", "axis": [0, 1, 0]}']) == 2
+    err = capsys.readouterr().err.strip()
+    assert "v1 motion only" in err and "\n" not in err
+    assert not (tmp_path / "c.json").exists() and not (tmp_path / "d.json").exists()
+
+
+def test_bench_bolus_takes_a_held_magnet_and_records_it(tmp_path):
+    magnet = ('{"kind": "permanent_magnet", "shape": "cylinder", "radius": "4 mm", "length": "8 mm", '
+              '"magnetization": "20 kA/m", "centre": [0.025, 0.02, 0], "axis": [0, 1, 0]}')
+    b = tmp_path / "m.json"
+    assert main(["bench", "bolus", "--json", str(b), "--scenario", "phantom", "--n", "6", "--physics", "v1",
+                 "--held-source", magnet, "--max-cycles", "150", "--no-progress"]) == 0
+    rec = json.loads(b.read_text())["field_source"]
+    assert rec["kind"] == "PermanentMagnet" and rec["held"] is True and rec["magnetization"] == 2e4
 
 
 def test_bench_env_takes_a_source_and_records_it(tmp_path, capsys):

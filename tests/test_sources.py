@@ -238,9 +238,9 @@ def test_static_gradient_equals_the_scanner_path_at_duty_one():
 def test_kernel_equals_twin(name):
     src = SOURCES[name]
     sp = src.params()
-    b, g, scr, f = np.zeros(3), np.zeros((3, 3)), np.zeros((2, 3)), np.zeros(3)
+    b, g, f = np.zeros(3), np.zeros((3, 3)), np.zeros(3)
     for p in _points(src, n=6, seed=5):
-        S.field_gradient(sp, p, b, g, scr)
+        S.field_gradient(sp, p, b, g)
         b_ref, g_ref = S.field_gradient_ref(sp, p)
         assert np.allclose(b, b_ref, rtol=1e-13, atol=1e-13 * np.max(np.abs(b_ref)))
         assert np.allclose(g, g_ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(g_ref)))

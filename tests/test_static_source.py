@@ -31,7 +31,8 @@ def _env(physics: str, **kw):
 def test_static_gradient_as_the_navigation_actuator():
     """A static gradient drives the navigation environments as a scanner of kind 'static'
     (duty 1, the command period as the cycle, no heat derating); an MRI scanner keeps D < 1;
-    the scenario options refuse two actuators and the sources whose field varies in space."""
+    the scenario options refuse two actuators, and the sources whose field varies in space on
+    the v0 motion (tests/test_source_force_v1.py has them on v1)."""
     from envs.scenarios import apply_overrides, build_scenario, make_scenario
 
     sc = S.source(SRC).as_scanner()
@@ -48,7 +49,7 @@ def test_static_gradient_as_the_navigation_actuator():
     with pytest.raises(ConfigError, match="duty_cycle must be 1"):
         sc.with_(duty_cycle=0.5)
     for bad, word in ((dict(source=SRC, scanner="clinical"), "one actuator"),
-                      (dict(source=dict(kind="maxwell_pair", radius=0.02, current=1.0)), "static gradient only"),
+                      (dict(source=dict(kind="maxwell_pair", radius=0.02, current=1.0)), "v1 motion only"),
                       (dict(source=dict(SRC, axis=(1, 0, 0))), "along z"),
                       (dict(source=dict(kind="static", max_gradient=0.04)), "axial_field"),
                       (dict(source=dict(SRC, max_gradient="20 T/m")), "max_gradient"),

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mrinav.fluids import FLUID_OPTION_HELP, fluid_option
-from mrinav.nav.sources import SOURCE_OPTION_HELP
+from mrinav.nav.sources import HELD_SOURCE_OPTION_HELP, SOURCE_OPTION_HELP
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,6 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     act = p.add_mutually_exclusive_group()
     act.add_argument("--scanner", default=None, help="scanner preset or JSON dict (default the scenario's)")
     act.add_argument("--source", default=None, help=SOURCE_OPTION_HELP)
+    p.add_argument("--held-source", default=None, help=HELD_SOURCE_OPTION_HELP)
     p.add_argument("--fluid", default=None, help=FLUID_OPTION_HELP + " (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the entry positions")
     p.add_argument("--max-cycles", type=int, default=None, help="MRI cycles at most (default the scenario's limit)")
@@ -83,15 +84,17 @@ def parse_gradient(text: str | None, dim: int):
 def build(args):
     """The scenario of the arguments (validated; nothing written)."""
     from mrinav.config import ConfigError, parse_quantity
-    from mrinav.envs.scenarios import SCENARIOS, apply_overrides, build_scenario, make_scenario
+    from mrinav.envs.scenarios import SCENARIOS, build_scenario, make_scenario
 
     body = _json_or_name(args.body, "--body")
     scanner = _json_or_name(args.scanner, "--scanner")
-    from mrinav.nav.sources import navigation_source_option
+    from mrinav.nav.sources import held_source_option, navigation_source_option
 
     fluid, _ = fluid_option(args.fluid)
     src, _ = navigation_source_option(getattr(args, "source", None))
-    ov = dict(body=body, scanner=scanner, source=src, fluid=fluid, physics=args.physics, tolerance=args.tolerance)
+    held, _ = held_source_option(getattr(args, "held_source", None))
+    ov = dict(body=body, scanner=scanner, source=src, held_source=held, fluid=fluid, physics=args.physics,
+              tolerance=args.tolerance)
     if args.tree is not None:
         from mrinav.nav.vessels import load_tree
 
@@ -108,8 +111,8 @@ def build(args):
         return build_scenario(tree, v, **kw)
     if args.scenario not in SCENARIOS:
         raise ConfigError(f"--scenario {args.scenario!r}: allowed {', '.join(SCENARIOS)} (or --tree FILE)")
-    scn = make_scenario(args.scenario, body=body, scanner=scanner, source=src, fluid=fluid)
-    return apply_overrides(scn, physics=args.physics, tolerance=args.tolerance)
+    return make_scenario(args.scenario, body=body, scanner=scanner, source=src, held_source=held, fluid=fluid,
+                         physics=args.physics, tolerance=args.tolerance)
 
 
 def figure(scn, res):
@@ -172,6 +175,9 @@ def write_bolus(scn, n: int, gradient, out, fig_path, *, seed: int = 0, max_cycl
         "scenario": scn.name, "description": scn.description, "physics": scn.physics,
         "tolerance": scn.tolerance, "fluid": fluid_summary(scn.fluid),
         "body": scn.bodies[0].model_dump(), "scanner": scn.scanner.model_dump(),
+        "field_source": (None if scn.field_source is None else
+                         {"kind": type(scn.field_source).__name__, "held": bool(scn.field_source_held),
+                          **scn.field_source.model_dump()}),
         "gradient_T_per_m": res.gradient.tolist(), "n": n, "seed": seed, "cycles": res.cycles,
         "max_cycles": int(max_cycles or scn.max_episode_steps),
         "outlets": {str(s): {**res.fractions["per_outlet"][s], "flow_split": res.flow_split[s]} for s in leaves},

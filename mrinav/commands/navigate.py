@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from mrinav.commands import add_command, add_overwrite
 from mrinav.fluids import FLUID_OPTION_HELP, fluid_option
-from mrinav.nav.sources import SOURCE_OPTION_HELP
+from mrinav.nav.sources import HELD_SOURCE_OPTION_HELP, SOURCE_OPTION_HELP
 
 
 def register(sub) -> None:
@@ -29,6 +29,7 @@ def register(sub) -> None:
     act = p.add_mutually_exclusive_group()
     act.add_argument("--scanner", default=None, help="override the scanner preset (clinical, enhanced, insert)")
     act.add_argument("--source", default=None, help=SOURCE_OPTION_HELP)
+    p.add_argument("--held-source", default=None, help=HELD_SOURCE_OPTION_HELP)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--body", default=None,
                    help="override the body preset (agglomerate_300um, agglomerate_100um, bead_200nm)")
@@ -66,16 +67,17 @@ def run(args) -> int:
         body = bodies_from_run(args.body_from)[0]
         print(f"body: {body.name}, a_h = {body.hydrodynamic_radius:.3g} m, drag factors along / across B0 "
               f"{body.drag_along_field:.3f} / {body.drag_across_field:.3f}")
-    from mrinav.nav.sources import navigation_source_option
+    from mrinav.nav.sources import held_source_option, navigation_source_option
 
     fluid, _ = fluid_option(args.fluid)
     src, _ = navigation_source_option(args.source)
+    held, _ = held_source_option(args.held_source)
     if args.bolus is not None:
-        return _run_bolus(args, body, fluid, src)
+        return _run_bolus(args, body, fluid, src, held)
     if args.gradient is not None:
         raise ConfigError("--gradient: applies only with --bolus N (an episode's gradient comes from --policy)")
     policy = args.policy or "push"
-    scn = make_scenario(args.scenario, scanner=args.scanner, source=src, body=body, fluid=fluid,
+    scn = make_scenario(args.scenario, scanner=args.scanner, source=src, held_source=held, body=body, fluid=fluid,
                         physics=args.physics)   # validates before anything is written
     run_dir = claim_run_dir(args.out, "navigate", overwrite=args.overwrite)
     run_dir.start()
@@ -89,7 +91,7 @@ def run(args) -> int:
     return 0
 
 
-def _run_bolus(args, body, fluid, src) -> int:
+def _run_bolus(args, body, fluid, src, held=None) -> int:
     """``--bolus N``: the bolus of :func:`mrinav.bench.bolus.write_bolus` into ``--out``."""
     from pathlib import Path
 
@@ -104,7 +106,7 @@ def _run_bolus(args, body, fluid, src) -> int:
     if args.policy is not None:
         raise ConfigError(f"--policy {args.policy}: not with --bolus (the bolus is steered open-loop by one held "
                           "gradient, --gradient)")
-    scn = make_scenario(args.scenario, scanner=args.scanner, source=src, body=body, fluid=fluid,
+    scn = make_scenario(args.scenario, scanner=args.scanner, source=src, held_source=held, body=body, fluid=fluid,
                         physics=args.physics)
     g = parse_gradient(args.gradient, scn.tree.dim)
     command(scn, g)                         # within the scanner's limits, before anything is written

@@ -59,6 +59,7 @@ from mrinav.constants import BLOOD, MU0, Fluid
 from mrinav.jit import jit_law, njit, njit_kernel, njit_kernel_inline, refresh_cache
 from mrinav.nav.body import Body, relative_speed
 from mrinav.nav.scanner import pulse_integral, pulse_integral_ref
+from mrinav.nav.sources import NO_SOURCE
 
 PI = math.pi
 
@@ -100,6 +101,19 @@ class Phys(NamedTuple):
     faxen: bool             #: Faxén correction of the flow at the body centre
     pipe: bool              #: round tubes (else plane channels)
     dipole_cutoff: float    #: pair distance [m] beyond which dipole forces are skipped (0: none)
+    # a gradient source varying in space (the v1 motion only; the fields of
+    # mrinav.nav.sources.NavSource, flat for the parallel drivers; default: none)
+    source_kind: int = NO_SOURCE.source_kind
+    source_axis_index: int = NO_SOURCE.source_axis_index
+    source_scale: float = NO_SOURCE.source_scale
+    source_saturation_field: float = NO_SOURCE.source_saturation_field
+    source_size: float = NO_SOURCE.source_size
+    source_half_length: float = NO_SOURCE.source_half_length
+    source_strength: float = NO_SOURCE.source_strength
+    source_centre: np.ndarray = NO_SOURCE.source_centre
+    source_axis: np.ndarray = NO_SOURCE.source_axis
+    source_bias: np.ndarray = NO_SOURCE.source_bias
+    source_tensor: np.ndarray = NO_SOURCE.source_tensor
 
 
 #: Fields of :class:`BodyParams` (:func:`body_params`).

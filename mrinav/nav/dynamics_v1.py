@@ -96,6 +96,8 @@ from mrinav import laws
 from mrinav.jit import jit_law, njit, njit_kernel, njit_kernel_inline, refresh_cache
 from mrinav.nav.dynamics import (WALL_TABLE_X0, WALL_TABLE_X1, _finite_re_factor, _kdf_factor, _pulse_factor,
                                  _wall_lookup, _wall_lookup_ref)
+from mrinav.nav.sources import source_force as _source_force
+from mrinav.nav.sources import source_force_ref
 from mrinav.nav.scanner import (pulse_gradient, pulse_gradient_ref, pulse_integral, pulse_integral_ref, pulse_knots)
 
 _reynolds = jit_law(laws.particle_reynolds)
@@ -702,6 +704,21 @@ def _drag(speed, i, a, wseg, wval, nw, tree, phys, wtab):
     return _stokes(1.0, a, phys.viscosity) * f / _wall_coeff(re, lre, i, a, wseg, wval, nw, tree, phys, wtab)
 
 
+@njit_kernel
+def _source_term(w, mx, i, phys, moment, buoyant_mass, gvec, g):
+    """Body ``i``'s magnetic force under a gradient source varying in space into row 14
+    (``phys.source_*``, :class:`mrinav.nav.sources.NavSource`): a commanded source's force in
+    place of the uniform ``M_s V_m g``, a held source's added to it (a 2-D tree's plane is
+    ``z = 0``)."""
+    dim = w.shape[2]
+    x2 = w[mx, i, 2] if dim == 3 else 0.0
+    ax = phys.source_axis_index
+    f = _source_force(phys, w[mx, i, 0], w[mx, i, 1], x2, g[ax] if ax >= 0 else 0.0, moment)
+    for k in range(dim):
+        base = buoyant_mass * gvec[k] if ax >= 0 else w[14, i, k]
+        w[14, i, k] = base + f[k]
+
+
 @njit_kernel_inline
 def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab, gvec, mdir, g, u, nrm, wseg,
          wval, store_rates):
@@ -716,6 +733,8 @@ def _rhs(t, w, mx, mv, mkx, mkv, seg, status, b, tree, junc, bodies, phys, wtab,
     for i in range(nb):
         for k in range(dim):
             w[14, i, k] = bodies.moment[i] * g[k] + bodies.buoyant_mass[i] * gvec[k]
+        if phys.source_kind >= 0 and status[b, i] == 0:
+            _source_term(w, mx, i, phys, bodies.moment[i], bodies.buoyant_mass[i], gvec, g)
     cutoff = phys.dipole_cutoff
     if nb > 1 and cutoff > 0.0:
         for i in range(nb):
@@ -1501,7 +1520,7 @@ def advance_kernel_v1(pos, vel, seg, status, time, peak, ramp, cycle, tree, junc
         h = step[b] if step[b] > 0.0 else (t_track if t_track > 0.0 else tp)
         memo = True
         tprop = t0 + t_track
-        soft = phys.inertial and _soft_pulses(peak, ramp, b, tp)
+        soft = phys.inertial and _soft_pulses(peak, ramp, b, tp) and phys.source_kind < 0
         if soft:
             # inertial, the gradient continuous in time: the whole cycle is one piece, its
             # knots hinges inside the steps (:func:`_stages_etd`)
@@ -1770,6 +1789,12 @@ class _Ref:
         bd, ph, tr = self.bodies, self.phys, self.tree
         nb = X.shape[0]
         F = bd.moment[:, None] * g[None, :] + bd.buoyant_mass[:, None] * self.gvec[None, :]
+        if ph.source_kind >= 0:      # a gradient source varying in space (kernel: _source_term)
+            for i in range(nb):
+                if status[i] != 0:
+                    continue
+                f = source_force_ref(ph, X[i], g, float(bd.moment[i]))
+                F[i] = (bd.buoyant_mass[i] * self.gvec if ph.source_axis_index >= 0 else F[i]) + f
         if nb > 1 and ph.dipole_cutoff > 0.0:
             for i in range(nb):
                 for j in range(i + 1, nb):
@@ -2141,8 +2166,9 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
             if step[b] > 0.0:
                 h = float(step[b])
             memo = step[b:b + 1]
-        if phys.inertial and not np.any((ramp[b] > 0.0) & (2.0 * ramp[b] > tp)):
-            # the gradient continuous in time: one piece, its knots spanned by the steps
+        if phys.inertial and not np.any((ramp[b] > 0.0) & (2.0 * ramp[b] > tp)) and phys.source_kind < 0:
+            # the gradient continuous in time: one piece, its knots spanned by the steps (the
+            # hinges are those of a uniform force: not with a source varying in space)
             X, V, _ = model.piece(X, V, seg[b], status[b], t0, t0 + tr, -1.0, tp, peak[b], ramp[b], h,
                                   counters[b], tprop, True, memo)
             knots = []
@@ -2163,4 +2189,5 @@ def advance_cycle_v1_ref(pos, vel, seg, status, time, peak, ramp, cycle, tree, j
     return pos, vel, seg, status, time + tr, impulse, counters
 
 
-refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.jit", "mrinav.nav.dynamics"))
+refresh_cache(globals(), ("mrinav.nav.scanner", "mrinav.laws", "mrinav.jit", "mrinav.nav.dynamics",
+                          "mrinav.nav.sources"))

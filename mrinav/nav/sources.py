@@ -249,6 +249,12 @@ class MaxwellPair(_Source):
     """Turns N per coil."""
     model: Literal["exact", "linear"] = "exact"
     """Field model: the exact loop field or its linearisation about the centre."""
+    command_period: Quantity = Field(0.03, gt=1e-4, le=10.0)
+    """As a navigation actuator (:meth:`as_scanner`): the period at which a controller sets the
+    current [s] (a separate tracker's frame period: the environments' step)."""
+    slew_rate: Quantity = Field(1e5, gt=0.0, le=1e5)
+    """As a navigation actuator: the rate at which the driver changes the centre gradient
+    between commands [T/m/s]."""
 
     @property
     def spacing(self) -> float:
@@ -276,6 +282,25 @@ class MaxwellPair(_Source):
             raise ConfigError(f"turns = {turns!r}: allowed range [1, 1e6] (an integer)")
         unit = float(laws.maxwell_pair_centre_gradient(r, laws.MAXWELL_HALF_SPACING * r, 1.0))
         return load(cls, dict(radius=r, current=g / (unit * turns), turns=turns, **fields))
+
+    def as_scanner(self):
+        """The navigation environments' actuator record for this pair commanded along its axis:
+        a :class:`mrinav.nav.scanner.Scanner` of ``kind = "static"`` (duty 1, the command period
+        as the cycle, ``slew_rate``) whose ``max_gradient`` is the centre gradient ``|G_c|`` at
+        the record's current. The command's component along the axis, played as a gradient
+        ``g(t)`` on that axis, sets the current ``I(t) = I g(t)/|G_c|``; the force at each body
+        is the pair's (:func:`nav_source`)."""
+        from mrinav.nav.scanner import Scanner
+
+        gc = abs(self.centre_gradient)
+        if not 0.0 < gc <= 100.0:
+            raise ConfigError(f"current = {self.current!r}: the centre gradient {gc:g} T/m must lie in (0, 100] T/m "
+                              "for the navigation actuator")
+        b0 = float(np.linalg.norm(np.asarray(self.bias_field, dtype=float)))
+        return load(Scanner, dict(name=f"maxwell_pair_{gc:g}T/m", kind="static", b0=min(max(b0, 1e-6), 20.0),
+                                  max_gradient=gc, slew_rate=self.slew_rate, rms_gradient=min(gc, 10.0),
+                                  thermal_time_constant=10.0, repetition_time=self.command_period, duty_cycle=1.0,
+                                  source=self.source or "Maxwell pair (mrinav.nav.sources.MaxwellPair)"))
 
     def _check_outside(self, p: np.ndarray) -> None:
         if self.model == "linear":
@@ -392,9 +417,17 @@ def source(spec) -> StaticGradient | MaxwellPair | PermanentMagnet:
 
 
 #: Help text of the command line's ``--source`` option (:func:`source_option`).
-SOURCE_OPTION_HELP = ("a static gradient in place of the scanner: 'static,max_gradient=40 mT/m,axial_field=3 T,"
-                      "command_period=30 ms[,slew_rate=1e5 T/m/s]' or the same as a JSON dict "
-                      "(mrinav.nav.sources.StaticGradient); units are accepted on every value")
+SOURCE_OPTION_HELP = ("a source in place of the scanner: a static gradient 'static,max_gradient=40 mT/m,axial_field=3 T,"
+                      "command_period=30 ms[,slew_rate=1e5 T/m/s]' (mrinav.nav.sources.StaticGradient), or with "
+                      "--physics v1 a Maxwell pair commanded along its axis '{\"kind\": \"maxwell_pair\", \"radius\": "
+                      "\"60 mm\", \"current\": \"180 A\", \"axis\": [0, 1, 0], \"bias_field\": [0, 3, 0]}' "
+                      "(MaxwellPair; vectors need the JSON form), or the static one as a JSON dict with 'kind'; "
+                      "units are accepted on every value")
+#: Help text of the command line's ``--held-source`` option (:func:`held_source_option`).
+HELD_SOURCE_OPTION_HELP = ("with --physics v1: a permanent magnet or a Maxwell pair held at full strength beside the "
+                           "commanded gradient, e.g. '{\"kind\": \"permanent_magnet\", \"radius\": \"4 mm\", "
+                           "\"length\": \"8 mm\", \"magnetization\": \"20 kA/m\", \"centre\": [0.025, 0.02, 0]}' "
+                           "(mrinav.nav.sources.PermanentMagnet, MaxwellPair)")
 
 
 def source_option(text: str | None, flag: str = "--source"):
@@ -414,20 +447,30 @@ def source_option(text: str | None, flag: str = "--source"):
 
 def navigation_source_option(text: str | None, flag: str = "--source"):
     """:func:`source_option` for the navigation environments' actuator: ``(spec, scanner)``,
-    ``scanner`` the source's :meth:`StaticGradient.as_scanner` record (None for None). Only a
-    static gradient drives the environments (a Maxwell pair's or a magnet's field varies in
-    space). Errors are one line starting with ``flag``."""
+    ``scanner`` the source's ``as_scanner()`` record (None for None): a static gradient, or a
+    Maxwell pair commanded along its axis (the v1 motion; the scenario checks the physics). A
+    magnet is not commanded (:func:`held_source_option`). Errors are one line starting with
+    ``flag``."""
     spec, rec = source_option(text, flag)
     if rec is None:
         return None, None
-    if not isinstance(rec, StaticGradient):
-        raise ConfigError(f"{flag} {text!r}: kind {spec.get('kind')!r}: allowed kind 'static' (the navigation "
-                          "environments take a static gradient only; a Maxwell pair's or a magnet's field varies "
-                          "in space: mrinav.nav.bead_wall uses them)")
+    if isinstance(rec, PermanentMagnet):
+        raise ConfigError(f"{flag} {text!r}: kind 'permanent_magnet': allowed kinds 'static', 'maxwell_pair' (a magnet "
+                          "is held, not commanded: give it as --held-source)")
     try:
         return spec, rec.as_scanner()
     except ConfigError as e:
         raise ConfigError(f"{flag} {text!r}: {e}") from None
+
+
+def held_source_option(text: str | None, flag: str = "--held-source"):
+    """:func:`source_option` for a field source held beside the commanded gradient (the
+    scenarios' ``held_source``): ``(spec, record)``, a permanent magnet or a Maxwell pair."""
+    spec, rec = source_option(text, flag)
+    if isinstance(rec, StaticGradient):
+        raise ConfigError(f"{flag} {text!r}: kind 'static': allowed kinds 'permanent_magnet', 'maxwell_pair' (a uniform "
+                          "gradient is the commanded source: --source)")
+    return spec, rec
 
 
 def source_record(spec, scanner) -> dict | None:
@@ -519,8 +562,8 @@ _dip_grad = jit_law(laws.dipole_gradient_coeffs)
 
 
 @njit
-def _axisym(sp, x0, x1, x2, out):
-    """Field of the loop-pair or cylinder source (no bias) at (x0, x1, x2) into ``out [3]``."""
+def _axisym_at(sp, x0, x1, x2):
+    """Field ``(B_0, B_1, B_2)`` of the loop-pair or cylinder source (no bias) at (x0, x1, x2)."""
     d0, d1, d2 = x0 - sp.centre[0], x1 - sp.centre[1], x2 - sp.centre[2]
     z = d0 * sp.axis[0] + d1 * sp.axis[1] + d2 * sp.axis[2]
     r0, r1, r2 = d0 - z * sp.axis[0], d1 - z * sp.axis[1], d2 - z * sp.axis[2]
@@ -533,28 +576,32 @@ def _axisym(sp, x0, x1, x2, out):
         rho_e = sp.size * (1.0 + RIM_OFFSET) if abs(rho - sp.size) < RIM_OFFSET * sp.size else rho
         b_rho, b_z = _cyl(rho_e, z, sp.size, sp.half_length, sp.strength)
     if rho > 0.0:
-        out[0] = b_rho * r0 / rho + b_z * sp.axis[0]
-        out[1] = b_rho * r1 / rho + b_z * sp.axis[1]
-        out[2] = b_rho * r2 / rho + b_z * sp.axis[2]
-    else:
-        out[0] = b_z * sp.axis[0]
-        out[1] = b_z * sp.axis[1]
-        out[2] = b_z * sp.axis[2]
+        return (b_rho * r0 / rho + b_z * sp.axis[0], b_rho * r1 / rho + b_z * sp.axis[1],
+                b_rho * r2 / rho + b_z * sp.axis[2])
+    return b_z * sp.axis[0], b_z * sp.axis[1], b_z * sp.axis[2]
 
 
 @njit
-def field_gradient(sp, x, b, g, scratch):
-    """Field ``b [3]`` [T] and gradient ``g [3, 3]`` [T/m] of source ``sp`` (:class:`SourceParams`)
-    at the point ``x [3]`` [m]; ``scratch [2, 3]``. The kernel of :func:`field_gradient_ref`."""
+def field_gradient_at(sp, x0, x1, x2):
+    """Field and gradient of source ``sp`` (:class:`SourceParams`) at the point (x0, x1, x2) [m]
+    as one tuple ``(B_0, B_1, B_2, G_00, G_01, …, G_22)`` [T, T/m] (row-major ``G_ij =
+    ∂B_i/∂x_j``; scalars only, no array: callable from the navigation kernels)."""
+    r = _field_gradient_raw(sp, x0, x1, x2)
+    return (r[0] + sp.bias[0], r[1] + sp.bias[1], r[2] + sp.bias[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10],
+            r[11])
+
+
+@njit
+def _field_gradient_raw(sp, x0, x1, x2):
+    """:func:`field_gradient_at` without the source's bias field."""
     kind = sp.kind
+    x = (x0, x1, x2)
     if kind == STATIC or kind == MAXWELL_LINEAR:
-        for i in range(3):
-            acc = sp.bias[i]
-            for j in range(3):
-                acc += sp.tensor[i, j] * (x[j] - sp.centre[j])
-                g[i, j] = sp.tensor[i, j]
-            b[i] = acc
-        return
+        t = sp.tensor
+        b = (t[0, 0] * (x0 - sp.centre[0]) + t[0, 1] * (x1 - sp.centre[1]) + t[0, 2] * (x2 - sp.centre[2]),
+             t[1, 0] * (x0 - sp.centre[0]) + t[1, 1] * (x1 - sp.centre[1]) + t[1, 2] * (x2 - sp.centre[2]),
+             t[2, 0] * (x0 - sp.centre[0]) + t[2, 1] * (x1 - sp.centre[1]) + t[2, 2] * (x2 - sp.centre[2]))
+        return (b[0], b[1], b[2], t[0, 0], t[0, 1], t[0, 2], t[1, 0], t[1, 1], t[1, 2], t[2, 0], t[2, 1], t[2, 2])
     if kind == SPHERE:
         ms = sp.strength * 4.0 / 3.0 * math.pi * sp.size * sp.size * sp.size
         d0, d1, d2 = x[0] - sp.centre[0], x[1] - sp.centre[1], x[2] - sp.centre[2]
@@ -563,24 +610,42 @@ def field_gradient(sp, x, b, g, scratch):
         m_r = ms * (rh[0] * sp.axis[0] + rh[1] * sp.axis[1] + rh[2] * sp.axis[2])
         c_r, c_m = _dip_field(r, m_r)
         c, cm = _dip_grad(r, m_r)
-        for i in range(3):
-            b[i] = sp.bias[i] + c_r * rh[i] + c_m * ms * sp.axis[i]
-            for j in range(3):
-                dij = 1.0 if i == j else 0.0
-                g[i, j] = cm * (dij - 5.0 * rh[i] * rh[j]) + c * ms * (sp.axis[i] * rh[j] + rh[i] * sp.axis[j])
-        return
-    _axisym(sp, x[0], x[1], x[2], b)
-    for i in range(3):
-        b[i] += sp.bias[i]
+        a = sp.axis
+        return (c_r * rh[0] + c_m * ms * a[0], c_r * rh[1] + c_m * ms * a[1], c_r * rh[2] + c_m * ms * a[2],
+                cm * (1.0 - 5.0 * rh[0] * rh[0]) + c * ms * (a[0] * rh[0] + rh[0] * a[0]),
+                cm * (0.0 - 5.0 * rh[0] * rh[1]) + c * ms * (a[0] * rh[1] + rh[0] * a[1]),
+                cm * (0.0 - 5.0 * rh[0] * rh[2]) + c * ms * (a[0] * rh[2] + rh[0] * a[2]),
+                cm * (0.0 - 5.0 * rh[1] * rh[0]) + c * ms * (a[1] * rh[0] + rh[1] * a[0]),
+                cm * (1.0 - 5.0 * rh[1] * rh[1]) + c * ms * (a[1] * rh[1] + rh[1] * a[1]),
+                cm * (0.0 - 5.0 * rh[1] * rh[2]) + c * ms * (a[1] * rh[2] + rh[1] * a[2]),
+                cm * (0.0 - 5.0 * rh[2] * rh[0]) + c * ms * (a[2] * rh[0] + rh[2] * a[0]),
+                cm * (0.0 - 5.0 * rh[2] * rh[1]) + c * ms * (a[2] * rh[1] + rh[2] * a[1]),
+                cm * (1.0 - 5.0 * rh[2] * rh[2]) + c * ms * (a[2] * rh[2] + rh[2] * a[2]))
+    b = _axisym_at(sp, x0, x1, x2)
     h = GRADIENT_STEP * sp.size
-    for j in range(3):
-        e0 = h if j == 0 else 0.0
-        e1 = h if j == 1 else 0.0
-        e2 = h if j == 2 else 0.0
-        _axisym(sp, x[0] + e0, x[1] + e1, x[2] + e2, scratch[0])
-        _axisym(sp, x[0] - e0, x[1] - e1, x[2] - e2, scratch[1])
-        for i in range(3):
-            g[i, j] = (scratch[0, i] - scratch[1, i]) / (2.0 * h)
+    p0, p1, p2 = _axisym_at(sp, x0 + h, x1, x2)
+    m0, m1, m2 = _axisym_at(sp, x0 - h, x1, x2)
+    q0, q1, q2 = _axisym_at(sp, x0, x1 + h, x2)
+    n0, n1, n2 = _axisym_at(sp, x0, x1 - h, x2)
+    s0, s1, s2 = _axisym_at(sp, x0, x1, x2 + h)
+    t0, t1, t2 = _axisym_at(sp, x0, x1, x2 - h)
+    e = 2.0 * h
+    return (b[0], b[1], b[2],
+            (p0 - m0) / e, (q0 - n0) / e, (s0 - t0) / e,
+            (p1 - m1) / e, (q1 - n1) / e, (s1 - t1) / e,
+            (p2 - m2) / e, (q2 - n2) / e, (s2 - t2) / e)
+
+
+@njit
+def field_gradient(sp, x, b, g):
+    """Field ``b [3]`` [T] and gradient ``g [3, 3]`` [T/m] of source ``sp`` (:class:`SourceParams`)
+    at the point ``x [3]`` [m] (:func:`field_gradient_at` into arrays). The kernel of
+    :func:`field_gradient_ref`."""
+    r = field_gradient_at(sp, x[0], x[1], x[2])
+    for i in range(3):
+        b[i] = r[i]
+        for j in range(3):
+            g[i, j] = r[3 + 3 * i + j]
 
 
 def clear_of(sp, x, clearance):
@@ -610,11 +675,140 @@ _aligned = jit_law(laws.aligned_moment_force)
 
 
 @njit
+def bead_force_at(r, saturation_moment, moment_coefficient):
+    """Force ``(F_0, F_1, F_2)`` [N] ``|m| ∇|B|`` from a :func:`field_gradient_at` tuple ``r``
+    (``moment_coefficient`` ≤ 0: always saturated; scalars only)."""
+    bn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    m = saturation_moment if moment_coefficient <= 0.0 else _capped(bn, moment_coefficient, saturation_moment)
+    return (_aligned(m, bn, r[3] * r[0] + r[6] * r[1] + r[9] * r[2]),
+            _aligned(m, bn, r[4] * r[0] + r[7] * r[1] + r[10] * r[2]),
+            _aligned(m, bn, r[5] * r[0] + r[8] * r[1] + r[11] * r[2]))
+
+
+@njit
 def bead_force(b, g, saturation_moment, moment_coefficient, out):
     """Force ``out [3]`` [N] ``|m| ∇|B|`` from ``b [3]``, ``g [3, 3]`` (kernel of
     :func:`bead_force_ref`; ``moment_coefficient`` ≤ 0: always saturated)."""
-    bn = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
-    m = saturation_moment if moment_coefficient <= 0.0 else _capped(bn, moment_coefficient, saturation_moment)
-    for j in range(3):
-        gtb = g[0, j] * b[0] + g[1, j] * b[1] + g[2, j] * b[2]
-        out[j] = _aligned(m, bn, gtb)
+    r = (b[0], b[1], b[2], g[0, 0], g[0, 1], g[0, 2], g[1, 0], g[1, 1], g[1, 2], g[2, 0], g[2, 1], g[2, 2])
+    f = bead_force_at(r, saturation_moment, moment_coefficient)
+    out[0], out[1], out[2] = f[0], f[1], f[2]
+
+# ---------------------------------------------------------------------------------------
+# A source as the v1 navigation motion's force (mrinav.nav.dynamics_v1)
+# ---------------------------------------------------------------------------------------
+
+
+class NavSource(NamedTuple):
+    """A source whose gradient varies in space, as the v1 motion's force reads it
+    (:func:`nav_source`; :data:`NO_SOURCE`: none, the uniform commanded gradient alone). Flat
+    (numbers and arrays, no nested record) so that :class:`mrinav.nav.dynamics.Phys` carries
+    the same fields into every kernel, the parallel drivers' ``prange`` included.
+
+    The field at a body at ``x`` (a 2-D tree's plane is ``z = 0``) is ``B = bias + s B_src(x)``
+    and the force ``|m| ∇|B|`` (:func:`source_force`), with ``|m| = min(c |B|, M_s V_m)`` and
+    ``c = M_s V_m / B_sat``. A commanded source (``source_axis_index`` ≥ 0, a coil pair) scales
+    with the command, ``s = scale · g_axis(t)`` (``g`` the played gradient, ``scale = ±1/G_c``),
+    and replaces the uniform force ``M_s V_m g``; a held source (``source_axis_index = −1``, a
+    permanent magnet) has ``s = scale = 1`` and adds its force to the uniform commanded one."""
+
+    source_kind: int = -1                   #: STATIC … CYLINDER of :class:`SourceParams`; −1: no source
+    source_axis_index: int = -1             #: the command axis that scales the source; −1: held
+    source_scale: float = 0.0               #: s per unit of that axis' played gradient [m/T] (held: s)
+    source_saturation_field: float = 0.0    #: |B| at which the linear moment saturates [T] (0: always saturated)
+    source_size: float = 0.0                #: coil or magnet radius [m]
+    source_half_length: float = 0.0         #: half-separation (pair) or half-length (cylinder) [m]
+    source_strength: float = 0.0            #: ampere-turns (pair) or magnetisation (magnet) [A, A/m]
+    source_centre: np.ndarray = np.zeros(3)                 #: [3] centre [m]
+    source_axis: np.ndarray = np.array([0.0, 0.0, 1.0])     #: [3] unit axis [-]
+    source_bias: np.ndarray = np.zeros(3)                   #: [3] uniform field at the bodies [T]
+    source_tensor: np.ndarray = np.zeros((3, 3))            #: [3, 3] constant gradient (linear pair) [T/m]
+
+
+#: No source varying in space: the v1 force is the uniform ``M_s V_m g`` (every registered id).
+NO_SOURCE = NavSource()
+
+
+def saturation_field(bodies) -> float:
+    """The field [T] above which navigation bodies' moment is saturated: the magnetic volume
+    as one soft sphere in the high-permeability limit of Eq. 12 (``K = 1``: ``c = (4π/μ0) a_m³
+    = 3 V_m/μ0``, :func:`mrinav.laws.induced_moment_coefficient`) reaches ``M_s V_m`` at
+    ``μ0 M_s/3`` (0.2 T for magnetite). Every body must share ``M_s``."""
+    ms = {float(b.saturation_magnetization) for b in bodies}
+    if len(ms) != 1:
+        raise ConfigError("bodies: a field source needs one saturation_magnetization for every body")
+    b = bodies[0]
+    a_m = (3.0 * float(b.magnetic_volume) / (4.0 * math.pi)) ** (1.0 / 3.0)
+    return float(b.moment / laws.induced_moment_coefficient(1.0, a_m))
+
+
+def nav_source(rec, bodies, dim: int, held: bool, bias=None) -> NavSource:
+    """The :class:`NavSource` of a :class:`MaxwellPair` or :class:`PermanentMagnet` for
+    navigation ``bodies`` in a ``dim``-D tree. ``held`` False: a pair commanded along its axis
+    (a coordinate axis of the tree), ``held`` True: the field at full strength beside the
+    commanded gradient. ``bias`` [3] the uniform field at the bodies [T] (default the record's
+    ``bias_field``)."""
+    if not isinstance(rec, (MaxwellPair, PermanentMagnet)):
+        raise ConfigError(f"source kind {type(rec).__name__!r}: a field source is a MaxwellPair or a PermanentMagnet")
+    sp = rec.params()
+    b = np.asarray(rec.bias_field if bias is None else bias, dtype=float).copy()
+    axis = _unit(rec.axis)
+    if held:
+        ax, scale = -1, 1.0
+    else:
+        if not isinstance(rec, MaxwellPair):
+            raise ConfigError(f"source kind {type(rec).__name__!r}: only a Maxwell pair is commanded (a permanent "
+                              "magnet is held: give it as held_source)")
+        hits = [k for k in range(dim) if abs(abs(axis[k]) - 1.0) <= 1e-12]
+        if not hits:
+            raise ConfigError(f"axis = {tuple(rec.axis)}: a commanded Maxwell pair's axis must be a coordinate axis "
+                              f"of the {dim}-D tree")
+        ax = hits[0]
+        scale = float(np.sign(axis[ax]) / rec.centre_gradient)
+    return NavSource(source_kind=int(sp.kind), source_axis_index=int(ax), source_scale=float(scale),
+                     source_saturation_field=saturation_field(bodies), source_size=float(sp.size),
+                     source_half_length=float(sp.half_length), source_strength=float(sp.strength),
+                     source_centre=np.ascontiguousarray(sp.centre, dtype=float),
+                     source_axis=np.ascontiguousarray(sp.axis, dtype=float), source_bias=np.ascontiguousarray(b),
+                     source_tensor=np.ascontiguousarray(sp.tensor, dtype=float))
+
+
+def _source_params(ns) -> SourceParams:
+    """The :class:`SourceParams` of a :class:`NavSource`'s fields (no bias: added by the caller)."""
+    return SourceParams(ns.source_kind, ns.source_centre, ns.source_axis, _ZERO3, ns.source_tensor, ns.source_size,
+                        ns.source_half_length, ns.source_strength)
+
+
+_ZERO3 = np.zeros(3)
+
+
+def source_force_ref(ns, x, g, saturation_moment) -> np.ndarray:
+    """NumPy twin of :func:`source_force`: the force [N] (``dim`` components) on a body of
+    moment ``saturation_moment`` [A·m²] at ``x [dim]`` [m] under the played gradient ``g [dim]``
+    [T/m]; ``ns`` a :class:`NavSource` or a record with its fields (:class:`mrinav.nav.dynamics.Phys`)."""
+    dim = len(x)
+    s = ns.source_scale * g[ns.source_axis_index] if ns.source_axis_index >= 0 else ns.source_scale
+    p = np.zeros(3)
+    p[:dim] = x
+    b_src, g_src = field_gradient_ref(_source_params(ns), p)
+    b = ns.source_bias + s * b_src
+    bs = ns.source_saturation_field
+    f = bead_force_ref(b, s * g_src, saturation_moment, saturation_moment / bs if bs > 0.0 else None)
+    return f[:dim]
+
+
+@njit
+def source_force(ns, x0, x1, x2, g_axis, saturation_moment):
+    """Force ``(F_0, F_1, F_2)`` [N] of source ``ns`` (:class:`NavSource` fields; a
+    :class:`mrinav.nav.dynamics.Phys` has them) on a body of moment ``saturation_moment``
+    [A·m²] at ``(x0, x1, x2)`` [m], ``g_axis`` the played gradient on the command axis [T/m]
+    (unused for a held source): ``|m| ∇|B|`` of ``B = bias + s B_src`` (scalars only: callable
+    from the navigation kernels; twin :func:`source_force_ref`)."""
+    s = ns.source_scale * g_axis if ns.source_axis_index >= 0 else ns.source_scale
+    sp = SourceParams(ns.source_kind, ns.source_centre, ns.source_axis, ns.source_bias, ns.source_tensor,
+                      ns.source_size, ns.source_half_length, ns.source_strength)
+    r = _field_gradient_raw(sp, x0, x1, x2)
+    bias = ns.source_bias
+    t = (bias[0] + s * r[0], bias[1] + s * r[1], bias[2] + s * r[2],
+         s * r[3], s * r[4], s * r[5], s * r[6], s * r[7], s * r[8], s * r[9], s * r[10], s * r[11])
+    bs = ns.source_saturation_field
+    return bead_force_at(t, saturation_moment, saturation_moment / bs if bs > 0.0 else 0.0)
