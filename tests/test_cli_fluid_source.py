@@ -20,7 +20,7 @@ SRC = "static,max_gradient=40 mT/m,axial_field=3 T,command_period=30 ms"
 BAD_SOURCES = (("static,max_gradient=200 T/m,axial_field=3 T", "(0, 100]"),
                ("static,max_gradient=40 mT/m", "axial_field"),
                ("static,max_gradient=40 mT/m,axial_field=3 T,command_period=1 us", "(0.0001, 10]"),
-               ("maxwell_pair,radius=20 mm,current=1 A", "allowed kind 'static'"))
+               ("permanent_magnet,shape=sphere,radius=4 mm,magnetization=20 kA/m", "--held-source"))
 
 
 def test_option_spellings():
