@@ -21,15 +21,7 @@ import time
 import numpy as np
 
 from mrinav.bench.rollout import EVAL_SEED_BASE, _controller, _key, run_episode
-from mrinav.stats import wilson_interval
-
-
-def mcnemar(b: int, c: int) -> float:
-    """Exact two-sided McNemar p-value of ``b`` and ``c`` discordant pairs."""
-    from scipy.stats import binomtest
-
-    n = b + c
-    return 1.0 if n == 0 else float(binomtest(min(b, c), n, 0.5).pvalue)
+from mrinav.stats import sign_test, wilson_interval
 
 
 def main(argv=None) -> dict:
@@ -75,7 +67,7 @@ def main(argv=None) -> dict:
         A, B = (np.array([e["success"] for e in out["episodes"][n]]) for n in names)
         b, c = int(np.sum(A & ~B)), int(np.sum(~A & B))
         out["paired"] = {"both": int(np.sum(A & B)), f"only_{names[0]}": b, f"only_{names[1]}": c,
-                         "neither": int(np.sum(~A & ~B)), "mcnemar_p": mcnemar(b, c)}
+                         "neither": int(np.sum(~A & ~B)), "mcnemar_p": sign_test(b, c)}
         print(out["paired"])
     out["load_end"] = os.getloadavg()[0]
     if a.json:
